@@ -1,0 +1,298 @@
+"""The true plant: a MuJoCo model of an arm, built from its MJCF with variants applied by MjSpec.
+
+Controllers never read MuJoCo's dynamics; they see only joint angles and velocities.  The plant
+exposes named accessors, resolved once at construction:
+
+======  ===========  =========  ==========================================
+index   MJCF joint   actuator   units
+======  ===========  =========  ==========================================
+0       j1           m1         angle rad, velocity rad/s, torque N m
+1       j2           m2         angle rad, velocity rad/s, torque N m
+2       j3           m3         angle rad, velocity rad/s, torque N m
+======  ===========  =========  ==========================================
+
+(for ``planar3``; other models list their joints in their MJCF and in :data:`MODELS`).
+
+Timing: ``control_period_s = timestep_s * n_substeps``; a control period that is not an integer
+number of physics steps is an error.  :meth:`Plant.step` holds one torque for one control period.
+After it, ``qpos``/``qvel`` are current; derived quantities (site positions, body poses, mass
+matrix, bias forces), which ``mj_step`` leaves one step stale, are recomputed on demand by the
+accessors (``mj_kinematics`` or ``mj_forward``), so every accessor returns the state at ``time_s``.
+
+Divergence (MuJoCo's bad-acceleration/position/velocity/control warnings, a non-finite state, or a joint
+speed beyond ``PlantOptions.max_joint_speed_rad_s``) raises :class:`DivergenceError` naming the
+time and the joint.  MuJoCo's autoreset is disabled, so nothing is reset silently.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import mujoco
+import numpy as np
+
+from .config import ConfigError, param, per_joint
+
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+
+#: model name -> (MJCF file, joint names, actuator names, link body names, tool site)
+MODELS: dict[str, dict] = {
+    "planar3": {
+        "file": "planar3.xml",
+        "joints": ("j1", "j2", "j3"),
+        "actuators": ("m1", "m2", "m3"),
+        "links": ("link1", "link2", "link3"),
+        "site": "tip",
+    },
+}
+
+
+class DivergenceError(RuntimeError):
+    """The simulation left the physically meaningful region; raised instead of resetting."""
+
+    def __init__(self, message: str, time_s: float, joint: str | None):
+        super().__init__(message)
+        self.time_s = time_s
+        self.joint = joint
+
+
+@dataclass(frozen=True)
+class PlantOptions:
+    """What the true plant is: model, integration and per-joint/per-link variants.
+
+    Per-joint and per-link tuples take one value (applied to all) or one per joint/link.
+    """
+
+    model: Literal["planar3"] = "planar3"
+    timestep_s: float | None = param(None, gt=0.0, le=0.1,
+                                     doc="physics step in s; None keeps the MJCF's value")
+    integrator: Literal["RK4", "Euler", "implicit", "implicitfast", "file"] = "file"
+    mass_scale: tuple[float, ...] = param((1.0,), gt=0.0, doc="factor on each link's mass (1)")
+    inertia_scale: tuple[float, ...] = param((1.0,), gt=0.0, doc="factor on each link's inertia (1)")
+    damping_nm_s_per_rad: tuple[float, ...] = param((0.0,), ge=0.0, doc="viscous joint friction")
+    frictionloss_nm: tuple[float, ...] = param((0.0,), ge=0.0, doc="Coulomb (dry) joint friction")
+    armature_kg_m2: tuple[float, ...] = param((0.0,), ge=0.0, doc="rotor inertia added at each joint")
+    max_joint_speed_rad_s: float = param(100.0, gt=0.0, doc="a faster joint is a divergence")
+
+
+_INTEGRATORS = {
+    "RK4": mujoco.mjtIntegrator.mjINT_RK4,
+    "Euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+}
+
+_BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
+                 mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADCTRL)
+
+
+def build_spec(options: PlantOptions) -> mujoco.MjSpec:
+    """The model's MjSpec with ``options``' variants applied (no XML text is edited)."""
+    info = MODELS[options.model]
+    spec = mujoco.MjSpec.from_file(str(MODELS_DIR / info["file"]))
+    links, joints = info["links"], info["joints"]
+    mass = per_joint(options.mass_scale, len(links), "plant.mass_scale")
+    inertia = per_joint(options.inertia_scale, len(links), "plant.inertia_scale")
+    for name, km, ki in zip(links, mass, inertia):
+        body = spec.body(name)
+        body.mass = body.mass * km
+        body.inertia = np.asarray(body.inertia) * ki
+        if body.fullinertia is not None and np.any(np.isfinite(body.fullinertia)):
+            body.fullinertia = np.asarray(body.fullinertia) * ki
+    damping = per_joint(options.damping_nm_s_per_rad, len(joints), "plant.damping_nm_s_per_rad")
+    friction = per_joint(options.frictionloss_nm, len(joints), "plant.frictionloss_nm")
+    armature = per_joint(options.armature_kg_m2, len(joints), "plant.armature_kg_m2")
+    for name, b, f, a in zip(joints, damping, friction, armature):
+        joint = spec.joint(name)
+        joint.damping = [float(b), 0.0, 0.0]  # MuJoCo 4: [linear, higher-order terms]
+        joint.frictionloss = float(f)
+        joint.armature = float(a)
+    if options.timestep_s is not None:
+        spec.option.timestep = options.timestep_s
+    if options.integrator != "file":
+        spec.option.integrator = _INTEGRATORS[options.integrator]
+    return spec
+
+
+class Plant:
+    """One MuJoCo arm, stepped one control period at a time.
+
+    Args:
+        options: the plant variant.
+        control_period_s: how long one torque is held (s); an integer multiple of the timestep.
+    """
+
+    def __init__(self, options: PlantOptions, control_period_s: float):
+        self.options = options
+        self.spec = build_spec(options)
+        self.model = self.spec.compile()
+        self.data = mujoco.MjData(self.model)
+        if not self.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_AUTORESET:
+            raise ConfigError(f"model {options.model}: MuJoCo's autoreset must be disabled in the MJCF")
+        self.timestep_s = float(self.model.opt.timestep)
+        ratio = control_period_s / self.timestep_s
+        n_sub = int(round(ratio))
+        if n_sub < 1 or abs(ratio - n_sub) > 1e-9 * max(1.0, ratio):
+            raise ConfigError(
+                f"control_period_s = {control_period_s!r} is not an integer multiple of the physics "
+                f"timestep_s = {self.timestep_s!r} (ratio {ratio:.6g})")
+        self.n_substeps = n_sub
+        self.control_period_s = n_sub * self.timestep_s
+        info = MODELS[options.model]
+        self.joint_names: tuple[str, ...] = info["joints"]
+        self.link_names: tuple[str, ...] = info["links"]
+        m = self.model
+        jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in self.joint_names]
+        self._qadr = np.array([m.jnt_qposadr[j] for j in jid])
+        self._dadr = np.array([m.jnt_dofadr[j] for j in jid])
+        aid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in info["actuators"]]
+        if min(jid + aid) < 0:
+            raise ConfigError(f"model {options.model}: a joint or actuator named in MODELS is missing")
+        self._aid = np.array(aid)
+        self._site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, info["site"])
+        self.link_body_ids = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)
+                                       for n in self.link_names])
+        self.n_joints = len(jid)
+        #: actuator torque limits, N m, from the MJCF's ctrlrange (symmetric)
+        self.torque_limit_nm = np.abs(m.actuator_ctrlrange[self._aid]).max(axis=1)
+        self._contiguous = (np.array_equal(self._qadr, np.arange(self.n_joints))
+                            and np.array_equal(self._dadr, np.arange(self.n_joints))
+                            and np.array_equal(self._aid, np.arange(self.n_joints)))
+        self._mass = np.zeros((m.nv, m.nv))
+        self._warn_counts = np.zeros(len(_BAD_WARNINGS), dtype=int)
+        self.reset()
+
+    # -- state -----------------------------------------------------------------------------
+    def reset(self, q_rad: np.ndarray | None = None, dq_rad_s: np.ndarray | None = None) -> None:
+        """Back to t = 0 at joint angles ``q_rad`` (rad) and velocities ``dq_rad_s`` (rad/s)."""
+        mujoco.mj_resetData(self.model, self.data)
+        if q_rad is not None:
+            self.data.qpos[self._qadr] = self._vec(q_rad, "q_rad")
+        if dq_rad_s is not None:
+            self.data.qvel[self._dadr] = self._vec(dq_rad_s, "dq_rad_s")
+        mujoco.mj_forward(self.model, self.data)
+        self._fresh = "forward"
+        self._warn_counts[:] = [self.data.warning[w].number for w in _BAD_WARNINGS]
+
+    def _vec(self, x, what: str) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.n_joints,):
+            raise ValueError(f"{what} must have shape ({self.n_joints},), got {x.shape}")
+        return x
+
+    def step(self, tau_nm: np.ndarray) -> None:
+        """Apply joint torques ``tau_nm`` (N m, shape (n_joints,)) for one control period."""
+        d = self.data
+        if self._contiguous:
+            d.ctrl[: self.n_joints] = tau_nm
+        else:
+            d.ctrl[self._aid] = tau_nm
+        for _ in range(self.n_substeps):
+            mujoco.mj_step(self.model, d)
+        self._fresh = ""
+        self._check()
+
+    def _check(self) -> None:
+        d = self.data
+        counts = [d.warning[w].number for w in _BAD_WARNINGS]
+        qv = d.qvel[self._dadr]
+        qp = d.qpos[self._qadr]
+        problem = None
+        joint = None
+        for k, w in enumerate(_BAD_WARNINGS):
+            if counts[k] > self._warn_counts[k]:
+                problem = f"MuJoCo warning {mujoco.mjtWarning(w).name}"
+                info = d.warning[w].lastinfo
+                joint = self.joint_names[info] if 0 <= info < self.n_joints else None
+                break
+        if problem is None:
+            bad = ~(np.isfinite(qv) & np.isfinite(qp))
+            fast = np.abs(qv) > self.options.max_joint_speed_rad_s
+            if bad.any():
+                joint = self.joint_names[int(np.argmax(bad))]
+                problem = "non-finite joint state"
+            elif fast.any():
+                i = int(np.argmax(fast))
+                joint = self.joint_names[i]
+                problem = (f"joint speed {qv[i]:.4g} rad/s beyond the bound "
+                           f"max_joint_speed_rad_s = {self.options.max_joint_speed_rad_s}")
+        if problem is not None:
+            t = float(d.time)
+            raise DivergenceError(f"simulation diverged at t = {t:.6f} s, joint {joint}: {problem}",
+                                  t, joint)
+
+    # -- named accessors -------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        """Simulated time, s."""
+        return float(self.data.time)
+
+    def joint_angles(self) -> np.ndarray:
+        """Joint angles, rad, shape (n_joints,) (a copy)."""
+        return self.data.qpos[self._qadr].copy()
+
+    def joint_velocities(self) -> np.ndarray:
+        """Joint velocities, rad/s, shape (n_joints,) (a copy)."""
+        return self.data.qvel[self._dadr].copy()
+
+    def _ensure(self, level: str) -> None:
+        if level == "kinematics" and self._fresh in ("kinematics", "forward"):
+            return
+        if level == "forward" and self._fresh == "forward":
+            return
+        if level == "kinematics":
+            mujoco.mj_kinematics(self.model, self.data)
+            self._fresh = "kinematics"
+        else:
+            mujoco.mj_forward(self.model, self.data)
+            self._fresh = "forward"
+
+    def tip_position(self) -> np.ndarray:
+        """World position of the tool site, m, shape (3,)."""
+        self._ensure("kinematics")
+        return self.data.site_xpos[self._site].copy()
+
+    def body_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (m, shape (nbody, 3)) and quaternions (w, x, y, z) of all bodies."""
+        self._ensure("kinematics")
+        return self.data.xpos.copy(), self.data.xquat.copy()
+
+    def mass_matrix(self) -> np.ndarray:
+        """Joint-space mass matrix M(q), kg m^2, shape (n_joints, n_joints)."""
+        self._ensure("forward")
+        mujoco.mj_fullM(self.model, self.data, self._mass)
+        return self._mass[np.ix_(self._dadr, self._dadr)].copy()
+
+    def bias_forces(self) -> np.ndarray:
+        """C(q, dq) dq + g(q), N m, shape (n_joints,)."""
+        self._ensure("forward")
+        return self.data.qfrc_bias[self._dadr].copy()
+
+    def energy_j(self) -> float:
+        """Total mechanical energy (potential + kinetic), J."""
+        self._ensure("forward")
+        return float(self.data.energy.sum())
+
+    def mjcf(self) -> str:
+        """The compiled model as MJCF text, exactly as it runs (variants applied)."""
+        return self.spec.to_xml()
+
+    def describe(self) -> dict:
+        """Derived facts about this plant, for logs and summaries."""
+        return {
+            "model": self.options.model,
+            "timestep_s": self.timestep_s,
+            "n_substeps": self.n_substeps,
+            "control_period_s": self.control_period_s,
+            "integrator": mujoco.mjtIntegrator(self.model.opt.integrator).name,
+            "torque_limit_nm": self.torque_limit_nm.tolist(),
+            "link_mass_kg": self.model.body_mass[self.link_body_ids].tolist(),
+        }
+
+
+def with_options(options: PlantOptions, **changes) -> PlantOptions:
+    """A copy of ``options`` with fields changed (unknown field names raise TypeError)."""
+    return dataclasses.replace(options, **changes)
