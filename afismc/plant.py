@@ -183,13 +183,19 @@ class Plant:
             raise ValueError(f"{what} must have shape ({self.n_joints},), got {x.shape}")
         return x
 
-    def step(self, tau_nm: np.ndarray) -> None:
-        """Apply joint torques ``tau_nm`` (N m, shape (n_joints,)) for one control period."""
+    def step(self, tau_nm: np.ndarray, external_nm: np.ndarray | None = None) -> None:
+        """Hold actuator torques ``tau_nm`` (N m, shape (n_joints,)) for one control period.
+
+        ``external_nm`` (N m, shape (n_joints,)) is an external joint torque (a disturbance), held
+        over the same period; it bypasses the actuators and their limits.
+        """
         d = self.data
         if self._contiguous:
             d.ctrl[: self.n_joints] = tau_nm
         else:
             d.ctrl[self._aid] = tau_nm
+        if external_nm is not None:
+            d.qfrc_applied[self._dadr] = external_nm
         for _ in range(self.n_substeps):
             mujoco.mj_step(self.model, d)
         self._fresh = ""

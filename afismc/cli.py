@@ -1,0 +1,94 @@
+"""Command line: ``afismc run | report | list``."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from .config import ConfigError
+
+console = Console(width=None if sys.stdout.isatty() else 170)
+
+
+def _fmt(x, digits=4):
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        return f"{x:.{digits}g}"
+    return str(x)
+
+
+def results_table(title: str, summary: dict) -> Table:
+    table = Table(title=title)
+    for col in ("case", "controller", "belief", "uncertainty", "RMS (rad)", "thesis RMS", "ratio",
+                "max |e| (rad)", "ITAE", "sat. frac", "status"):
+        table.add_column(col, justify="right" if col[0].isupper() or col in ("ratio",) else "left")
+    for c in summary["cases"]:
+        m = c["metrics"]
+        th = (c["thesis"] or {}).get("rms_rad")
+        rms = m.get("rms_rad")
+        ratio = f"{rms / th:.3g}" if th and rms is not None else "-"
+        table.add_row(c["name"], c["controller"], c["belief"], c["uncertainty"], _fmt(rms), _fmt(th), ratio,
+                      _fmt(m.get("max_abs_error_rad")), _fmt(m.get("itae_rad_s2")),
+                      _fmt(m.get("saturation_fraction"), 3), "ok" if c["ok"] else "FAILED")
+    return table
+
+
+@click.group()
+def main():
+    """afismc: ISMC and AFISMC on MuJoCo arms, reproducing Yitbark (2019)."""
+
+
+@main.command()
+@click.argument("experiment_file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--out", "out_root", default="runs", show_default=True, type=click.Path(path_type=Path),
+              help="where runs/<name>/ is written")
+@click.option("--no-plots", is_flag=True, help="skip the PNG plots")
+def run(experiment_file: Path, out_root: Path, no_plots: bool):
+    """Run every case of EXPERIMENT_FILE and print the results table."""
+    from .experiment import load_experiment, run_experiment
+
+    try:
+        exp = load_experiment(experiment_file)
+    except ConfigError as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        sys.exit(2)
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TimeElapsedColumn(), console=console, transient=True) as bar:
+        task = bar.add_task("", total=1)
+
+        def start(i, case):
+            bar.update(task, description=f"[{i + 1}/{len(exp.cases)}] {case.name}", completed=0,
+                       total=case.n_steps)
+
+        def progress(k, n):
+            bar.update(task, completed=k, total=n)
+
+        results, summary = run_experiment(exp, out_root, on_case_start=start, progress=progress,
+                                          plots=not no_plots)
+    console.print(results_table(f"{exp.name}: {exp.description}", summary))
+    out = Path(out_root) / exp.name
+    console.print(f"wrote {out / 'summary.json'} and per-case data/plots in {out}/")
+    failed = [r for r in results if not r.ok]
+    for r in failed:
+        console.print(f"[red]case {r.case.name} failed:[/red] {r.error}")
+    sys.exit(1 if failed else 0)
+
+
+@main.command("list")
+def list_cmd():
+    """List the shipped experiments and registered controllers."""
+    from .controllers import REGISTRY
+
+    for p in sorted(Path("experiments").glob("*.toml")):
+        console.print(p.stem)
+    console.print("controllers: " + ", ".join(sorted(REGISTRY)))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,41 @@
+"""Controller registry: one law per module, registered by name.
+
+>>> make_controller("ismc", {"gamma_nm": 10.0}, context)      # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from ..config import ConfigError, build
+from .afismc import AFISMC, AFISMCConfig
+from .base import Context, Controller
+from .ctc import CTC, CTCConfig
+from .ismc import ISMC, ISMCConfig
+from .pid import PID, PIDConfig
+from .smc import SMC, SMCConfig
+
+REGISTRY: dict[str, type[Controller]] = {c.name: c for c in (PID, CTC, SMC, ISMC, AFISMC)}
+
+
+def controller_class(name: str) -> type[Controller]:
+    try:
+        return REGISTRY[name]
+    except KeyError:
+        raise ConfigError(f"unknown controller {name!r}; known: {', '.join(sorted(REGISTRY))}") from None
+
+
+def controller_config(name: str, params: Mapping | None, where: str = "controller_params"):
+    """The frozen config of controller ``name`` from a mapping (unknown keys are errors)."""
+    return build(controller_class(name).Config, params or {}, where=where, prefix="controller_params.")
+
+
+def make_controller(name: str, params, context: Context) -> Controller:
+    """Build controller ``name`` from its config (or a mapping of overrides) and a context."""
+    cls = controller_class(name)
+    config = params if isinstance(params, cls.Config) else controller_config(name, params)
+    return cls(config, context)
+
+
+__all__ = ["REGISTRY", "Context", "Controller", "make_controller", "controller_config", "controller_class",
+           "PIDConfig", "CTCConfig", "SMCConfig", "ISMCConfig", "AFISMCConfig"]

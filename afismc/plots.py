@@ -1,0 +1,114 @@
+"""PNG plots of runs (matplotlib, Agg)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def case_figure(result, path: Path) -> Path:
+    """theta_d and theta per joint, e, tau (with nominal and switching parts), s, scheduled gains."""
+    sig, t = result.signals, result.t_s
+    n = sig["q_rad"].shape[1]
+    rows = [("q", "angle (rad)"), ("e", "error e = q - q_d (rad)"), ("tau", "torque (N m)")]
+    if "ctrl_s" in sig:
+        rows.append(("s", "sliding variable s (rad/s)"))
+    if "ctrl_kp" in sig:
+        rows.append(("gains", "scheduled gains"))
+    fig, axes = plt.subplots(len(rows), n, figsize=(4.2 * n, 2.3 * len(rows)), sharex=True, squeeze=False)
+    for j in range(n):
+        for r, (key, label) in enumerate(rows):
+            ax = axes[r, j]
+            if key == "q":
+                ax.plot(t, sig["q_des_rad"][:, j], "k--", lw=1, label="q_d")
+                ax.plot(t, sig["q_rad"][:, j], lw=1.2, label="q")
+            elif key == "e":
+                ax.plot(t, sig["q_rad"][:, j] - sig["q_des_rad"][:, j], lw=1)
+            elif key == "tau":
+                ax.plot(t, sig["tau_cmd_nm"][:, j], lw=1.2, label="tau")
+                if "ctrl_tau_nominal" in sig:
+                    ax.plot(t, sig["ctrl_tau_nominal"][:, j], lw=0.8, label="tau_0 (nominal)")
+                if "ctrl_tau_switching" in sig:
+                    ax.plot(t, sig["ctrl_tau_switching"][:, j], lw=0.8, label="tau_1 (switching)")
+            elif key == "s":
+                ax.plot(t, sig["ctrl_s"][:, j], lw=1)
+            elif key == "gains":
+                ax.plot(t, sig["ctrl_kp"][:, j], lw=1, label="Kp (1/s)")
+                ax2 = ax.twinx()
+                ax2.plot(t, sig["ctrl_ki"][:, j], "C1", lw=1, label="Ki (1/s^2)")
+                ax2.set_ylabel("Ki (1/s^2)", color="C1")
+            if j == 0:
+                ax.set_ylabel(label)
+            if r == 0:
+                ax.set_title(f"joint {j + 1}")
+            if j == n - 1 and key in ("q", "tau", "gains"):
+                ax.legend(fontsize=7, loc="best")
+            ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("t (s)")
+    c = result.case
+    title = f"{c.name}: {c.controller}, belief {c.belief}, uncertainty {c.uncertainty.label()}"
+    if result.metrics:
+        title += f"  -  RMS {result.metrics['rms_rad']:.3g} rad"
+    if result.error:
+        title += f"  -  FAILED: {result.error}"
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def compare_figure(results, path: Path, title: str) -> Path:
+    """Tracking error of every case, per joint, on one figure."""
+    n = results[0].signals["q_rad"].shape[1]
+    fig, axes = plt.subplots(1, n, figsize=(4.4 * n, 3.2), squeeze=False)
+    for res in results:
+        e = res.e_rad()
+        for j in range(n):
+            axes[0, j].plot(res.t_s, e[:, j], lw=1, label=res.case.name)
+    for j in range(n):
+        axes[0, j].set_title(f"joint {j + 1}: e = q - q_d (rad)")
+        axes[0, j].set_xlabel("t (s)")
+        axes[0, j].grid(alpha=0.3)
+    axes[0, -1].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def step_figure(results, path: Path, joint: int, title: str) -> Path:
+    """Step responses of several cases on one joint (Fig. 4.24 style)."""
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    first = results[0]
+    ax.plot(first.t_s, first.signals["q_des_rad"][:, joint], "k--", lw=1, label="q_d")
+    for res in results:
+        ax.plot(res.t_s, res.signals["q_rad"][:, joint], lw=1.2, label=res.case.name)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel(f"q{joint + 1} (rad)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def histogram(values: np.ndarray, path: Path, xlabel: str, title: str) -> Path:
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    ax.hist(values, bins=40)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("runs")
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path

@@ -1,0 +1,183 @@
+"""Reference trajectories q_d(t), dq_d(t), ddq_d(t) in closed form, vectorised over time.
+
+Joint-space kinds (``ramp``, ``sine``, ``step``, ``quintic``) act on the joints listed in
+``joints`` (1-based; default all); the other joints hold ``q0_rad``.  Cartesian kinds (``line``,
+``circle``) move the planar arm's tool point at a constant orientation ``phi_rad`` through the
+inverse kinematics (eqs. 3.17-3.22): dq_d = J^-1 dp, ddq_d = J^-1 (ddp - dJ dq_d).  A Cartesian
+path that leaves the workspace, or passes within ``min_abs_det`` of a singularity, is rejected
+when the reference is built, before any simulation starts.
+
+Per-joint tuples take one value (for all joints) or one per joint.  Units: rad, rad/s, rad/s^2,
+m, s, Hz.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal, Union
+
+import numpy as np
+
+from . import kinematics as kin
+from .config import ConfigError, param, per_joint
+
+
+@dataclass(frozen=True)
+class RampRef:
+    """q_d = q0 + rate t."""
+    kind: Literal["ramp"] = "ramp"
+    joints: tuple[int, ...] = param((0,), ge=0, doc="1-based joints that move; 0 = all")
+    q0_rad: tuple[float, ...] = (0.0,)
+    rate_rad_s: tuple[float, ...] = (0.1,)
+
+
+@dataclass(frozen=True)
+class SineRef:
+    """q_d = q0 + A sin(2 pi f t + phase)."""
+    kind: Literal["sine"] = "sine"
+    joints: tuple[int, ...] = param((0,), ge=0, doc="1-based joints that move; 0 = all")
+    q0_rad: tuple[float, ...] = (0.0,)
+    amplitude_rad: tuple[float, ...] = (0.5,)
+    frequency_hz: tuple[float, ...] = param((0.25,), ge=0.0)
+    phase_rad: tuple[float, ...] = (0.0,)
+
+
+@dataclass(frozen=True)
+class StepRef:
+    """q_d = q0 + height * H(t - step_time_s) (dq_d = ddq_d = 0)."""
+    kind: Literal["step"] = "step"
+    joints: tuple[int, ...] = param((0,), ge=0, doc="1-based joints that move; 0 = all")
+    q0_rad: tuple[float, ...] = (0.0,)
+    height_rad: tuple[float, ...] = (0.5,)
+    step_time_s: float = param(0.0, ge=0.0)
+
+
+@dataclass(frozen=True)
+class QuinticRef:
+    """Rest-to-rest quintic from q0 to q1 over [start_time_s, start_time_s + move_time_s]."""
+    kind: Literal["quintic"] = "quintic"
+    joints: tuple[int, ...] = param((0,), ge=0, doc="1-based joints that move; 0 = all")
+    q0_rad: tuple[float, ...] = (0.0,)
+    q1_rad: tuple[float, ...] = (0.5,)
+    move_time_s: float = param(2.0, gt=0.0)
+    start_time_s: float = param(0.0, ge=0.0)
+
+
+@dataclass(frozen=True)
+class LineRef:
+    """Tool point on a straight line, rest-to-rest with a quintic time law (planar arm)."""
+    kind: Literal["line"] = "line"
+    start_m: tuple[float, float] = (0.35, 0.1)
+    end_m: tuple[float, float] = (0.2, 0.3)
+    phi_rad: float = 0.0
+    move_time_s: float = param(3.0, gt=0.0)
+    elbow: Literal["up", "down"] = "up"
+    min_abs_det: float = param(1e-3, gt=0.0, doc="smallest |det J| allowed along the path")
+
+
+@dataclass(frozen=True)
+class CircleRef:
+    """Tool point on a circle at constant angular speed (planar arm)."""
+    kind: Literal["circle"] = "circle"
+    center_m: tuple[float, float] = (0.3, 0.1)
+    radius_m: float = param(0.08, gt=0.0)
+    period_s: float = param(4.0, gt=0.0)
+    start_angle_rad: float = 0.0
+    phi_rad: float = 0.0
+    elbow: Literal["up", "down"] = "up"
+    min_abs_det: float = param(1e-3, gt=0.0, doc="smallest |det J| allowed along the path")
+
+
+ReferenceConfig = Union[RampRef, SineRef, StepRef, QuinticRef, LineRef, CircleRef]
+REFERENCE_KINDS: dict[str, type] = {c.__dataclass_fields__["kind"].default: c
+                                    for c in (RampRef, SineRef, StepRef, QuinticRef, LineRef, CircleRef)}
+
+
+def _moving(cfg, n: int) -> np.ndarray:
+    joints = cfg.joints
+    if joints == (0,):
+        return np.ones(n, dtype=bool)
+    mask = np.zeros(n, dtype=bool)
+    for j in joints:
+        if not 1 <= j <= n:
+            raise ConfigError(f"reference.joints: joint {j} does not exist; allowed: 1..{n} or 0 (all)")
+        mask[j - 1] = True
+    return mask
+
+
+def _quintic(s: np.ndarray):
+    """Normalised rest-to-rest profile on s in [0, 1]: value, d/ds, d2/ds2."""
+    s = np.clip(s, 0.0, 1.0)
+    return (10 * s**3 - 15 * s**4 + 6 * s**5,
+            30 * s**2 - 60 * s**3 + 30 * s**4,
+            60 * s - 180 * s**2 + 120 * s**3)
+
+
+def sample(cfg: ReferenceConfig, t_s: np.ndarray, n_joints: int):
+    """(q_d rad, dq_d rad/s, ddq_d rad/s^2), each of shape (len(t_s), n_joints)."""
+    t = np.asarray(t_s, dtype=float)[:, None]
+    if isinstance(cfg, (LineRef, CircleRef)):
+        if n_joints != 3:
+            raise ConfigError(f"reference.kind = {cfg.kind!r} is for the planar 3-link arm only")
+        return _cartesian(cfg, t[:, 0])
+    n = n_joints
+    q0 = per_joint(cfg.q0_rad, n, "reference.q0_rad")
+    move = _moving(cfg, n)
+    zeros = np.zeros((t.shape[0], n))
+    if isinstance(cfg, RampRef):
+        rate = per_joint(cfg.rate_rad_s, n, "reference.rate_rad_s") * move
+        return q0 + rate * t, zeros + rate, zeros.copy()
+    if isinstance(cfg, SineRef):
+        A = per_joint(cfg.amplitude_rad, n, "reference.amplitude_rad") * move
+        w = 2 * np.pi * per_joint(cfg.frequency_hz, n, "reference.frequency_hz")
+        ph = per_joint(cfg.phase_rad, n, "reference.phase_rad")
+        arg = w * t + ph
+        return q0 + A * np.sin(arg), A * w * np.cos(arg), -A * w**2 * np.sin(arg)
+    if isinstance(cfg, StepRef):
+        h = per_joint(cfg.height_rad, n, "reference.height_rad") * move
+        on = (t >= cfg.step_time_s).astype(float)
+        return q0 + h * on, zeros.copy(), zeros.copy()
+    if isinstance(cfg, QuinticRef):
+        q1 = np.where(move, per_joint(cfg.q1_rad, n, "reference.q1_rad"), q0)
+        T = cfg.move_time_s
+        p, dp, ddp = _quintic((t - cfg.start_time_s) / T)
+        dq = q1 - q0
+        return q0 + dq * p, dq * dp / T, dq * ddp / T**2
+    raise TypeError(f"unknown reference config {cfg!r}")
+
+
+def _cartesian(cfg, t: np.ndarray):
+    if isinstance(cfg, LineRef):
+        a, b = np.asarray(cfg.start_m), np.asarray(cfg.end_m)
+        p, dp, ddp = _quintic(t / cfg.move_time_s)
+        T = cfg.move_time_s
+        pos = a + (b - a) * p[:, None]
+        vel = (b - a) * (dp / T)[:, None]
+        acc = (b - a) * (ddp / T**2)[:, None]
+    else:
+        w = 2 * np.pi / cfg.period_s
+        ang = cfg.start_angle_rad + w * t
+        r = cfg.radius_m
+        c = np.asarray(cfg.center_m)
+        pos = c + r * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+        vel = r * w * np.stack([-np.sin(ang), np.cos(ang)], axis=-1)
+        acc = -r * w**2 * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    zero = np.zeros((t.shape[0], 1))
+    pose = np.concatenate([pos, zero + cfg.phi_rad], axis=-1)
+    dpose = np.concatenate([vel, zero], axis=-1)
+    ddpose = np.concatenate([acc, zero], axis=-1)
+    try:
+        q = kin.inverse(pose, elbow=cfg.elbow)
+    except kin.UnreachableError as exc:
+        raise ConfigError(f"reference ({cfg.kind}) leaves the workspace: {exc}") from None
+    J = kin.jacobian(q)
+    det = np.abs(np.linalg.det(J))
+    if det.min() < cfg.min_abs_det:
+        i = int(np.argmin(det))
+        raise ConfigError(f"reference ({cfg.kind}) passes near a singularity at t = {t[i]:.4g} s "
+                          f"(|det J| = {det[i]:.3g} < min_abs_det = {cfg.min_abs_det})")
+    q = np.unwrap(q, axis=0)
+    dq = np.linalg.solve(J, dpose[..., None])[..., 0]
+    Jd = kin.jacobian_dot(q, dq)
+    ddq = np.linalg.solve(J, (ddpose - np.einsum("tij,tj->ti", Jd, dq))[..., None])[..., 0]
+    return q, dq, ddq

@@ -1,0 +1,102 @@
+"""Uncertainty and disturbance, all seeded and stated in the run's output.
+
+(a) plant parameters: the chosen links' masses and inertias x (1 + delta) (the belief is
+    unchanged); ``param_spread`` > 0 draws each link's delta uniformly in
+    [delta - spread, delta + spread] from the case's seed (Monte Carlo);
+(b) a matched input disturbance at the actuators: the motors deliver (1 + input_gain_error) times
+    the commanded torque, and an external torque d(t) (constant or sine) acts at the joints;
+(c) encoder noise: Gaussian, on the measured angles (rad) and velocities (rad/s).
+Joint friction (viscous, Coulomb) is a plant option (:class:`afismc.plant.PlantOptions`).
+
+The thesis's "+20 %" rows use ``THESIS_20_PERCENT``: masses and inertias of all links x 1.2
+(Fig. 4.11: a11 with 20 % uncertainty) and motors that deliver 20 % less than commanded
+("20 % of the input signal"), compounding to a plant 1.5 times heavier relative to its torque.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from .config import ConfigError, param, per_joint
+from .plant import MODELS, PlantOptions
+
+
+@dataclass(frozen=True)
+class UncertaintyConfig:
+    param_delta: float = param(0.0, gt=-1.0, doc="relative change of link masses and inertias")
+    param_spread: float = param(0.0, ge=0.0, lt=1.0, doc="half-width of a uniform draw around delta")
+    param_links: tuple[int, ...] = param((0,), ge=0, doc="1-based links affected; 0 = all")
+    input_gain_error: float = param(0.0, gt=-1.0, le=1.0, doc="delivered = (1 + this) * commanded")
+    disturbance: Literal["none", "constant", "sine"] = "none"
+    disturbance_nm: tuple[float, ...] = param((0.0,), doc="amplitude of d(t) per joint")
+    disturbance_hz: float = param(1.0, ge=0.0)
+    noise_q_rad: float = param(0.0, ge=0.0, doc="std of encoder angle noise")
+    noise_dq_rad_s: float = param(0.0, ge=0.0, doc="std of velocity measurement noise")
+
+    def label(self) -> str:
+        """A short human description, for tables."""
+        parts = []
+        if self.param_delta or self.param_spread:
+            s = f"params {self.param_delta:+.0%}"
+            if self.param_spread:
+                s += f" +/- {self.param_spread:.0%}"
+            parts.append(s)
+        if self.input_gain_error:
+            parts.append(f"input gain {self.input_gain_error:+.0%}")
+        if self.disturbance != "none":
+            parts.append(f"{self.disturbance} disturbance")
+        if self.noise_q_rad or self.noise_dq_rad_s:
+            parts.append("encoder noise")
+        return ", ".join(parts) or "none"
+
+
+THESIS_20_PERCENT = UncertaintyConfig(param_delta=0.2, input_gain_error=-0.2)
+
+
+def link_scales(unc: UncertaintyConfig, n_links: int, rng: np.random.Generator) -> np.ndarray:
+    """Factor on each link's mass and inertia, shape (n_links,)."""
+    affected = np.zeros(n_links, dtype=bool)
+    if unc.param_links == (0,):
+        affected[:] = True
+    else:
+        for j in unc.param_links:
+            if not 1 <= j <= n_links:
+                raise ConfigError(f"uncertainty.param_links: link {j} does not exist; allowed: 1..{n_links} or 0")
+            affected[j - 1] = True
+    delta = np.full(n_links, unc.param_delta)
+    if unc.param_spread:
+        delta = delta + rng.uniform(-unc.param_spread, unc.param_spread, n_links)
+    if np.any(1 + delta <= 0):
+        raise ConfigError("uncertainty: param_delta - param_spread must stay above -1")
+    return np.where(affected, 1.0 + delta, 1.0)
+
+
+def perturbed_plant(options: PlantOptions, unc: UncertaintyConfig, rng: np.random.Generator) -> PlantOptions:
+    """``options`` with the parameter uncertainty applied on top of its own scales."""
+    n = len(MODELS[options.model]["links"])
+    k = link_scales(unc, n, rng)
+    mass = per_joint(options.mass_scale, n, "plant.mass_scale") * k
+    inertia = per_joint(options.inertia_scale, n, "plant.inertia_scale") * k
+    return dataclasses.replace(options, mass_scale=tuple(mass), inertia_scale=tuple(inertia))
+
+
+def disturbance_nm(unc: UncertaintyConfig, t_s: np.ndarray, n: int) -> np.ndarray:
+    """External joint torque d(t), N m, shape (len(t_s), n)."""
+    amp = per_joint(unc.disturbance_nm, n, "uncertainty.disturbance_nm")
+    t = np.asarray(t_s)[:, None]
+    if unc.disturbance == "none":
+        return np.zeros((t.shape[0], n))
+    if unc.disturbance == "constant":
+        return np.broadcast_to(amp, (t.shape[0], n)).copy()
+    return amp * np.sin(2 * np.pi * unc.disturbance_hz * t)
+
+
+def measurement_noise(unc: UncertaintyConfig, n_steps: int, n: int, rng: np.random.Generator):
+    """(angle noise rad, velocity noise rad/s), each (n_steps, n); zeros without noise."""
+    nq = rng.normal(0.0, unc.noise_q_rad, (n_steps, n)) if unc.noise_q_rad else np.zeros((n_steps, n))
+    nd = rng.normal(0.0, unc.noise_dq_rad_s, (n_steps, n)) if unc.noise_dq_rad_s else np.zeros((n_steps, n))
+    return nq, nd
