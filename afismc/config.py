@@ -206,9 +206,3 @@ def per_joint(values: tuple[float, ...], n: int, what: str) -> np.ndarray:
         raise ConfigError(f"'{what}' must have 1 or {n} elements (one per joint), got {arr.size}")
     return arr.copy()
 
-
-def check_kwargs(func_name: str, given: Mapping[str, Any], allowed: set[str]) -> None:
-    """Raise TypeError for keywords not in ``allowed`` (for the few dict-taking entry points)."""
-    bad = sorted(set(given) - allowed)
-    if bad:
-        raise TypeError(f"{func_name}() got an unexpected keyword '{bad[0]}'; allowed: {sorted(allowed)}")

@@ -130,7 +130,10 @@ def case_from_dict(defaults: dict, raw: dict, where: str = "<case>") -> CaseConf
     controller = merged.get("controller")
     if not isinstance(controller, str):
         raise ConfigError(f"{where}: missing required key 'controller' (a string)")
-    controller_class(controller)          # unknown name -> error listing the known ones
+    try:
+        controller_class(controller)      # unknown name -> error listing the known ones
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: key 'controller': {exc}") from None
     # controller params: defaults per controller (afismc inherits ismc's table), then the case's
     dparams = defaults.get("controller_params", {})
     if not isinstance(dparams, dict):

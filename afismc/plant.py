@@ -26,7 +26,6 @@ time and the joint.  MuJoCo's autoreset is disabled, so nothing is reset silentl
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -298,7 +297,3 @@ class Plant:
             "link_mass_kg": self.model.body_mass[self.link_body_ids].tolist(),
         }
 
-
-def with_options(options: PlantOptions, **changes) -> PlantOptions:
-    """A copy of ``options`` with fields changed (unknown field names raise TypeError)."""
-    return dataclasses.replace(options, **changes)

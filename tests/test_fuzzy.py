@@ -1,0 +1,131 @@
+"""The fuzzy systems: rule data vs the thesis, and the evaluator vs scikit-fuzzy."""
+
+import numpy as np
+import pytest
+from skfuzzy import control as ctrl
+
+from afismc import fuzzy
+
+# Tables 3.4 and 3.5 typed again from the thesis, rows de = NB..PB, columns e = NB..PB.
+TABLE_3_4 = """
+Z  Z  Z  PS PM
+Z  PS PS PS PM
+Z  PS PM P  PB
+PM P  P  P  PB
+PM P  PB PB PB
+"""
+TABLE_3_5 = """
+PB Z  PM PS Z
+PB P  P  PM Z
+P  P  PM PS Z
+PM P  PS PS Z
+PM PS Z  Z  Z
+"""
+LABELS = ("NB", "N", "Z", "P", "PB")
+
+
+def _cells(text):
+    rows = [r.split() for r in text.strip().splitlines()]
+    return {(LABELS[i], LABELS[j]): rows[i][j] for i in range(5) for j in range(5)}   # (de, e)
+
+
+@pytest.mark.parametrize("table, typed", [(fuzzy.KP_TABLE, TABLE_3_4), (fuzzy.KI_TABLE, TABLE_3_5)],
+                         ids=["Table3.4_Kp", "Table3.5_Ki"])
+def test_all_25_cells(table, typed):
+    cells = _cells(typed)
+    assert len(cells) == 25
+    for (de, e), out in cells.items():
+        assert table[de][e] == out, f"de={de}, e={e}"
+
+
+def test_rules_wired_to_cells():
+    """At the peak of each (e, de) cell only that rule fires, so the output is its set's centroid."""
+    sys2 = fuzzy.fis2()
+    peaks = fuzzy.triangle_vertices(fuzzy.Universe(), 5)[:, 1]
+    out_vertices = fuzzy.triangle_vertices(fuzzy.Universe(), 5)
+    for i, de in enumerate(LABELS):
+        for j, e in enumerate(LABELS):
+            kp, ki = sys2(np.array(peaks[j]), np.array(peaks[i]))
+            for value, table in ((kp, fuzzy.KP_TABLE), (ki, fuzzy.KI_TABLE)):
+                a, b, c = out_vertices[fuzzy.FIS2_OUTPUT_SETS.index(table[de][e])]
+                centroid = (a + b + c) / 3
+                assert value == pytest.approx(centroid, abs=1e-12)
+
+
+def test_fis1_table_3_3_is_monotone():
+    assert list(fuzzy.FIS1_RULES) == list(fuzzy.FIS1_INPUT_SETS)
+    assert list(fuzzy.FIS1_RULES.values()) == list(fuzzy.FIS1_OUTPUT_SETS)
+    s = np.linspace(-0.012, 0.012, 501)
+    (y,) = fuzzy.fis1()(s)
+    assert np.all(np.diff(y) >= -1e-15) and y[0] < 0 < y[-1]
+    assert fuzzy.fis1()(np.array(0.0))[0] == pytest.approx(0.0, abs=1e-15)
+
+
+def test_erratum_rule_list_antecedents_and_ki_cell():
+    """The printed list's 2nd, 9th and 10th rules have mislabelled antecedents; after relabelling,
+    it agrees with the tables except e=Z, de=NB, where the list says ki=PB and Table 3.5 PM."""
+    printed = list(fuzzy.RULE_LIST_AS_PRINTED)
+    assert len(printed) == 25
+    assert (printed[1][:2], printed[8][:2], printed[9][:2]) == (("Z", "NB"), ("P", "Z"), ("PB", "Z"))
+    fixed = list(printed)
+    fixed[1] = ("N", "NB") + printed[1][2:]
+    fixed[8] = ("P", "N") + printed[8][2:]
+    fixed[9] = ("PB", "N") + printed[9][2:]
+    assert len({r[:2] for r in printed}) < 25           # as printed, some cells are missing
+    assert len({r[:2] for r in fixed}) == 25            # relabelled, every cell once
+    disagreements = [(e, de, kp, ki) for e, de, kp, ki in fixed
+                     if (fuzzy.KP_TABLE[de][e], fuzzy.KI_TABLE[de][e]) != (kp, ki)]
+    assert disagreements == [("Z", "NB", "Z", "PB")]
+    assert fuzzy.KI_TABLE["NB"]["Z"] == "PM"            # the table's value is the one used
+    assert ("Z", "NB", "Z", "PM") in fuzzy.fis2_rules()
+
+
+def _skfuzzy_outputs(system, X):
+    cs, ins, outs = fuzzy.to_skfuzzy(system)
+    sim = ctrl.ControlSystemSimulation(cs)
+    ref = np.empty((len(X), len(outs)))
+    for k, x in enumerate(X):
+        for label, v in zip(ins, x):
+            sim.input[label] = v
+        sim.compute()
+        ref[k] = [sim.output[o] for o in outs]
+    return ref
+
+
+def _inputs(rng, n, n_in):
+    X = rng.uniform(-0.015, 0.015, (n, n_in))         # about a third beyond the universe
+    X[:20] = 0.0
+    X[20:40] = 0.01                                     # edges and set vertices exactly
+    X[40:60] = fuzzy.triangle_vertices(fuzzy.Universe(), 5)[rng.integers(0, 5, (20, n_in)), 1]
+    return X
+
+
+@pytest.mark.parametrize("which", ["fis1", "fis2"])
+def test_exact_against_skfuzzy(which):
+    rng = np.random.default_rng(7)
+    system = fuzzy.fis1() if which == "fis1" else fuzzy.fis2()
+    X = _inputs(rng, 1000, system.n_inputs)
+    ours = np.stack(system(*X.T), axis=-1)
+    ref = _skfuzzy_outputs(system, X)
+    assert np.abs(ours - ref).max() <= 1e-9
+    assert np.mean(np.abs(X) > 0.01) > 0.2             # inputs outside the universe were tested
+
+
+def test_exact_on_other_universe():
+    rng = np.random.default_rng(3)
+    u = fuzzy.Universe(-2.0, 3.0, 61)
+    system = fuzzy.fis2(u, u, fuzzy.Universe(0.0, 1.0, 41), fuzzy.Universe(-1.0, 1.0, 81))
+    X = rng.uniform(-3, 4, (200, 2))
+    assert np.abs(np.stack(system(*X.T), -1) - _skfuzzy_outputs(system, X)).max() <= 1e-9
+
+
+def test_batch_shape():
+    system = fuzzy.fis2()
+    e = np.zeros((7, 3))
+    kp, ki = system(e, e)
+    assert kp.shape == ki.shape == (7, 3)
+
+
+def test_universe_sampling_must_hit_vertices():
+    with pytest.raises(ValueError, match="n_points = 100"):
+        fuzzy.fis1(fuzzy.Universe(n_points=100))
