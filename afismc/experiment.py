@@ -55,6 +55,7 @@ class CaseConfig:
     duration_s: float = dataclasses.field(default=10.0, metadata={"gt": 0.0, "le": 3600.0})
     control_period_s: float = dataclasses.field(default=0.001, metadata={"gt": 0.0, "le": 1.0})
     seed: int = dataclasses.field(default=0, metadata={"ge": 0})
+    #: initial state: q_d(0) with dq_d(0), or q_d(0) at rest (a step always starts before its step)
     start: Literal["on_reference", "at_rest_on_reference"] = "on_reference"
     thesis: Any = None                     # {metric name: thesis value}, or None
 
@@ -252,8 +253,7 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
     rec = {k: np.full((N, n), np.nan) for k in ("q_rad", "dq_rad_s", "tau_cmd_nm", "tau_applied_nm")}
     rec["tip_m"] = np.full((N, 3), np.nan)
     csig = {f"ctrl_{k}": np.full((N, n), np.nan) for k in ctrl.SIGNALS}
-    start_v = dq_des[0] if case.start == "on_reference" else np.zeros(n)
-    plant.reset(q_des[0], start_v)
+    plant.reset(*initial_state(case, q_des, dq_des))
     ctrl.reset(1)
     fixed = {"q_des_rad": q_des, "dq_des_rad_s": dq_des, "ddq_des_rad_s2": ddq_des,
              "disturbance_nm": dist, "tip_des_m": tip_des}
@@ -305,6 +305,16 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
     for s in sinks:
         s.close(result)
     return result
+
+
+def initial_state(case: CaseConfig, q_des: np.ndarray, dq_des: np.ndarray):
+    """(q rad, dq rad/s) at t = 0: on the reference, or for a step, at its value before the step."""
+    if isinstance(case.reference, references.StepRef):
+        (q0,), _, _ = references.sample(case.reference, np.array([-1.0]), len(q_des[0]))
+        return q0, np.zeros_like(q0)
+    if case.start == "on_reference":
+        return q_des[0], dq_des[0]
+    return q_des[0], np.zeros_like(q_des[0])
 
 
 def _tip_of(case: CaseConfig, q: np.ndarray) -> np.ndarray:

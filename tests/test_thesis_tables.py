@@ -1,0 +1,82 @@
+"""The thesis's claims (Table 4.1, Fig. 4.24), checked on the MuJoCo plant by running the shipped
+experiment files.  A claim that does not reproduce is a strict xfail with the measured numbers."""
+
+from pathlib import Path
+
+import pytest
+
+from afismc.experiment import load_experiment, run_experiment
+
+EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
+
+
+def _rms(tmp_path_factory, name):
+    results, _ = run_experiment(load_experiment(EXPERIMENTS / f"{name}.toml"),
+                                tmp_path_factory.mktemp(name), plots=False)
+    assert all(r.ok for r in results), [r.error for r in results]
+    return {r.case.name: r for r in results}
+
+
+@pytest.fixture(scope="module")
+def table4_1(tmp_path_factory):
+    return _rms(tmp_path_factory, "table4_1")
+
+
+@pytest.fixture(scope="module")
+def step_compare(tmp_path_factory):
+    return _rms(tmp_path_factory, "step_compare")
+
+
+def rms(results, name):
+    return results[name].metrics["rms_rad"]
+
+
+BELIEFS = {"corrected": "", "as_printed": " (as printed)"}
+
+
+def test_table4_1_cases_named_as_the_thesis(table4_1):
+    assert {"AFISM", "AFISM+20%", "ISM", "ISM+20%"} <= set(table4_1)
+
+
+def test_table4_1_same_reference_duration_and_limits(table4_1):
+    cases = [r.case for r in table4_1.values()]
+    assert len({(c.reference, c.duration_s, c.control_period_s) for c in cases}) == 1
+    assert len({tuple(r.plant_info["torque_limit_nm"]) for r in table4_1.values()}) == 1
+    afism, ism = table4_1["AFISM"].case.controller_params, table4_1["ISM"].case.controller_params
+    for k in ("kp_per_s", "ki_per_s2", "gamma_nm", "phi_rad_s"):
+        assert getattr(afism, k) == getattr(ism, k), k
+
+
+@pytest.mark.parametrize("belief", BELIEFS)
+@pytest.mark.parametrize("unc", ["", "+20%"])
+def test_afism_beats_ism(table4_1, belief, unc):
+    sfx = BELIEFS[belief]
+    assert rms(table4_1, f"AFISM{unc}{sfx}") < rms(table4_1, f"ISM{unc}{sfx}")
+
+
+@pytest.mark.parametrize("belief", BELIEFS)
+@pytest.mark.parametrize("ctrl", ["AFISM", "ISM"])
+def test_uncertainty_raises_error(table4_1, belief, ctrl):
+    sfx = BELIEFS[belief]
+    assert rms(table4_1, f"{ctrl}+20%{sfx}") > rms(table4_1, f"{ctrl}{sfx}")
+
+
+def test_rows_at_or_below_thesis_rms(table4_1):
+    for name, res in table4_1.items():
+        assert res.metrics["rms_rad"] <= res.case.thesis["rms_rad"], name
+        assert res.metrics["saturation_fraction"] < 0.01, name
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "Fig. 4.24's claim (AFISMC lower rise time, settling time and undershoot than ISMC) does not "
+    "reproduce on the MuJoCo plant.  0.1 rad step on every joint, shared base gains, measured per "
+    "joint 1/2/3: rise AFISM 0.081/0.189/0.186 s vs ISM 0.092/0.182/0.176 s; settling "
+    "0.213/1.751/0.379 s vs 0.370/0.287/0.284 s; undershoot (joint 1) 10.8 % vs 7.4 %.  AFISMC wins "
+    "joint 1's rise and settling only.  With FIS-2 scaled to the step (e 0.1 rad, de 1 rad/s) it is "
+    "worse on every joint (rise 0.113/0.207/0.207 s)."))
+def test_fig_4_24_step_claim(step_compare):
+    a, i = step_compare["AFISM"].metrics, step_compare["ISM"].metrics
+    for j in range(3):
+        assert a["rise_time_s"][j] <= i["rise_time_s"][j]
+        assert a["settling_time_s"][j] <= i["settling_time_s"][j]
+        assert a["undershoot_pct"][j] <= i["undershoot_pct"][j]
