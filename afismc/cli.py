@@ -80,6 +80,17 @@ def run(experiment_file: Path, out_root: Path, no_plots: bool):
     sys.exit(1 if failed else 0)
 
 
+@main.command()
+@click.option("--out", "out_dir", default="reports", show_default=True, type=click.Path(path_type=Path))
+def report(out_dir: Path):
+    """Run the thesis's experiments and write reports/thesis.md with plots."""
+    from .report import write_report
+
+    with console.status("running") as status:
+        path = write_report(out_dir=out_dir, progress=lambda n: status.update(f"running {n}"))
+    console.print(f"wrote {path}")
+
+
 @main.command("list")
 def list_cmd():
     """List the shipped experiments and registered controllers."""

@@ -69,11 +69,12 @@ def test_rows_at_or_below_thesis_rms(table4_1):
 
 @pytest.mark.xfail(strict=True, reason=(
     "Fig. 4.24's claim (AFISMC lower rise time, settling time and undershoot than ISMC) does not "
-    "reproduce on the MuJoCo plant.  0.1 rad step on every joint, shared base gains, measured per "
-    "joint 1/2/3: rise AFISM 0.081/0.189/0.186 s vs ISM 0.092/0.182/0.176 s; settling "
-    "0.213/1.751/0.379 s vs 0.370/0.287/0.284 s; undershoot (joint 1) 10.8 % vs 7.4 %.  AFISMC wins "
-    "joint 1's rise and settling only.  With FIS-2 scaled to the step (e 0.1 rad, de 1 rad/s) it is "
-    "worse on every joint (rise 0.113/0.207/0.207 s)."))
+    "reproduce on the MuJoCo plant.  0.1 rad step on every joint, shared base gains (phi 0.25 rad/s), "
+    "measured per joint 1/2/3: rise AFISM 0.079/0.182/0.185 s vs ISM 0.090/0.179/0.180 s; settling "
+    "0.225/1.545/0.379 s vs 0.374/0.268/0.277 s; undershoot (joint 1) 10.8 % vs 7.4 %.  AFISMC wins "
+    "joint 1's rise and settling only, and its scheduled gains chatter during the step (1.1e5 vs "
+    "96 N m/s).  With FIS-2 scaled to the step (e 0.1 rad, de 1 rad/s) it is worse on every joint's "
+    "rise time (0.113/0.196/0.202 s)."))
 def test_fig_4_24_step_claim(step_compare):
     a, i = step_compare["AFISM"].metrics, step_compare["ISM"].metrics
     for j in range(3):

@@ -30,7 +30,7 @@ class ISMCConfig:
     kp_per_s: tuple[float, ...] = param((40.0,), gt=0.0, doc="Kp of eqs. 3.51/3.53 (multiplies de)")
     ki_per_s2: tuple[float, ...] = param((400.0,), gt=0.0, doc="Ki of eqs. 3.51/3.53 (multiplies e)")
     gamma_nm: tuple[float, ...] = param((20.0,), ge=0.0, doc="switching gain Gamma")
-    phi_rad_s: tuple[float, ...] = param((0.1,), gt=0.0, doc="boundary layer phi, in units of s")
+    phi_rad_s: tuple[float, ...] = param((0.25,), gt=0.0, doc="boundary layer phi, in units of s")
     switching: Literal["sat", "sign"] = "sat"
 
 
