@@ -81,3 +81,11 @@ def test_fig_4_24_step_claim(step_compare):
         assert a["rise_time_s"][j] <= i["rise_time_s"][j]
         assert a["settling_time_s"][j] <= i["settling_time_s"][j]
         assert a["undershoot_pct"][j] <= i["undershoot_pct"][j]
+
+
+def test_plus_20_percent_rows_use_the_one_stated_combination(table4_1):
+    from afismc.uncertainty import THESIS_20_PERCENT, UncertaintyConfig
+    for name, res in table4_1.items():
+        expected = THESIS_20_PERCENT if "+20%" in name else UncertaintyConfig()
+        assert res.case.uncertainty == expected, name
+    assert table4_1["ISM+20%"].plant_info["link_mass_kg"] == pytest.approx([1.2, 1.2, 1.2])
