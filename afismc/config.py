@@ -100,14 +100,13 @@ def convert(value: Any, tp: Any, meta: Mapping[str, Any], where: str, key: str) 
         args = get_args(tp)
         if value is None and type(None) in args:
             return None
-        errors = []
         for arg in args:
             if arg is type(None):
                 continue
             try:
                 return convert(value, arg, meta, where, key)
-            except ConfigError as exc:
-                errors.append(str(exc))
+            except ConfigError:
+                pass
         raise ConfigError(f"{where}: key '{key}' = {value!r} has the wrong type; allowed: "
                           f"{_type_name(tp)}")
     if origin is Literal:

@@ -266,6 +266,8 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
     flushed = 0
     qm = np.empty((1, n))
     dqm = np.empty((1, n))
+    # (recorded array, controller's signal array): resolved once; the controller writes in place
+    ctrl_pairs = [(csig["ctrl_" + name], ctrl.signals[name]) for name in ctrl.SIGNALS]
     try:
         for k in range(N):
             q = plant.joint_angles()
@@ -279,8 +281,8 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
             rec["tau_cmd_nm"][k] = tau
             rec["tau_applied_nm"][k] = applied
             rec["tip_m"][k] = plant.tip_position()
-            for name in ctrl.SIGNALS:
-                csig["ctrl_" + name][k] = ctrl.signals[name][0]
+            for dst, src in ctrl_pairs:
+                dst[k] = src[0]
             k_done = k + 1
             plant.step(applied, dist[k])
             if k_done - flushed >= flush_every:
@@ -334,7 +336,6 @@ def compute_metrics(result: RunResult, torque_limit_nm) -> dict:
     m.update(metrics.cartesian_metrics(sig["tip_m"], sig["tip_des_m"]))
     ref = result.case.reference
     if isinstance(ref, references.StepRef):
-        n = sig["q_rad"].shape[1]
         q0 = sig["q_des_rad"][0] if ref.step_time_s > 0 else sig["q_rad"][0]
         m.update(metrics.step_metrics(result.t_s, sig["q_rad"], q0, sig["q_des_rad"][-1], ref.step_time_s))
     return m

@@ -99,7 +99,7 @@ def build_spec(options: PlantOptions) -> mujoco.MjSpec:
         body = spec.body(name)
         body.mass = body.mass * km
         body.inertia = np.asarray(body.inertia) * ki
-        if body.fullinertia is not None and np.any(np.isfinite(body.fullinertia)):
+        if np.isfinite(body.fullinertia[0]):     # unset fullinertia is [nan, 0, 0, 0, 0, 0]
             body.fullinertia = np.asarray(body.fullinertia) * ki
     damping = per_joint(options.damping_nm_s_per_rad, len(joints), "plant.damping_nm_s_per_rad")
     friction = per_joint(options.frictionloss_nm, len(joints), "plant.frictionloss_nm")
