@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 NAME   ?= ramp
 export MPLBACKEND := Agg
 
-.PHONY: test test-slow experiment report bench clean distclean venv
+.PHONY: test test-slow experiment report bench screenshot vulkan clean distclean venv
 
 venv: $(STAMP)
 
@@ -28,6 +28,16 @@ experiment: $(STAMP)
 
 report: $(STAMP)
 	$(BIN)/afismc report
+
+# Mesa's software Vulkan driver (Debian mesa-vulkan-drivers), for the headless Rerun viewer.
+VULKAN_ICD := /usr/share/vulkan/icd.d/lvp_icd.x86_64.json
+vulkan:
+	@test -e $(VULKAN_ICD) || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends mesa-vulkan-drivers; }
+
+# A picture of the ramp experiment's AFISMC case, as the headless Rerun viewer draws it.
+screenshot: $(STAMP) vulkan
+	test -e runs/ramp/AFISMC.rrd || $(BIN)/afismc run experiments/ramp.toml
+	$(BIN)/afismc screenshot runs/ramp/AFISMC.rrd reports/ramp_afismc_rerun.png --time 6
 
 bench: $(STAMP)
 	$(BIN)/afismc bench

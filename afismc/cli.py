@@ -1,4 +1,4 @@
-"""Command line: ``afismc run | report | list``."""
+"""Command line: ``afismc run | report | rrd | view | screenshot | list``."""
 
 from __future__ import annotations
 
@@ -49,7 +49,8 @@ def main():
 @click.option("--out", "out_root", default="runs", show_default=True, type=click.Path(path_type=Path),
               help="where runs/<name>/ is written")
 @click.option("--no-plots", is_flag=True, help="skip the PNG plots")
-def run(experiment_file: Path, out_root: Path, no_plots: bool):
+@click.option("--no-logs", is_flag=True, help="skip the MCAP and Rerun files")
+def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool):
     """Run every case of EXPERIMENT_FILE and print the results table."""
     from .experiment import load_experiment, run_experiment
 
@@ -70,10 +71,13 @@ def run(experiment_file: Path, out_root: Path, no_plots: bool):
             bar.update(task, completed=k, total=n)
 
         results, summary = run_experiment(exp, out_root, on_case_start=start, progress=progress,
-                                          plots=not no_plots)
+                                          plots=not no_plots, logs=not no_logs)
     console.print(results_table(f"{exp.name}: {exp.description}", summary))
     out = Path(out_root) / exp.name
-    console.print(f"wrote {out / 'summary.json'} and per-case data/plots in {out}/")
+    what = "data/plots" + ("" if no_logs else "/.mcap/.rrd")
+    console.print(f"wrote {out / 'summary.json'} and per-case {what} in {out}/")
+    if not no_logs:
+        console.print(f"look at it: afismc view {out}")
     failed = [r for r in results if not r.ok]
     for r in failed:
         console.print(f"[red]case {r.case.name} failed:[/red] {r.error}")
@@ -89,6 +93,64 @@ def report(out_dir: Path):
     with console.status("running") as status:
         path = write_report(out_dir=out_dir, progress=lambda n: status.update(f"running {n}"))
     console.print(f"wrote {path}")
+
+
+@main.command()
+@click.argument("mcap_file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("-o", "--out", "out_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="the .rrd to write (default: next to the MCAP)")
+def rrd(mcap_file: Path, out_file: Path | None):
+    """Rebuild a case's Rerun recording from its MCAP alone."""
+    from .logs.rerun_log import rrd_from_mcap
+
+    try:
+        path = rrd_from_mcap(mcap_file, out_file)
+    except (KeyError, ValueError) as exc:
+        console.print(f"[red]error:[/red] {mcap_file}: not an afismc run record ({exc})")
+        sys.exit(2)
+    console.print(f"wrote {path}")
+
+
+def _recordings(run: Path) -> list[Path]:
+    if run.is_dir():
+        files = sorted(run.glob("*.rrd"))
+        if not files:
+            raise click.ClickException(f"{run}: no .rrd files here (run the experiment without --no-logs)")
+        return files
+    if run.suffix in (".rrd", ".mcap"):
+        return [run]
+    raise click.ClickException(f"{run}: expected a run folder, an .rrd or an .mcap file")
+
+
+@main.command()
+@click.argument("run", type=click.Path(exists=True, path_type=Path))
+@click.option("--print-only", is_flag=True, help="print the viewer command instead of running it")
+def view(run: Path, print_only: bool):
+    """Open RUN (a runs/<name> folder, an .rrd or an .mcap) in the Rerun viewer."""
+    import os
+    import shlex
+    import subprocess
+
+    from .logs.screenshot import rerun_executable
+
+    cmd = [rerun_executable(), *map(str, _recordings(run))]
+    if print_only or not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        if not print_only:
+            console.print("no display here; open the recordings on a machine with one:")
+        console.print(shlex.join(cmd))
+        return
+    sys.exit(subprocess.call(cmd))
+
+
+@main.command()
+@click.argument("rrd_file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("png_file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--time", "time_s", type=float, default=None, help="time cursor, s (default: the end)")
+def screenshot(rrd_file: Path, png_file: Path, time_s: float | None):
+    """Render RRD_FILE in a headless Rerun viewer and save PNG_FILE (needs a Vulkan driver)."""
+    from .logs.screenshot import screenshot as shoot
+
+    console.print(f"wrote {shoot(rrd_file, png_file, time_s)}")
 
 
 @main.command("list")

@@ -210,6 +210,7 @@ SIGNAL_UNITS = {
     "q_rad": "rad", "dq_rad_s": "rad/s", "q_des_rad": "rad", "dq_des_rad_s": "rad/s",
     "ddq_des_rad_s2": "rad/s^2", "tau_cmd_nm": "N m", "tau_applied_nm": "N m",
     "disturbance_nm": "N m", "tip_m": "m", "tip_des_m": "m",
+    "body_pos_m": "m", "body_quat_wxyz": "1 (unit quaternion w, x, y, z)",
 }
 CONTROLLER_SIGNAL_UNITS = {"s": "rad/s", "tau_nominal": "N m", "tau_switching": "N m",
                            "kp": "1/s", "ki": "1/s^2"}
@@ -252,6 +253,9 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
     tip_des = _tip_of(case, q_des)
     rec = {k: np.full((N, n), np.nan) for k in ("q_rad", "dq_rad_s", "tau_cmd_nm", "tau_applied_nm")}
     rec["tip_m"] = np.full((N, 3), np.nan)
+    nb = len(plant.body_names)
+    rec["body_pos_m"] = np.full((N, nb, 3), np.nan)
+    rec["body_quat_wxyz"] = np.full((N, nb, 4), np.nan)
     csig = {f"ctrl_{k}": np.full((N, n), np.nan) for k in ctrl.SIGNALS}
     plant.reset(*initial_state(case, q_des, dq_des))
     ctrl.reset(1)
@@ -262,6 +266,7 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
     for s in sinks:
         s.open(case, plant, list(signals), context)
     error = None
+    raised = None
     k_done = 0
     flushed = 0
     qm = np.empty((1, n))
@@ -281,6 +286,7 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
             rec["tau_cmd_nm"][k] = tau
             rec["tau_applied_nm"][k] = applied
             rec["tip_m"][k] = plant.tip_position()
+            plant.body_poses_into(rec["body_pos_m"][k], rec["body_quat_wxyz"][k])
             for dst, src in ctrl_pairs:
                 dst[k] = src[0]
             k_done = k + 1
@@ -293,6 +299,9 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
                     progress(k_done, N)
     except DivergenceError as exc:
         error = str(exc)
+    except BaseException as exc:     # a bug or Ctrl-C: finish the logs (marked failed), then re-raise
+        error = f"{type(exc).__name__}: {exc}"
+        raised = exc
     if k_done < N:
         t = t[:k_done]
         signals = {k: v[:k_done] for k, v in signals.items()}
@@ -306,6 +315,8 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
         progress(N, N)
     for s in sinks:
         s.close(result)
+    if raised is not None:
+        raise raised
     return result
 
 
@@ -366,12 +377,24 @@ def write_case_data(result: RunResult, path: Path) -> Path:
     return path
 
 
-def run_experiment(exp: Experiment, out_root: Path = Path("runs"), *, sinks_for=None,
-                   on_case_start=None, progress=None, plots: bool = True) -> tuple[list[RunResult], dict]:
-    """Run every case of ``exp``; write ``<out_root>/<name>/summary.json``, data and plots.
+def default_sinks(exp: Experiment, case: CaseConfig, out_dir: Path) -> list:
+    """The logs of a case: ``<case>.mcap`` (the record) and ``<case>.rrd`` (the look)."""
+    from .logs.mcap_log import McapSink
+    from .logs.rerun_log import RerunSink
 
-    ``sinks_for(case, out_dir)`` returns the sinks (log writers) of a case; ``on_case_start(i,
-    case)`` and ``progress(k, n)`` report progress.  Returns (results, summary).
+    stem = safe_name(case.name)
+    return [McapSink(out_dir / f"{stem}.mcap", exp.name, exp.path, exp.source_text),
+            RerunSink(out_dir / f"{stem}.rrd", exp.name)]
+
+
+def run_experiment(exp: Experiment, out_root: Path = Path("runs"), *, sinks_for=None,
+                   on_case_start=None, progress=None, plots: bool = True,
+                   logs: bool = True) -> tuple[list[RunResult], dict]:
+    """Run every case of ``exp``; write ``<out_root>/<name>/summary.json``, data, plots and logs.
+
+    ``sinks_for(case, out_dir)`` returns the sinks (log writers) of a case (default: an MCAP and a
+    Rerun recording per case, see :func:`default_sinks`; none with ``logs=False``);
+    ``on_case_start(i, case)`` and ``progress(k, n)`` report progress.  Returns (results, summary).
     """
     import json
 
@@ -383,7 +406,10 @@ def run_experiment(exp: Experiment, out_root: Path = Path("runs"), *, sinks_for=
     for i, case in enumerate(exp.cases):
         if on_case_start is not None:
             on_case_start(i, case)
-        sinks = tuple(sinks_for(case, out)) if sinks_for is not None else ()
+        if sinks_for is not None:
+            sinks = tuple(sinks_for(case, out))
+        else:
+            sinks = tuple(default_sinks(exp, case, out)) if logs else ()
         res = run_case(case, sinks=sinks, progress=progress)
         stem = safe_name(case.name)
         res.files["data"] = str(write_case_data(res, out / f"{stem}.npz"))

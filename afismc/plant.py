@@ -155,6 +155,9 @@ class Plant:
         self.link_body_ids = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)
                                        for n in self.link_names])
         self.n_joints = len(jid)
+        #: every body but the world, in MuJoCo order (the bodies whose poses are logged)
+        self.body_names: tuple[str, ...] = tuple(
+            mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}" for b in range(1, m.nbody))
         #: actuator torque limits, N m, from the MJCF's ctrlrange (symmetric)
         self.torque_limit_nm = np.abs(m.actuator_ctrlrange[self._aid]).max(axis=1)
         self._contiguous = (np.array_equal(self._qadr, np.arange(self.n_joints))
@@ -264,6 +267,12 @@ class Plant:
         """World positions (m, shape (nbody, 3)) and quaternions (w, x, y, z) of all bodies."""
         self._ensure("kinematics")
         return self.data.xpos.copy(), self.data.xquat.copy()
+
+    def body_poses_into(self, pos_m: np.ndarray, quat_wxyz: np.ndarray) -> None:
+        """Write the world poses of :attr:`body_names` into ``pos_m`` (nb, 3) and ``quat_wxyz`` (nb, 4)."""
+        self._ensure("kinematics")
+        pos_m[:] = self.data.xpos[1:]
+        quat_wxyz[:] = self.data.xquat[1:]
 
     def mass_matrix(self) -> np.ndarray:
         """Joint-space mass matrix M(q), kg m^2, shape (n_joints, n_joints)."""

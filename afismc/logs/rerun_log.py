@@ -1,0 +1,221 @@
+"""The look of a run: a Rerun recording (``.rrd``) built with columnar logging.
+
+Entities (timeline ``sim_time``, a duration in simulated seconds):
+
+======================================  ==========================================================
+``/world/<body>``                       Transform3D per step (world pose of the MuJoCo body)
+``/world/<body>/<geom>``                the body's MuJoCo geoms (static: capsules, cylinders,
+                                        boxes, spheres, ellipsoids), in the body frame
+``/world/static/<geom>``                the world body's geoms
+``/world/tip/reference``                the reference tool path (static line strip), m
+``/world/tip/actual``                   the tool point per step (drawn as a trail), m
+``/plots/q/<joint>/{q,q_d}``            angle and reference, rad
+``/plots/e/<joint>``                    tracking error e = q - q_d, rad
+``/plots/tau/<joint>/{tau,nominal,switching}``   commanded torque and its parts, N m
+``/plots/s/<joint>``                    sliding variable, rad/s
+``/plots/gains/<joint>/{kp,ki}``        scheduled gains, 1/s and 1/s^2
+======================================  ==========================================================
+
+The same function draws a run from its in-memory result and from its MCAP alone
+(:func:`record_from_mcap`), so the two ``.rrd`` files can be compared.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+TIMELINE = "sim_time"
+
+
+@dataclass
+class RunRecord:
+    """What a recording is drawn from."""
+    title: str                      # experiment/case
+    t_s: np.ndarray                 # (N,) s
+    signals: dict[str, np.ndarray]  # RunResult.signals names
+    joint_names: list[str]
+    body_names: list[str]
+    mjcf_xml: str                   # the compiled model as it ran
+
+    @property
+    def recording_id(self) -> str:
+        return "afismc-" + hashlib.sha256(self.title.encode()).hexdigest()[:16]
+
+
+def record_from_result(result, plant, experiment_name: str = "") -> RunRecord:
+    return RunRecord(f"{experiment_name}/{result.case.name}", result.t_s, result.signals,
+                     list(plant.joint_names), list(plant.body_names), plant.mjcf())
+
+
+def record_from_mcap(run) -> RunRecord:
+    """A RunRecord from an :class:`afismc.logs.mcap_log.McapRun` (nothing else is read)."""
+    meta = run.metadata["afismc.run"]
+    return RunRecord(f"{meta['experiment']}/{meta['case']}", run.t_s, run.signals, run.joint_names,
+                     run.body_names, run.attachments["plant.xml"].decode())
+
+
+def _xyzw(q_wxyz: np.ndarray) -> np.ndarray:
+    return np.asarray(q_wxyz)[..., [1, 2, 3, 0]]
+
+
+def _rotate(q_wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
+    r = np.zeros(9)
+    mujoco.mju_quat2Mat(r, q_wxyz)
+    return r.reshape(3, 3) @ v
+
+
+def _log_geoms(rr, rec, model: mujoco.MjModel, body_path: dict[int, str]) -> None:
+    """Every geom of the model as a static primitive under its body's entity."""
+    G = mujoco.mjtGeom
+    for g in range(model.ngeom):
+        b = int(model.geom_bodyid[g])
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
+        path = f"{body_path[b]}/{name}"
+        pos = model.geom_pos[g].copy()
+        quat = model.geom_quat[g].copy()
+        size = model.geom_size[g]
+        rgba = (np.clip(model.geom_rgba[g], 0, 1) * 255).astype(np.uint8)
+        typ = int(model.geom_type[g])
+        q = rr.Quaternion(xyzw=_xyzw(quat))
+        if typ == G.mjGEOM_CAPSULE:   # MuJoCo: centred on the geom frame; Rerun: from 0 along +z
+            start = pos + _rotate(quat, np.array([0.0, 0.0, -size[1]]))
+            arch = rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]], translations=[start],
+                                 quaternions=[q], colors=[rgba])
+        elif typ == G.mjGEOM_CYLINDER:
+            arch = rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], centers=[pos],
+                                  quaternions=[q], colors=[rgba])
+        elif typ == G.mjGEOM_BOX:
+            arch = rr.Boxes3D(half_sizes=[size], centers=[pos], quaternions=[q], colors=[rgba],
+                              fill_mode="solid")
+        elif typ == G.mjGEOM_SPHERE:
+            arch = rr.Ellipsoids3D(half_sizes=[[size[0]] * 3], centers=[pos], colors=[rgba],
+                                   fill_mode="solid")
+        elif typ == G.mjGEOM_ELLIPSOID:
+            arch = rr.Ellipsoids3D(half_sizes=[size], centers=[pos], quaternions=[q], colors=[rgba],
+                                   fill_mode="solid")
+        else:
+            continue
+        rr.log(path, arch, static=True, recording=rec)
+
+
+def _series(rr, rec, path: str, t_s: np.ndarray, values: np.ndarray, name: str) -> None:
+    rr.log(path, rr.SeriesLines(names=[name]), static=True, recording=rec)
+    rr.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t_s)],
+                    columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)),
+                    recording=rec)
+
+
+def blueprint(record: RunRecord):
+    import rerun.blueprint as rrb
+
+    sig = record.signals
+    plots = [rrb.TimeSeriesView(origin="/plots/q", name="q and q_d (rad)"),
+             rrb.TimeSeriesView(origin="/plots/e", name="error e = q - q_d (rad)"),
+             rrb.TimeSeriesView(origin="/plots/tau", name="torque: total, nominal, switching (N m)")]
+    if "ctrl_s" in sig:
+        plots.append(rrb.TimeSeriesView(origin="/plots/s", name="sliding variable s (rad/s)"))
+    if "ctrl_kp" in sig:
+        plots.append(rrb.TimeSeriesView(origin="/plots/gains", name="scheduled gains kp (1/s), ki (1/s^2)"))
+    trail = rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.infinite(),
+                                 end=rrb.TimeRangeBoundary.cursor_relative())
+    # camera: looking at the tool path from -y (the planar arm's plane is x-z), back by the reach
+    pts = np.concatenate([record.signals["tip_des_m"], record.signals["body_pos_m"][0]])
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    reach = max(float(np.linalg.norm(pts - centre, axis=1).max()), 0.1)
+    eye = rrb.EyeControls3D(position=centre + reach * np.array([0.6, -2.6, 0.9]), look_target=centre,
+                            eye_up=[0.0, 0.0, 1.0])
+    view3d = rrb.Spatial3DView(origin="/world", name=record.title, time_ranges=[trail],
+                               eye_controls=eye)
+    return rrb.Blueprint(rrb.Horizontal(view3d, rrb.Grid(*plots), column_shares=[2, 3]),
+                         rrb.TimePanel(timeline=TIMELINE, play_state="following"),
+                         collapse_panels=True)
+
+
+def write_rrd(record: RunRecord, path: str | Path) -> Path:
+    """Write the recording of ``record`` to ``path`` (no viewer needed)."""
+    import rerun as rr
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rec = rr.RecordingStream("afismc", recording_id=record.recording_id)
+    rec.save(path, default_blueprint=blueprint(record))
+    rr.send_recording_name(record.title, recording=rec)
+    t, sig = record.t_s, record.signals
+    model = mujoco.MjModel.from_xml_string(record.mjcf_xml)
+    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, model.nbody)]
+    if names != list(record.body_names):
+        raise ValueError(f"{record.title}: the MJCF's bodies {names} are not the logged {record.body_names}")
+    body_path = {0: "/world/static", **{b: f"/world/{n}" for b, n in enumerate(names, start=1)}}
+    rr.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True, recording=rec)
+    _log_geoms(rr, rec, model, body_path)
+    time_col = [rr.TimeColumn(TIMELINE, duration=t)]
+    for b, n in enumerate(names):
+        rr.send_columns(body_path[b + 1], indexes=time_col,
+                        columns=rr.Transform3D.columns(translation=sig["body_pos_m"][:, b],
+                                                       quaternion=_xyzw(sig["body_quat_wxyz"][:, b])),
+                        recording=rec)
+    rr.log("/world/tip/reference", rr.LineStrips3D([sig["tip_des_m"]], radii=[0.002],
+                                                   colors=[[40, 40, 40]]), static=True, recording=rec)
+    rr.send_columns("/world/tip/actual", indexes=time_col,
+                    columns=rr.Points3D.columns(positions=sig["tip_m"]).partition(np.ones(len(t), dtype=int)),
+                    recording=rec)
+    rr.log("/world/tip/actual", rr.Points3D.from_fields(radii=[0.004], colors=[[220, 40, 40]]),
+           static=True, recording=rec)
+    e = sig["q_rad"] - sig["q_des_rad"]
+    for j, jn in enumerate(record.joint_names):
+        _series(rr, rec, f"/plots/q/{jn}/q", t, sig["q_rad"][:, j], f"q {jn}")
+        _series(rr, rec, f"/plots/q/{jn}/q_d", t, sig["q_des_rad"][:, j], f"q_d {jn}")
+        _series(rr, rec, f"/plots/e/{jn}", t, e[:, j], f"e {jn}")
+        _series(rr, rec, f"/plots/tau/{jn}/tau", t, sig["tau_cmd_nm"][:, j], f"tau {jn}")
+        for part in ("nominal", "switching"):
+            if f"ctrl_tau_{part}" in sig:
+                _series(rr, rec, f"/plots/tau/{jn}/{part}", t, sig[f"ctrl_tau_{part}"][:, j], f"tau_{part} {jn}")
+        if "ctrl_s" in sig:
+            _series(rr, rec, f"/plots/s/{jn}", t, sig["ctrl_s"][:, j], f"s {jn}")
+        for g in ("kp", "ki"):
+            if f"ctrl_{g}" in sig:
+                _series(rr, rec, f"/plots/gains/{jn}/{g}", t, sig[f"ctrl_{g}"][:, j], f"{g} {jn}")
+    rec.flush()
+    rec.disconnect()
+    return path
+
+
+def rrd_from_mcap(mcap_path: str | Path, rrd_path: str | Path | None = None) -> Path:
+    """Rebuild a run's ``.rrd`` from its MCAP alone (streaming read, so a cut-off file works too)."""
+    from .mcap_log import read_mcap
+
+    mcap_path = Path(mcap_path)
+    try:
+        run = read_mcap(mcap_path)
+    except Exception:
+        run = read_mcap(mcap_path, streaming=True)
+    return write_rrd(record_from_mcap(run), rrd_path or mcap_path.with_suffix(".rrd"))
+
+
+class RerunSink:
+    """Writes ``<case>.rrd`` when the case ends (a :class:`afismc.experiment.Sink`)."""
+
+    def __init__(self, path: Path, experiment_name: str = ""):
+        self.path = Path(path)
+        self.experiment_name = experiment_name
+        self.write_s = 0.0
+
+    def open(self, case, plant, signal_names, context) -> None:
+        self._plant = plant
+
+    def write(self, k0, k1, t_s, signals) -> None:
+        pass
+
+    def close(self, result) -> None:
+        import time
+        t0 = time.perf_counter()
+        if len(result.t_s):
+            write_rrd(record_from_result(result, self._plant, self.experiment_name), self.path)
+            result.files["rrd"] = str(self.path)
+        self.write_s += time.perf_counter() - t0

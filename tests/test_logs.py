@@ -1,0 +1,280 @@
+"""MCAP record and Rerun recording: read back, crash behaviour, rebuild from the MCAP alone."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from afismc.config import to_dict
+from afismc.experiment import case_from_dict, load_experiment, run_case
+from afismc.logs import pbwire
+from afismc.logs.mcap_log import McapSink, read_mcap
+from afismc.logs.rerun_log import RerunSink, record_from_result, rrd_from_mcap, write_rrd
+from afismc.logs.screenshot import rerun_executable
+from afismc.plant import Plant
+
+ROOT = Path(__file__).resolve().parents[1]
+RERUN = rerun_executable()
+
+
+def _case(duration_s=2.5, **over):
+    exp = load_experiment(ROOT / "experiments" / "ramp_uncertain.toml")
+    case = next(c for c in exp.cases if c.controller == "afismc")
+    return exp, dataclasses.replace(case, duration_s=duration_s, **over)
+
+
+@pytest.fixture(scope="module")
+def logged(tmp_path_factory):
+    out = tmp_path_factory.mktemp("logs")
+    exp, case = _case()
+    mc = McapSink(out / "run.mcap", exp.name, exp.path, exp.source_text)
+    rs = RerunSink(out / "run.rrd", exp.name)
+    res = run_case(case, sinks=(mc, rs))
+    assert res.ok
+    return exp, case, res, out
+
+
+@pytest.mark.parametrize("streaming", [False, True])
+def test_mcap_reads_back_every_step(logged, streaming):
+    _, case, res, out = logged
+    run = read_mcap(out / "run.mcap", streaming=streaming)
+    assert run.complete and run.status == "ok"
+    assert run.message_counts == {t: case.n_steps for t in ("/joint_states", "/tf", "/reference", "/control")}
+    for k, v in res.signals.items():            # every recorded signal is in the MCAP, exactly
+        assert run.signals[k].reshape(v.shape).tobytes() == v.tobytes(), k
+    assert run.t_s.tobytes() == res.t_s.tobytes()
+    e = res.signals["q_rad"] - res.signals["q_des_rad"]
+    assert np.array_equal(run.signals["e_rad"], e)
+
+
+def test_mcap_metadata_gives_back_the_config(logged):
+    exp, case, _, out = logged
+    run = read_mcap(out / "run.mcap")
+    meta = run.metadata["afismc.run"]
+    assert json.loads(meta["config"]) == to_dict(case)
+    assert case_from_dict({}, run.config) == case          # exactly what ran
+    assert meta["seed"] == str(case.seed) and meta["experiment"] == exp.name
+    for key in ("afismc_version", "mujoco_version", "numpy_version", "scikit_fuzzy_version",
+                "git_commit", "platform"):
+        assert meta[key] and meta[key] != "not installed", key
+    assert meta["mujoco_version"] == mujoco.__version__
+
+
+def test_mcap_attachments_are_the_model_that_ran(logged):
+    exp, case, _, out = logged
+    run = read_mcap(out / "run.mcap")
+    assert run.attachments["ramp_uncertain.toml"].decode() == exp.source_text
+    m = mujoco.MjModel.from_xml_string(run.attachments["plant.xml"].decode())
+    # the plant that ran had its masses drawn: rebuild it from the same case
+    from afismc import uncertainty
+    rng = np.random.default_rng(case.seed)
+    ran = Plant(uncertainty.perturbed_plant(case.plant, case.uncertainty, rng), case.control_period_s).model
+    for attr in ("nq", "nv", "nu", "nbody", "ngeom", "njnt"):
+        assert getattr(m, attr) == getattr(ran, attr), attr
+    np.testing.assert_allclose(m.body_mass, ran.body_mass, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(m.body_inertia, ran.body_inertia, rtol=1e-12, atol=0)
+    assert not np.allclose(ran.body_mass[1:], 1.0)      # the draw did change the masses
+
+
+def test_wire_encoding_equals_protobuf_serializer(logged):
+    """Our block encoder's messages parse, with protobuf's own runtime, to the logged values; the
+    afismc messages (packed doubles) are byte for byte what protobuf's serializer writes."""
+    _, _, res, out = logged
+    from mcap.reader import make_reader
+    with open(out / "run.mcap", "rb") as f:
+        reader = make_reader(f)
+        msgs = {}
+        for schema, channel, msg in reader.iter_messages():
+            if msg.sequence == 123:
+                msgs[channel.topic] = (schema, msg.data)
+    cls = {t: pbwire.message_class_from_schema(s.name, s.data) for t, (s, _) in msgs.items()}
+    parsed = {t: cls[t].FromString(d) for t, (_, d) in msgs.items()}
+    for topic in ("/reference", "/control"):
+        assert parsed[topic].SerializeToString() == msgs[topic][1], topic
+    sig = {k: v[123] for k, v in res.signals.items()}
+    assert list(parsed["/control"].ctrl_s) == list(sig["ctrl_s"])
+    assert list(parsed["/reference"].tip_des_m) == list(sig["tip_des_m"])
+    expected = cls["/joint_states"]()
+    expected.timestamp.nanos = 123_000_000
+    for j, name in enumerate(["j1", "j2", "j3"]):
+        expected.joints.add(name=name, position=sig["q_rad"][j], velocity=sig["dq_rad_s"][j],
+                            effort=sig["tau_applied_nm"][j])
+    assert parsed["/joint_states"] == expected
+    tf = parsed["/tf"].transforms
+    assert [x.child_frame_id for x in tf] == ["link1", "link2", "link3"]
+    assert all(x.parent_frame_id == "world" and x.timestamp.nanos == 123_000_000 for x in tf)
+    assert [tf[2].rotation.w, tf[2].rotation.x, tf[2].rotation.y, tf[2].rotation.z] == list(sig["body_quat_wxyz"][2])
+    assert [tf[1].translation.x, tf[1].translation.y, tf[1].translation.z] == list(sig["body_pos_m"][1])
+
+
+_KILL_SCRIPT = r"""
+import dataclasses, os, signal, sys
+from pathlib import Path
+sys.path.insert(0, {root!r})
+from tests.test_logs import _case
+from afismc.experiment import run_case
+from afismc.logs.mcap_log import McapSink
+
+class KilledAt(McapSink):
+    def write(self, k0, k1, t, signals):
+        super().write(k0, k1, t, signals)
+        if k1 >= {kill_at}:
+            os.kill(os.getpid(), signal.SIGKILL)      # no footer, no summary, no close
+
+exp, case = _case(duration_s=6.0)
+run_case(case, sinks=(KilledAt(Path({path!r}), exp.name, exp.path, exp.source_text),))
+"""
+
+
+def test_sigkilled_writer_loses_at_most_the_open_chunk(tmp_path):
+    path = tmp_path / "killed.mcap"
+    kill_at = 3500
+    proc = subprocess.run([sys.executable, "-c", _KILL_SCRIPT.format(root=str(ROOT), kill_at=kill_at,
+                                                                      path=str(path))],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == -9, proc.stderr[-2000:]
+    with pytest.raises(Exception):
+        read_mcap(path)                                   # the indexed reader needs the footer
+    run = read_mcap(path, streaming=True)
+    assert not run.complete and run.status == "running"   # cut off: never marked ok or failed
+    assert "plant.xml" in run.attachments and "config" in run.metadata["afismc.run"]
+    n = min(run.message_counts.values())
+    steps_per_chunk = round(1.0 / 0.001)
+    assert kill_at - steps_per_chunk * 1.05 <= n < kill_at, n    # lost at most ~1 s of signal
+    ref = run_case(_case(duration_s=6.0)[1])              # the same case, run to the end
+    for k in ("q_rad", "tau_cmd_nm", "ctrl_s"):
+        assert run.signals[k].tobytes() == ref.signals[k][:n].tobytes(), k
+
+
+def test_divergence_leaves_a_finished_mcap_marked_failed(tmp_path):
+    raw = {"name": "d", "controller": "pid", "duration_s": 5.0,
+           "controller_params": {"kp_nm_per_rad": [0.0], "kd_nm_s_per_rad": [0.0], "ki_nm_per_rad_s": [0.0],
+                                 "gravity_compensation": False},
+           "plant": {"max_joint_speed_rad_s": 3.0}}
+    case = case_from_dict({}, raw)
+    res = run_case(case, sinks=(McapSink(tmp_path / "d.mcap"),))
+    assert not res.ok
+    run = read_mcap(tmp_path / "d.mcap")                  # indexed read: the file was finished
+    assert run.status == "failed" and "diverged at t =" in run.statuses[-1]["error"]
+    assert [s["status"] for s in run.statuses] == ["running", "failed"]
+    n = len(res.t_s)
+    assert 0 < n < case.n_steps and set(run.message_counts.values()) == {n}
+    assert run.signals["q_rad"].tobytes() == res.signals["q_rad"].tobytes()
+
+
+def _rrd_rows(path) -> dict[str, int]:
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        from rerun.chunk import RrdReader
+    rows: dict[str, int] = {}
+    for c in RrdReader(str(path)).store().stream().to_chunks():
+        if not c.is_static:
+            rows[c.entity_path] = rows.get(c.entity_path, 0) + c.num_rows
+        else:
+            rows.setdefault(c.entity_path, 0)
+    return rows
+
+
+def _rrd_values(path, entity) -> np.ndarray:
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        from rerun.chunk import RrdReader
+    out = []
+    for c in RrdReader(str(path)).store().stream().to_chunks():
+        if c.entity_path == entity and not c.is_static:
+            rb = c.to_record_batch()
+            out.append(np.array([v[0] for v in rb.column("Scalars:scalars").to_pylist()]))
+    return np.concatenate(out)
+
+
+def test_rrd_has_the_arm_the_plots_and_one_row_per_step(logged):
+    _, case, res, out = logged
+    rows = _rrd_rows(out / "run.rrd")
+    N = case.n_steps
+    for body in ("link1", "link2", "link3"):
+        assert rows[f"/world/{body}"] == N                     # a pose per step
+        assert f"/world/{body}/{body}_geom" in rows            # its MuJoCo geom
+    assert "/world/static/base" in rows and "/world/tip/reference" in rows
+    assert rows["/world/tip/actual"] == N
+    for j in ("j1", "j2", "j3"):
+        for ent in (f"/plots/q/{j}/q", f"/plots/q/{j}/q_d", f"/plots/e/{j}", f"/plots/tau/{j}/tau",
+                    f"/plots/tau/{j}/nominal", f"/plots/tau/{j}/switching", f"/plots/s/{j}",
+                    f"/plots/gains/{j}/kp", f"/plots/gains/{j}/ki"):
+            assert rows[ent] == N, ent
+    np.testing.assert_array_equal(_rrd_values(out / "run.rrd", "/plots/s/j2"), res.signals["ctrl_s"][:, 1])
+    verify = subprocess.run([RERUN, "rrd", "verify", str(out / "run.rrd")], capture_output=True, text=True)
+    assert verify.returncode == 0, verify.stderr[-2000:]
+
+
+def test_rrd_rebuilt_from_mcap_alone_equals_the_in_run_one(logged, tmp_path):
+    _, _, res, out = logged
+    rebuilt = rrd_from_mcap(out / "run.mcap", tmp_path / "rebuilt.rrd")
+    same = subprocess.run([RERUN, "rrd", "compare", "--unordered", str(out / "run.rrd"), str(rebuilt)],
+                          capture_output=True, text=True)
+    assert same.returncode == 0, same.stdout[-2000:] + same.stderr[-2000:]
+    # and the comparison does see a difference of one sample
+    plant = Plant(case_from_dict({}, to_dict(res.case)).plant, res.case.control_period_s)
+    rec = record_from_result(res, plant, "ramp_uncertain")
+    rec.signals = {k: v.copy() for k, v in rec.signals.items()}
+    rec.signals["ctrl_s"][100, 0] += 1e-9
+    write_rrd(rec, tmp_path / "changed.rrd")
+    diff = subprocess.run([RERUN, "rrd", "compare", "--unordered", str(out / "run.rrd"),
+                           str(tmp_path / "changed.rrd")], capture_output=True, text=True)
+    assert diff.returncode != 0
+
+
+def test_rerun_opens_the_mcap_and_decodes_the_channels(logged, tmp_path):
+    _, case, _, out = logged
+    dst = tmp_path / "converted.rrd"
+    conv = subprocess.run([RERUN, "mcap", "convert", str(out / "run.mcap"), "-o", str(dst)],
+                          capture_output=True, text=True, timeout=120)
+    assert conv.returncode == 0, conv.stderr[-2000:]
+    rows = _rrd_rows(dst)
+    # Foxglove FrameTransforms become Rerun transforms (one row per body per step); the others
+    # are decoded from their protobuf schemas (not raw blobs)
+    assert rows["/tf"] == 3 * case.n_steps
+    for topic in ("/joint_states", "/reference", "/control"):
+        assert rows[topic] >= case.n_steps, topic
+    printed = subprocess.run([RERUN, "rrd", "print", str(dst)], capture_output=True, text=True).stdout
+    assert "foxglove.JointStates:message" in printed and "afismc.Control:message" in printed
+
+
+def test_cli_rrd_and_view(logged, tmp_path):
+    from click.testing import CliRunner
+
+    from afismc.cli import main
+    _, _, _, out = logged
+    r = CliRunner().invoke(main, ["rrd", str(out / "run.mcap"), "-o", str(tmp_path / "cli.rrd")])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "cli.rrd").stat().st_size > 10_000
+    v = CliRunner().invoke(main, ["view", "--print-only", str(out)])
+    assert v.exit_code == 0 and "run.rrd" in v.output and "rerun" in v.output
+    bad = tmp_path / "notes.txt"
+    bad.write_text("x")
+    v = CliRunner().invoke(main, ["view", str(bad)])
+    assert v.exit_code != 0 and "expected a run folder" in v.output
+
+
+_ICD = Path("/usr/share/vulkan/icd.d/lvp_icd.x86_64.json")
+
+
+@pytest.mark.skipif(not _ICD.exists(), reason="no software Vulkan driver: `make vulkan` installs Mesa's")
+def test_headless_viewer_screenshot_shows_something(logged, tmp_path):
+    from matplotlib.image import imread
+
+    from afismc.logs.screenshot import screenshot
+    _, _, _, out = logged
+    png = screenshot(out / "run.rrd", tmp_path / "shot.png", time_s=2.0)
+    img = imread(png)
+    assert img.shape[0] >= 600 and img.shape[1] >= 800
+    assert img[..., :3].std() > 0.05          # not a blank frame
