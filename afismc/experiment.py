@@ -248,7 +248,7 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
     plant, ctrl, t, (q_des, dq_des, ddq_des), rng = build_case(case)
     n, N = plant.n_joints, len(t)
     noise_q, noise_dq = uncertainty.measurement_noise(case.uncertainty, N, n, rng)
-    dist = uncertainty.disturbance_nm(case.uncertainty, t, n)
+    dist = uncertainty.disturbance_nm(case.uncertainty, t, n, rng)
     gain = 1.0 + case.uncertainty.input_gain_error
     tip_des = _tip_of(case, q_des)
     rec = {k: np.full((N, n), np.nan) for k in ("q_rad", "dq_rad_s", "tau_cmd_nm", "tau_applied_nm")}
@@ -269,24 +269,30 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
     raised = None
     k_done = 0
     flushed = 0
+    # preallocated: the loop allocates nothing it can avoid and looks nothing up by name
     qm = np.empty((1, n))
     dqm = np.empty((1, n))
+    q = np.empty(n)
+    dq = np.empty(n)
+    applied = np.empty(n)
+    rec_q, rec_dq = rec["q_rad"], rec["dq_rad_s"]
+    rec_cmd, rec_applied, rec_tip = rec["tau_cmd_nm"], rec["tau_applied_nm"], rec["tip_m"]
+    rec_pos, rec_quat = rec["body_pos_m"], rec["body_quat_wxyz"]
     # (recorded array, controller's signal array): resolved once; the controller writes in place
     ctrl_pairs = [(csig["ctrl_" + name], ctrl.signals[name]) for name in ctrl.SIGNALS]
     try:
         for k in range(N):
-            q = plant.joint_angles()
-            dq = plant.joint_velocities()
-            qm[0] = q + noise_q[k]
-            dqm[0] = dq + noise_dq[k]
+            plant.joint_state_into(q, dq)
+            np.add(q, noise_q[k], out=qm[0])
+            np.add(dq, noise_dq[k], out=dqm[0])
             tau = ctrl(qm, dqm, q_des[k:k + 1], dq_des[k:k + 1], ddq_des[k:k + 1])[0]
-            applied = gain * tau
-            rec["q_rad"][k] = q
-            rec["dq_rad_s"][k] = dq
-            rec["tau_cmd_nm"][k] = tau
-            rec["tau_applied_nm"][k] = applied
-            rec["tip_m"][k] = plant.tip_position()
-            plant.body_poses_into(rec["body_pos_m"][k], rec["body_quat_wxyz"][k])
+            np.multiply(tau, gain, out=applied)
+            rec_q[k] = q
+            rec_dq[k] = dq
+            rec_cmd[k] = tau
+            rec_applied[k] = applied
+            rec_tip[k] = plant.tip_position()
+            plant.body_poses_into(rec_pos[k], rec_quat[k])
             for dst, src in ctrl_pairs:
                 dst[k] = src[0]
             k_done = k + 1

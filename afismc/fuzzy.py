@@ -13,16 +13,26 @@ Membership sets are triangular, evenly spaced over each universe (the end sets a
 
 :class:`FuzzySystem` is the exact evaluator.  It reproduces scikit-fuzzy's
 ``ControlSystemSimulation`` numerically: scikit-fuzzy samples each output universe, adds the
-points where each clipped set meets its cut, and integrates the piecewise-linear aggregate exactly
-between those points.  We do the same with a fixed number of points per evaluation (the
-universe samples plus two cut points per output set, sorted), so any batch shape is one
-vectorised call.
+points where each clipped set meets its cut, and integrates the piecewise-linear interpolant of
+the aggregate through those points exactly.  Two implementations, equal to each other and to
+scikit-fuzzy to 1e-9 (tests), the second being the one controllers call:
+
+* :meth:`FuzzySystem.reference`: numpy, transcribing that algorithm point by point (every sample
+  plus two cut points per set, sorted, trapezoids);
+* :meth:`FuzzySystem.__call__`: a compiled (numba) kernel over all elements of a batch in one
+  call.  With evenly spaced triangles only two sets overlap between neighbouring peaks, where the
+  aggregate is f(u) = max(min(c_i, 1 - u), min(c_j, u)) (u in [0, 1] across the interval).  Its
+  interpolant through scikit-fuzzy's points is linear except at the cut points 1 - c_i and c_j
+  and at the samples that bracket f's other kinks (u = 1/2, c_i, 1 - c_j); integrating between
+  those few points gives the same area and moment as integrating over every sample, and
+  intervals where no set fires contribute exactly nothing and are skipped.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from .config import ConfigError, param
@@ -123,6 +133,10 @@ class FuzzySystem:
             raise ValueError("one or two inputs")
         for u, s in zip(self.input_universes + self.output_universes, self.input_sets + self.output_sets):
             u.check(len(s), "fuzzy universe")
+            if len(s) > _MAX_SETS:
+                raise ValueError(f"at most {_MAX_SETS} sets per variable, got {len(s)}")
+        if len(self.output_sets) > 2:
+            raise ValueError("at most two outputs")
         self._in_abc = [triangle_vertices(u, len(s)) for u, s in zip(self.input_universes, self.input_sets)]
         self._out_abc = [triangle_vertices(u, len(s)) for u, s in zip(self.output_universes, self.output_sets)]
         self._out_x = [u.samples() for u in self.output_universes]
@@ -136,6 +150,18 @@ class FuzzySystem:
             for k, r in enumerate(self.rules):
                 mask[k, self.output_sets[o].index(r[n_in + o])] = True
             self._masks.append(mask)
+        # tables for the compiled kernel.  Floats (2 + n_out, 4): rows 0-1 the inputs (lo, hi,
+        # n_sets, 0), then the outputs (lo, hi, n_sets, samples between neighbouring peaks).
+        # Integers (n_rules, 2 + n_out): antecedent set of each input, then consequent set of each
+        # output.  One input is stored as two equal inputs (min(mu, mu) = mu).
+        ins = [(u.lo, u.hi, len(s), 0.0) for u, s in zip(self.input_universes, self.input_sets)]
+        outs = [(u.lo, u.hi, len(s), (u.n_points - 1) // (len(s) - 1))
+                for u, s in zip(self.output_universes, self.output_sets)]
+        self._k_f = np.array((ins * 2 if n_in == 1 else ins) + outs, dtype=float)
+        ante = self._ante if n_in == 2 else np.repeat(self._ante, 2, axis=1)
+        cons = np.array([[self.output_sets[o].index(r[n_in + o]) for o in range(n_out)]
+                         for r in self.rules])
+        self._k_i = np.ascontiguousarray(np.concatenate([ante, cons], axis=1), dtype=np.int64)
 
     @property
     def n_inputs(self) -> int:
@@ -155,12 +181,42 @@ class FuzzySystem:
             act = np.minimum(mus[0][..., self._ante[:, 0]], mus[1][..., self._ante[:, 1]])
         return [np.max(np.where(mask, act[..., None], 0.0), axis=-2) for mask in self._masks]
 
-    def __call__(self, *inputs: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Crisp outputs (centroid), each of the inputs' broadcast shape."""
+    def reference(self, *inputs: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Crisp outputs (centroid) by the point-by-point numpy transcription (slow; an oracle)."""
         outs = []
         for o, cut in enumerate(self.cuts(*inputs)):
             outs.append(_centroid(self._out_x[o], self._out_abc[o], cut))
         return tuple(outs)
+
+    def __call__(self, *inputs: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Crisp outputs (centroid), each of the inputs' broadcast shape (compiled kernel)."""
+        if len(inputs) != self.n_inputs:
+            raise ValueError(f"expected {self.n_inputs} inputs, got {len(inputs)}")
+        arrays = np.broadcast_arrays(*[np.asarray(x, dtype=float) for x in inputs])
+        shape = arrays[0].shape
+        x0 = np.ascontiguousarray(arrays[0]).reshape(-1)
+        x1 = np.ascontiguousarray(arrays[-1]).reshape(-1)
+        out = np.empty((x0.size, len(self.output_sets)))
+        self.evaluate_into(x0, x1, out)
+        return tuple(out[:, o].reshape(shape) for o in range(out.shape[1]))
+
+    @property
+    def tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """(floats, integers): the two arrays the compiled kernel reads (see ``__init__``).
+
+        Pass them to :func:`eval_one` from compiled code.
+        """
+        return (self._k_f, self._k_i)
+
+    def evaluate_into(self, x0: np.ndarray, x1: np.ndarray, out: np.ndarray) -> None:
+        """The kernel on flat float64 inputs (N,) (x1 = x0 for one input); writes out (N, n_outputs).
+
+        No allocation and no checks beyond numba's: the call for hot loops.
+        """
+        if x0.size >= _PARALLEL_MIN:
+            _fis_kernel_parallel(x0, x1, self._k_f, self._k_i, out, numba.get_num_threads())
+        else:
+            _fis_kernel(x0, x1, self._k_f, self._k_i, out)
 
 
 def _centroid(x: np.ndarray, abc: np.ndarray, cut: np.ndarray) -> np.ndarray:
@@ -180,6 +236,148 @@ def _centroid(x: np.ndarray, abc: np.ndarray, cut: np.ndarray) -> np.ndarray:
     total = area.sum(axis=-1)
     return moment.sum(axis=-1) / np.fmax(total, np.finfo(float).eps)
 
+
+# --- the compiled kernel ----------------------------------------------------------------------
+
+_PARALLEL_MIN = 512          # elements from which the kernel runs on all cores
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _memberships(x, lo, hi, n_sets, mu):
+    """Memberships of x in n_sets evenly spaced triangles on [lo, hi] (x clipped), into mu."""
+    for t in range(n_sets):
+        mu[t] = 0.0
+    if x < lo:
+        x = lo
+    elif x > hi:
+        x = hi
+    r = (x - lo) / (hi - lo) * (n_sets - 1)
+    i = int(np.floor(r))
+    if i >= n_sets - 1:
+        i = n_sets - 2
+    frac = r - i
+    mu[i] = 1.0 - frac
+    mu[i + 1] = frac
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _f(u, ci, cj):
+    """The aggregate between neighbouring peaks: max(min(ci, 1 - u), min(cj, u))."""
+    a = 1.0 - u
+    if ci < a:
+        a = ci
+    b = u
+    if cj < b:
+        b = cj
+    return a if a > b else b
+
+
+@numba.njit(cache=True, nogil=True)
+def _centroid_fast(cut, n_sets, lo, hi, step, q):
+    """Centroid of the clipped, max-aggregated triangles (cut (n_sets,)), as scikit-fuzzy has it."""
+    w = (hi - lo) / (n_sets - 1)                     # distance between neighbouring peaks
+    area = 0.0
+    moment = 0.0
+    for i in range(n_sets - 1):
+        ci = cut[i]
+        cj = cut[i + 1]
+        if ci <= 0.0 and cj <= 0.0:
+            continue
+        # the points between which the interpolant through scikit-fuzzy's points is linear
+        q[0] = 0.0
+        if ci <= 0.0:                                # f = min(cj, u): one kink, at cut point cj
+            q[1] = cj
+            q[2] = 1.0
+            m = 3
+        elif cj <= 0.0:                              # f = min(ci, 1 - u): one kink, at 1 - ci
+            q[1] = 1.0 - ci
+            q[2] = 1.0
+            m = 3
+        else:
+            q[1] = 1.0
+            q[2] = 1.0 - ci
+            q[3] = cj
+            m = 4
+            for k in (0.5, ci, 1.0 - cj):            # f's other kinks: the samples around them
+                fl = np.floor(k * step)
+                q[m] = fl / step
+                q[m + 1] = min(fl + 1.0, step) / step
+                m += 2
+            for a in range(1, m):                    # insertion sort (m = 10)
+                v = q[a]
+                b = a - 1
+                while b >= 0 and q[b] > v:
+                    q[b + 1] = q[b]
+                    b -= 1
+                q[b + 1] = v
+        a_u = 0.0
+        m_u = 0.0
+        u1 = q[0]
+        y1 = _f(u1, ci, cj)
+        for a in range(1, m):
+            u2 = q[a]
+            y2 = _f(u2, ci, cj)
+            h = u2 - u1
+            if h > 0.0:
+                seg = 0.5 * h * (y1 + y2)
+                a_u += seg
+                m_u += u1 * seg + h * h * (y1 + 2.0 * y2) / 6.0
+            u1 = u2
+            y1 = y2
+        p_i = lo + i * w
+        area += w * a_u
+        moment += w * (p_i * a_u + w * m_u)
+    if area < 2.220446049250313e-16:
+        area = 2.220446049250313e-16
+    return moment / area
+
+
+_MAX_SETS = 16
+
+
+@numba.njit(cache=True, nogil=True)
+def _eval_one(x0, x1, kf, ki, mu0, mu1, cut, q, out, row):
+    """One evaluation (inputs x0, x1; x1 = x0 for one input) into out[row, :n_outputs]."""
+    _memberships(x0, kf[0, 0], kf[0, 1], int(kf[0, 2]), mu0)
+    _memberships(x1, kf[1, 0], kf[1, 1], int(kf[1, 2]), mu1)
+    n_out = kf.shape[0] - 2
+    cut[:, :] = 0.0
+    for r in range(ki.shape[0]):
+        act = min(mu0[ki[r, 0]], mu1[ki[r, 1]])
+        if act > 0.0:
+            for o in range(n_out):
+                c = ki[r, 2 + o]
+                if act > cut[o, c]:
+                    cut[o, c] = act
+    for o in range(n_out):
+        out[row, o] = _centroid_fast(cut[o], int(kf[2 + o, 2]), kf[2 + o, 0], kf[2 + o, 1],
+                                     kf[2 + o, 3], q)
+
+
+@numba.njit(cache=True, nogil=True)
+def _fis_kernel(x0, x1, kf, ki, out):
+    mu0, mu1, cut, q, _ = _scratch_arrays()
+    for n in range(x0.shape[0]):
+        _eval_one(x0[n], x1[n], kf, ki, mu0, mu1, cut, q, out, n)
+
+
+@numba.njit(cache=True, parallel=True)
+def _fis_kernel_parallel(x0, x1, kf, ki, out, n_chunks):
+    size = (x0.shape[0] + n_chunks - 1) // n_chunks
+    for c in numba.prange(n_chunks):
+        mu0, mu1, cut, q, _ = _scratch_arrays()
+        for n in range(c * size, min((c + 1) * size, x0.shape[0])):
+            _eval_one(x0[n], x1[n], kf, ki, mu0, mu1, cut, q, out, n)
+
+
+@numba.njit(cache=True, nogil=True)
+def _scratch_arrays():
+    """Work arrays of :func:`eval_one`: memberships (2x), cuts, points, one output row."""
+    return (np.empty(16), np.empty(16), np.empty((2, 16)), np.empty(16), np.empty((1, 2)))
+
+
+eval_one = _eval_one
+scratch_arrays = _scratch_arrays
 
 # --- the thesis's two systems ------------------------------------------------------------------
 

@@ -49,6 +49,13 @@ MODELS: dict[str, dict] = {
 }
 
 
+def _live(arr: np.ndarray, idx: np.ndarray):
+    """A live view arr[idx] when idx is a contiguous rising range, else None."""
+    if len(idx) and np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
+        return arr[idx[0]: idx[0] + len(idx)]
+    return None
+
+
 class DivergenceError(RuntimeError):
     """The simulation left the physically meaningful region; raised instead of resetting."""
 
@@ -164,7 +171,17 @@ class Plant:
                             and np.array_equal(self._dadr, np.arange(self.n_joints))
                             and np.array_equal(self._aid, np.arange(self.n_joints)))
         self._mass = np.zeros((m.nv, m.nv))
-        self._warn_counts = np.zeros(len(_BAD_WARNINGS), dtype=int)
+        # live views of MjData, resolved once (slices where the joints are contiguous)
+        d = self.data
+        self._warn_numbers = d.warning.number          # live: every warning's count
+        self._bad_warnings = np.array([int(w) for w in _BAD_WARNINGS])
+        self._warn_total = 0
+        self._qpos, self._qvel, self._ctrl = d.qpos, d.qvel, d.ctrl
+        self._qfrc_applied = d.qfrc_applied
+        self._q_view = _live(d.qpos, self._qadr)
+        self._dq_view = _live(d.qvel, self._dadr)
+        self._max_speed = float(options.max_joint_speed_rad_s)
+        self._site_xpos, self._xpos, self._xquat = d.site_xpos, d.xpos, d.xquat
         self.reset()
 
     # -- state -----------------------------------------------------------------------------
@@ -177,7 +194,7 @@ class Plant:
             self.data.qvel[self._dadr] = self._vec(dq_rad_s, "dq_rad_s")
         mujoco.mj_forward(self.model, self.data)
         self._fresh = "forward"
-        self._warn_counts[:] = [self.data.warning[w].number for w in _BAD_WARNINGS]
+        self._warn_total = int(self._warn_numbers.sum())
 
     def _vec(self, x, what: str) -> np.ndarray:
         x = np.asarray(x, dtype=float)
@@ -191,27 +208,27 @@ class Plant:
         ``external_nm`` (N m, shape (n_joints,)) is an external joint torque (a disturbance), held
         over the same period; it bypasses the actuators and their limits.
         """
-        d = self.data
         if self._contiguous:
-            d.ctrl[: self.n_joints] = tau_nm
+            self._ctrl[: self.n_joints] = tau_nm
         else:
-            d.ctrl[self._aid] = tau_nm
+            self._ctrl[self._aid] = tau_nm
         if external_nm is not None:
-            d.qfrc_applied[self._dadr] = external_nm
-        for _ in range(self.n_substeps):
-            mujoco.mj_step(self.model, d)
+            self._qfrc_applied[self._dadr] = external_nm
+        mujoco.mj_step(self.model, self.data, self.n_substeps)
         self._fresh = ""
-        self._check()
+        # the cheap test every step (NaN fails the comparison); the diagnosis only on a failure
+        dq = self._dq_view if self._dq_view is not None else self._qvel[self._dadr]
+        if self._warn_numbers.sum() != self._warn_total or not np.abs(dq).max() <= self._max_speed:
+            self._check()
 
     def _check(self) -> None:
         d = self.data
-        counts = [d.warning[w].number for w in _BAD_WARNINGS]
         qv = d.qvel[self._dadr]
         qp = d.qpos[self._qadr]
         problem = None
         joint = None
-        for k, w in enumerate(_BAD_WARNINGS):
-            if counts[k] > self._warn_counts[k]:
+        for w in _BAD_WARNINGS:
+            if d.warning[w].number > 0:
                 problem = f"MuJoCo warning {mujoco.mjtWarning(w).name}"
                 info = d.warning[w].lastinfo
                 joint = self.joint_names[info] if 0 <= info < self.n_joints else None
@@ -227,10 +244,12 @@ class Plant:
                 joint = self.joint_names[i]
                 problem = (f"joint speed {qv[i]:.4g} rad/s beyond the bound "
                            f"max_joint_speed_rad_s = {self.options.max_joint_speed_rad_s}")
-        if problem is not None:
-            t = float(d.time)
-            raise DivergenceError(f"simulation diverged at t = {t:.6f} s, joint {joint}: {problem}",
-                                  t, joint)
+        if problem is None:       # a harmless warning (none of the bad ones): carry on
+            self._warn_total = int(self._warn_numbers.sum())
+            return
+        t = float(d.time)
+        raise DivergenceError(f"simulation diverged at t = {t:.6f} s, joint {joint}: {problem}",
+                              t, joint)
 
     # -- named accessors -------------------------------------------------------------------
     @property
@@ -240,11 +259,20 @@ class Plant:
 
     def joint_angles(self) -> np.ndarray:
         """Joint angles, rad, shape (n_joints,) (a copy)."""
-        return self.data.qpos[self._qadr].copy()
+        return self._qpos[self._qadr]
 
     def joint_velocities(self) -> np.ndarray:
         """Joint velocities, rad/s, shape (n_joints,) (a copy)."""
-        return self.data.qvel[self._dadr].copy()
+        return self._qvel[self._dadr]
+
+    def joint_state_into(self, q_rad: np.ndarray, dq_rad_s: np.ndarray) -> None:
+        """Write joint angles (rad) and velocities (rad/s) into two (n_joints,) arrays."""
+        if self._q_view is not None:
+            q_rad[:] = self._q_view
+            dq_rad_s[:] = self._dq_view
+        else:
+            q_rad[:] = self._qpos[self._qadr]
+            dq_rad_s[:] = self._qvel[self._dadr]
 
     def _ensure(self, level: str) -> None:
         if level == "kinematics" and self._fresh in ("kinematics", "forward"):
@@ -260,8 +288,10 @@ class Plant:
 
     def tip_position(self) -> np.ndarray:
         """World position of the tool site, m, shape (3,)."""
-        self._ensure("kinematics")
-        return self.data.site_xpos[self._site].copy()
+        if self._fresh == "":
+            mujoco.mj_kinematics(self.model, self.data)
+            self._fresh = "kinematics"
+        return self._site_xpos[self._site]
 
     def body_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """World positions (m, shape (nbody, 3)) and quaternions (w, x, y, z) of all bodies."""
@@ -271,8 +301,8 @@ class Plant:
     def body_poses_into(self, pos_m: np.ndarray, quat_wxyz: np.ndarray) -> None:
         """Write the world poses of :attr:`body_names` into ``pos_m`` (nb, 3) and ``quat_wxyz`` (nb, 4)."""
         self._ensure("kinematics")
-        pos_m[:] = self.data.xpos[1:]
-        quat_wxyz[:] = self.data.xquat[1:]
+        pos_m[:] = self._xpos[1:]
+        quat_wxyz[:] = self._xquat[1:]
 
     def mass_matrix(self) -> np.ndarray:
         """Joint-space mass matrix M(q), kg m^2, shape (n_joints, n_joints)."""

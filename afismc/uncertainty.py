@@ -4,7 +4,8 @@
     unchanged); ``param_spread`` > 0 draws each link's delta uniformly in
     [delta - spread, delta + spread] from the case's seed (Monte Carlo);
 (b) a matched input disturbance at the actuators: the motors deliver (1 + input_gain_error) times
-    the commanded torque, and an external torque d(t) (constant or sine) acts at the joints;
+    the commanded torque, and an external torque d(t) (constant or sine) acts at the joints, its
+    amplitudes drawn per run when ``disturbance_spread`` > 0;
 (c) encoder noise: Gaussian, on the measured angles (rad) and velocities (rad/s).
 Joint friction (viscous, Coulomb) is a plant option (:class:`afismc.plant.PlantOptions`).
 
@@ -34,6 +35,8 @@ class UncertaintyConfig:
     disturbance: Literal["none", "constant", "sine"] = "none"
     disturbance_nm: tuple[float, ...] = param((0.0,), doc="amplitude of d(t) per joint")
     disturbance_hz: float = param(1.0, ge=0.0)
+    disturbance_spread: float = param(0.0, ge=0.0, le=1.0,
+                                      doc="each joint's amplitude x (1 + uniform(-spread, spread)), drawn per run")
     noise_q_rad: float = param(0.0, ge=0.0, doc="std of encoder angle noise")
     noise_dq_rad_s: float = param(0.0, ge=0.0, doc="std of velocity measurement noise")
 
@@ -48,7 +51,8 @@ class UncertaintyConfig:
         if self.input_gain_error:
             parts.append(f"input gain {self.input_gain_error:+.0%}")
         if self.disturbance != "none":
-            parts.append(f"{self.disturbance} disturbance")
+            parts.append(f"{self.disturbance} disturbance"
+                         + (f" +/- {self.disturbance_spread:.0%}" if self.disturbance_spread else ""))
         if self.noise_q_rad or self.noise_dq_rad_s:
             parts.append("encoder noise")
         return ", ".join(parts) or "none"
@@ -84,9 +88,14 @@ def perturbed_plant(options: PlantOptions, unc: UncertaintyConfig, rng: np.rando
     return dataclasses.replace(options, mass_scale=tuple(mass), inertia_scale=tuple(inertia))
 
 
-def disturbance_nm(unc: UncertaintyConfig, t_s: np.ndarray, n: int) -> np.ndarray:
-    """External joint torque d(t), N m, shape (len(t_s), n)."""
+def disturbance_nm(unc: UncertaintyConfig, t_s: np.ndarray, n: int,
+                   rng: np.random.Generator | None = None) -> np.ndarray:
+    """External joint torque d(t), N m, shape (len(t_s), n); amplitudes drawn from ``rng`` if spread."""
     amp = per_joint(unc.disturbance_nm, n, "uncertainty.disturbance_nm")
+    if unc.disturbance_spread and unc.disturbance != "none":
+        if rng is None:
+            raise ValueError("disturbance_spread needs the run's random generator")
+        amp = amp * (1.0 + rng.uniform(-unc.disturbance_spread, unc.disturbance_spread, n))
     t = np.asarray(t_s)[:, None]
     if unc.disturbance == "none":
         return np.zeros((t.shape[0], n))

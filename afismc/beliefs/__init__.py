@@ -6,6 +6,8 @@ A belief is never the plant.  Every belief offers, vectorised over leading axes 
 * ``coriolis(q, dq) -> (..., n)``     N m, c(q, dq) = C(q, dq) dq
 * ``gravity(q) -> (..., n)``          N m
 * ``bias(q, dq) -> (..., n)``         N m, N(q, dq) = c + g
+* ``terms_into(q, dq, M, N)``          M(q) and N(q, dq) for (B, n) inputs into preallocated
+  (B, n, n) and (B, n) arrays: the hot path of model-based controllers (compiled where it matters)
 
 Registered beliefs, by (model, name): see :data:`BELIEFS`.
 """
@@ -28,6 +30,7 @@ class Belief(Protocol):
     def coriolis(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray: ...
     def gravity(self, q: np.ndarray) -> np.ndarray: ...
     def bias(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray: ...
+    def terms_into(self, q: np.ndarray, dq: np.ndarray, M: np.ndarray, N: np.ndarray) -> None: ...
 
 
 BELIEFS = {

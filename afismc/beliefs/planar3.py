@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..config import param
@@ -131,6 +132,47 @@ class Planar3Corrected:
         """N(q, dq) = c(q, dq) + g(q), N m, shape (..., 3)."""
         return self.coriolis(q, dq) + self.gravity(q)
 
+    def terms_into(self, q: np.ndarray, dq: np.ndarray, M: np.ndarray, N: np.ndarray) -> None:
+        """M(q) into M (B, 3, 3) and N(q, dq) into N (B, 3) for q, dq (B, 3): compiled, no allocation."""
+        _corrected_terms(self._consts, q, dq, M, N)
+
+    @property
+    def _consts(self) -> np.ndarray:
+        c = self.__dict__.get("_consts_array")
+        if c is None:
+            c = np.array([self._a, self._b, self._d, self._p1, self._p2, self._p3,
+                          self._g1, self._g2, self._g3])
+            self.__dict__["_consts_array"] = c
+        return c
+
+
+@numba.njit(cache=True, nogil=True)
+def _corrected_terms(k, q, dq, M, N):
+    """Planar3Corrected's mass_matrix and bias, row by row, in the same closed form."""
+    a, b, d, p1, p2, p3, g1, g2, g3 = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8]
+    for r in range(q.shape[0]):
+        c2, c3, c23 = np.cos(q[r, 1]), np.cos(q[r, 2]), np.cos(q[r, 1] + q[r, 2])
+        s2, s3, s23 = np.sin(q[r, 1]), np.sin(q[r, 2]), np.sin(q[r, 1] + q[r, 2])
+        M[r, 0, 0] = a + 2 * p1 * c2 + 2 * p2 * c23 + 2 * p3 * c3
+        M[r, 0, 1] = M[r, 1, 0] = b + p1 * c2 + p2 * c23 + 2 * p3 * c3
+        M[r, 0, 2] = M[r, 2, 0] = d + p2 * c23 + p3 * c3
+        M[r, 1, 1] = b + 2 * p3 * c3
+        M[r, 1, 2] = M[r, 2, 1] = d + p3 * c3
+        M[r, 2, 2] = d
+        w1, w2, w3 = dq[r, 0], dq[r, 1], dq[r, 2]
+        c_1 = (-p1 * s2 * (2 * w1 * w2 + w2**2)
+               - p2 * s23 * (w2 + w3) * (2 * w1 + w2 + w3)
+               - p3 * s3 * w3 * (2 * w1 + 2 * w2 + w3))
+        c_2 = (p1 * s2 * w1**2 + p2 * s23 * w1**2
+               - p3 * s3 * w3 * (2 * w1 + 2 * w2 + w3))
+        c_3 = p2 * s23 * w1**2 + p3 * s3 * (w1 + w2) ** 2
+        gg3 = g3 * np.cos(q[r, 0] + q[r, 1] + q[r, 2])
+        gg2 = g2 * np.cos(q[r, 0] + q[r, 1]) + gg3
+        gg1 = g1 * np.cos(q[r, 0]) + gg2
+        N[r, 0] = c_1 + gg1
+        N[r, 1] = c_2 + gg2
+        N[r, 2] = c_3 + gg3
+
 
 class Planar3AsPrinted:
     """Appendix 1's numeric model exactly as printed, errors included (see the module docstring).
@@ -188,3 +230,41 @@ class Planar3AsPrinted:
     def bias(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """b(q, dq) + g(q), N m, shape (..., 3)."""
         return self.coriolis(q, dq) + self.gravity(q)
+
+    def terms_into(self, q: np.ndarray, dq: np.ndarray, M: np.ndarray, N: np.ndarray) -> None:
+        """M(q) into M (B, 3, 3) and b + g into N (B, 3) for q, dq (B, 3): compiled, no allocation."""
+        _as_printed_terms(q, dq, M, N)
+
+
+@numba.njit(cache=True, nogil=True)
+def _as_printed_terms(q, dq, M, N):
+    """Planar3AsPrinted's mass_matrix and bias, row by row, as printed."""
+    for r in range(q.shape[0]):
+        c2, c3, c23 = np.cos(q[r, 1]), np.cos(q[r, 2]), np.cos(q[r, 1] + q[r, 2])
+        s2, s3, s23 = np.sin(q[r, 1]), np.sin(q[r, 2]), np.sin(q[r, 1] + q[r, 2])
+        M[r, :, :] = 0.0
+        M[r, 0, 0] = 1.65 + 0.12 * c2 + 0.04 * c23 + 0.04 * c3
+        M[r, 0, 1] = 1.06 + 0.06 * c3 + 0.04 * c2 + 0.02 * c23
+        M[r, 0, 2] = 0.51 + 0.02 * c23 + 0.02 * c3
+        M[r, 1, 1] = 1.06 + 0.04 * c23
+        M[r, 1, 2] = 0.51 + 0.02 * c23
+        M[r, 2, 2] = 0.51
+        w1, w2, w3 = dq[r, 0], dq[r, 1], dq[r, 2]
+        b1 = (-0.02 * (2 * w1 * w2 + w2**2) * s2
+              - (0.04 * (2 * w1 + w2) * s2 + 0.02 * (2 * w1 + w2 + w3) * s23
+                 + 0.02 * (2 * w1 + w2 + w3) * s3))
+        b2 = (-(0.02 * (w1**2 + w1 * w2) * s2 + 0.02 * w1 * w2 * s2)
+              - (0.04 * (w1**2 + w1 * w2)
+                 + 0.02 * (w1**2 + w1 * w2 + w1 * w3) * s23
+                 + 0.02 * (w1**2 + 2 * w1 * w2 + w1 * w3 + w2**2 + w2 * w3) * s3
+                 + 0.04 * w1 * s2 * w2 + 0.02 * w1 * w2 * s23
+                 + 0.02 * (2 * w1 + 2 * w2 + w3) * s3))
+        b3 = -(0.02 * (w1**2 + w1 * w2 + w1 * w3) * s23
+               + 0.02 * (w1**2 + 2 * w1 * w2 + w1 * w3 + w2**2 + w2 * w3) * s3
+               + 0.02 * w1 * w3 * s23 + 0.02 * (w1 * w3 + w2 * w3) * s3)
+        c1 = np.cos(q[r, 0])
+        c12 = np.cos(q[r, 0] + q[r, 1])
+        c123 = np.cos(q[r, 0] + q[r, 1] + q[r, 2])
+        N[r, 0] = b1 + 4.905 * c1 + 2.943 * c12 + 0.981 * c123
+        N[r, 1] = b2 + 2.943 * c12 + 0.981 * c123
+        N[r, 2] = b3 + 0.981 * c123

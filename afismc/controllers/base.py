@@ -39,6 +39,8 @@ class Controller:
     name: ClassVar[str]
     Config: ClassVar[type]
     SIGNALS: ClassVar[tuple[str, ...]] = ()
+    #: whether a large batch may use every core (off when the caller runs batches in threads)
+    parallel: bool = True
 
     def __init__(self, config, context: Context):
         if not isinstance(config, self.Config):
@@ -50,6 +52,7 @@ class Controller:
         self.torque_limit_nm = np.asarray(context.torque_limit_nm, dtype=float)
         if self.torque_limit_nm.shape != (self.n,):
             raise ValueError(f"torque_limit_nm must have shape ({self.n},)")
+        self._neg_limit = -self.torque_limit_nm
         self.batch = 0
         self.signals: dict[str, np.ndarray] = {}
         self.reset(1)
@@ -68,12 +71,15 @@ class Controller:
                  ddq_d: np.ndarray) -> np.ndarray:
         """Torque (B, n) in N m for measured q (rad), dq (rad/s) and reference q_d, dq_d, ddq_d."""
         shape = (self.batch, self.n)
-        for name, arr in (("q", q), ("dq", dq), ("q_d", q_d), ("dq_d", dq_d), ("ddq_d", ddq_d)):
-            if arr.shape != shape:
-                raise ValueError(f"{self.name}: {name} must have shape {shape}, got {arr.shape}")
+        if not (q.shape == dq.shape == q_d.shape == dq_d.shape == ddq_d.shape == shape):
+            for name, arr in (("q", q), ("dq", dq), ("q_d", q_d), ("dq_d", dq_d), ("ddq_d", ddq_d)):
+                if arr.shape != shape:
+                    raise ValueError(f"{self.name}: {name} must have shape {shape}, got {arr.shape}")
         tau = self._law(q, dq, q_d, dq_d, ddq_d)
         self.ticks += 1
-        return np.clip(tau, -self.torque_limit_nm, self.torque_limit_nm)
+        out = np.empty_like(tau)
+        np.minimum(tau, self.torque_limit_nm, out=out)
+        return np.maximum(out, self._neg_limit, out=out)
 
     def _law(self, q, dq, q_d, dq_d, ddq_d) -> np.ndarray:
         raise NotImplementedError
