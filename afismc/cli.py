@@ -1,4 +1,4 @@
-"""Command line: ``afismc run | report | rrd | view | screenshot | list``."""
+"""Command line: ``afismc run | montecarlo | bench | report | rrd | view | screenshot | list``."""
 
 from __future__ import annotations
 
@@ -59,6 +59,9 @@ def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool):
     except ConfigError as exc:
         console.print(f"[red]error:[/red] {exc}")
         sys.exit(2)
+    if exp.montecarlo is not None:        # a study: the file's cases are its templates
+        _study(exp, exp.montecarlo, out_root)
+        return
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeElapsedColumn(), console=console, transient=True) as bar:
         task = bar.add_task("", total=1)
@@ -82,6 +85,81 @@ def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool):
     for r in failed:
         console.print(f"[red]case {r.case.name} failed:[/red] {r.error}")
     sys.exit(1 if failed else 0)
+
+
+def _study(exp, mc, out_root: Path) -> dict:
+    from .montecarlo import run_study
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TimeElapsedColumn(), console=console, transient=True) as bar:
+        task = bar.add_task(f"{exp.name}: {mc.runs} runs", total=1)
+        try:
+            res, summary = run_study(exp, mc, out_root,
+                                     progress=lambda k, n: bar.update(task, completed=k, total=n))
+        except ConfigError as exc:
+            console.print(f"[red]error:[/red] {exc}")
+            sys.exit(2)
+    m = summary["montecarlo"]
+    table = Table(title=f"{exp.name}: {mc.runs} runs of {m['template_case']}, seed {mc.seed} "
+                        f"({m['failed']} diverged)")
+    table.add_column("metric", justify="left")
+    for col in ("p5", "p25", "p50", "p75", "p95", "max"):
+        table.add_column(col, justify="right")
+    for key, p in summary["percentiles"].items():
+        if p is not None:
+            table.add_row(key, *(_fmt(p[c]) for c in ("p5", "p25", "p50", "p75", "p95", "max")))
+    console.print(table)
+    console.print(f"{mc.runs} x {m['sim_seconds_each']:g} s simulated in {m['wall_seconds']:.1f} s wall "
+                  f"({m['env_steps_per_s']:.3g} steps/s, peak memory {m['peak_rss_mb']:.0f} MB)")
+    console.print(f"wrote {summary['files']['summary']}, {summary['files']['runs_csv']}, "
+                  f"{summary['files']['histogram']}")
+    return summary
+
+
+@main.command()
+@click.argument("experiment_file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--runs", type=int, default=None, help="number of runs (default: the file's, else 1000)")
+@click.option("--seed", type=int, default=None, help="study seed (default: the file's, else 0)")
+@click.option("--case", "case_name", default=None, help="template case (default: the file's, else the first)")
+@click.option("--threads", type=int, default=None, help="threads (default: every core)")
+@click.option("--out", "out_root", default="runs", show_default=True, type=click.Path(path_type=Path))
+def montecarlo(experiment_file: Path, runs, seed, case_name, threads, out_root: Path):
+    """Monte Carlo over the uncertainty of one case of EXPERIMENT_FILE (its draws, per run)."""
+    import dataclasses
+
+    from .experiment import MonteCarloConfig, load_experiment
+
+    try:
+        exp = load_experiment(experiment_file)
+        mc = exp.montecarlo or MonteCarloConfig()
+        over = {k: v for k, v in (("runs", runs), ("seed", seed), ("case", case_name), ("threads", threads))
+                if v is not None}
+        from .config import build, to_dict
+        mc = build(MonteCarloConfig, to_dict(mc) | over, where="command line", prefix="--")
+        exp = dataclasses.replace(exp, montecarlo=mc)
+    except ConfigError as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        sys.exit(2)
+    _study(exp, mc, out_root)
+
+
+@main.command()
+@click.option("--out", "out_dir", default="bench", show_default=True, type=click.Path(path_type=Path))
+@click.option("--runs", type=int, default=1000, show_default=True, help="Monte Carlo runs")
+@click.option("--quick", is_flag=True, help="small sizes, to check the benchmark itself (not a measurement)")
+def bench(out_dir: Path, runs: int, quick: bool):
+    """Measure fuzzy inference, the control step and a Monte Carlo; write bench/results.{json,md}."""
+    from .bench import run_bench
+
+    results = run_bench(out_dir, mc_runs=runs, quick=quick, log=console.print)
+    f, s, m = results["fis"], results["step"], results["montecarlo"]
+    console.print(f"fis: {f['speedup']:.0f}x scikit-fuzzy ({f['ours_us']:.2f} us vs {f['skfuzzy_us']:.0f} us), "
+                  f"max diff {f['max_abs_diff']:.2g}")
+    console.print(f"step: {s['closed_loop_us']:.1f} us closed loop = {s['ratio_to_mj_step']:.2f} x mj_step "
+                  f"({s['mj_step_us']:.2f} us); with logging {s['with_logging_us']:.1f} us")
+    console.print(f"montecarlo: {m['runs']} x {m['sim_seconds_each']:g} s in {m['wall_seconds']:.1f} s, "
+                  f"peak {m['peak_rss_mb']:.0f} MB")
+    console.print(f"wrote {out_dir / 'results.json'} and {out_dir / 'results.md'}")
 
 
 @main.command()

@@ -65,12 +65,24 @@ class CaseConfig:
 
 
 @dataclass(frozen=True)
+class MonteCarloConfig:
+    """A Monte Carlo study (an experiment file's ``[montecarlo]`` table; see :mod:`afismc.montecarlo`)."""
+    runs: int = dataclasses.field(default=1000, metadata={"ge": 1, "le": 1_000_000})
+    seed: int = dataclasses.field(default=0, metadata={"ge": 0})
+    #: name of the template case; empty = the file's first case
+    case: str = ""
+    #: threads (shards) for physics and control; 0 = every core
+    threads: int = dataclasses.field(default=0, metadata={"ge": 0})
+
+
+@dataclass(frozen=True)
 class Experiment:
     name: str
     path: Path
     description: str
     cases: tuple[CaseConfig, ...]
     source_text: str
+    montecarlo: MonteCarloConfig | None = None
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -83,7 +95,7 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
-_TOP_KEYS = {"description", "defaults", "cases"}
+_TOP_KEYS = {"description", "defaults", "cases", "montecarlo"}
 
 
 def load_experiment(path: str | Path) -> Experiment:
@@ -120,7 +132,15 @@ def load_experiment(path: str | Path) -> Experiment:
             raise ConfigError(f"{where}: cases[{i}]: duplicate case name {case.name!r}")
         names.add(case.name)
         cases.append(case)
-    return Experiment(path.stem, path, description, tuple(cases), text)
+    mc = None
+    if "montecarlo" in data:
+        if not isinstance(data["montecarlo"], dict):
+            raise ConfigError(f"{where}: key 'montecarlo' must be a table")
+        mc = build(MonteCarloConfig, data["montecarlo"], where=where, prefix="montecarlo.")
+        if mc.case and mc.case not in names:
+            raise ConfigError(f"{where}: key 'montecarlo.case' = {mc.case!r} is not a case; allowed: "
+                              + ", ".join(repr(c.name) for c in cases))
+    return Experiment(path.stem, path, description, tuple(cases), text, mc)
 
 
 def case_from_dict(defaults: dict, raw: dict, where: str = "<case>") -> CaseConfig:
@@ -256,7 +276,8 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
     nb = len(plant.body_names)
     rec["body_pos_m"] = np.full((N, nb, 3), np.nan)
     rec["body_quat_wxyz"] = np.full((N, nb, 4), np.nan)
-    csig = {f"ctrl_{k}": np.full((N, n), np.nan) for k in ctrl.SIGNALS}
+    ctrl_block = np.full((len(ctrl.SIGNALS), N, n), np.nan)        # one copy per tick records them all
+    csig = {f"ctrl_{k}": ctrl_block[i] for i, k in enumerate(ctrl.SIGNALS)}
     plant.reset(*initial_state(case, q_des, dq_des))
     ctrl.reset(1)
     fixed = {"q_des_rad": q_des, "dq_des_rad_s": dq_des, "ddq_des_rad_s2": ddq_des,
@@ -278,14 +299,19 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
     rec_q, rec_dq = rec["q_rad"], rec["dq_rad_s"]
     rec_cmd, rec_applied, rec_tip = rec["tau_cmd_nm"], rec["tau_applied_nm"], rec["tip_m"]
     rec_pos, rec_quat = rec["body_pos_m"], rec["body_quat_wxyz"]
-    # (recorded array, controller's signal array): resolved once; the controller writes in place
-    ctrl_pairs = [(csig["ctrl_" + name], ctrl.signals[name]) for name in ctrl.SIGNALS]
+    noisy_q = bool(case.uncertainty.noise_q_rad)
+    noisy_dq = bool(case.uncertainty.noise_dq_rad_s)
+    q_in = qm if noisy_q else q[None]            # without noise the controller reads q itself
+    dq_in = dqm if noisy_dq else dq[None]
+    q_des3, dq_des3, ddq_des3 = q_des[:, None], dq_des[:, None], ddq_des[:, None]   # (N, 1, n)
     try:
         for k in range(N):
             plant.joint_state_into(q, dq)
-            np.add(q, noise_q[k], out=qm[0])
-            np.add(dq, noise_dq[k], out=dqm[0])
-            tau = ctrl(qm, dqm, q_des[k:k + 1], dq_des[k:k + 1], ddq_des[k:k + 1])[0]
+            if noisy_q:
+                np.add(q, noise_q[k], out=qm[0])
+            if noisy_dq:
+                np.add(dq, noise_dq[k], out=dqm[0])
+            tau = ctrl(q_in, dq_in, q_des3[k], dq_des3[k], ddq_des3[k])[0]
             np.multiply(tau, gain, out=applied)
             rec_q[k] = q
             rec_dq[k] = dq
@@ -293,8 +319,7 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
             rec_applied[k] = applied
             rec_tip[k] = plant.tip_position()
             plant.body_poses_into(rec_pos[k], rec_quat[k])
-            for dst, src in ctrl_pairs:
-                dst[k] = src[0]
+            ctrl_block[:, k] = ctrl.signal_block[:, 0]
             k_done = k + 1
             plant.step(applied, dist[k])
             if k_done - flushed >= flush_every:

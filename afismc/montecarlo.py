@@ -28,19 +28,10 @@ from mujoco import batch as mjbatch
 
 from . import references, uncertainty
 from .beliefs import make_belief
-from .config import ConfigError, param, to_dict
+from .config import ConfigError, to_dict
 from .controllers import Context, make_controller
-from .experiment import CaseConfig, Experiment, _tip_of, initial_state, safe_name
+from .experiment import CaseConfig, Experiment, MonteCarloConfig, _tip_of, initial_state, safe_name
 from .plant import MODELS, Plant, build_spec
-
-
-@dataclass(frozen=True)
-class MonteCarloConfig:
-    """A study: how many runs of which case, from which seed (the ``[montecarlo]`` table)."""
-    runs: int = param(1000, ge=1, le=1_000_000)
-    seed: int = param(0, ge=0)
-    case: str = param("", doc="name of the template case; empty = the file's first case")
-    threads: int = param(0, ge=0, doc="threads for the physics; 0 = all cores")
 
 
 def run_seed(study_seed: int, k: int) -> int:
@@ -83,8 +74,9 @@ def _check_compatible(cases: list[CaseConfig]) -> None:
         for key in same:
             if getattr(c, key) != getattr(c0, key):
                 raise ConfigError(f"a batch needs one {key} for all runs: {c.name} differs from {c0.name}")
-        if c.plant.model != c0.plant.model:
-            raise ConfigError(f"a batch needs one plant model: {c.name} differs from {c0.name}")
+        for key in ("model", "timestep_s", "integrator"):
+            if getattr(c.plant, key) != getattr(c0.plant, key):
+                raise ConfigError(f"a batch needs one plant.{key} for all runs: {c.name} differs from {c0.name}")
 
 
 def run_batch(cases: list[CaseConfig], *, threads: int = 0, record: bool = False,
@@ -214,7 +206,7 @@ class _Shard:
         applied = np.empty((B, n))
         lim = plant.torque_limit_nm
         dt = plant.control_period_s
-        max_speed = c0.plant.max_joint_speed_rad_s
+        max_speed = np.array([c.plant.max_joint_speed_rad_s for c in self.cases])
         for k in range(N):
             q = qpos[:, qadr]
             dq = qvel[:, dadr]

@@ -8,7 +8,8 @@ Conventions (all controllers):
 * state (integrals, initial errors, scheduled gains) is advanced exactly once per call, one call
   per control tick of ``dt_s``; :meth:`Controller.reset` restores the state of a new run;
 * after each call, :attr:`Controller.signals` holds that tick's internal signals, shape (B, n),
-  named in :attr:`Controller.SIGNALS`.
+  named in :attr:`Controller.SIGNALS`; they are views of one array,
+  :attr:`Controller.signal_block` (n_signals, B, n), which a recorder copies in one go.
 
 A controller is built from its frozen ``Config`` dataclass and a :class:`Context` (what the
 controller may know: its model belief, the joint count, the tick and the actuator limits).
@@ -61,8 +62,9 @@ class Controller:
         """Start a new run of ``batch`` parallel simulations."""
         self.batch = int(batch)
         self.ticks = 0
-        self.signals = {k: np.zeros((self.batch, self.n)) for k in self.SIGNALS}
+        self.signal_block = np.zeros((len(self.SIGNALS), self.batch, self.n))
         self._reset_state()
+        self.signals = dict(zip(self.SIGNALS, self.signal_block))
 
     def _reset_state(self) -> None:
         pass

@@ -96,7 +96,7 @@ class ISMC(Controller):
         self._N0 = np.empty((B, n))                    # N0(q, dq), N m
         self._out = np.zeros((1 + len(self.SIGNALS), B, n))
         self._tau = self._out[0]                       # N m
-        self.signals = dict(zip(self.SIGNALS, self._out[1:]))
+        self.signal_block = self._out[1:]
 
     # hooks of the numpy oracle (AFISMC replaces them) ---------------------------------------
     def gains(self, e: np.ndarray, de: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,277 @@
+"""``make bench``: the speed figures of issue #6, measured on this machine.
+
+Writes ``bench/results.json`` (a contract: the keys below are never renamed) and
+``bench/results.md`` (the same, for people, with a profile of the control loop):
+
+* ``fis``: the thesis's FIS-2 (2 inputs, 25 rules, 2 outputs) per call, ours (the public
+  ``FuzzySystem.__call__`` on one input pair) vs scikit-fuzzy's ``ControlSystemSimulation.compute``
+  on the same inputs; ``max_abs_diff`` the largest difference of the outputs.
+* ``step``: one AFISMC control step on the planar plant (the whole ``run_case`` of a 10 s ramp
+  without logs, divided by its steps: measure, control, record, physics) vs a bare
+  ``mujoco.mj_step`` called from Python on the same model (same integrator and timestep), measured
+  alternately in this one process; ``with_logging_us`` the same run writing its MCAP and Rerun
+  recording.
+* ``montecarlo``: ``afismc montecarlo experiments/montecarlo.toml`` (1000 runs of 10 s at 1 kHz)
+  in a fresh process, so that its peak memory is its own.
+
+Timings are medians of repeats; the machine is shared and noisy, so each figure says how many.
+"""
+
+from __future__ import annotations
+
+import cProfile
+import dataclasses
+import datetime
+import io
+import json
+import os
+import platform
+import pstats
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from . import __version__, fuzzy
+from .experiment import default_sinks, load_experiment, run_case
+
+GOALS = {"fis_speedup_min": 500.0, "fis_max_abs_diff": 1e-9, "ratio_to_mj_step_max": 4.0,
+         "ratio_with_logging_max": 5.0, "montecarlo_wall_seconds_max": 60.0, "montecarlo_peak_rss_mb_max": 2048.0}
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _median_time(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def bench_fis(n_inputs: int = 200, repeats: int = 5) -> dict:
+    from skfuzzy import control as ctrl
+
+    system = fuzzy.fis2()
+    cs, ins, outs = fuzzy.to_skfuzzy(system)
+    sim = ctrl.ControlSystemSimulation(cs)
+    rng = np.random.default_rng(0)
+    u = system.input_universes[0]
+    X = rng.uniform(u.lo, u.hi, (n_inputs, 2))
+    ref = np.empty((n_inputs, 2))
+    t0 = time.perf_counter()
+    for k, (e, de) in enumerate(X):
+        sim.input[ins[0]] = e
+        sim.input[ins[1]] = de
+        sim.compute()
+        ref[k] = [sim.output[outs[0]], sim.output[outs[1]]]
+    sk_us = (time.perf_counter() - t0) / n_inputs * 1e6
+    cols = [np.array(x) for x in X]
+    ours = np.array([system(cols[k][0], cols[k][1]) for k in range(n_inputs)])   # warm (compiles)
+    pairs = [(np.array(e), np.array(de)) for e, de in X]
+
+    def calls():
+        for e, de in pairs:
+            system(e, de)
+
+    ours_us = _median_time(calls, repeats) / n_inputs * 1e6
+    out1 = np.empty((1, 2))
+    one = [(np.array([e]), np.array([de])) for e, de in X]
+
+    def into():
+        for e, de in one:
+            system.evaluate_into(e, de, out1)
+
+    into_us = _median_time(into, repeats) / n_inputs * 1e6
+    E = rng.uniform(u.lo, u.hi, 3000)
+    D = rng.uniform(u.lo, u.hi, 3000)
+    outb = np.empty((3000, 2))
+    system.evaluate_into(E, D, outb)
+    batch_us = _median_time(lambda: system.evaluate_into(E, D, outb), repeats) / 3000 * 1e6
+    return {
+        "speedup": sk_us / ours_us,
+        "max_abs_diff": float(np.abs(ours - ref).max()),
+        "skfuzzy_us": sk_us,
+        "ours_us": ours_us,
+        "inputs": n_inputs,
+        "ours_evaluate_into_us": into_us,
+        "ours_batch_us_per_evaluation": batch_us,
+        "speedup_evaluate_into": sk_us / into_us,
+        "system": "FIS-2: 2 inputs x 5 sets, 25 rules, 2 outputs (Kp, Ki), 241-point universes",
+    }
+
+
+def _ramp_case(duration_s: float):
+    exp = load_experiment(ROOT / "experiments" / "ramp.toml")
+    case = next(c for c in exp.cases if c.controller == "afismc")
+    return exp, dataclasses.replace(case, duration_s=duration_s)
+
+
+def bench_step(duration_s: float = 10.0, repeats: int = 5) -> tuple[dict, str]:
+    from .plant import Plant
+
+    exp, case = _ramp_case(duration_s)
+    plant = Plant(case.plant, case.control_period_s)
+    m, d = plant.model, plant.data
+    n_bare = 5000
+
+    def bare():
+        plant.reset(np.array([0.0, 0.3, -0.3]), np.array([0.1, 0.1, 0.1]))
+        for _ in range(n_bare):
+            mujoco.mj_step(m, d)
+
+    def bare_c():
+        plant.reset(np.array([0.0, 0.3, -0.3]), np.array([0.1, 0.1, 0.1]))
+        mujoco.mj_step(m, d, n_bare)
+
+    run_case(dataclasses.replace(case, duration_s=0.1))          # compile and warm up
+    N = case.n_steps
+    bare_t, bare_c_t, loop_t, log_t = [], [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(repeats):                                  # interleaved: drift hits all alike
+            bare_t.append(_median_time(bare, 1) / n_bare)
+            bare_c_t.append(_median_time(bare_c, 1) / n_bare)
+            loop_t.append(_median_time(lambda: run_case(case), 1) / N)
+            if r < max(1, repeats // 2):
+                sinks = default_sinks(exp, case, Path(tmp))
+                log_t.append(_median_time(lambda: run_case(case, sinks=tuple(sinks)), 1) / N)
+    prof = cProfile.Profile()
+    short = dataclasses.replace(case, duration_s=min(2.0, duration_s))
+    prof.enable()
+    run_case(short)
+    prof.disable()
+    buf = io.StringIO()
+    pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(14)
+    mj_us = float(np.median(bare_t)) * 1e6
+    loop_us = float(np.median(loop_t)) * 1e6
+    log_us = float(np.median(log_t)) * 1e6
+    return {
+        "ratio_to_mj_step": loop_us / mj_us,
+        "mj_step_us": mj_us,
+        "closed_loop_us": loop_us,
+        "with_logging_us": log_us,
+        "ratio_with_logging": log_us / mj_us,
+        "mj_step_c_loop_us": float(np.median(bare_c_t)) * 1e6,
+        "ratio_to_mj_step_c_loop": loop_us / (float(np.median(bare_c_t)) * 1e6),
+        "integrator": mujoco.mjtIntegrator(m.opt.integrator).name,
+        "timestep_s": float(m.opt.timestep),
+        "run": f"ramp AFISMC, {duration_s:g} s, {N} steps, repeats {repeats} (logging {len(log_t)})",
+    }, buf.getvalue()
+
+
+def bench_montecarlo(runs: int, out_root: Path) -> dict:
+    cmd = [sys.executable, "-m", "afismc.cli", "montecarlo", str(ROOT / "experiments" / "montecarlo.toml"),
+           "--runs", str(runs), "--out", str(out_root)]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    wall_total = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stdout}\n{proc.stderr}")
+    summary = json.loads((out_root / "montecarlo" / "summary.json").read_text())
+    m = summary["montecarlo"]
+    return {
+        "runs": m["runs"],
+        "sim_seconds_each": m["sim_seconds_each"],
+        "wall_seconds": m["wall_seconds"],
+        "env_steps_per_s": m["env_steps_per_s"],
+        "peak_rss_mb": m["peak_rss_mb"],
+        "failed": m["failed"],
+        "process_wall_seconds": wall_total,
+        "timings_s": m["timings_s"],
+        "rms_rad_percentiles": summary["percentiles"]["rms_rad"],
+        "experiment": "experiments/montecarlo.toml",
+    }
+
+
+def machine() -> dict:
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    mem_gb = None
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal"):
+                mem_gb = int(line.split()[1]) / 1024**2
+    except OSError:
+        pass
+    import numba
+
+    from .logs.runinfo import provenance
+    return {"cpu": cpu, "cores": os.cpu_count(), "memory_gb": mem_gb, "numba": numba.__version__,
+            "numba_threading_layer": numba.config.THREADING_LAYER,
+            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            **provenance()}
+
+
+def run_bench(out_dir: Path = Path("bench"), mc_runs: int = 1000, quick: bool = False, log=print) -> dict:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    log("fis: scikit-fuzzy vs ours ...")
+    fis = bench_fis(n_inputs=20 if quick else 200, repeats=2 if quick else 5)
+    log("step: closed loop vs mj_step ...")
+    step, profile = bench_step(duration_s=0.5 if quick else 10.0, repeats=1 if quick else 5)
+    log(f"montecarlo: {mc_runs if not quick else 8} runs ...")
+    with tempfile.TemporaryDirectory() as tmp:
+        mc = bench_montecarlo(8 if quick else mc_runs, Path(tmp))
+    results = {"fis": fis, "step": step, "montecarlo": mc, "machine": machine(), "quick": quick,
+               "afismc": __version__}
+    results["goals"] = {
+        "fis_speedup": {"goal": f">= {GOALS['fis_speedup_min']:g}", "met": fis["speedup"] >= GOALS["fis_speedup_min"]},
+        "fis_max_abs_diff": {"goal": f"<= {GOALS['fis_max_abs_diff']:g}",
+                             "met": fis["max_abs_diff"] <= GOALS["fis_max_abs_diff"]},
+        "ratio_to_mj_step": {"goal": f"<= {GOALS['ratio_to_mj_step_max']:g}",
+                             "met": step["ratio_to_mj_step"] <= GOALS["ratio_to_mj_step_max"]},
+        "ratio_with_logging": {"goal": f"<= {GOALS['ratio_with_logging_max']:g}",
+                               "met": step["ratio_with_logging"] <= GOALS["ratio_with_logging_max"]},
+        "montecarlo_wall_seconds": {"goal": f"<= {GOALS['montecarlo_wall_seconds_max']:g} (1000 x 10 s)",
+                                    "met": (mc["runs"] >= 1000 and mc["sim_seconds_each"] >= 10
+                                            and mc["wall_seconds"] <= GOALS["montecarlo_wall_seconds_max"])},
+        "montecarlo_peak_rss_mb": {"goal": f"<= {GOALS['montecarlo_peak_rss_mb_max']:g}",
+                                   "met": mc["peak_rss_mb"] <= GOALS["montecarlo_peak_rss_mb_max"]},
+    }
+    (out_dir / "results.json").write_text(json.dumps(results, indent=2))
+    (out_dir / "results.md").write_text(_markdown(results, profile))
+    return results
+
+
+def _markdown(r: dict, profile: str) -> str:
+    f, s, m, mach = r["fis"], r["step"], r["montecarlo"], r["machine"]
+    lines = ["# afismc benchmark" + (" (quick: sizes too small to be a measurement)" if r["quick"] else ""), "",
+             f"{mach['date']}, {mach['cpu']}, {mach['cores']} cores, {mach['memory_gb'] or 0:.0f} GB; "
+             f"afismc {r['afismc']} ({mach.get('git_commit')}), mujoco {mach.get('mujoco_version')}, numpy "
+             f"{mach.get('numpy_version')}, numba {mach['numba']} ({mach['numba_threading_layer']})", "",
+             "| figure | measured | goal | met |", "|---|---|---|---|"]
+    g = r["goals"]
+    rows = [("FIS-2 speedup vs scikit-fuzzy (per call)", f"{f['speedup']:.0f}x ({f['ours_us']:.2f} us vs "
+             f"{f['skfuzzy_us']:.0f} us)", g["fis_speedup"]),
+            ("FIS-2 max abs difference", f"{f['max_abs_diff']:.2g}", g["fis_max_abs_diff"]),
+            ("closed-loop step / mj_step", f"{s['ratio_to_mj_step']:.2f} ({s['closed_loop_us']:.1f} us / "
+             f"{s['mj_step_us']:.2f} us)", g["ratio_to_mj_step"]),
+            ("with logging / mj_step", f"{s['ratio_with_logging']:.2f} ({s['with_logging_us']:.1f} us)",
+             g["ratio_with_logging"]),
+            ("Monte Carlo wall time", f"{m['wall_seconds']:.1f} s for {m['runs']} x {m['sim_seconds_each']:g} s "
+             f"({m['env_steps_per_s']:.3g} steps/s)", g["montecarlo_wall_seconds"]),
+            ("Monte Carlo peak memory", f"{m['peak_rss_mb']:.0f} MB", g["montecarlo_peak_rss_mb"])]
+    for name, val, goal in rows:
+        lines.append(f"| {name} | {val} | {goal['goal']} | {'yes' if goal['met'] else '**no**'} |")
+    lines += ["", "Other figures:", "",
+              f"- FIS-2 through `evaluate_into` (the controllers' call): {f['ours_evaluate_into_us']:.2f} us "
+              f"({f['speedup_evaluate_into']:.0f}x); in a batch of 3000: {f['ours_batch_us_per_evaluation']:.3f} us "
+              "per evaluation.",
+              f"- mj_step in C without Python's per-call cost (`mj_step(m, d, nstep)`): {s['mj_step_c_loop_us']:.2f} us; "
+              f"the closed loop is {s['ratio_to_mj_step_c_loop']:.2f}x that.",
+              f"- Monte Carlo timings: {json.dumps(m['timings_s'])}",
+              f"- Monte Carlo RMS error percentiles (rad): {json.dumps(m['rms_rad_percentiles'])}",
+              "", "## Where the closed loop's time goes (cProfile of a 2 s run, by own time)", "", "```",
+              profile.strip(), "```", ""]
+    return "\n".join(lines)

@@ -1,0 +1,157 @@
+"""Monte Carlo: run k of a batch is the single run with the same draw; studies from files and the CLI."""
+
+import dataclasses
+import json
+import textwrap
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from afismc import montecarlo as mc
+from afismc.cli import main
+from afismc.config import ConfigError
+from afismc.controllers import controller_config
+from afismc.experiment import load_experiment, run_case
+from afismc.uncertainty import UncertaintyConfig
+
+STUDY = """
+description = "a small study"
+[montecarlo]
+runs = 6
+seed = 4
+[defaults]
+duration_s = 0.3
+[defaults.reference]
+kind = "ramp"
+q0_rad = [0.0, 0.3, -0.3]
+rate_rad_s = [0.1, 0.1, 0.1]
+[defaults.uncertainty]
+param_spread = 0.2
+[[cases]]
+name = "AFISMC"
+controller = "afismc"
+[[cases]]
+name = "ISMC"
+controller = "ismc"
+"""
+
+
+def study_file(tmp_path, text=STUDY, name="study.toml"):
+    p = tmp_path / name
+    p.write_text(textwrap.dedent(text))
+    return p
+
+
+@pytest.mark.parametrize("controller", ["afismc", "ismc", "ctc"])
+def test_batch_run_equals_single_run(tmp_path, controller):
+    """Every draw (masses, inertias, disturbance amplitudes, noise, input gain) and every step."""
+    exp = load_experiment(study_file(tmp_path))
+    unc = UncertaintyConfig(param_spread=0.2, input_gain_error=-0.1, disturbance="sine",
+                            disturbance_nm=(1.0,), disturbance_spread=0.5, noise_q_rad=1e-5,
+                            noise_dq_rad_s=1e-4)
+    template = dataclasses.replace(exp.cases[0], uncertainty=unc, duration_s=0.4, controller=controller,
+                                   controller_params=controller_config(controller, {}))
+    cases = [dataclasses.replace(template, name=f"r{k}", seed=mc.run_seed(9, k)) for k in range(5)]
+    res = mc.run_batch(cases, record=True, threads=2)
+    assert res.ok.all()
+    scales = set()
+    for k, case in enumerate(cases):
+        single = run_case(case)
+        assert np.abs(single.signals["q_rad"] - res.q_rad[k]).max() <= 1e-12
+        assert np.abs(single.signals["tau_cmd_nm"] - res.tau_cmd_nm[k]).max() <= 1e-12
+        for key in ("rms_rad", "max_abs_error_rad", "iae_rad_s", "itae_rad_s2", "control_energy_nm2_s",
+                    "saturation_fraction", "cartesian_rms_m"):
+            assert res.metrics[key][k] == pytest.approx(single.metrics[key], rel=1e-9, abs=1e-15), key
+        assert np.allclose(res.metrics["rms_per_joint_rad"][k], single.metrics["rms_per_joint_rad"], rtol=1e-9)
+        scales.add(tuple(res.link_scales[k]))
+    assert len(scales) == 5                         # every run drew its own plant
+
+
+def test_sharding_changes_nothing(tmp_path):
+    exp = load_experiment(study_file(tmp_path))
+    cases = mc.study_cases(exp, exp.montecarlo)
+    a = mc.run_batch(cases, threads=1)
+    b = mc.run_batch(cases, threads=2)
+    c = mc.run_batch(cases, threads=3)
+    for key in mc.RUN_METRICS:
+        assert a.metrics[key].tobytes() == b.metrics[key].tobytes() == c.metrics[key].tobytes()
+
+
+def test_diverging_runs_are_marked_not_raised(tmp_path):
+    exp = load_experiment(study_file(tmp_path))
+    tmpl = exp.cases[0]
+    slow = dataclasses.replace(tmpl.plant, max_joint_speed_rad_s=0.05)     # the ramp moves at 0.1 rad/s
+    cases = [dataclasses.replace(tmpl, name=f"r{k}", seed=k, plant=slow) for k in range(3)]
+    cases[1] = dataclasses.replace(cases[1], plant=tmpl.plant)
+    res = mc.run_batch(cases)
+    assert list(res.ok) == [False, True, False]
+    bad = ~res.ok
+    assert np.all(np.isfinite(res.failed_at_s[bad])) and np.all(np.isnan(res.failed_at_s[~bad]))
+    assert np.all(np.isnan(res.metrics["rms_rad"][bad])) and np.isfinite(res.metrics["rms_rad"][1])
+
+
+def test_run_seeds_are_distinct_and_stable():
+    seeds = [mc.run_seed(2019, k) for k in range(1000)]
+    assert len(set(seeds)) == 1000
+    assert seeds == [mc.run_seed(2019, k) for k in range(1000)]
+    assert seeds[:5] != [mc.run_seed(2020, k) for k in range(5)]
+
+
+def test_study_file_errors(tmp_path):
+    with pytest.raises(ConfigError, match=r"unknown key 'montecarlo.run'; allowed keys here: case, runs, seed, threads"):
+        load_experiment(study_file(tmp_path, STUDY.replace("runs = 6", "run = 6")))
+    with pytest.raises(ConfigError, match=r"montecarlo.case' = 'PID' is not a case; allowed: 'AFISMC', 'ISMC'"):
+        load_experiment(study_file(tmp_path, STUDY.replace("seed = 4", "seed = 4\ncase = 'PID'")))
+    exp = load_experiment(study_file(tmp_path, STUDY.replace("param_spread = 0.2", "param_spread = 0.0")))
+    with pytest.raises(ConfigError, match="draws nothing"):
+        mc.study_cases(exp, exp.montecarlo)
+
+
+def test_cli_study_writes_the_summary_contract(tmp_path):
+    path = study_file(tmp_path)
+    out = tmp_path / "runs"
+    r = CliRunner().invoke(main, ["montecarlo", str(path), "--runs", "5", "--seed", "7", "--case", "ISMC",
+                                  "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    s = json.loads((out / "study" / "summary.json").read_text())
+    m = s["montecarlo"]
+    assert (m["runs"], m["seed"], m["template_case"], m["failed"]) == (5, 7, "ISMC", 0)
+    assert m["sim_seconds_each"] == pytest.approx(0.3)
+    for key in ("wall_seconds", "env_steps_per_s", "peak_rss_mb"):
+        assert m[key] > 0
+    assert set(s["percentiles"]) == set(mc.RUN_METRICS)
+    p = s["percentiles"]["rms_rad"]
+    assert p["min"] <= p["p5"] <= p["p50"] <= p["p95"] <= p["max"]
+    assert [run["seed"] for run in s["runs"]] == [mc.run_seed(7, k) for k in range(5)]
+    assert s["template_config"]["controller"] == "ismc"
+    rows = (out / "study" / "runs.csv").read_text().strip().splitlines()
+    assert len(rows) == 6 and rows[0].startswith("run,seed,ok")
+    assert (out / "study" / "histogram.png").stat().st_size > 10_000
+    # `afismc run` on a file with [montecarlo] runs the study too
+    r = CliRunner().invoke(main, ["run", str(path), "--out", str(tmp_path / "runs2")])
+    assert r.exit_code == 0, r.output
+    s2 = json.loads((tmp_path / "runs2" / "study" / "summary.json").read_text())
+    assert s2["montecarlo"]["runs"] == 6 and s2["montecarlo"]["template_case"] == "AFISMC"
+
+
+def test_cli_rejects_bad_options(tmp_path):
+    r = CliRunner().invoke(main, ["montecarlo", str(study_file(tmp_path)), "--runs", "0"])
+    assert r.exit_code == 2 and "--runs' = 0 is out of range" in r.output
+
+
+def test_bench_quick_writes_the_contract(tmp_path):
+    """The benchmark's own plumbing (sizes too small to measure anything)."""
+    from afismc.bench import run_bench
+
+    res = run_bench(tmp_path, quick=True, log=lambda *a: None)
+    contract = {"fis": {"speedup", "max_abs_diff", "skfuzzy_us", "ours_us"},
+                "step": {"ratio_to_mj_step", "mj_step_us", "closed_loop_us", "with_logging_us"},
+                "montecarlo": {"runs", "sim_seconds_each", "wall_seconds", "env_steps_per_s", "peak_rss_mb"}}
+    saved = json.loads((tmp_path / "results.json").read_text())
+    for part, keys in contract.items():
+        assert keys <= set(saved[part]), part
+    assert saved["machine"]["cores"] >= 1
+    assert saved["fis"]["max_abs_diff"] <= 1e-9
+    assert "| FIS-2 speedup" in (tmp_path / "results.md").read_text()
+    assert res["montecarlo"]["runs"] == 8
