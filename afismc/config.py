@@ -34,9 +34,10 @@ class ConfigError(ValueError):
 
 
 def param(default: Any = dataclasses.MISSING, *, ge: float | None = None, gt: float | None = None,
-          le: float | None = None, lt: float | None = None, doc: str = "") -> Any:
-    """A dataclass field with an optional numeric range (applied to every element of a tuple)."""
-    meta = {"ge": ge, "gt": gt, "le": le, "lt": lt, "doc": doc}
+          le: float | None = None, lt: float | None = None, doc: str = "", empty_ok: bool = False) -> Any:
+    """A dataclass field with an optional numeric range (applied to every element of a tuple);
+    ``empty_ok`` lets a tuple field be an empty list."""
+    meta = {"ge": ge, "gt": gt, "le": le, "lt": lt, "doc": doc, "empty_ok": empty_ok}
     if isinstance(default, (list, dict, set)):
         raise TypeError("mutable defaults are not allowed; use a tuple")
     return dataclasses.field(default=default, metadata=meta)
@@ -141,7 +142,7 @@ def convert(value: Any, tp: Any, meta: Mapping[str, Any], where: str, key: str) 
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{where}: key '{key}' = {value!r} must be {_type_name(tp)}")
         if variadic:
-            if len(value) == 0:
+            if len(value) == 0 and not meta.get("empty_ok"):
                 raise ConfigError(f"{where}: key '{key}' must not be an empty list")
             return tuple(convert(v, args[0], meta, where, f"{key}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):

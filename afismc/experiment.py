@@ -48,7 +48,8 @@ class CaseConfig:
     name: str
     controller: str
     controller_params: Any = None          # the controller's frozen config
-    belief: Literal["corrected", "as_printed"] = "corrected"
+    #: planar3: corrected | as_printed; puma560: nominal | no_friction | rigid
+    belief: Literal["corrected", "as_printed", "nominal", "no_friction", "rigid"] = "corrected"
     plant: PlantOptions = PlantOptions()
     reference: Any = references.RampRef()
     uncertainty: uncertainty.UncertaintyConfig = uncertainty.UncertaintyConfig()
@@ -232,8 +233,9 @@ SIGNAL_UNITS = {
     "disturbance_nm": "N m", "tip_m": "m", "tip_des_m": "m",
     "body_pos_m": "m", "body_quat_wxyz": "1 (unit quaternion w, x, y, z)",
 }
-CONTROLLER_SIGNAL_UNITS = {"s": "rad/s", "tau_nominal": "N m", "tau_switching": "N m",
-                           "kp": "1/s", "ki": "1/s^2"}
+def controller_signal_units(controller: str) -> dict[str, str]:
+    """Unit of each recorded controller signal ``ctrl_<name>`` of a controller."""
+    return {f"ctrl_{k}": v for k, v in controller_class(controller).SIGNAL_UNITS.items()}
 
 
 class Sink:
@@ -249,7 +251,7 @@ def build_case(case: CaseConfig):
     rng = np.random.default_rng(case.seed)
     plant_opts = uncertainty.perturbed_plant(case.plant, case.uncertainty, rng)
     plant = Plant(plant_opts, case.control_period_s)
-    belief = make_belief(case.plant.model, case.belief)
+    belief = make_belief(case.plant, case.belief)
     ctx = Context(belief, plant.n_joints, plant.control_period_s, plant.torque_limit_nm)
     controller = make_controller(case.controller, case.controller_params, ctx)
     t = np.arange(case.n_steps) * plant.control_period_s
@@ -366,6 +368,9 @@ def _tip_of(case: CaseConfig, q: np.ndarray) -> np.ndarray:
     if case.plant.model == "planar3":
         pose = kinematics.forward(q)
         return np.stack([pose[:, 0], np.zeros(len(q)), pose[:, 1]], axis=-1)
+    if case.plant.model == "puma560":
+        from .beliefs.puma560 import Puma560Belief
+        return Puma560Belief("rigid", case.plant.weld, case.plant.weld_rad).tool_position(q)
     raise ConfigError(f"no kinematics for model {case.plant.model!r}")
 
 

@@ -160,7 +160,7 @@ class _Shard:
         plant = Plant(c0.plant, c0.control_period_s)     # names, timing and limits (shared)
         self.plant = plant
         n = plant.n_joints
-        belief = make_belief(c0.plant.model, c0.belief)
+        belief = make_belief(c0.plant, c0.belief)
         ctx = Context(belief, n, plant.control_period_s, plant.torque_limit_nm)
         self.ctrl = make_controller(c0.controller, c0.controller_params, ctx)
         self.ctrl.parallel = False                         # the shards are the parallelism

@@ -11,7 +11,12 @@ index   MJCF joint   actuator   units
 2       j3           m3         angle rad, velocity rad/s, torque N m
 ======  ===========  =========  ==========================================
 
-(for ``planar3``; other models list their joints in their MJCF and in :data:`MODELS`).
+(for ``planar3``; ``puma560`` has j1..j6 / m1..m6, minus the welded ones; every model lists
+its joints in its MJCF and in :data:`MODELS`).
+
+Welding (``PlantOptions.weld``): each named joint is removed with ``MjSpec`` and its body fixed at
+the given angle (the body's frame turned about the joint axis), and the joint's actuator removed;
+the remaining joints keep their order.  This is exact (no constraint, no play).
 
 Timing: ``control_period_s = timestep_s * n_substeps``; a control period that is not an integer
 number of physics steps is an error.  :meth:`Plant.step` holds one torque for one control period.
@@ -46,6 +51,13 @@ MODELS: dict[str, dict] = {
         "links": ("link1", "link2", "link3"),
         "site": "tip",
     },
+    "puma560": {
+        "file": "puma560.xml",
+        "joints": ("j1", "j2", "j3", "j4", "j5", "j6"),
+        "actuators": ("m1", "m2", "m3", "m4", "m5", "m6"),
+        "links": ("link1", "link2", "link3", "link4", "link5", "link6"),
+        "site": "tool",
+    },
 }
 
 
@@ -72,16 +84,21 @@ class PlantOptions:
     Per-joint and per-link tuples take one value (applied to all) or one per joint/link.
     """
 
-    model: Literal["planar3"] = "planar3"
+    model: Literal["planar3", "puma560"] = "planar3"
     timestep_s: float | None = param(None, gt=0.0, le=0.1,
                                      doc="physics step in s; None keeps the MJCF's value")
     integrator: Literal["RK4", "Euler", "implicit", "implicitfast", "file"] = "file"
     mass_scale: tuple[float, ...] = param((1.0,), gt=0.0, doc="factor on each link's mass (1)")
     inertia_scale: tuple[float, ...] = param((1.0,), gt=0.0, doc="factor on each link's inertia (1)")
-    damping_nm_s_per_rad: tuple[float, ...] = param((0.0,), ge=0.0, doc="viscous joint friction")
-    frictionloss_nm: tuple[float, ...] = param((0.0,), ge=0.0, doc="Coulomb (dry) joint friction")
-    armature_kg_m2: tuple[float, ...] = param((0.0,), ge=0.0, doc="rotor inertia added at each joint")
+    damping_nm_s_per_rad: tuple[float, ...] | None = param(
+        None, ge=0.0, doc="viscous joint friction, per joint of the full model; None keeps the MJCF's")
+    frictionloss_nm: tuple[float, ...] | None = param(
+        None, ge=0.0, doc="Coulomb (dry) joint friction, N m; None keeps the MJCF's")
+    armature_kg_m2: tuple[float, ...] | None = param(
+        None, ge=0.0, doc="rotor inertia added at each joint, kg m^2; None keeps the MJCF's")
     max_joint_speed_rad_s: float = param(100.0, gt=0.0, doc="a faster joint is a divergence")
+    weld: tuple[str, ...] = param((), empty_ok=True, doc="joints removed and fixed at weld_rad (their bodies stay)")
+    weld_rad: tuple[float, ...] = param((), empty_ok=True, doc="the angle of each welded joint, rad")
 
 
 _INTEGRATORS = {
@@ -108,19 +125,60 @@ def build_spec(options: PlantOptions) -> mujoco.MjSpec:
         body.inertia = np.asarray(body.inertia) * ki
         if np.isfinite(body.fullinertia[0]):     # unset fullinertia is [nan, 0, 0, 0, 0, 0]
             body.fullinertia = np.asarray(body.fullinertia) * ki
-    damping = per_joint(options.damping_nm_s_per_rad, len(joints), "plant.damping_nm_s_per_rad")
-    friction = per_joint(options.frictionloss_nm, len(joints), "plant.frictionloss_nm")
-    armature = per_joint(options.armature_kg_m2, len(joints), "plant.armature_kg_m2")
-    for name, b, f, a in zip(joints, damping, friction, armature):
-        joint = spec.joint(name)
-        joint.damping = [float(b), 0.0, 0.0]  # MuJoCo 4: [linear, higher-order terms]
-        joint.frictionloss = float(f)
-        joint.armature = float(a)
+    for key in ("damping_nm_s_per_rad", "frictionloss_nm", "armature_kg_m2"):
+        value = getattr(options, key)
+        if value is None:
+            continue
+        values = per_joint(value, len(joints), f"plant.{key}")
+        for name, v in zip(joints, values):
+            joint = spec.joint(name)
+            if key == "damping_nm_s_per_rad":
+                joint.damping = [float(v), 0.0, 0.0]  # MuJoCo 4: [linear, higher-order terms]
+            elif key == "frictionloss_nm":
+                joint.frictionloss = float(v)
+            else:
+                joint.armature = float(v)
+    _weld(spec, options, info)
     if options.timestep_s is not None:
         spec.option.timestep = options.timestep_s
     if options.integrator != "file":
         spec.option.integrator = _INTEGRATORS[options.integrator]
     return spec
+
+
+def _weld(spec: mujoco.MjSpec, options: PlantOptions, info: dict) -> None:
+    """Remove the welded joints (and their actuators); fix their bodies at the weld angles."""
+    if len(options.weld) != len(options.weld_rad):
+        raise ConfigError(f"plant.weld names {len(options.weld)} joints but plant.weld_rad has "
+                          f"{len(options.weld_rad)} angles; give one angle per welded joint")
+    if len(set(options.weld)) != len(options.weld):
+        raise ConfigError(f"plant.weld names a joint twice: {list(options.weld)}")
+    joints = info["joints"]
+    for name, angle in zip(options.weld, options.weld_rad):
+        if name not in joints:
+            raise ConfigError(f"plant.weld: model {options.model} has no joint {name!r}; allowed: "
+                              + ", ".join(joints))
+        joint = spec.joint(name)
+        lo, hi = (float(x) for x in joint.range)
+        if lo < hi and not lo <= angle <= hi:
+            raise ConfigError(f"plant.weld_rad: {name} = {angle} rad is outside its range [{lo}, {hi}] rad")
+        if np.any(np.asarray(joint.pos) != 0.0):
+            raise ConfigError(f"plant.weld: joint {name} is not at its body's origin; cannot weld it")
+        body = joint.parent
+        axis = np.asarray(joint.axis, dtype=float)
+        axis = axis / np.linalg.norm(axis)
+        turn = np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis])
+        q = np.empty(4)
+        mujoco.mju_mulQuat(q, np.asarray(body.quat, dtype=float), turn)
+        body.quat = q
+        act = info["actuators"][joints.index(name)]
+        spec.delete(spec.actuator(act))
+        spec.delete(joint)
+
+
+def active_joints(options: PlantOptions) -> tuple[str, ...]:
+    """The joints that remain after welding, in the model's order."""
+    return tuple(j for j in MODELS[options.model]["joints"] if j not in options.weld)
 
 
 class Plant:
@@ -148,13 +206,14 @@ class Plant:
         self.n_substeps = n_sub
         self.control_period_s = n_sub * self.timestep_s
         info = MODELS[options.model]
-        self.joint_names: tuple[str, ...] = info["joints"]
+        self.joint_names: tuple[str, ...] = active_joints(options)
         self.link_names: tuple[str, ...] = info["links"]
         m = self.model
         jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in self.joint_names]
         self._qadr = np.array([m.jnt_qposadr[j] for j in jid])
         self._dadr = np.array([m.jnt_dofadr[j] for j in jid])
-        aid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in info["actuators"]]
+        aid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, info["actuators"][info["joints"].index(j)])
+               for j in self.joint_names]
         if min(jid + aid) < 0:
             raise ConfigError(f"model {options.model}: a joint or actuator named in MODELS is missing")
         self._aid = np.array(aid)

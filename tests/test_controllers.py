@@ -74,7 +74,7 @@ class TestBattery:
 
 
 def test_unknown_controller_lists_known():
-    with pytest.raises(ValueError, match="known: afismc, ctc, ismc, pid, smc"):
+    with pytest.raises(ValueError, match="known: afismc, ctc, fo_fuzzy_pid, fopid, fuzzy_pid, ismc, pid, smc"):
         make_controller("lqr", {}, ctx())
 
 

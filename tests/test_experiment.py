@@ -56,7 +56,7 @@ def test_bad_input_names_file_and_key(tmp_path, snippet, message):
 
 def test_unknown_controller_in_file(tmp_path):
     path = write(tmp_path, BASE.replace('"ismc"', '"lqr"'))
-    with pytest.raises(ConfigError, match=r"x.toml.*unknown controller 'lqr'; known: afismc, ctc, ismc, pid, smc"):
+    with pytest.raises(ConfigError, match=r"x.toml.*unknown controller 'lqr'; known: afismc, ctc, fo_fuzzy_pid, fopid, fuzzy_pid, ismc, pid, smc"):
         load_experiment(path)
 
 

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..config import ConfigError
 from .planar3 import Planar3AsPrinted, Planar3Corrected, Planar3Params
+from .puma560 import Puma560Belief, Puma560Params
 
 
 class Belief(Protocol):
@@ -34,19 +35,27 @@ class Belief(Protocol):
 
 
 BELIEFS = {
-    ("planar3", "corrected"): Planar3Corrected,
-    ("planar3", "as_printed"): Planar3AsPrinted,
+    ("planar3", "corrected"): lambda opts: Planar3Corrected(),
+    ("planar3", "as_printed"): lambda opts: Planar3AsPrinted(),
+    ("puma560", "nominal"): lambda opts: Puma560Belief("nominal", opts.weld, opts.weld_rad),
+    ("puma560", "no_friction"): lambda opts: Puma560Belief("no_friction", opts.weld, opts.weld_rad),
+    ("puma560", "rigid"): lambda opts: Puma560Belief("rigid", opts.weld, opts.weld_rad),
 }
 
 
-def make_belief(model: str, name: str) -> Belief:
-    """The belief ``name`` about plant model ``model``; an unknown pair lists the known ones."""
+def make_belief(plant, name: str) -> Belief:
+    """The belief ``name`` about a plant (its :class:`~afismc.plant.PlantOptions`, or a model name
+    for a model without variants that matter); an unknown pair lists the known ones."""
+    from ..plant import PlantOptions
+
+    opts = plant if isinstance(plant, PlantOptions) else PlantOptions(model=plant)
     try:
-        cls = BELIEFS[(model, name)]
+        make = BELIEFS[(opts.model, name)]
     except KeyError:
-        known = ", ".join(f"{n!r}" for (m, n) in BELIEFS if m == model) or "none"
-        raise ConfigError(f"unknown belief {name!r} for model {model!r}; known: {known}") from None
-    return cls()
+        known = ", ".join(f"{n!r}" for (m, n) in BELIEFS if m == opts.model) or "none"
+        raise ConfigError(f"unknown belief {name!r} for model {opts.model!r}; known: {known}") from None
+    return make(opts)
 
 
-__all__ = ["Belief", "BELIEFS", "make_belief", "Planar3Corrected", "Planar3AsPrinted", "Planar3Params"]
+__all__ = ["Belief", "BELIEFS", "make_belief", "Planar3Corrected", "Planar3AsPrinted", "Planar3Params",
+           "Puma560Belief", "Puma560Params"]

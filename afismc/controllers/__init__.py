@@ -11,11 +11,14 @@ from ..config import ConfigError, build
 from .afismc import AFISMC, AFISMCConfig
 from .base import Context, Controller
 from .ctc import CTC, CTCConfig
+from .fopid import FOPID, FOPIDConfig
+from .fuzzy_pid import FOFuzzyPID, FOFuzzyPIDConfig, FuzzyPID, FuzzyPIDConfig
 from .ismc import ISMC, ISMCConfig
 from .pid import PID, PIDConfig
 from .smc import SMC, SMCConfig
 
-REGISTRY: dict[str, type[Controller]] = {c.name: c for c in (PID, CTC, SMC, ISMC, AFISMC)}
+REGISTRY: dict[str, type[Controller]] = {c.name: c for c in (PID, CTC, SMC, ISMC, AFISMC, FOPID, FuzzyPID,
+                                                             FOFuzzyPID)}
 
 
 def controller_class(name: str) -> type[Controller]:
@@ -38,4 +41,5 @@ def make_controller(name: str, params, context: Context) -> Controller:
 
 
 __all__ = ["REGISTRY", "Context", "Controller", "make_controller", "controller_config", "controller_class",
-           "PIDConfig", "CTCConfig", "SMCConfig", "ISMCConfig", "AFISMCConfig"]
+           "PIDConfig", "CTCConfig", "SMCConfig", "ISMCConfig", "AFISMCConfig", "FOPIDConfig",
+           "FuzzyPIDConfig", "FOFuzzyPIDConfig"]

@@ -40,6 +40,8 @@ class Controller:
     name: ClassVar[str]
     Config: ClassVar[type]
     SIGNALS: ClassVar[tuple[str, ...]] = ()
+    #: unit of each signal
+    SIGNAL_UNITS: ClassVar[dict[str, str]] = {}
     #: whether a large batch may use every core (off when the caller runs batches in threads)
     parallel: bool = True
 

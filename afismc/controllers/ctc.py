@@ -25,6 +25,7 @@ class CTC(Controller):
     name = "ctc"
     Config = CTCConfig
     SIGNALS = ("tau_nominal",)
+    SIGNAL_UNITS = {"tau_nominal": "N m"}
 
     def __init__(self, config: CTCConfig, context):
         self.kp = per_joint(config.kp_per_s2, context.n_joints, "kp_per_s2")

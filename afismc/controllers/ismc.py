@@ -48,6 +48,7 @@ class ISMC(Controller):
     name = "ismc"
     Config = ISMCConfig
     SIGNALS = ("s", "tau_nominal", "tau_switching", "kp", "ki")
+    SIGNAL_UNITS = {"s": "rad/s", "tau_nominal": "N m", "tau_switching": "N m", "kp": "1/s", "ki": "1/s^2"}
 
     def __init__(self, config, context):
         n = context.n_joints

@@ -27,6 +27,7 @@ class PID(Controller):
     name = "pid"
     Config = PIDConfig
     SIGNALS = ("tau_nominal",)
+    SIGNAL_UNITS = {"tau_nominal": "N m", "kp": "N m/rad", "ki": "N m/(rad s)"}
 
     def __init__(self, config: PIDConfig, context):
         n = context.n_joints
@@ -38,11 +39,20 @@ class PID(Controller):
     def _reset_state(self):
         self.int_e = np.zeros((self.batch, self.n))     # rad s
 
+    def gains(self, e, de):
+        """(Kp, Ki) for this tick: constant here (the fuzzy version schedules them)."""
+        return self.kp, self.ki
+
     def _law(self, q, dq, q_d, dq_d, ddq_d):
         e, de = q - q_d, dq - dq_d
-        tau = -self.kp * e - self.ki * self.int_e - self.kd * de
+        kp, ki = self.gains(e, de)
+        tau = -kp * e - ki * self.int_e - self.kd * de
         if self.config.gravity_compensation:
             tau = tau + self.ctx.belief.gravity(q)
         self.int_e += e * self.dt_s
-        self.signals["tau_nominal"][...] = tau
+        sig = self.signals
+        sig["tau_nominal"][...] = tau
+        if "kp" in sig:
+            sig["kp"][...] = kp
+            sig["ki"][...] = ki
         return tau

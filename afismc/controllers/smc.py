@@ -27,6 +27,7 @@ class SMC(Controller):
     name = "smc"
     Config = SMCConfig
     SIGNALS = ("s", "tau_nominal", "tau_switching")
+    SIGNAL_UNITS = {"s": "rad/s", "tau_nominal": "N m", "tau_switching": "N m"}
 
     def __init__(self, config: SMCConfig, context):
         n = context.n_joints

@@ -50,16 +50,10 @@ REFERENCE_FIELDS = ("q_des_rad", "dq_des_rad_s", "ddq_des_rad_s2", "tip_des_m")
 CONTROL_FIELDS = ("e_rad", "de_rad_s", "tau_cmd_nm", "tau_applied_nm", "disturbance_nm", "tip_m")
 
 
-def _units(fields) -> dict[str, str]:
-    from ..experiment import CONTROLLER_SIGNAL_UNITS, SIGNAL_UNITS
-    units = {**SIGNAL_UNITS, "e_rad": "rad", "de_rad_s": "rad/s"}
-    out = {}
-    for f in fields:
-        if f.startswith("ctrl_"):
-            out[f] = CONTROLLER_SIGNAL_UNITS.get(f[5:], "")
-        else:
-            out[f] = units[f]
-    return out
+def _units(fields, controller: str) -> dict[str, str]:
+    from ..experiment import SIGNAL_UNITS, controller_signal_units
+    units = {**SIGNAL_UNITS, "e_rad": "rad", "de_rad_s": "rad/s", **controller_signal_units(controller)}
+    return {f: units[f] for f in fields}
 
 
 class McapSink:
@@ -147,7 +141,7 @@ class McapSink:
             sid = w.register_schema(cls.DESCRIPTOR.full_name, "protobuf", pbwire.file_descriptor_set(fd))
             meta = dict(ch_meta)
             if fields is not None:
-                meta["units"] = json.dumps(_units(fields))
+                meta["units"] = json.dumps(_units(fields, case.controller))
             if topic == "/tf":
                 meta["body_names"] = json.dumps(self.body_names)
             self._ch[topic] = w.register_channel(topic, "protobuf", sid, meta)
