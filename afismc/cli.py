@@ -144,6 +144,47 @@ def montecarlo(experiment_file: Path, runs, seed, case_name, threads, out_root: 
 
 
 @main.command()
+@click.argument("experiment_file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--budget", type=int, default=None, help="runs per case (default: the file's [tuning] budget)")
+@click.option("--out", "out_root", default="runs", show_default=True, type=click.Path(path_type=Path))
+def tune(experiment_file: Path, budget, out_root: Path):
+    """Tune the cases named in EXPERIMENT_FILE's [tuning] table (random search, same budget each)."""
+    import dataclasses
+
+    from .experiment import load_experiment
+    from .tuning import toml_snippet, tune_experiment
+
+    try:
+        exp = load_experiment(experiment_file)
+        if exp.tuning is None:
+            raise ConfigError(f"{experiment_file}: no [tuning] table (cases, budget, seed, duration_s, reference)")
+        cfg = exp.tuning if budget is None else dataclasses.replace(exp.tuning, budget=budget)
+    except ConfigError as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        sys.exit(2)
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TimeElapsedColumn(), console=console, transient=True) as bar:
+        task = bar.add_task("", total=cfg.budget * len(cfg.cases))
+        done = [0]
+
+        def progress(name, i, n, best):
+            done[0] += 1
+            bar.update(task, completed=done[0], description=f"{name}: {i}/{n}, best {best:.4g}")
+
+        out = tune_experiment(exp, cfg, out_root, progress)
+    table = Table(title=f"{exp.name}: random search, {cfg.budget} runs each, seed {cfg.seed}, "
+                        f"{cfg.objective} on the tuning reference")
+    for col in ("case", "start", "best", "best run"):
+        table.add_column(col)
+    for r in out["results"]:
+        table.add_row(r["case"], _fmt(r["start_value"]), _fmt(r["best_value"]), str(r["best_index"]))
+    console.print(table)
+    for r in out["results"]:
+        console.print(f"# {r['case']} ({r['controller']})\n{toml_snippet(r)}")
+    console.print(f"wrote {out['file']}")
+
+
+@main.command()
 @click.option("--out", "out_dir", default="bench", show_default=True, type=click.Path(path_type=Path))
 @click.option("--runs", type=int, default=1000, show_default=True, help="Monte Carlo runs")
 @click.option("--quick", is_flag=True, help="small sizes, to check the benchmark itself (not a measurement)")

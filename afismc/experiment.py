@@ -84,6 +84,7 @@ class Experiment:
     cases: tuple[CaseConfig, ...]
     source_text: str
     montecarlo: MonteCarloConfig | None = None
+    tuning: Any = None          # afismc.tuning.TuningConfig from a [tuning] table, or None
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -96,7 +97,7 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
-_TOP_KEYS = {"description", "defaults", "cases", "montecarlo"}
+_TOP_KEYS = {"description", "defaults", "cases", "montecarlo", "tuning"}
 
 
 def load_experiment(path: str | Path) -> Experiment:
@@ -141,7 +142,17 @@ def load_experiment(path: str | Path) -> Experiment:
         if mc.case and mc.case not in names:
             raise ConfigError(f"{where}: key 'montecarlo.case' = {mc.case!r} is not a case; allowed: "
                               + ", ".join(repr(c.name) for c in cases))
-    return Experiment(path.stem, path, description, tuple(cases), text, mc)
+    tuning = None
+    if "tuning" in data:
+        from .tuning import tuning_from_dict
+        if not isinstance(data["tuning"], dict):
+            raise ConfigError(f"{where}: key 'tuning' must be a table")
+        tuning = tuning_from_dict(data["tuning"], where)
+        for name in tuning.cases:
+            if name not in names:
+                raise ConfigError(f"{where}: key 'tuning.cases' names {name!r}, not a case; allowed: "
+                                  + ", ".join(repr(c.name) for c in cases))
+    return Experiment(path.stem, path, description, tuple(cases), text, mc, tuning)
 
 
 def case_from_dict(defaults: dict, raw: dict, where: str = "<case>") -> CaseConfig:

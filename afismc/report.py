@@ -7,7 +7,7 @@ from pathlib import Path
 
 from .experiment import load_experiment, run_experiment, safe_name
 
-EXPERIMENTS = ("table4_1", "itae", "step_compare", "baselines")
+EXPERIMENTS = ("table4_1", "itae", "step_compare", "baselines", "puma560", "puma560_compare")
 
 
 def _g(x, d=4):
@@ -88,6 +88,7 @@ def write_report(experiments_dir: Path = Path("experiments"), runs_dir: Path = P
         m = r.metrics
         lines.append(f"| {name} | {_g(m['rms_rad'])} | {_g(m['max_abs_error_rad'])} | "
                      f"{_g(m['control_energy_nm2_s'])} | {_g(m['chattering_nm_per_s'])} |")
+    lines += puma_sections(res["puma560"], res["puma560_compare"])
     lines += ["", "Per-case plots and data: `runs/<experiment>/<case>.png|.npz`."]
     path = out_dir / "thesis.md"
     path.write_text("\n".join(lines) + "\n")
@@ -96,3 +97,49 @@ def write_report(experiments_dir: Path = Path("experiments"), runs_dir: Path = P
         if src.exists():
             shutil.copy(src, out_dir / f"table4_1_{safe_name(name)}.png")
     return path
+
+
+def puma_sections(t42: dict, cmp: dict) -> list[str]:
+    """Table 4.2 (joints 1-3 welded) and the cross-paper comparison (wrist welded)."""
+    lines = ["## Table 4.2: PUMA 560, joints 1–3 welded", "",
+             "`experiments/puma560.toml`: `models/puma560.xml` (consensus parameters, motor inertia and "
+             "viscous friction on), joints 1–3 removed with MjSpec at (0, −π/4, π/2) rad; a sine on each "
+             "wrist joint for 10 s; tool point 0.1 m along z6. Eq. 4.1 as printed is "
+             "√(Δx² + Δy² + Δz²)/3 averaged over time; the thesis calls its 0.0001517 \"RMS by eq. 4.1\" "
+             "and gives it in rad, so it is compared with the joint RMS here and both are shown.", "",
+             "| case | belief | joint RMS (rad) | thesis (rad) | eq. 4.1 (m) | Cartesian RMS (m) | max abs e (rad) |",
+             "|---|---|---|---|---|---|---|"]
+    for name, r in t42.items():
+        m = r.metrics
+        th = (r.case.thesis or {}).get("rms_rad")
+        lines.append(f"| {name} | {r.case.belief} | {_g(m['rms_rad'])} | {_g(th)} | "
+                     f"{_g(m['eq41_as_printed_mean_m'])} | {_g(m['cartesian_rms_m'])} | {_g(m['max_abs_error_rad'])} |")
+    a = t42["AFISM"].metrics["rms_rad"]
+    lines += ["", f"Goal (AFISMC at or below 0.0001517 rad on this case): **{'met' if a <= 0.0001517 else 'NOT met'}** "
+              f"({_g(a)} rad). With the plant's own model as belief the computed-torque part cancels the "
+              "dynamics almost exactly; the no-friction belief and the +20 % rows show what a real model "
+              "error costs.", ""]
+    quoted = {"PID": 0.04676, "FOPID": 0.001799, "Fuzzy-PID": 0.02278, "FO-Fuzzy-PID": 0.0008419}
+    ours = sorted(cmp.values(), key=lambda r: r.metrics["rms_rad"])
+    lines += ["## The thesis's comparison, measured on one plant (PUMA 560, wrist welded)", "",
+              "`experiments/puma560_compare.toml`: joints 1–3 move (wrist welded at 0), quintic "
+              "rest-to-rest move over 2 s, 4 s in all; every controller believes the rigid model with motor "
+              "inertia but without friction. Gains: one procedure for all (random search, 48 runs each, "
+              "seed 0, joint RMS on a different quintic move; `afismc tune`). The quoted figures are "
+              "Mohammed, Bendary & Elserafi (2016), as the thesis cites them: another simulation, other "
+              "references and GA-tuned gains.", "",
+              "| rank | controller | ours: joint RMS (rad) | quoted (rad) | max abs e (rad) | ITAE | control energy (N²m²s) |",
+              "|---|---|---|---|---|---|---|"]
+    for k, r in enumerate(ours, 1):
+        m = r.metrics
+        q = quoted.get(r.case.name)
+        lines.append(f"| {k} | {r.case.name} | {_g(m['rms_rad'])} | {_g(q)} | {_g(m['max_abs_error_rad'])} | "
+                     f"{_g(m['itae_rad_s2'])} | {_g(m['control_energy_nm2_s'])} |")
+    order_ours = [r.case.name for r in ours if r.case.name in quoted]
+    order_quoted = sorted(quoted, key=quoted.get)
+    lines += ["", f"Ranking of the PID family, ours: {' < '.join(order_ours)}; quoted: "
+              f"{' < '.join(order_quoted)} ({'the same order' if order_ours == order_quoted else 'a different order'}). "
+              "ISMC and AFISMC, given the same tuning budget, are two orders of magnitude below the PID "
+              "family here because they cancel the modelled dynamics; AFISMC ranks "
+              f"{'above' if cmp['AFISMC'].metrics['rms_rad'] < cmp['ISMC'].metrics['rms_rad'] else 'below'} ISMC.", ""]
+    return lines

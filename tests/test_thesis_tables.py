@@ -89,3 +89,52 @@ def test_plus_20_percent_rows_use_the_one_stated_combination(table4_1):
         expected = THESIS_20_PERCENT if "+20%" in name else UncertaintyConfig()
         assert res.case.uncertainty == expected, name
     assert table4_1["ISM+20%"].plant_info["link_mass_kg"] == pytest.approx([1.2, 1.2, 1.2])
+
+
+# --- PUMA 560 (Table 4.2 and the cross-paper comparison) -------------------------------------
+
+@pytest.fixture(scope="module")
+def puma560(tmp_path_factory):
+    return _rms(tmp_path_factory, "puma560")
+
+
+@pytest.fixture(scope="module")
+def puma560_compare(tmp_path_factory):
+    return _rms(tmp_path_factory, "puma560_compare")
+
+
+def test_table4_2_afism_at_or_below_the_thesis(puma560):
+    r = puma560["AFISM"]
+    assert r.case.plant.weld == ("j1", "j2", "j3")
+    assert r.metrics["rms_rad"] <= r.case.thesis["rms_rad"] == 0.0001517
+    assert r.metrics["eq41_as_printed_mean_m"] > 0.0          # the tool point is off the wrist centre
+
+
+@pytest.mark.parametrize("sfx", ["", "+20%"])
+def test_puma_afism_beats_ism(puma560, sfx):
+    assert rms(puma560, f"AFISM{sfx}") < rms(puma560, f"ISM{sfx}")
+
+
+def test_puma_model_errors_cost(puma560):
+    for c in ("AFISM", "ISM"):
+        assert rms(puma560, f"{c}+20%") > 10 * rms(puma560, c)
+        assert rms(puma560, f"{c} no-friction belief") > 10 * rms(puma560, c)
+
+
+def test_compare_is_on_one_plant_and_reference(puma560_compare):
+    cases = [r.case for r in puma560_compare.values()]
+    assert len({(c.reference, c.duration_s, c.plant, c.belief) for c in cases}) == 1
+    assert cases[0].plant.weld == ("j4", "j5", "j6")
+    assert {c.controller for c in cases} == {"pid", "fopid", "fuzzy_pid", "fo_fuzzy_pid", "ismc", "afismc"}
+
+
+def test_compare_ranking_of_the_pid_family_matches_the_quoted_one(puma560_compare):
+    """Quoted (Mohammed et al. 2016): FO-Fuzzy-PID < FOPID < Fuzzy-PID < PID."""
+    quoted = ["FO-Fuzzy-PID", "FOPID", "Fuzzy-PID", "PID"]
+    ours = sorted(quoted, key=lambda n: rms(puma560_compare, n))
+    assert ours == quoted
+
+
+def test_compare_sliding_modes_lead(puma560_compare):
+    best_pid = min(rms(puma560_compare, n) for n in ("PID", "FOPID", "Fuzzy-PID", "FO-Fuzzy-PID"))
+    assert rms(puma560_compare, "AFISMC") < rms(puma560_compare, "ISMC") < best_pid
