@@ -182,15 +182,19 @@ class McapSink:
         assert blk["q_rad"].shape[1] == n
         w = self._writer
         c_js, c_tf, c_ref, c_ctl = (self._ch[t] for t in ("/joint_states", "/tf", "/reference", "/control"))
+        js_rows, ref_rows, ctl_rows = js.tobytes(), ref.tobytes(), ctl.tobytes()
+        Ljs, Lref, Lctl = js.shape[1], ref.shape[1], ctl.shape[1]
+        tf_rows = [(tf.tobytes(), tf.shape[1]) for tf in tfs]
+        add = w.add_message
         for i in range(B):
             k = k0 + i
             t_ns = k * self._dt_ns
             ts = pbwire.length_delimited(1, pbwire.timestamp(t_ns))
-            w.add_message(c_js, t_ns, ts + js[i].tobytes(), t_ns, k)
-            tf_msg = b"".join(pbwire.length_delimited(1, ts + tf[i].tobytes()) for tf in tfs)
-            w.add_message(c_tf, t_ns, tf_msg, t_ns, k)
-            w.add_message(c_ref, t_ns, ref[i].tobytes(), t_ns, k)
-            w.add_message(c_ctl, t_ns, ctl[i].tobytes(), t_ns, k)
+            add(c_js, t_ns, ts + js_rows[i * Ljs:(i + 1) * Ljs], t_ns, k)
+            tf_msg = b"".join(pbwire.length_delimited(1, ts + rows[i * L:(i + 1) * L]) for rows, L in tf_rows)
+            add(c_tf, t_ns, tf_msg, t_ns, k)
+            add(c_ref, t_ns, ref_rows[i * Lref:(i + 1) * Lref], t_ns, k)
+            add(c_ctl, t_ns, ctl_rows[i * Lctl:(i + 1) * Lctl], t_ns, k)
         self._file.flush()
         self.write_s += time.perf_counter() - t0
 
