@@ -278,3 +278,33 @@ def test_headless_viewer_screenshot_shows_something(logged, tmp_path):
     img = imread(png)
     assert img.shape[0] >= 600 and img.shape[1] >= 800
     assert img[..., :3].std() > 0.05          # not a blank frame
+
+
+def test_block_writer_writes_exactly_what_mcap_writes():
+    """BlockWriter.add_messages gives the same bytes as mcap's add_message, chunking included."""
+    import io
+
+    from mcap.writer import CompressionType, Writer
+
+    from afismc.logs.mcap_log import BlockWriter
+
+    rng = np.random.default_rng(0)
+    msgs = [(1 + k % 3, 1_000_000 * (k // 3), rng.bytes(int(rng.integers(1, 300))), k) for k in range(5000)]
+    outs = []
+    for cls in (Writer, BlockWriter):
+        buf = io.BytesIO()
+        w = cls(buf, chunk_size=20_000, compression=CompressionType.ZSTD)
+        w.start("", "test")
+        sid = w.register_schema("s", "protobuf", b"x")
+        for c in (1, 2, 3):
+            assert w.register_channel(f"/t{c}", "protobuf", sid) == c
+        if cls is BlockWriter:
+            assert w._fast
+            for i in range(0, len(msgs), 700):
+                w.add_messages(msgs[i:i + 700])
+        else:
+            for cid, t, data, seq in msgs:
+                w.add_message(cid, t, data, t, seq)
+        w.finish()
+        outs.append(buf.getvalue())
+    assert len(outs[0]) > 100_000 and outs[0] == outs[1]

@@ -30,6 +30,7 @@ runner hands over, so a writer killed mid-run loses at most the open chunk.
 from __future__ import annotations
 
 import json
+import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,7 +38,67 @@ from pathlib import Path
 import numpy as np
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.JointStates_pb2 import JointStates
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
+
+
+class BlockWriter(Writer):
+    """mcap's Writer with :meth:`add_messages`, a block of messages in one call.
+
+    ``Writer.add_message`` costs about 8 us a message in Python (a record object, four struct
+    packs, statistics); a run writes four a step.  :meth:`add_messages` does exactly what it does,
+    record for record (same bytes, same message indexes, statistics and chunking), with one pack a
+    message.  It uses the Writer's private state, so it checks at construction that it is there
+    and otherwise falls back to ``add_message``; the tests read every file back with mcap's own
+    indexed and streaming readers.
+    """
+
+    _HEADER = struct.Struct("<BQHIQQ")          # opcode, record length, channel, sequence, log, publish
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._fast = all(hasattr(self, a) for a in ("_Writer__chunk_builder", "_Writer__statistics",
+                                                    "_Writer__finalize_chunk", "_Writer__chunk_size"))
+
+    def add_messages(self, messages) -> None:
+        """Add ``(channel_id, log_time_ns, data, sequence)`` tuples (publish time = log time)."""
+        if not self._fast or self._Writer__chunk_builder is None:
+            for cid, t, data, seq in messages:
+                self.add_message(cid, t, data, t, seq)
+            return
+        stats = self._Writer__statistics
+        cb = self._Writer__chunk_builder
+        limit = self._Writer__chunk_size
+        pack = self._HEADER.pack
+        op = int(Opcode.MESSAGE)
+        counts = stats.channel_message_counts
+        buf = cb.record_writer._buffer
+        for cid, t, data, seq in messages:
+            if stats.message_count == 0:
+                stats.message_start_time = t
+            elif t < stats.message_start_time:
+                stats.message_start_time = t
+            if t > stats.message_end_time:
+                stats.message_end_time = t
+            counts[cid] += 1
+            stats.message_count += 1
+            if cb.num_messages == 0:
+                cb.message_start_time = t
+            elif t < cb.message_start_time:
+                cb.message_start_time = t
+            if t > cb.message_end_time:
+                cb.message_end_time = t
+            index = cb.message_indices.get(cid)
+            if index is None:
+                index = cb.message_indices[cid] = MessageIndex(channel_id=cid, records=[])
+            index.records.append((t, buf.tell()))
+            cb.num_messages += 1
+            buf.write(pack(op, 22 + len(data), cid, seq, t, t))
+            buf.write(data)
+            if buf.tell() > limit:
+                self._Writer__finalize_chunk()
+                buf = cb.record_writer._buffer
 
 from ..config import to_dict
 from . import pbwire
@@ -127,7 +188,7 @@ class McapSink:
         self.chunk_size_bytes = per_step * steps_per_chunk
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
-        w = self._writer = Writer(self._file, chunk_size=self.chunk_size_bytes,
+        w = self._writer = BlockWriter(self._file, chunk_size=self.chunk_size_bytes,
                                   compression=CompressionType.ZSTD)
         prov = provenance()
         w.start(profile="", library=f"afismc {prov['afismc_version']}")
@@ -185,16 +246,18 @@ class McapSink:
         js_rows, ref_rows, ctl_rows = js.tobytes(), ref.tobytes(), ctl.tobytes()
         Ljs, Lref, Lctl = js.shape[1], ref.shape[1], ctl.shape[1]
         tf_rows = [(tf.tobytes(), tf.shape[1]) for tf in tfs]
-        add = w.add_message
+        msgs = []
+        add = msgs.append
         for i in range(B):
             k = k0 + i
             t_ns = k * self._dt_ns
             ts = pbwire.length_delimited(1, pbwire.timestamp(t_ns))
-            add(c_js, t_ns, ts + js_rows[i * Ljs:(i + 1) * Ljs], t_ns, k)
-            tf_msg = b"".join(pbwire.length_delimited(1, ts + rows[i * L:(i + 1) * L]) for rows, L in tf_rows)
-            add(c_tf, t_ns, tf_msg, t_ns, k)
-            add(c_ref, t_ns, ref_rows[i * Lref:(i + 1) * Lref], t_ns, k)
-            add(c_ctl, t_ns, ctl_rows[i * Lctl:(i + 1) * Lctl], t_ns, k)
+            add((c_js, t_ns, ts + js_rows[i * Ljs:(i + 1) * Ljs], k))
+            add((c_tf, t_ns, b"".join([pbwire.length_delimited(1, ts + rows[i * L:(i + 1) * L])
+                                       for rows, L in tf_rows]), k))
+            add((c_ref, t_ns, ref_rows[i * Lref:(i + 1) * Lref], k))
+            add((c_ctl, t_ns, ctl_rows[i * Lctl:(i + 1) * Lctl], k))
+        w.add_messages(msgs)
         self._file.flush()
         self.write_s += time.perf_counter() - t0
 

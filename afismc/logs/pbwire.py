@@ -37,7 +37,12 @@ def tag(field_number: int, wire_type: int) -> bytes:
 
 
 def length_delimited(field_number: int, payload: bytes) -> bytes:
-    return tag(field_number, 2) + varint(len(payload)) + payload
+    return _ld_prefix(field_number, len(payload)) + payload
+
+
+@functools.lru_cache(maxsize=65536)
+def _ld_prefix(field_number: int, length: int) -> bytes:
+    return tag(field_number, 2) + varint(length)
 
 
 def timestamp(t_ns: int) -> bytes:
