@@ -271,8 +271,11 @@ def build_case(case: CaseConfig):
 
 
 def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
-             flush_every: int = 500) -> RunResult:
+             flush_every: int = 500, compiled: bool = True) -> RunResult:
     """Run one case to the end (or to a divergence, recorded in ``result.error``).
+
+    With ``compiled`` (the default) the loop runs compiled where the controller and belief allow
+    (:mod:`afismc.fastloop`; the same results bit for bit), else in Python.
 
     ``progress(k, n)`` is called every ``flush_every`` ticks; sinks receive the recorded rows in
     blocks of ``flush_every`` ticks.
@@ -317,8 +320,23 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
     q_in = qm if noisy_q else q[None]            # without noise the controller reads q itself
     dq_in = dqm if noisy_dq else dq[None]
     q_des3, dq_des3, ddq_des3 = q_des[:, None], dq_des[:, None], ddq_des[:, None]   # (N, 1, n)
+    fast = None
+    if compiled:
+        from . import fastloop
+        fast = fastloop.plan(plant, ctrl, case, noise_q, noise_dq, dist, (q_des, dq_des, ddq_des),
+                             (rec_q, rec_dq, rec_cmd, rec_applied, rec_tip, rec_pos, rec_quat), ctrl_block, gain)
     try:
-        for k in range(N):
+        while fast is not None and k_done < N:
+            k_done, check = fast.run(k_done, min(N, flushed + flush_every))
+            if check:
+                plant._check()             # raises DivergenceError, or clears a harmless warning
+            if k_done - flushed >= flush_every:
+                for s in sinks:
+                    s.write(flushed, k_done, t, signals)
+                flushed = k_done
+                if progress is not None:
+                    progress(k_done, N)
+        for k in range(N if fast is not None else 0, N):     # the Python loop, where not compiled
             plant.joint_state_into(q, dq)
             if noisy_q:
                 np.add(q, noise_q[k], out=qm[0])

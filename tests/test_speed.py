@@ -71,3 +71,59 @@ def test_compiled_law_equals_numpy_law(name, params, belief, batch):
         for s in fast.SIGNALS:
             assert np.abs(fast.signals[s] - slow.signals[s]).max() <= 1e-12, s
     assert fast.ticks == slow.ticks == 30
+
+
+def _cases():
+    from afismc.experiment import case_from_dict
+    puma = {"model": "puma560", "weld": ["j1", "j2", "j3"], "weld_rad": [0.0, -0.7854, 1.5708]}
+    noisy = {"param_delta": 0.2, "input_gain_error": -0.2, "noise_q_rad": 1e-5, "noise_dq_rad_s": 1e-4,
+             "disturbance": "sine", "disturbance_nm": [1.0]}
+    raw = [
+        {"name": "afismc", "controller": "afismc"},
+        {"name": "ismc-sign", "controller": "ismc", "controller_params": {"switching": "sign"}},
+        {"name": "afismc-printed-noisy", "controller": "afismc", "belief": "as_printed", "uncertainty": noisy},
+        {"name": "ismc-step", "controller": "ismc", "reference": {"kind": "step", "height_rad": [0.3]}},
+        {"name": "puma", "controller": "afismc", "belief": "nominal", "plant": puma,
+         "reference": {"kind": "sine", "amplitude_rad": [0.5, 0.4, 0.6]}, "controller_params": {"gamma_nm": [2.0]}},
+        {"name": "puma-wrist-welded", "controller": "ismc", "belief": "no_friction",
+         "plant": {"model": "puma560", "weld": ["j4", "j5", "j6"], "weld_rad": [0.0, 0.0, 0.0]},
+         "reference": {"kind": "quintic", "q0_rad": [0.0, -0.78, 1.57], "q1_rad": [0.5, -0.5, 1.2], "move_time_s": 0.5}},
+    ]
+    return [case_from_dict({}, dict(r, duration_s=0.7)) for r in raw]
+
+
+@pytest.mark.parametrize("case", _cases(), ids=lambda c: c.name)
+def test_compiled_loop_equals_python_loop_bit_for_bit(case):
+    from afismc import fastloop
+    from afismc.experiment import run_case
+
+    assert fastloop.AVAILABLE
+    a = run_case(case, compiled=True, flush_every=128)
+    b = run_case(case, compiled=False, flush_every=128)
+    assert a.ok and b.ok
+    for k in b.signals:
+        assert np.array_equal(a.signals[k], b.signals[k], equal_nan=True), k
+    assert a.metrics == b.metrics
+
+
+def test_compiled_loop_diverges_where_the_python_loop_does():
+    import dataclasses
+
+    from afismc.experiment import run_case
+
+    case = _cases()[3]                                  # a 0.3 rad step: the joints speed up, then slow
+    case = dataclasses.replace(case, plant=dataclasses.replace(case.plant, max_joint_speed_rad_s=5.0))
+    a = run_case(case, compiled=True)
+    b = run_case(case, compiled=False)
+    assert not a.ok and a.error == b.error and "beyond the bound" in a.error
+    assert len(a.t_s) == len(b.t_s) > 10
+    assert np.array_equal(a.signals["q_rad"], b.signals["q_rad"])
+
+
+def test_other_controllers_take_the_python_loop():
+    from afismc import fastloop
+    from afismc.experiment import build_case, case_from_dict
+
+    case = case_from_dict({}, {"name": "p", "controller": "pid", "duration_s": 0.1})
+    plant, ctrl, t, ref, rng = build_case(case)
+    assert fastloop.plan(plant, ctrl, case, None, None, None, ref, (), None, 1.0) is None

@@ -34,6 +34,10 @@ class Planar3Params:
     gravity_m_s2: float = param(9.81, ge=0.0)
 
 
+_NO_FLOATS = np.zeros(1)
+_NO_INTS = np.zeros(1, dtype=np.int64)
+
+
 class Planar3Corrected:
     """The corrected Lagrangian model (REFERENCE §1): M(q) + C(q, dq) dq + g(q) = tau.
 
@@ -134,7 +138,11 @@ class Planar3Corrected:
 
     def terms_into(self, q: np.ndarray, dq: np.ndarray, M: np.ndarray, N: np.ndarray) -> None:
         """M(q) into M (B, 3, 3) and N(q, dq) into N (B, 3) for q, dq (B, 3): compiled, no allocation."""
-        _corrected_terms(self._consts, q, dq, M, N)
+        _corrected_terms(self._consts, _NO_INTS, q, dq, M, N)
+
+    def compiled_terms(self):
+        """(kernel, floats, ints): ``kernel(floats, ints, q, dq, M, N)`` is :meth:`terms_into`."""
+        return _corrected_terms, self._consts, _NO_INTS
 
     @property
     def _consts(self) -> np.ndarray:
@@ -147,7 +155,7 @@ class Planar3Corrected:
 
 
 @numba.njit(cache=True, nogil=True)
-def _corrected_terms(k, q, dq, M, N):
+def _corrected_terms(k, unused, q, dq, M, N):
     """Planar3Corrected's mass_matrix and bias, row by row, in the same closed form."""
     a, b, d, p1, p2, p3, g1, g2, g3 = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8]
     for r in range(q.shape[0]):
@@ -233,11 +241,15 @@ class Planar3AsPrinted:
 
     def terms_into(self, q: np.ndarray, dq: np.ndarray, M: np.ndarray, N: np.ndarray) -> None:
         """M(q) into M (B, 3, 3) and b + g into N (B, 3) for q, dq (B, 3): compiled, no allocation."""
-        _as_printed_terms(q, dq, M, N)
+        _as_printed_terms(_NO_FLOATS, _NO_INTS, q, dq, M, N)
+
+    def compiled_terms(self):
+        """(kernel, floats, ints): ``kernel(floats, ints, q, dq, M, N)`` is :meth:`terms_into`."""
+        return _as_printed_terms, _NO_FLOATS, _NO_INTS
 
 
 @numba.njit(cache=True, nogil=True)
-def _as_printed_terms(q, dq, M, N):
+def _as_printed_terms(unused_f, unused_i, q, dq, M, N):
     """Planar3AsPrinted's mass_matrix and bias, row by row, as printed."""
     for r in range(q.shape[0]):
         c2, c3, c23 = np.cos(q[r, 1]), np.cos(q[r, 2]), np.cos(q[r, 1] + q[r, 2])

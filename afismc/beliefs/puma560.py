@@ -133,7 +133,19 @@ class Puma560Belief:
 
     def terms_into(self, q: np.ndarray, dq: np.ndarray, M: np.ndarray, N: np.ndarray) -> None:
         """M(q) into M (B, n, n) and N(q, dq) into N (B, n): compiled, one call for the batch."""
-        _terms(self._links, self.active, self.q_fixed, self._arm, self._damp, self._grav, q, dq, M, N)
+        _terms_packed(self._packed, self.active, q, dq, M, N)
+
+    def compiled_terms(self):
+        """(kernel, floats, ints): ``kernel(floats, ints, q, dq, M, N)`` is :meth:`terms_into`."""
+        return _terms_packed, self._packed, self.active
+
+    @property
+    def _packed(self) -> np.ndarray:
+        p = self.__dict__.get("_packed_array")
+        if p is None:      # links (6 x 10), fixed angles (6), armature (n), damping (n), gravity
+            p = np.concatenate([self._links.ravel(), self.q_fixed, self._arm, self._damp, [self._grav]])
+            self.__dict__["_packed_array"] = p
+        return p
 
     # -- kinematics -------------------------------------------------------------------------
     def tool_position(self, q: np.ndarray) -> np.ndarray:
@@ -305,3 +317,11 @@ def _terms(links, active, q_fixed, arm, damp, grav, q, dq, M, N):
             for k in range(n):
                 M[r, k, c] = tau[active[k]]
             M[r, c, c] += arm[c]
+
+
+@numba.njit(cache=True, nogil=True)
+def _terms_packed(pf, active, q, dq, M, N):
+    """:func:`_terms` with its parameters packed as by ``Puma560Belief._packed``."""
+    n = active.shape[0]
+    links = pf[:60].reshape((6, 10))
+    _terms(links, active, pf[60:66], pf[66:66 + n], pf[66 + n:66 + 2 * n], pf[66 + 2 * n], q, dq, M, N)

@@ -122,6 +122,12 @@ class ISMC(Controller):
                      self._out, *self._f2, *self._f1)
         return self._tau
 
+    def compiled_law(self):
+        """(kernel, arrays) for a compiled loop: ``kernel(r0, r1, q, dq, q_d, dq_d, ddq_d, M0, N0,
+        *arrays)`` advances rows r0..r1 by one tick (``arrays[1][6]`` is the first-tick flag; the
+        torque is ``arrays[3][0]`` and the signals ``arrays[3][1:]``)."""
+        return _ismc_rows, (self._par, self._cfg, self._state, self._out, *self._f2, *self._f1)
+
     def law_numpy(self, q, dq, q_d, dq_d, ddq_d):
         """The same law in numpy, term by term (the oracle of :func:`ismc_law`); advances the state."""
         e, de = q - q_d, dq - dq_d

@@ -56,8 +56,8 @@ class BlockWriter(Writer):
 
     _HEADER = struct.Struct("<BQHIQQ")          # opcode, record length, channel, sequence, log, publish
 
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
+    def __init__(self, output, chunk_size: int, compression: CompressionType):
+        super().__init__(output, chunk_size=chunk_size, compression=compression)
         self._fast = all(hasattr(self, a) for a in ("_Writer__chunk_builder", "_Writer__statistics",
                                                     "_Writer__finalize_chunk", "_Writer__chunk_size"))
 
