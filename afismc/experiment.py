@@ -257,6 +257,62 @@ class Sink:
     def close(self, result: RunResult) -> None: ...
 
 
+class _SinkWriter:
+    """Hands the sinks their blocks on one background thread, at most one block behind the loop.
+
+    The compiled loop releases the GIL, so the sinks' Python work (MCAP encoding) runs on the other
+    core meanwhile.  The recorded arrays are preallocated and a block's rows are final when it is
+    handed over, so the thread reads them while the loop fills later rows.  A sink's exception
+    is raised in the caller's thread at the next block or at :meth:`finish`.  Without sinks it
+    does nothing.
+    """
+
+    def __init__(self, sinks):
+        import queue
+        import threading
+
+        self.sinks = tuple(sinks)
+        self.error: BaseException | None = None
+        if not self.sinks:
+            self.thread = None
+            return
+        self.queue = queue.Queue(maxsize=1)
+        self.thread = threading.Thread(target=self._work, name="afismc-sinks", daemon=True)
+        self.thread.start()
+
+    def _work(self):
+        while True:
+            item = self.queue.get()
+            if item is None:
+                return
+            if self.error is None:
+                try:
+                    for s in self.sinks:
+                        s.write(*item)
+                except BaseException as exc:      # re-raised in the caller's thread
+                    self.error = exc
+
+    def _raise(self):
+        if self.error is not None:
+            exc, self.error = self.error, None
+            raise exc
+
+    def write(self, k0: int, k1: int, t_s, signals) -> None:
+        if self.thread is None:
+            return
+        self._raise()
+        self.queue.put((k0, k1, t_s, signals))
+
+    def finish(self) -> None:
+        """Wait until every block is written (then the sinks may be closed)."""
+        if self.thread is None:
+            return
+        self.queue.put(None)
+        self.thread.join()
+        self.thread = None
+        self._raise()
+
+
 def build_case(case: CaseConfig):
     """(plant, controller, time grid, reference arrays, rng) for a case, validated before running."""
     rng = np.random.default_rng(case.seed)
@@ -302,6 +358,7 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
     context = {"plant": plant.describe(), "n_steps": N}
     for s in sinks:
         s.open(case, plant, list(signals), context)
+    writer = _SinkWriter(sinks)        # writes the blocks on a thread while the loop runs on
     error = None
     raised = None
     k_done = 0
@@ -331,8 +388,7 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
             if check:
                 plant._check()             # raises DivergenceError, or clears a harmless warning
             if k_done - flushed >= flush_every:
-                for s in sinks:
-                    s.write(flushed, k_done, t, signals)
+                writer.write(flushed, k_done, t, signals)
                 flushed = k_done
                 if progress is not None:
                     progress(k_done, N)
@@ -354,8 +410,7 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
             k_done = k + 1
             plant.step(applied, dist[k])
             if k_done - flushed >= flush_every:
-                for s in sinks:
-                    s.write(flushed, k_done, t, signals)
+                writer.write(flushed, k_done, t, signals)
                 flushed = k_done
                 if progress is not None:
                     progress(k_done, N)
@@ -367,9 +422,13 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
     if k_done < N:
         t = t[:k_done]
         signals = {k: v[:k_done] for k, v in signals.items()}
-    for s in sinks:
+    try:
         if k_done > flushed:
-            s.write(flushed, k_done, t, signals)
+            writer.write(flushed, k_done, t, signals)
+        writer.finish()
+    except BaseException as exc:     # a sink failed: still close every sink (marked failed)
+        if raised is None:
+            error, raised = f"{type(exc).__name__}: {exc}", exc
     result = RunResult(case, plant.describe(), t, signals, error=error)
     result.metrics = compute_metrics(result, plant.torque_limit_nm)
     result.wall_s = time.perf_counter() - wall0

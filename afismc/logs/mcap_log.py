@@ -43,6 +43,18 @@ from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 
+class _PackedMessageIndex(MessageIndex):
+    """mcap's MessageIndex, written with one pack for all its (time, offset) pairs (same bytes)."""
+
+    def write(self, stream) -> None:
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(len(self.records) * 16)
+        flat = [x for pair in self.records for x in pair]
+        stream.write(struct.pack(f"<{len(flat)}Q", *flat))
+        stream.finish_record()
+
+
 class BlockWriter(Writer):
     """mcap's Writer with :meth:`add_messages`, a block of messages in one call.
 
@@ -91,7 +103,7 @@ class BlockWriter(Writer):
                 cb.message_end_time = t
             index = cb.message_indices.get(cid)
             if index is None:
-                index = cb.message_indices[cid] = MessageIndex(channel_id=cid, records=[])
+                index = cb.message_indices[cid] = _PackedMessageIndex(channel_id=cid, records=[])
             index.records.append((t, buf.tell()))
             cb.num_messages += 1
             buf.write(pack(op, 22 + len(data), cid, seq, t, t))
