@@ -129,17 +129,17 @@ def bench_step(duration_s: float = 10.0, repeats: int = 5) -> tuple[dict, str]:
         plant.reset(np.array([0.0, 0.3, -0.3]), np.array([0.1, 0.1, 0.1]))
         mujoco.mj_step(m, d, n_bare)
 
-    run_case(dataclasses.replace(case, duration_s=0.1))          # compile and warm up
     N = case.n_steps
     bare_t, bare_c_t, loop_t, log_t = [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
+        warm = dataclasses.replace(case, duration_s=0.1)           # compile, open Rerun, build schemas
+        run_case(warm, sinks=tuple(default_sinks(exp, warm, Path(tmp))))
         for r in range(repeats):                                  # interleaved: drift hits all alike
             bare_t.append(_median_time(bare, 1) / n_bare)
             bare_c_t.append(_median_time(bare_c, 1) / n_bare)
             loop_t.append(_median_time(lambda: run_case(case), 1) / N)
-            if r < max(1, repeats // 2):
-                sinks = default_sinks(exp, case, Path(tmp))
-                log_t.append(_median_time(lambda: run_case(case, sinks=tuple(sinks)), 1) / N)
+            sinks = default_sinks(exp, case, Path(tmp))
+            log_t.append(_median_time(lambda: run_case(case, sinks=tuple(sinks)), 1) / N)
     prof = cProfile.Profile()
     short = dataclasses.replace(case, duration_s=min(2.0, duration_s))
     prof.enable()
@@ -160,7 +160,10 @@ def bench_step(duration_s: float = 10.0, repeats: int = 5) -> tuple[dict, str]:
         "ratio_to_mj_step_c_loop": loop_us / (float(np.median(bare_c_t)) * 1e6),
         "integrator": mujoco.mjtIntegrator(m.opt.integrator).name,
         "timestep_s": float(m.opt.timestep),
-        "run": f"ramp AFISMC, {duration_s:g} s, {N} steps, repeats {repeats} (logging {len(log_t)})",
+        "run": f"ramp AFISMC, {duration_s:g} s, {N} steps, median of {repeats} repeats each",
+        "closed_loop_us_all": [x * 1e6 for x in loop_t],
+        "with_logging_us_all": [x * 1e6 for x in log_t],
+        "mj_step_us_all": [x * 1e6 for x in bare_t],
     }, buf.getvalue()
 
 

@@ -281,7 +281,7 @@ def test_headless_viewer_screenshot_shows_something(logged, tmp_path):
 
 
 def test_block_writer_writes_exactly_what_mcap_writes():
-    """BlockWriter.add_messages gives the same bytes as mcap's add_message, chunking included."""
+    """BlockWriter.add_message_rows gives the same bytes as mcap's add_message, chunking included."""
     import io
 
     from mcap.writer import CompressionType, Writer
@@ -289,22 +289,42 @@ def test_block_writer_writes_exactly_what_mcap_writes():
     from afismc.logs.mcap_log import BlockWriter
 
     rng = np.random.default_rng(0)
-    msgs = [(1 + k % 3, 1_000_000 * (k // 3), rng.bytes(int(rng.integers(1, 300))), k) for k in range(5000)]
+    widths = (40, 130, 7, 300)
     outs = []
     for cls in (Writer, BlockWriter):
         buf = io.BytesIO()
         w = cls(buf, chunk_size=20_000, compression=CompressionType.ZSTD)
         w.start("", "test")
         sid = w.register_schema("s", "protobuf", b"x")
-        for c in (1, 2, 3):
+        for c in (1, 2, 3, 4):
             assert w.register_channel(f"/t{c}", "protobuf", sid) == c
-        if cls is BlockWriter:
-            assert w._fast
-            for i in range(0, len(msgs), 700):
-                w.add_messages(msgs[i:i + 700])
-        else:
-            for cid, t, data, seq in msgs:
-                w.add_message(cid, t, data, t, seq)
+        rng = np.random.default_rng(0)
+        k = 0
+        for block in range(12):
+            G = int(rng.integers(1, 400))
+            datas = [rng.integers(0, 256, (G, wd), dtype=np.uint8) for wd in widths]
+            times = (k + np.arange(G)) * 1_000_000
+            seqs = k + np.arange(G)
+            if cls is BlockWriter:
+                assert w._fast
+                w.add_message_rows((1, 2, 3, 4), datas, times, seqs)
+            else:
+                for g in range(G):
+                    for c in range(4):
+                        w.add_message(c + 1, int(times[g]), datas[c][g].tobytes(), int(times[g]), int(seqs[g]))
+            k += G
         w.finish()
         outs.append(buf.getvalue())
     assert len(outs[0]) > 100_000 and outs[0] == outs[1]
+
+
+def test_vectorised_timestamps_match_the_scalar_encoding():
+    from afismc.logs import pbwire
+
+    t = np.concatenate([np.arange(0, 3_000_000_000, 1_000_000), [127, 128, 16384, 2**21, 2**28, 10**9 - 1],
+                        np.arange(5) * 10**9])
+    rows = []
+    for a, b, ts in pbwire.timestamp_field_runs(t):
+        rows += [r.tobytes() for r in ts]
+        assert b - a == len(ts)
+    assert rows == [pbwire.length_delimited(1, pbwire.timestamp(int(x))) for x in t]

@@ -73,44 +73,73 @@ class BlockWriter(Writer):
         self._fast = all(hasattr(self, a) for a in ("_Writer__chunk_builder", "_Writer__statistics",
                                                     "_Writer__finalize_chunk", "_Writer__chunk_size"))
 
-    def add_messages(self, messages) -> None:
-        """Add ``(channel_id, log_time_ns, data, sequence)`` tuples (publish time = log time)."""
+    _RECORD_HEADER = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
+                               ("log_time", "<u8"), ("publish_time", "<u8")])      # 31 bytes, packed
+
+    def add_message_rows(self, channels, datas, log_times_ns, sequences) -> None:
+        """Add G steps of one message per channel: step-major, channel-minor, as ``add_message``
+        would in that order (publish time = log time).
+
+        ``datas[c]`` is a (G, W_c) uint8 array, the payloads of channel ``channels[c]`` (a fixed
+        width within the call); ``log_times_ns`` and ``sequences`` are (G,) and non-decreasing.
+        """
+        G, C = len(log_times_ns), len(channels)
+        times = np.asarray(log_times_ns, dtype=np.uint64)
         if not self._fast or self._Writer__chunk_builder is None:
-            for cid, t, data, seq in messages:
-                self.add_message(cid, t, data, t, seq)
+            for g in range(G):
+                for c in range(C):
+                    t = int(times[g])
+                    self.add_message(int(channels[c]), t, datas[c][g].tobytes(), t, int(sequences[g]))
             return
+        parts, rec_len = [], []
+        for c in range(C):
+            h = np.empty(G, self._RECORD_HEADER)
+            h["op"], h["length"], h["channel"] = int(Opcode.MESSAGE), 22 + datas[c].shape[1], channels[c]
+            h["sequence"], h["log_time"], h["publish_time"] = sequences, times, times
+            parts += [h.view(np.uint8).reshape(G, 31), datas[c]]
+            rec_len.append(31 + datas[c].shape[1])
+        flat = np.concatenate(parts, axis=1).reshape(-1)
+        width = sum(rec_len)
+        starts = (np.arange(G)[:, None] * width + np.cumsum([0] + rec_len[:-1])[None, :]).reshape(-1)
+        ends = starts + np.tile(rec_len, G)
+        chan = np.tile(np.asarray(channels, dtype=np.int64), G)
+        t_msg = np.repeat(times, C)
         stats = self._Writer__statistics
         cb = self._Writer__chunk_builder
         limit = self._Writer__chunk_size
-        pack = self._HEADER.pack
-        op = int(Opcode.MESSAGE)
-        counts = stats.channel_message_counts
-        buf = cb.record_writer._buffer
-        for cid, t, data, seq in messages:
-            if stats.message_count == 0:
-                stats.message_start_time = t
-            elif t < stats.message_start_time:
-                stats.message_start_time = t
-            if t > stats.message_end_time:
-                stats.message_end_time = t
-            counts[cid] += 1
-            stats.message_count += 1
-            if cb.num_messages == 0:
-                cb.message_start_time = t
-            elif t < cb.message_start_time:
-                cb.message_start_time = t
-            if t > cb.message_end_time:
-                cb.message_end_time = t
-            index = cb.message_indices.get(cid)
-            if index is None:
-                index = cb.message_indices[cid] = _PackedMessageIndex(channel_id=cid, records=[])
-            index.records.append((t, buf.tell()))
-            cb.num_messages += 1
-            buf.write(pack(op, 22 + len(data), cid, seq, t, t))
-            buf.write(data)
+        M, pos = G * C, 0
+        view = memoryview(flat)
+        while pos < M:
+            buf = cb.record_writer._buffer
+            cur = buf.tell()
+            base = int(starts[pos])
+            # add_message finalizes right after the first message that takes the chunk past the limit
+            j = int(np.searchsorted(ends[pos:] - base + cur, limit, side="right"))
+            last = min(M, pos + j + 1)
+            t0, t1 = int(t_msg[pos]), int(t_msg[last - 1])
+            stats.message_start_time = t0 if stats.message_count == 0 else min(t0, stats.message_start_time)
+            stats.message_end_time = max(t1, stats.message_end_time)
+            stats.message_count += last - pos
+            cb.message_start_time = t0 if cb.num_messages == 0 else min(t0, cb.message_start_time)
+            cb.message_end_time = max(t1, cb.message_end_time)
+            cb.num_messages += last - pos
+            offsets = starts[pos:last] - base + cur
+            first = pos % C          # channels in the order they first appear here (index order)
+            for c in tuple(channels[first:]) + tuple(channels[:first]):
+                sel = chan[pos:last] == c
+                count = int(sel.sum())
+                if not count:
+                    continue
+                stats.channel_message_counts[int(c)] += count
+                index = cb.message_indices.get(int(c))
+                if index is None:
+                    index = cb.message_indices[int(c)] = _PackedMessageIndex(channel_id=int(c), records=[])
+                index.records.extend(zip(t_msg[pos:last][sel].tolist(), offsets[sel].tolist()))
+            buf.write(view[base:int(ends[last - 1])])
             if buf.tell() > limit:
                 self._Writer__finalize_chunk()
-                buf = cb.record_writer._buffer
+            pos = last
+
 
 from ..config import to_dict
 from . import pbwire
@@ -255,21 +284,17 @@ class McapSink:
         assert blk["q_rad"].shape[1] == n
         w = self._writer
         c_js, c_tf, c_ref, c_ctl = (self._ch[t] for t in ("/joint_states", "/tf", "/reference", "/control"))
-        js_rows, ref_rows, ctl_rows = js.tobytes(), ref.tobytes(), ctl.tobytes()
-        Ljs, Lref, Lctl = js.shape[1], ref.shape[1], ctl.shape[1]
-        tf_rows = [(tf.tobytes(), tf.shape[1]) for tf in tfs]
-        msgs = []
-        add = msgs.append
-        for i in range(B):
-            k = k0 + i
-            t_ns = k * self._dt_ns
-            ts = pbwire.length_delimited(1, pbwire.timestamp(t_ns))
-            add((c_js, t_ns, ts + js_rows[i * Ljs:(i + 1) * Ljs], k))
-            add((c_tf, t_ns, b"".join([pbwire.length_delimited(1, ts + rows[i * L:(i + 1) * L])
-                                       for rows, L in tf_rows]), k))
-            add((c_ref, t_ns, ref_rows[i * Lref:(i + 1) * Lref], k))
-            add((c_ctl, t_ns, ctl_rows[i * Lctl:(i + 1) * Lctl], k))
-        w.add_messages(msgs)
+        t_ns = (k0 + np.arange(B, dtype=np.int64)) * self._dt_ns
+        seq = k0 + np.arange(B, dtype=np.int64)
+        channels = (c_js, c_tf, c_ref, c_ctl)
+        for a, b, ts in pbwire.timestamp_field_runs(t_ns):
+            G, W = b - a, ts.shape[1]
+            tf_parts = []
+            for tf in tfs:             # FrameTransforms.transforms[b] = {timestamp, parent, child, ...}
+                prefix = np.frombuffer(pbwire.length_prefix(1, W + tf.shape[1]), dtype=np.uint8)
+                tf_parts += [np.broadcast_to(prefix, (G, len(prefix))), ts, tf[a:b]]
+            w.add_message_rows(channels, [np.concatenate([ts, js[a:b]], axis=1), np.concatenate(tf_parts, axis=1),
+                                          ref[a:b], ctl[a:b]], t_ns[a:b], seq[a:b])
         self._file.flush()
         self.write_s += time.perf_counter() - t0
 

@@ -37,11 +37,11 @@ def tag(field_number: int, wire_type: int) -> bytes:
 
 
 def length_delimited(field_number: int, payload: bytes) -> bytes:
-    return _ld_prefix(field_number, len(payload)) + payload
+    return length_prefix(field_number, len(payload)) + payload
 
 
 @functools.lru_cache(maxsize=65536)
-def _ld_prefix(field_number: int, length: int) -> bytes:
+def length_prefix(field_number: int, length: int) -> bytes:
     return tag(field_number, 2) + varint(length)
 
 
@@ -59,6 +59,55 @@ def _seconds_field(s: int) -> bytes:
 @functools.lru_cache(maxsize=65536)        # a run at a fixed rate repeats its nanos every second
 def _nanos_field(ns: int) -> bytes:
     return tag(2, 0) + varint(ns) if ns else b""
+
+
+def varint_columns(values: np.ndarray, n_bytes: int) -> np.ndarray:
+    """Varints of ``values`` (all of encoded length ``n_bytes``) as a (len(values), n_bytes) array."""
+    v = np.asarray(values, dtype=np.uint64)
+    out = np.empty((len(v), n_bytes), dtype=np.uint8)
+    for j in range(n_bytes):
+        byte = (v >> np.uint64(7 * j)) & np.uint64(0x7F)
+        if j < n_bytes - 1:
+            byte |= np.uint64(0x80)
+        out[:, j] = byte
+    return out
+
+
+def varint_lengths(values: np.ndarray) -> np.ndarray:
+    """Encoded length of the varint of each value (1 for 0)."""
+    v = np.asarray(values, dtype=np.uint64)
+    n = np.ones(len(v), dtype=np.int64)
+    for j in range(1, 10):
+        n += v >= np.uint64(1 << (7 * j))
+    return n
+
+
+def timestamp_field_runs(t_ns: np.ndarray):
+    """The field ``1: google.protobuf.Timestamp`` of each time (ns), in runs of equal length.
+
+    Yields (start, stop, bytes (stop - start, width)): each run holds consecutive rows whose
+    encoding has the same layout (the varint lengths of seconds and nanos change rarely), so the
+    messages of a run are fixed-layout and can be built as one array.  Byte for byte
+    ``length_delimited(1, timestamp(t))``.
+    """
+    t = np.asarray(t_ns, dtype=np.int64)
+    s, ns = np.divmod(t, 1_000_000_000)
+    ls = np.where(s > 0, varint_lengths(s), 0)
+    lns = np.where(ns > 0, varint_lengths(ns), 0)
+    key = ls * 16 + lns
+    cuts = np.flatnonzero(np.diff(key)) + 1
+    bounds = np.concatenate([[0], cuts, [len(t)]])
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        if a == b:
+            continue
+        n_s, n_ns = int(ls[a]), int(lns[a])
+        inner = (1 + n_s if n_s else 0) + (1 + n_ns if n_ns else 0)
+        cols = [np.broadcast_to(np.array([0x0A, inner], dtype=np.uint8), (b - a, 2))]
+        if n_s:
+            cols += [np.full((b - a, 1), 0x08, dtype=np.uint8), varint_columns(s[a:b], n_s)]
+        if n_ns:
+            cols += [np.full((b - a, 1), 0x10, dtype=np.uint8), varint_columns(ns[a:b], n_ns)]
+        yield int(a), int(b), np.concatenate(cols, axis=1)
 
 
 class Layout:
