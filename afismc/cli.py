@@ -1,4 +1,4 @@
-"""Command line: ``afismc run | montecarlo | bench | report | rrd | view | screenshot | list``."""
+"""Command line: ``afismc run | montecarlo | tune | bench | report | rrd | view | screenshot | list``."""
 
 from __future__ import annotations
 
