@@ -294,22 +294,57 @@ def _centroid_fast(cut, n_sets, lo, hi, step, q):
             q[2] = 1.0
             m = 3
         else:
-            q[1] = 1.0
-            q[2] = 1.0 - ci
-            q[3] = cj
-            m = 4
-            for k in (0.5, ci, 1.0 - cj):            # f's other kinks: the samples around them
-                fl = np.floor(k * step)
-                q[m] = fl / step
-                q[m + 1] = min(fl + 1.0, step) / step
-                m += 2
-            for a in range(1, m):                    # insertion sort (m = 10)
-                v = q[a]
-                b = a - 1
-                while b >= 0 and q[b] > v:
-                    q[b + 1] = q[b]
-                    b -= 1
-                q[b + 1] = v
+            # f = max(A, B), A = min(ci, 1 - u) falling, B = min(cj, u) rising: they cross once,
+            # at u*; left of it f = A (kink at the cut point 1 - ci), right of it f = B (kink at
+            # the cut point cj).  u* itself is generally not one of scikit-fuzzy's points, so
+            # there the interpolant is the chord between its neighbouring points pl <= u* <= pr.
+            if ci <= cj and ci <= 0.5:
+                us = ci                              # A's plateau meets B's rising edge
+            elif ci >= 0.5 and cj >= 0.5:
+                us = 0.5                             # the two edges meet
+            else:
+                us = 1.0 - cj                        # A's falling edge meets B's plateau
+            fl = np.floor(us * step)
+            pl = fl / step
+            pr = min(fl + 1.0, step) / step
+            a_cut = 1.0 - ci
+            b_cut = cj
+            lo1 = lo2 = hi1 = hi2 = -1.0             # the cut points below / above u*, in order
+            for c in (a_cut, b_cut):
+                if c <= us:
+                    if c > pl:
+                        pl = c
+                    if lo1 < 0.0:
+                        lo1 = c
+                    elif c < lo1:
+                        lo2 = lo1
+                        lo1 = c
+                    else:
+                        lo2 = c
+                else:
+                    if c < pr:
+                        pr = c
+                    if hi1 < 0.0:
+                        hi1 = c
+                    elif c < hi1:
+                        hi2 = hi1
+                        hi1 = c
+                    else:
+                        hi2 = c
+            m = 1
+            for c in (lo1, lo2):
+                if c >= 0.0:
+                    q[m] = c
+                    m += 1
+            q[m] = pl
+            q[m + 1] = pr
+            m += 2
+            for c in (hi1, hi2):
+                if c >= 0.0:
+                    q[m] = c
+                    m += 1
+            q[m] = 1.0
+            m += 1
         a_u = 0.0
         m_u = 0.0
         u1 = q[0]
