@@ -1,6 +1,7 @@
 """PUMA 560: the MJCF against an independent RNEA of the same parameter set, welding, controllers."""
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 
@@ -224,3 +225,23 @@ def test_puma_run_is_logged_and_drawn(tmp_path):
     assert m.njnt == 3 and m.nu == 3                      # the welded model, as it ran
     assert (tmp_path / "AFISM.rrd").stat().st_size > 100_000
     assert res.ok
+
+
+def test_tune_cli(tmp_path):
+    from click.testing import CliRunner
+
+    from afismc.cli import main
+
+    src = (Path(__file__).resolve().parent.parent / "experiments" / "puma560_compare.toml").read_text()
+    path = tmp_path / "cmp.toml"
+    path.write_text(src.replace('cases = ["PID", "FOPID", "Fuzzy-PID", "FO-Fuzzy-PID", "ISMC", "AFISMC"]',
+                                'cases = ["FOPID"]').replace("duration_s = 3.0", "duration_s = 0.3"))
+    r = CliRunner().invoke(main, ["tune", str(path), "--budget", "3", "--out", str(tmp_path / "runs")])
+    assert r.exit_code == 0, r.output
+    assert "lambda_order = " in r.output and "kp_nm_per_rad = [" in r.output
+    out = json.loads((tmp_path / "runs" / "cmp" / "tuning.json").read_text())
+    assert out["tuning"]["budget"] == 3 and len(out["results"][0]["trace"]) == 3
+    bad = tmp_path / "bad.toml"
+    bad.write_text(src.replace('"PID", "FOPID"', '"PDI", "FOPID"'))
+    r = CliRunner().invoke(main, ["tune", str(bad)])
+    assert r.exit_code == 2 and "tuning.cases' names 'PDI', not a case" in r.output
