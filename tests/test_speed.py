@@ -37,7 +37,8 @@ def test_parallel_kernel_equals_serial():
 
 
 @pytest.mark.parametrize("name", ["corrected", "as_printed"])
-def test_compiled_belief_terms_equal_numpy(name):
+def test_controllers_call_gives_the_beliefs_terms(name):
+    """terms_into (the controllers' call) assembles the same M and N as the public methods."""
     b = make_belief("planar3", name)
     rng = np.random.default_rng(5)
     q, dq = rng.uniform(-4, 4, (2, 300, 3))

@@ -10,6 +10,10 @@ method takes ``q`` (rad) and ``dq`` (rad/s) of shape (..., 3).
   errors included (swapped a12 coefficients, cos(theta2+theta3) in a22/a23, a21 = a31 = a32 = 0,
   b terms lacking velocity factors).  Using it gives the controller a real modelling error, as the
   thesis had.
+
+Each model's formulas are written once, in a compiled function of one state
+(:func:`_corrected_row`, :func:`_as_printed_row`); the methods apply it to any batch shape, and
+``terms_into`` is the controllers' allocation-free call.
 """
 
 from __future__ import annotations
@@ -67,16 +71,7 @@ class Planar3Corrected:
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """M(q), kg m^2, shape (..., 3, 3)."""
-        q = np.asarray(q, dtype=float)
-        c2, c3, c23 = np.cos(q[..., 1]), np.cos(q[..., 2]), np.cos(q[..., 1] + q[..., 2])
-        M = np.empty(q.shape[:-1] + (3, 3))
-        M[..., 0, 0] = self._a + 2 * self._p1 * c2 + 2 * self._p2 * c23 + 2 * self._p3 * c3
-        M[..., 0, 1] = M[..., 1, 0] = self._b + self._p1 * c2 + self._p2 * c23 + 2 * self._p3 * c3
-        M[..., 0, 2] = M[..., 2, 0] = self._d + self._p2 * c23 + self._p3 * c3
-        M[..., 1, 1] = self._b + 2 * self._p3 * c3
-        M[..., 1, 2] = M[..., 2, 1] = self._d + self._p3 * c3
-        M[..., 2, 2] = self._d
-        return M
+        return _parts(_corrected_parts, self._consts, q, None)[0]
 
     def mass_matrix_derivative(self, q: np.ndarray) -> np.ndarray:
         """dM_ij/dq_k, shape (..., 3, 3, 3) indexed [i, j, k]."""
@@ -106,35 +101,17 @@ class Planar3Corrected:
         return np.einsum("...ijk,...k->...ij", gamma, np.asarray(dq, dtype=float))
 
     def coriolis(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """c(q, dq) = C(q, dq) dq, N m, shape (..., 3), in closed form."""
-        q = np.asarray(q, dtype=float)
-        dq = np.asarray(dq, dtype=float)
-        s2, s3, s23 = np.sin(q[..., 1]), np.sin(q[..., 2]), np.sin(q[..., 1] + q[..., 2])
-        w1, w2, w3 = dq[..., 0], dq[..., 1], dq[..., 2]
-        p1, p2, p3 = self._p1, self._p2, self._p3
-        # Expanded sum_jk G_ijk dq_j dq_k of coriolis_matrix (checked against it in the tests).
-        c1 = (-p1 * s2 * (2 * w1 * w2 + w2**2)
-              - p2 * s23 * (w2 + w3) * (2 * w1 + w2 + w3)
-              - p3 * s3 * w3 * (2 * w1 + 2 * w2 + w3))
-        c2 = (p1 * s2 * w1**2 + p2 * s23 * w1**2
-              - p3 * s3 * w3 * (2 * w1 + 2 * w2 + w3))
-        c3 = p2 * s23 * w1**2 + p3 * s3 * (w1 + w2) ** 2
-        return np.stack([c1, c2, c3], axis=-1)
+        """c(q, dq) = C(q, dq) dq, N m, shape (..., 3), in closed form (see :func:`_corrected_row`)."""
+        return _parts(_corrected_parts, self._consts, q, dq)[1]
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """g(q), N m, shape (..., 3)."""
-        q = np.asarray(q, dtype=float)
-        c1 = np.cos(q[..., 0])
-        c12 = np.cos(q[..., 0] + q[..., 1])
-        c123 = np.cos(q[..., 0] + q[..., 1] + q[..., 2])
-        g3 = self._g3 * c123
-        g2 = self._g2 * c12 + g3
-        g1 = self._g1 * c1 + g2
-        return np.stack([g1, g2, g3], axis=-1)
+        return _parts(_corrected_parts, self._consts, q, None)[2]
 
     def bias(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """N(q, dq) = c(q, dq) + g(q), N m, shape (..., 3)."""
-        return self.coriolis(q, dq) + self.gravity(q)
+        _, c, g = _parts(_corrected_parts, self._consts, q, dq)
+        return c + g
 
     def terms_into(self, q: np.ndarray, dq: np.ndarray, M: np.ndarray, N: np.ndarray) -> None:
         """M(q) into M (B, 3, 3) and N(q, dq) into N (B, 3) for q, dq (B, 3): compiled, no allocation."""
@@ -154,32 +131,66 @@ class Planar3Corrected:
         return c
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _corrected_row(k, q, dq, M, c, g):
+    """The corrected model at one state: M(q) into M (3, 3), c(q, dq) into c, g(q) into g.
+
+    M = [[a + 2p1 c2 + 2p2 c23 + 2p3 c3, b + p1 c2 + p2 c23 + 2p3 c3, d + p2 c23 + p3 c3],
+         [.,                             b + 2p3 c3,                 d + p3 c3],
+         [.,                             .,                          d]]
+    c is sum_jk G_ijk dq_j dq_k of :meth:`Planar3Corrected.coriolis_matrix`, expanded (the tests
+    check it against the Christoffel symbols of M).
+    """
+    a, b, d, p1, p2, p3, g1, g2, g3 = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8]
+    c2, c3, c23 = np.cos(q[1]), np.cos(q[2]), np.cos(q[1] + q[2])
+    s2, s3, s23 = np.sin(q[1]), np.sin(q[2]), np.sin(q[1] + q[2])
+    M[0, 0] = a + 2 * p1 * c2 + 2 * p2 * c23 + 2 * p3 * c3
+    M[0, 1] = M[1, 0] = b + p1 * c2 + p2 * c23 + 2 * p3 * c3
+    M[0, 2] = M[2, 0] = d + p2 * c23 + p3 * c3
+    M[1, 1] = b + 2 * p3 * c3
+    M[1, 2] = M[2, 1] = d + p3 * c3
+    M[2, 2] = d
+    w1, w2, w3 = dq[0], dq[1], dq[2]
+    c[0] = (-p1 * s2 * (2 * w1 * w2 + w2**2)
+            - p2 * s23 * (w2 + w3) * (2 * w1 + w2 + w3)
+            - p3 * s3 * w3 * (2 * w1 + 2 * w2 + w3))
+    c[1] = (p1 * s2 * w1**2 + p2 * s23 * w1**2
+            - p3 * s3 * w3 * (2 * w1 + 2 * w2 + w3))
+    c[2] = p2 * s23 * w1**2 + p3 * s3 * (w1 + w2) ** 2
+    g[2] = g3 * np.cos(q[0] + q[1] + q[2])
+    g[1] = g2 * np.cos(q[0] + q[1]) + g[2]
+    g[0] = g1 * np.cos(q[0]) + g[1]
+
+
+@numba.njit(cache=True, nogil=True)
+def _corrected_parts(k, q, dq, M, C, G):
+    for r in range(q.shape[0]):
+        _corrected_row(k, q[r], dq[r], M[r], C[r], G[r])
+
+
 @numba.njit(cache=True, nogil=True)
 def _corrected_terms(k, unused, q, dq, M, N):
-    """Planar3Corrected's mass_matrix and bias, row by row, in the same closed form."""
-    a, b, d, p1, p2, p3, g1, g2, g3 = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8]
+    """M(q) and N = c + g for each row (the controllers' call)."""
+    c = np.empty(3)
+    g = np.empty(3)
     for r in range(q.shape[0]):
-        c2, c3, c23 = np.cos(q[r, 1]), np.cos(q[r, 2]), np.cos(q[r, 1] + q[r, 2])
-        s2, s3, s23 = np.sin(q[r, 1]), np.sin(q[r, 2]), np.sin(q[r, 1] + q[r, 2])
-        M[r, 0, 0] = a + 2 * p1 * c2 + 2 * p2 * c23 + 2 * p3 * c3
-        M[r, 0, 1] = M[r, 1, 0] = b + p1 * c2 + p2 * c23 + 2 * p3 * c3
-        M[r, 0, 2] = M[r, 2, 0] = d + p2 * c23 + p3 * c3
-        M[r, 1, 1] = b + 2 * p3 * c3
-        M[r, 1, 2] = M[r, 2, 1] = d + p3 * c3
-        M[r, 2, 2] = d
-        w1, w2, w3 = dq[r, 0], dq[r, 1], dq[r, 2]
-        c_1 = (-p1 * s2 * (2 * w1 * w2 + w2**2)
-               - p2 * s23 * (w2 + w3) * (2 * w1 + w2 + w3)
-               - p3 * s3 * w3 * (2 * w1 + 2 * w2 + w3))
-        c_2 = (p1 * s2 * w1**2 + p2 * s23 * w1**2
-               - p3 * s3 * w3 * (2 * w1 + 2 * w2 + w3))
-        c_3 = p2 * s23 * w1**2 + p3 * s3 * (w1 + w2) ** 2
-        gg3 = g3 * np.cos(q[r, 0] + q[r, 1] + q[r, 2])
-        gg2 = g2 * np.cos(q[r, 0] + q[r, 1]) + gg3
-        gg1 = g1 * np.cos(q[r, 0]) + gg2
-        N[r, 0] = c_1 + gg1
-        N[r, 1] = c_2 + gg2
-        N[r, 2] = c_3 + gg3
+        _corrected_row(k, q[r], dq[r], M[r], c, g)
+        for i in range(3):
+            N[r, i] = c[i] + g[i]
+
+
+def _parts(kernel, consts, q, dq):
+    """(M, c, g) of a planar belief for q, dq of any shape (..., 3), from its compiled kernel."""
+    q = np.asarray(q, dtype=float)
+    dq = np.zeros_like(q) if dq is None else np.asarray(dq, dtype=float)
+    q, dq = np.broadcast_arrays(q, dq)
+    shape = q.shape[:-1]
+    q2 = np.ascontiguousarray(q.reshape(-1, 3))
+    dq2 = np.ascontiguousarray(dq.reshape(-1, 3))
+    B = len(q2)
+    M, C, G = np.empty((B, 3, 3)), np.empty((B, 3)), np.empty((B, 3))
+    kernel(consts, q2, dq2, M, C, G)
+    return M.reshape(shape + (3, 3)), C.reshape(shape + (3,)), G.reshape(shape + (3,))
 
 
 class Planar3AsPrinted:
@@ -194,50 +205,20 @@ class Planar3AsPrinted:
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Printed a_ij, kg m^2, shape (..., 3, 3); not symmetric (a21 = a31 = a32 = 0)."""
-        q = np.asarray(q, dtype=float)
-        c2, c3, c23 = np.cos(q[..., 1]), np.cos(q[..., 2]), np.cos(q[..., 1] + q[..., 2])
-        M = np.zeros(q.shape[:-1] + (3, 3))
-        M[..., 0, 0] = 1.65 + 0.12 * c2 + 0.04 * c23 + 0.04 * c3
-        M[..., 0, 1] = 1.06 + 0.06 * c3 + 0.04 * c2 + 0.02 * c23      # coefficients swapped
-        M[..., 0, 2] = 0.51 + 0.02 * c23 + 0.02 * c3
-        M[..., 1, 1] = 1.06 + 0.04 * c23                               # cos(q2+q3) for cos q3
-        M[..., 1, 2] = 0.51 + 0.02 * c23                               # cos(q2+q3) for cos q3
-        M[..., 2, 2] = 0.51
-        return M
+        return _parts(_as_printed_parts, _NO_FLOATS, q, None)[0]
 
     def coriolis(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """Printed b1, b2, b3, N m, shape (..., 3)."""
-        q = np.asarray(q, dtype=float)
-        dq = np.asarray(dq, dtype=float)
-        s2, s3, s23 = np.sin(q[..., 1]), np.sin(q[..., 2]), np.sin(q[..., 1] + q[..., 2])
-        w1, w2, w3 = dq[..., 0], dq[..., 1], dq[..., 2]
-        b1 = (-0.02 * (2 * w1 * w2 + w2**2) * s2
-              - (0.04 * (2 * w1 + w2) * s2 + 0.02 * (2 * w1 + w2 + w3) * s23
-                 + 0.02 * (2 * w1 + w2 + w3) * s3))
-        b2 = (-(0.02 * (w1**2 + w1 * w2) * s2 + 0.02 * w1 * w2 * s2)
-              - (0.04 * (w1**2 + w1 * w2)
-                 + 0.02 * (w1**2 + w1 * w2 + w1 * w3) * s23
-                 + 0.02 * (w1**2 + 2 * w1 * w2 + w1 * w3 + w2**2 + w2 * w3) * s3
-                 + 0.04 * w1 * s2 * w2 + 0.02 * w1 * w2 * s23
-                 + 0.02 * (2 * w1 + 2 * w2 + w3) * s3))
-        b3 = -(0.02 * (w1**2 + w1 * w2 + w1 * w3) * s23
-               + 0.02 * (w1**2 + 2 * w1 * w2 + w1 * w3 + w2**2 + w2 * w3) * s3
-               + 0.02 * w1 * w3 * s23 + 0.02 * (w1 * w3 + w2 * w3) * s3)
-        return np.stack([b1, b2, b3], axis=-1)
+        return _parts(_as_printed_parts, _NO_FLOATS, q, dq)[1]
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """Printed g1, g2, g3, N m (these are right)."""
-        q = np.asarray(q, dtype=float)
-        c1 = np.cos(q[..., 0])
-        c12 = np.cos(q[..., 0] + q[..., 1])
-        c123 = np.cos(q[..., 0] + q[..., 1] + q[..., 2])
-        return np.stack([4.905 * c1 + 2.943 * c12 + 0.981 * c123,
-                         2.943 * c12 + 0.981 * c123,
-                         0.981 * c123], axis=-1)
+        return _parts(_as_printed_parts, _NO_FLOATS, q, None)[2]
 
     def bias(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """b(q, dq) + g(q), N m, shape (..., 3)."""
-        return self.coriolis(q, dq) + self.gravity(q)
+        _, b, g = _parts(_as_printed_parts, _NO_FLOATS, q, dq)
+        return b + g
 
     def terms_into(self, q: np.ndarray, dq: np.ndarray, M: np.ndarray, N: np.ndarray) -> None:
         """M(q) into M (B, 3, 3) and b + g into N (B, 3) for q, dq (B, 3): compiled, no allocation."""
@@ -248,35 +229,51 @@ class Planar3AsPrinted:
         return _as_printed_terms, _NO_FLOATS, _NO_INTS
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _as_printed_row(q, dq, M, bv, g):
+    """Appendix 1 exactly as printed, at one state: a_ij into M, b1..b3 into bv, g1..g3 into g."""
+    c2, c3, c23 = np.cos(q[1]), np.cos(q[2]), np.cos(q[1] + q[2])
+    s2, s3, s23 = np.sin(q[1]), np.sin(q[2]), np.sin(q[1] + q[2])
+    M[:, :] = 0.0
+    M[0, 0] = 1.65 + 0.12 * c2 + 0.04 * c23 + 0.04 * c3
+    M[0, 1] = 1.06 + 0.06 * c3 + 0.04 * c2 + 0.02 * c23      # coefficients swapped
+    M[0, 2] = 0.51 + 0.02 * c23 + 0.02 * c3
+    M[1, 1] = 1.06 + 0.04 * c23                               # cos(q2+q3) for cos q3
+    M[1, 2] = 0.51 + 0.02 * c23                               # cos(q2+q3) for cos q3
+    M[2, 2] = 0.51
+    w1, w2, w3 = dq[0], dq[1], dq[2]
+    bv[0] = (-0.02 * (2 * w1 * w2 + w2**2) * s2
+             - (0.04 * (2 * w1 + w2) * s2 + 0.02 * (2 * w1 + w2 + w3) * s23
+                + 0.02 * (2 * w1 + w2 + w3) * s3))
+    bv[1] = (-(0.02 * (w1**2 + w1 * w2) * s2 + 0.02 * w1 * w2 * s2)
+             - (0.04 * (w1**2 + w1 * w2)
+                + 0.02 * (w1**2 + w1 * w2 + w1 * w3) * s23
+                + 0.02 * (w1**2 + 2 * w1 * w2 + w1 * w3 + w2**2 + w2 * w3) * s3
+                + 0.04 * w1 * s2 * w2 + 0.02 * w1 * w2 * s23
+                + 0.02 * (2 * w1 + 2 * w2 + w3) * s3))
+    bv[2] = -(0.02 * (w1**2 + w1 * w2 + w1 * w3) * s23
+              + 0.02 * (w1**2 + 2 * w1 * w2 + w1 * w3 + w2**2 + w2 * w3) * s3
+              + 0.02 * w1 * w3 * s23 + 0.02 * (w1 * w3 + w2 * w3) * s3)
+    c1 = np.cos(q[0])
+    c12 = np.cos(q[0] + q[1])
+    c123 = np.cos(q[0] + q[1] + q[2])
+    g[0] = 4.905 * c1 + 2.943 * c12 + 0.981 * c123
+    g[1] = 2.943 * c12 + 0.981 * c123
+    g[2] = 0.981 * c123
+
+
+@numba.njit(cache=True, nogil=True)
+def _as_printed_parts(unused, q, dq, M, C, G):
+    for r in range(q.shape[0]):
+        _as_printed_row(q[r], dq[r], M[r], C[r], G[r])
+
+
 @numba.njit(cache=True, nogil=True)
 def _as_printed_terms(unused_f, unused_i, q, dq, M, N):
-    """Planar3AsPrinted's mass_matrix and bias, row by row, as printed."""
+    """The printed M(q) and N = b + g for each row (the controllers' call)."""
+    bv = np.empty(3)
+    g = np.empty(3)
     for r in range(q.shape[0]):
-        c2, c3, c23 = np.cos(q[r, 1]), np.cos(q[r, 2]), np.cos(q[r, 1] + q[r, 2])
-        s2, s3, s23 = np.sin(q[r, 1]), np.sin(q[r, 2]), np.sin(q[r, 1] + q[r, 2])
-        M[r, :, :] = 0.0
-        M[r, 0, 0] = 1.65 + 0.12 * c2 + 0.04 * c23 + 0.04 * c3
-        M[r, 0, 1] = 1.06 + 0.06 * c3 + 0.04 * c2 + 0.02 * c23
-        M[r, 0, 2] = 0.51 + 0.02 * c23 + 0.02 * c3
-        M[r, 1, 1] = 1.06 + 0.04 * c23
-        M[r, 1, 2] = 0.51 + 0.02 * c23
-        M[r, 2, 2] = 0.51
-        w1, w2, w3 = dq[r, 0], dq[r, 1], dq[r, 2]
-        b1 = (-0.02 * (2 * w1 * w2 + w2**2) * s2
-              - (0.04 * (2 * w1 + w2) * s2 + 0.02 * (2 * w1 + w2 + w3) * s23
-                 + 0.02 * (2 * w1 + w2 + w3) * s3))
-        b2 = (-(0.02 * (w1**2 + w1 * w2) * s2 + 0.02 * w1 * w2 * s2)
-              - (0.04 * (w1**2 + w1 * w2)
-                 + 0.02 * (w1**2 + w1 * w2 + w1 * w3) * s23
-                 + 0.02 * (w1**2 + 2 * w1 * w2 + w1 * w3 + w2**2 + w2 * w3) * s3
-                 + 0.04 * w1 * s2 * w2 + 0.02 * w1 * w2 * s23
-                 + 0.02 * (2 * w1 + 2 * w2 + w3) * s3))
-        b3 = -(0.02 * (w1**2 + w1 * w2 + w1 * w3) * s23
-               + 0.02 * (w1**2 + 2 * w1 * w2 + w1 * w3 + w2**2 + w2 * w3) * s3
-               + 0.02 * w1 * w3 * s23 + 0.02 * (w1 * w3 + w2 * w3) * s3)
-        c1 = np.cos(q[r, 0])
-        c12 = np.cos(q[r, 0] + q[r, 1])
-        c123 = np.cos(q[r, 0] + q[r, 1] + q[r, 2])
-        N[r, 0] = b1 + 4.905 * c1 + 2.943 * c12 + 0.981 * c123
-        N[r, 1] = b2 + 2.943 * c12 + 0.981 * c123
-        N[r, 2] = b3 + 0.981 * c123
+        _as_printed_row(q[r], dq[r], M[r], bv, g)
+        for i in range(3):
+            N[r, i] = bv[i] + g[i]
