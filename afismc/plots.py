@@ -112,3 +112,21 @@ def histogram(values: np.ndarray, path: Path, xlabel: str, title: str) -> Path:
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
+
+
+def montecarlo_figure(values: dict, path, title: str):
+    """Overlaid histograms of one metric per controller (log-spaced bins)."""
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    allv = np.concatenate([np.asarray(v) for v in values.values()])
+    bins = np.geomspace(allv.min() * 0.95, allv.max() * 1.05, 40)
+    for name, v in values.items():
+        ax.hist(v, bins=bins, alpha=0.55, label=f"{name} (median {np.median(v):.3g} rad)")
+    ax.set_xscale("log")
+    ax.set_xlabel("joint RMS error (rad)")
+    ax.set_ylabel("runs")
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

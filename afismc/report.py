@@ -8,6 +8,7 @@ from pathlib import Path
 from .experiment import load_experiment, run_experiment, safe_name
 
 EXPERIMENTS = ("table4_1", "itae", "step_compare", "baselines", "puma560", "puma560_compare")
+MC_RUNS = 200          # runs per controller in the report's paired Monte Carlo (the file says 1000)
 
 
 def _g(x, d=4):
@@ -88,6 +89,9 @@ def write_report(experiments_dir: Path = Path("experiments"), runs_dir: Path = P
         m = r.metrics
         lines.append(f"| {name} | {_g(m['rms_rad'])} | {_g(m['max_abs_error_rad'])} | "
                      f"{_g(m['control_energy_nm2_s'])} | {_g(m['chattering_nm_per_s'])} |")
+    if progress is not None:
+        progress("montecarlo")
+    lines += montecarlo_section(load_experiment(experiments_dir / "montecarlo.toml"), MC_RUNS, out_dir)
     lines += puma_sections(res["puma560"], res["puma560_compare"])
     lines += ["", "Per-case plots and data: `runs/<experiment>/<case>.png|.npz`."]
     path = out_dir / "thesis.md"
@@ -142,4 +146,38 @@ def puma_sections(t42: dict, cmp: dict) -> list[str]:
               "ISMC and AFISMC, given the same tuning budget, are two orders of magnitude below the PID "
               "family here because they cancel the modelled dynamics; AFISMC ranks "
               f"{'above' if cmp['AFISMC'].metrics['rms_rad'] < cmp['ISMC'].metrics['rms_rad'] else 'below'} ISMC.", ""]
+    return lines
+
+
+def montecarlo_section(exp, runs: int, out_dir: Path) -> list[str]:
+    """AFISMC vs ISMC over the same draws of plant parameters and disturbance (paired)."""
+    import dataclasses
+
+    import numpy as np
+
+    from . import plots
+    from .montecarlo import run_batch, study_cases
+
+    mc = dataclasses.replace(exp.montecarlo, runs=runs)
+    res = {name: run_batch(study_cases(exp, dataclasses.replace(mc, case=name))) for name in ("AFISMC", "ISMC")}
+    a, i = (res[n].metrics["rms_rad"] for n in ("AFISMC", "ISMC"))
+    ok = res["AFISMC"].ok & res["ISMC"].ok
+    ratio = a[ok] / i[ok]
+    win = float(np.mean(ratio < 1.0))
+    lines = ["## Robustness: AFISMC vs ISMC over the same random plants (Monte Carlo)", "",
+             f"`experiments/montecarlo.toml`, {runs} runs per controller (the file's study has "
+             f"{exp.montecarlo.runs}; `make experiment NAME=montecarlo`), seed {mc.seed}: run k of both "
+             "controllers draws the same link masses and inertias (uniform ±20 %) and disturbance "
+             "amplitudes (1 Hz sine, 0.5 N·m ±50 %); 10 s ramp, corrected belief.", "",
+             "| controller | p5 (rad) | p50 (rad) | p95 (rad) | max (rad) | diverged |", "|---|---|---|---|---|---|"]
+    for name, r in res.items():
+        v = r.metrics["rms_rad"][r.ok]
+        p5, p50, p95 = np.percentile(v, [5, 50, 95])
+        lines.append(f"| {name} | {_g(p5)} | {_g(p50)} | {_g(p95)} | {_g(v.max())} | {int((~r.ok).sum())} |")
+    p5, p50, p95 = np.percentile(ratio, [5, 50, 95])
+    lines += ["", f"Paired, AFISMC / ISMC joint RMS: median {p50:.3g} (p5 {p5:.3g}, p95 {p95:.3g}); AFISMC is "
+              f"lower in **{win:.0%}** of the {int(ok.sum())} draws.", ""]
+    plots.montecarlo_figure({n: r.metrics["rms_rad"][r.ok] for n, r in res.items()}, out_dir / "montecarlo_rms.png",
+                            f"{runs} random plants: joint RMS error")
+    lines += ["![Monte Carlo RMS](montecarlo_rms.png)", ""]
     return lines

@@ -155,3 +155,16 @@ def test_bench_quick_writes_the_contract(tmp_path):
     assert saved["fis"]["max_abs_diff"] <= 1e-9
     assert "| FIS-2 speedup" in (tmp_path / "results.md").read_text()
     assert res["montecarlo"]["runs"] == 8
+
+
+def test_report_section_pairs_the_draws(tmp_path):
+    from pathlib import Path
+
+    from afismc.report import montecarlo_section
+
+    exp = load_experiment(Path(__file__).resolve().parent.parent / "experiments" / "montecarlo.toml")
+    exp = dataclasses.replace(exp, cases=tuple(dataclasses.replace(c, duration_s=0.5) for c in exp.cases))
+    lines = montecarlo_section(exp, 4, tmp_path)
+    text = "\n".join(lines)
+    assert "| AFISMC |" in text and "| ISMC |" in text and "of the 4 draws" in text
+    assert (tmp_path / "montecarlo_rms.png").stat().st_size > 10_000
