@@ -20,7 +20,9 @@ wrong types and out-of-range values are errors that name the file and the key.  
 The control loop (:func:`run_case`) is: measure (with noise), controller, actuators (input gain),
 plant step with external disturbance, record.  Sample k holds the state at t_k = k dt and the
 torque held over [t_k, t_k+1).  A diverging simulation raises after the samples so far are
-recorded (they stay in the result and in every log).
+recorded (they stay in the result and in every log).  For ISMC and AFISMC the same loop runs
+compiled (:mod:`afismc.fastloop`, bit-identical); the sinks get their blocks on a background
+thread, one block behind.
 """
 
 from __future__ import annotations
@@ -383,37 +385,39 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None,
         fast = fastloop.plan(plant, ctrl, case, noise_q, noise_dq, dist, (q_des, dq_des, ddq_des),
                              (rec_q, rec_dq, rec_cmd, rec_applied, rec_tip, rec_pos, rec_quat), ctrl_block, gain)
     try:
-        while fast is not None and k_done < N:
-            k_done, check = fast.run(k_done, min(N, flushed + flush_every))
-            if check:
-                plant._check()             # raises DivergenceError, or clears a harmless warning
-            if k_done - flushed >= flush_every:
-                writer.write(flushed, k_done, t, signals)
-                flushed = k_done
-                if progress is not None:
-                    progress(k_done, N)
-        for k in range(N if fast is not None else 0, N):     # the Python loop, where not compiled
-            plant.joint_state_into(q, dq)
-            if noisy_q:
-                np.add(q, noise_q[k], out=qm[0])
-            if noisy_dq:
-                np.add(dq, noise_dq[k], out=dqm[0])
-            tau = ctrl(q_in, dq_in, q_des3[k], dq_des3[k], ddq_des3[k])[0]
-            np.multiply(tau, gain, out=applied)
-            rec_q[k] = q
-            rec_dq[k] = dq
-            rec_cmd[k] = tau
-            rec_applied[k] = applied
-            rec_tip[k] = plant.tip_position()
-            plant.body_poses_into(rec_pos[k], rec_quat[k])
-            ctrl_block[:, k] = ctrl.signal_block[:, 0]
-            k_done = k + 1
-            plant.step(applied, dist[k])
-            if k_done - flushed >= flush_every:
-                writer.write(flushed, k_done, t, signals)
-                flushed = k_done
-                if progress is not None:
-                    progress(k_done, N)
+        if fast is not None:                       # the compiled loop, a block per call
+            while k_done < N:
+                k_done, check = fast.run(k_done, min(N, flushed + flush_every))
+                if check:
+                    plant._check()             # raises DivergenceError, or clears a harmless warning
+                if k_done - flushed >= flush_every:
+                    writer.write(flushed, k_done, t, signals)
+                    flushed = k_done
+                    if progress is not None:
+                        progress(k_done, N)
+        else:                                      # the Python loop
+            for k in range(N):
+                plant.joint_state_into(q, dq)
+                if noisy_q:
+                    np.add(q, noise_q[k], out=qm[0])
+                if noisy_dq:
+                    np.add(dq, noise_dq[k], out=dqm[0])
+                tau = ctrl(q_in, dq_in, q_des3[k], dq_des3[k], ddq_des3[k])[0]
+                np.multiply(tau, gain, out=applied)
+                rec_q[k] = q
+                rec_dq[k] = dq
+                rec_cmd[k] = tau
+                rec_applied[k] = applied
+                rec_tip[k] = plant.tip_position()
+                plant.body_poses_into(rec_pos[k], rec_quat[k])
+                ctrl_block[:, k] = ctrl.signal_block[:, 0]
+                k_done = k + 1
+                plant.step(applied, dist[k])
+                if k_done - flushed >= flush_every:
+                    writer.write(flushed, k_done, t, signals)
+                    flushed = k_done
+                    if progress is not None:
+                        progress(k_done, N)
     except DivergenceError as exc:
         error = str(exc)
     except BaseException as exc:     # a bug or Ctrl-C: finish the logs (marked failed), then re-raise
