@@ -42,8 +42,9 @@ screenshot: $(STAMP) vulkan
 bench: $(STAMP)
 	$(BIN)/afismc bench
 
+# runs/ and caches only: reports/ and bench/ hold committed results (make report / make bench redo them)
 clean:
-	rm -rf runs reports/*.png reports/thesis.md bench/results.json bench/results.md .pytest_cache
+	rm -rf runs .pytest_cache
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +
 
 distclean: clean
