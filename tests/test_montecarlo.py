@@ -168,3 +168,18 @@ def test_report_section_pairs_the_draws(tmp_path):
     text = "\n".join(lines)
     assert "| AFISMC |" in text and "| ISMC |" in text and "of the 4 draws" in text
     assert (tmp_path / "montecarlo_rms.png").stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_the_shipped_study_in_full():
+    """`make test-slow`: the 1000 x 10 s study; one run picked at random equals its single run."""
+    from pathlib import Path
+
+    exp = load_experiment(Path(__file__).resolve().parent.parent / "experiments" / "montecarlo.toml")
+    cases = mc.study_cases(exp, exp.montecarlo)
+    res = mc.run_batch(cases)
+    assert res.ok.all() and len(cases) == 1000
+    k = 137
+    single = run_case(cases[k])
+    assert res.metrics["rms_rad"][k] == pytest.approx(single.metrics["rms_rad"], rel=1e-9)
+    assert np.percentile(res.metrics["rms_rad"], 95) < 10 * np.percentile(res.metrics["rms_rad"], 5)
