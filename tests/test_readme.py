@@ -14,6 +14,8 @@ def test_readme_python_example_runs():
     exec(compile(blocks[0], "README.md", "exec"), namespace)
     assert namespace["tau"].shape == (4, 3)
     assert namespace["result"].ok
+    assert namespace["err"] < 1e-9
+    assert namespace["batch"].ok.all() and len(namespace["batch"].cases) == 20
 
 
 def test_readme_commands_are_make_targets():
