@@ -455,15 +455,22 @@ def initial_state(case: CaseConfig, q_des: np.ndarray, dq_des: np.ndarray):
     return q_des[0], np.zeros_like(q_des[0])
 
 
-def _tip_of(case: CaseConfig, q: np.ndarray) -> np.ndarray:
-    """Tool-point positions (world m, (N, 3)) for joint angles q, from the kinematics."""
+def tip_function(case: CaseConfig):
+    """The case's forward kinematics, resolved once: q (rad, (N, n)) -> tool point (world m, (N, 3))."""
     if case.plant.model == "planar3":
-        pose = kinematics.forward(q)
-        return np.stack([pose[:, 0], np.zeros(len(q)), pose[:, 1]], axis=-1)
+        def planar(q):
+            pose = kinematics.forward(q)
+            return np.stack([pose[:, 0], np.zeros(len(q)), pose[:, 1]], axis=-1)
+        return planar
     if case.plant.model == "puma560":
         from .beliefs.puma560 import Puma560Belief
-        return Puma560Belief("rigid", case.plant.weld, case.plant.weld_rad).tool_position(q)
+        return Puma560Belief("rigid", case.plant.weld, case.plant.weld_rad).tool_position
     raise ConfigError(f"no kinematics for model {case.plant.model!r}")
+
+
+def _tip_of(case: CaseConfig, q: np.ndarray) -> np.ndarray:
+    """Tool-point positions (world m, (N, 3)) for joint angles q, from the kinematics."""
+    return tip_function(case)(q)
 
 
 def compute_metrics(result: RunResult, torque_limit_nm) -> dict:

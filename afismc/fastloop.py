@@ -143,7 +143,7 @@ def plan(plant, ctrl, case, noise_q, noise_dq, dist, ref, rec, ctrl_block, gain)
     belief = ctrl.ctx.belief
     if not hasattr(belief, "compiled_terms"):
         return None
-    if not (plant._contiguous and plant._q_view is not None and plant._dq_view is not None):
+    if not plant._contiguous:            # the compiled loop addresses joints 0..n-1 directly
         return None
     return CompiledLoop(plant, ctrl, ctrl.compiled_law(), belief.compiled_terms(), case, noise_q, noise_dq,
                         dist, ref, rec, ctrl_block, gain)

@@ -30,7 +30,7 @@ from . import references, uncertainty
 from .beliefs import make_belief
 from .config import ConfigError, to_dict
 from .controllers import Context, make_controller
-from .experiment import CaseConfig, Experiment, MonteCarloConfig, _tip_of, initial_state, safe_name
+from .experiment import CaseConfig, Experiment, MonteCarloConfig, initial_state, safe_name, tip_function
 from .plant import MODELS, Plant, build_spec
 
 
@@ -165,7 +165,8 @@ class _Shard:
         self.ctrl = make_controller(c0.controller, c0.controller_params, ctx)
         self.ctrl.parallel = False                         # the shards are the parallelism
         self.q_des, self.dq_des, self.ddq_des = references.sample(c0.reference, t, n)
-        self.tip_des = _tip_of(c0, self.q_des)
+        self.tip = tip_function(c0)
+        self.tip_des = self.tip(self.q_des)
         self.q0, self.dq0 = initial_state(c0, self.q_des, self.dq_des)
         self.batch = mjbatch.Batch(models[0], B, 1)
         _expand_differences(self.batch, models)
@@ -183,14 +184,13 @@ class _Shard:
         l0 = time.perf_counter()
         c0, plant, ctrl, batch, t = self.cases[0], self.plant, self.ctrl, self.batch, self.t
         B, N, n = len(self.cases), len(t), plant.n_joints
-        q_des, dq_des, ddq_des, tip_des = self.q_des, self.dq_des, self.ddq_des, self.tip_des
+        q_des, tip_des, tip = self.q_des, self.tip_des, self.tip
+        # the reference of tick k for every run: views, no copies
+        refs = [np.broadcast_to(r[:, None], (N, B, n)) for r in (self.q_des, self.dq_des, self.ddq_des)]
         batch.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
         qpos, qvel = batch.bind("qpos"), batch.bind("qvel")
         ctrl_in, qfrc = batch.bind("ctrl"), batch.bind("qfrc_applied")
-        qadr, dadr, aid = plant._qadr, plant._dadr, plant._aid
-        if plant._q_view is not None and plant._dq_view is not None:   # contiguous: slices, no copies
-            qadr = slice(int(qadr[0]), int(qadr[0]) + n)
-            dadr = slice(int(dadr[0]), int(dadr[0]) + n)
+        qadr, dadr, aid = plant.q_index, plant.dq_index, plant._aid
         qpos[:, qadr] = self.q0
         qvel[:, dadr] = self.dq0
         ctrl.reset(B)
@@ -211,19 +211,18 @@ class _Shard:
             q = qpos[:, qadr]
             dq = qvel[:, dadr]
             if self.NQ is not None:
-                np.add(q, self.NQ[k], out=qm)
+                q_in = np.add(q, self.NQ[k], out=qm)
             else:
-                qm[...] = q
+                q_in = q
             if self.ND is not None:
-                np.add(dq, self.ND[k], out=dqm)
+                dq_in = np.add(dq, self.ND[k], out=dqm)
             else:
-                dqm[...] = dq
+                dq_in = dq
             c_0 = time.perf_counter()
-            tau = ctrl(qm, dqm, np.broadcast_to(q_des[k], (B, n)), np.broadcast_to(dq_des[k], (B, n)),
-                       np.broadcast_to(ddq_des[k], (B, n)))
+            tau = ctrl(q_in, dq_in, refs[0][k], refs[1][k], refs[2][k])
             self.ctrl_s += time.perf_counter() - c_0
             np.multiply(tau, self.gains, out=applied)
-            _accumulate(q, q_des[k], tau, _tip_of(c0, q), tip_des[k], t[k], lim, ok, sum_e2, max_abs, acc)
+            _accumulate(q, q_des[k], tau, tip(q), tip_des[k], t[k], lim, ok, sum_e2, max_abs, acc)
             if self.record:
                 self.rec_q[:, k] = q
                 self.rec_tau[:, k] = tau

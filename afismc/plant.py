@@ -62,11 +62,11 @@ MODELS: dict[str, dict] = {
 }
 
 
-def _live(arr: np.ndarray, idx: np.ndarray):
-    """A live view arr[idx] when idx is a contiguous rising range, else None."""
+def _as_index(idx: np.ndarray):
+    """``idx`` as a slice when it is a contiguous rising range (indexing then gives views)."""
     if len(idx) and np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
-        return arr[idx[0]: idx[0] + len(idx)]
-    return None
+        return slice(int(idx[0]), int(idx[0]) + len(idx))
+    return idx
 
 
 class DivergenceError(RuntimeError):
@@ -240,12 +240,14 @@ class Plant:
         # live views of MjData, resolved once (slices where the joints are contiguous)
         d = self.data
         self._warn_numbers = d.warning.number          # live: every warning's count
-        self._bad_warnings = np.array([int(w) for w in _BAD_WARNINGS])
         self._warn_total = 0
         self._qpos, self._qvel, self._ctrl = d.qpos, d.qvel, d.ctrl
         self._qfrc_applied = d.qfrc_applied
-        self._q_view = _live(d.qpos, self._qadr)
-        self._dq_view = _live(d.qvel, self._dadr)
+        #: where the joints' angles / velocities sit in qpos / qvel (slices where contiguous)
+        self.q_index = _as_index(self._qadr)
+        self.dq_index = _as_index(self._dadr)
+        self._q_view = d.qpos[self.q_index] if isinstance(self.q_index, slice) else None
+        self._dq_view = d.qvel[self.dq_index] if isinstance(self.dq_index, slice) else None
         self._max_speed = float(options.max_joint_speed_rad_s)
         self._site_xpos, self._xpos, self._xquat = d.site_xpos, d.xpos, d.xquat
         self.reset()

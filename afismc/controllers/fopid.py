@@ -68,14 +68,16 @@ class FOPID(Controller):
         self.kd = per_joint(config.kd_nm_s_per_rad, n, "kd_nm_s_per_rad")
         self.memory = max(1, int(round(config.memory_s / context.dt_s)))
         h = float(context.dt_s)
-        # rows: the integral's and the derivative's weights, scaled by h^-order
-        self._weights = np.stack([gl_weights(-config.lambda_order, self.memory + 1) * h ** config.lambda_order,
-                                  gl_weights(config.mu_order, self.memory + 1) * h ** (-config.mu_order)])
+        # rows: the integral's and the derivative's weights, scaled by h^-order, oldest sample's first
+        weights = np.stack([gl_weights(-config.lambda_order, self.memory + 1) * h ** config.lambda_order,
+                            gl_weights(config.mu_order, self.memory + 1) * h ** (-config.mu_order)])
+        self._weights_oldest_first = np.ascontiguousarray(weights[:, ::-1])
         super().__init__(config, context)
 
     def _reset_state(self):
-        # e history, newest first: _hist[j] = e(t_{k-j}); zeros before t = 0 (the GL sum's start)
-        self._hist = np.zeros((self.memory + 1, self.batch, self.n))
+        # e history as a doubled ring of M = memory + 1 rows: tick k's e goes to rows k % M and
+        # k % M + M, so the last L samples, oldest first, are always one contiguous slice
+        self._hist = np.zeros((2 * (self.memory + 1), self.batch, self.n))
 
     def gains(self, e, de):
         """(Kp, Ki) for this tick: constant here (the fuzzy version schedules them)."""
@@ -83,10 +85,13 @@ class FOPID(Controller):
 
     def _law(self, q, dq, q_d, dq_d, ddq_d):
         e, de = q - q_d, dq - dq_d
-        self._hist = np.roll(self._hist, 1, axis=0)
-        self._hist[0] = e
+        M = self.memory + 1
+        p = self.ticks % M + M
+        self._hist[p - M] = e
+        self._hist[p] = e
         L = min(self.ticks, self.memory) + 1               # samples since t = 0, within the memory
-        frac = np.tensordot(self._weights[:, :L], self._hist[:L], axes=(1, 0))   # (2, B, n)
+        frac = np.tensordot(self._weights_oldest_first[:, M - L:], self._hist[p - L + 1:p + 1],
+                            axes=(1, 0))                   # (2, B, n): sum_j c_j e(t_{k-j})
         integral, derivative = frac[0], frac[1]
         kp, ki = self.gains(e, de)
         tau = -kp * e - ki * integral - self.kd * derivative
