@@ -68,6 +68,9 @@ class Planar3Corrected:
         self._g1 = g * (m1 * l1 + (m2 + m3) * L1)
         self._g2 = g * (m2 * l2 + m3 * L2)
         self._g3 = g * m3 * l3
+        # the same constants packed for the compiled kernel
+        self._consts = np.array([self._a, self._b, self._d, self._p1, self._p2, self._p3,
+                                 self._g1, self._g2, self._g3])
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """M(q), kg m^2, shape (..., 3, 3)."""
@@ -120,15 +123,6 @@ class Planar3Corrected:
     def compiled_terms(self):
         """(kernel, floats, ints): ``kernel(floats, ints, q, dq, M, N)`` is :meth:`terms_into`."""
         return _corrected_terms, self._consts, _NO_INTS
-
-    @property
-    def _consts(self) -> np.ndarray:
-        c = self.__dict__.get("_consts_array")
-        if c is None:
-            c = np.array([self._a, self._b, self._d, self._p1, self._p2, self._p3,
-                          self._g1, self._g2, self._g3])
-            self.__dict__["_consts_array"] = c
-        return c
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

@@ -58,8 +58,6 @@ class Puma560Params:
 class Puma560Belief:
     """The RNEA model of :class:`Puma560Params`, welded like the plant (see the module docstring)."""
 
-    n_joints_full = 6
-
     def __init__(self, name: str = "nominal", weld: tuple[str, ...] = (), weld_rad: tuple[float, ...] = (),
                  params: Puma560Params = Puma560Params()):
         if name not in ("nominal", "no_friction", "rigid"):
@@ -82,6 +80,8 @@ class Puma560Belief:
         self._arm = p.armature_kg_m2()[self.active] if name != "rigid" else np.zeros(self.n_joints)
         self._damp = p.damping_nm_s_per_rad()[self.active] if name == "nominal" else np.zeros(self.n_joints)
         self._grav = float(p.gravity_m_s2)
+        # packed for the compiled kernel: links (6 x 10), fixed angles (6), armature (n), damping (n), g
+        self._packed = np.concatenate([self._links.ravel(), self.q_fixed, self._arm, self._damp, [self._grav]])
 
     # -- the Belief interface ---------------------------------------------------------------
     def _full(self, x: np.ndarray, fixed: np.ndarray) -> np.ndarray:
@@ -138,14 +138,6 @@ class Puma560Belief:
     def compiled_terms(self):
         """(kernel, floats, ints): ``kernel(floats, ints, q, dq, M, N)`` is :meth:`terms_into`."""
         return _terms_packed, self._packed, self.active
-
-    @property
-    def _packed(self) -> np.ndarray:
-        p = self.__dict__.get("_packed_array")
-        if p is None:      # links (6 x 10), fixed angles (6), armature (n), damping (n), gravity
-            p = np.concatenate([self._links.ravel(), self.q_fixed, self._arm, self._damp, [self._grav]])
-            self.__dict__["_packed_array"] = p
-        return p
 
     # -- kinematics -------------------------------------------------------------------------
     def tool_position(self, q: np.ndarray) -> np.ndarray:
@@ -269,22 +261,27 @@ def _rne(links, q, dq, ddq, grav, tau):
         tau[j] = nn[0] * R[2, 0] + nn[1] * R[2, 1] + nn[2] * R[2, 2]
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _expand(active, fixed, row, out):
+    """The full 6-vector: ``fixed`` for the welded joints, ``row`` for the active ones."""
+    for i in range(6):
+        out[i] = fixed[i]
+    for k in range(active.shape[0]):
+        out[active[k]] = row[k]
+
+
 @numba.njit(cache=True, nogil=True)
 def _rne_batch(links, active, q_fixed, q, dq, ddq, grav, out):
     """RNEA torques of the active joints for each row of q, dq, ddq (B, n_active)."""
     q6 = np.empty(6)
     dq6 = np.empty(6)
     ddq6 = np.empty(6)
+    zero6 = np.zeros(6)
     tau = np.empty(6)
     for r in range(q.shape[0]):
-        for i in range(6):
-            q6[i] = q_fixed[i]
-            dq6[i] = 0.0
-            ddq6[i] = 0.0
-        for k in range(active.shape[0]):
-            q6[active[k]] = q[r, k]
-            dq6[active[k]] = dq[r, k]
-            ddq6[active[k]] = ddq[r, k]
+        _expand(active, q_fixed, q[r], q6)
+        _expand(active, zero6, dq[r], dq6)
+        _expand(active, zero6, ddq[r], ddq6)
         _rne(links, q6, dq6, ddq6, grav, tau)
         for k in range(active.shape[0]):
             out[r, k] = tau[active[k]]
@@ -300,12 +297,8 @@ def _terms(links, active, q_fixed, arm, damp, grav, q, dq, M, N):
     zero6 = np.zeros(6)
     tau = np.empty(6)
     for r in range(q.shape[0]):
-        for i in range(6):
-            q6[i] = q_fixed[i]
-            dq6[i] = 0.0
-        for k in range(n):
-            q6[active[k]] = q[r, k]
-            dq6[active[k]] = dq[r, k]
+        _expand(active, q_fixed, q[r], q6)
+        _expand(active, zero6, dq[r], dq6)
         _rne(links, q6, dq6, zero6, grav, tau)
         for k in range(n):
             N[r, k] = tau[active[k]] + damp[k] * dq[r, k]
@@ -321,7 +314,7 @@ def _terms(links, active, q_fixed, arm, damp, grav, q, dq, M, N):
 
 @numba.njit(cache=True, nogil=True)
 def _terms_packed(pf, active, q, dq, M, N):
-    """:func:`_terms` with its parameters packed as by ``Puma560Belief._packed``."""
+    """:func:`_terms` with its parameters packed as ``Puma560Belief._packed`` is."""
     n = active.shape[0]
     links = pf[:60].reshape((6, 10))
     _terms(links, active, pf[60:66], pf[66:66 + n], pf[66 + n:66 + 2 * n], pf[66 + 2 * n], q, dq, M, N)

@@ -42,6 +42,16 @@ from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
+from ..config import to_dict
+from . import pbwire
+from .runinfo import provenance
+
+#: a Message record's header in a chunk: opcode, record length, channel, sequence, two times
+_RECORD_HEADER = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
+                           ("log_time", "<u8"), ("publish_time", "<u8")])      # 31 bytes, packed
+_MESSAGE_RECORD_BYTES = _RECORD_HEADER.itemsize
+_RECORD_LENGTH_OFFSET = 1 + 8                  # the record length counts what follows these
+
 
 class _PackedMessageIndex(MessageIndex):
     """mcap's MessageIndex, written with one pack for all its (time, offset) pairs (same bytes)."""
@@ -56,25 +66,19 @@ class _PackedMessageIndex(MessageIndex):
 
 
 class BlockWriter(Writer):
-    """mcap's Writer with :meth:`add_messages`, a block of messages in one call.
+    """mcap's Writer with :meth:`add_message_rows`, a block of messages as one array.
 
     ``Writer.add_message`` costs about 8 us a message in Python (a record object, four struct
-    packs, statistics); a run writes four a step.  :meth:`add_messages` does exactly what it does,
-    record for record (same bytes, same message indexes, statistics and chunking), with one pack a
-    message.  It uses the Writer's private state, so it checks at construction that it is there
-    and otherwise falls back to ``add_message``; the tests read every file back with mcap's own
-    indexed and streaming readers.
+    packs, statistics); a run writes four a step.  :meth:`add_message_rows` does exactly what it
+    does, record for record (same bytes, same message indexes, statistics and chunking; a test
+    compares the files), with numpy.  It uses the Writer's private state, so it checks at
+    construction that it is there and otherwise falls back to ``add_message``.
     """
-
-    _HEADER = struct.Struct("<BQHIQQ")          # opcode, record length, channel, sequence, log, publish
 
     def __init__(self, output, chunk_size: int, compression: CompressionType):
         super().__init__(output, chunk_size=chunk_size, compression=compression)
         self._fast = all(hasattr(self, a) for a in ("_Writer__chunk_builder", "_Writer__statistics",
                                                     "_Writer__finalize_chunk", "_Writer__chunk_size"))
-
-    _RECORD_HEADER = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
-                               ("log_time", "<u8"), ("publish_time", "<u8")])      # 31 bytes, packed
 
     def add_message_rows(self, channels, datas, log_times_ns, sequences) -> None:
         """Add G steps of one message per channel: step-major, channel-minor, as ``add_message``
@@ -92,12 +96,14 @@ class BlockWriter(Writer):
                     self.add_message(int(channels[c]), t, datas[c][g].tobytes(), t, int(sequences[g]))
             return
         parts, rec_len = [], []
+        H = _MESSAGE_RECORD_BYTES
         for c in range(C):
-            h = np.empty(G, self._RECORD_HEADER)
-            h["op"], h["length"], h["channel"] = int(Opcode.MESSAGE), 22 + datas[c].shape[1], channels[c]
+            h = np.empty(G, _RECORD_HEADER)
+            h["op"], h["channel"] = int(Opcode.MESSAGE), channels[c]
+            h["length"] = H - _RECORD_LENGTH_OFFSET + datas[c].shape[1]
             h["sequence"], h["log_time"], h["publish_time"] = sequences, times, times
-            parts += [h.view(np.uint8).reshape(G, 31), datas[c]]
-            rec_len.append(31 + datas[c].shape[1])
+            parts += [h.view(np.uint8).reshape(G, H), datas[c]]
+            rec_len.append(H + datas[c].shape[1])
         flat = np.concatenate(parts, axis=1).reshape(-1)
         width = sum(rec_len)
         starts = (np.arange(G)[:, None] * width + np.cumsum([0] + rec_len[:-1])[None, :]).reshape(-1)
@@ -140,13 +146,6 @@ class BlockWriter(Writer):
                 self._Writer__finalize_chunk()
             pos = last
 
-
-from ..config import to_dict
-from . import pbwire
-from .runinfo import provenance
-
-#: per-message record overhead in a chunk, bytes (opcode, length, channel, sequence, two times)
-_MESSAGE_RECORD_BYTES = 1 + 8 + 2 + 4 + 8 + 8
 
 REFERENCE_FIELDS = ("q_des_rad", "dq_des_rad_s", "ddq_des_rad_s2", "tip_des_m")
 CONTROL_FIELDS = ("e_rad", "de_rad_s", "tau_cmd_nm", "tau_applied_nm", "disturbance_nm", "tip_m")

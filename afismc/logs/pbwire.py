@@ -10,8 +10,6 @@ against the reference implementation, not against itself.
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from google.protobuf.descriptor import FileDescriptor
@@ -40,25 +38,15 @@ def length_delimited(field_number: int, payload: bytes) -> bytes:
     return length_prefix(field_number, len(payload)) + payload
 
 
-@functools.lru_cache(maxsize=65536)
 def length_prefix(field_number: int, length: int) -> bytes:
+    """Tag and length of a length-delimited field of ``length`` bytes."""
     return tag(field_number, 2) + varint(length)
 
 
 def timestamp(t_ns: int) -> bytes:
     """google.protobuf.Timestamp{seconds, nanos} for ``t_ns`` ns (zero fields left out, as proto3 does)."""
     s, ns = divmod(int(t_ns), 1_000_000_000)
-    return _seconds_field(s) + _nanos_field(ns)
-
-
-@functools.lru_cache(maxsize=4096)
-def _seconds_field(s: int) -> bytes:
-    return tag(1, 0) + varint(s) if s else b""
-
-
-@functools.lru_cache(maxsize=65536)        # a run at a fixed rate repeats its nanos every second
-def _nanos_field(ns: int) -> bytes:
-    return tag(2, 0) + varint(ns) if ns else b""
+    return (tag(1, 0) + varint(s) if s else b"") + (tag(2, 0) + varint(ns) if ns else b"")
 
 
 def varint_columns(values: np.ndarray, n_bytes: int) -> np.ndarray:
