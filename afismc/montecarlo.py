@@ -31,6 +31,7 @@ from .beliefs import make_belief
 from .config import ConfigError, to_dict
 from .controllers import Context, make_controller
 from .experiment import CaseConfig, Experiment, MonteCarloConfig, initial_state, safe_name, tip_function
+from .metrics import ALL_METRICS
 from .plant import MODELS, Plant, build_spec
 
 
@@ -40,15 +41,8 @@ def run_seed(study_seed: int, k: int) -> int:
 
 
 #: per-run metrics, accumulated tick by tick (the names and meanings of :mod:`afismc.metrics`)
-RUN_METRICS = {
-    "rms_rad": "RMS of e over time and joints, rad",
-    "max_abs_error_rad": "max |e|, rad",
-    "iae_rad_s": "int |e| dt, summed over joints, rad s",
-    "itae_rad_s2": "int t |e| dt (eq. 4.2), summed over joints, rad s^2",
-    "control_energy_nm2_s": "int tau^2 dt, summed over joints, N^2 m^2 s",
-    "saturation_fraction": "fraction of (tick, joint) samples at the torque limit",
-    "cartesian_rms_m": "sqrt(mean over time of |p - p_d|^2 / 3), m",
-}
+RUN_METRICS = {k: ALL_METRICS[k] for k in ("rms_rad", "max_abs_error_rad", "iae_rad_s", "itae_rad_s2",
+                                            "control_energy_nm2_s", "saturation_fraction", "cartesian_rms_m")}
 
 
 @dataclass

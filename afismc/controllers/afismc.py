@@ -32,7 +32,7 @@ import numpy as np
 
 from .. import fuzzy
 from ..config import ConfigError, param, per_joint
-from .ismc import ISMC, SWITCH_FUZZY, ISMCConfig
+from .ismc import ISMC, ISMCConfig
 
 
 @dataclass(frozen=True)
@@ -61,14 +61,12 @@ class AFISMC(ISMC):
         self._f1_max = float(self.fis1(np.array(u.hi))[0])
         self.e_scale = per_joint(config.e_scale_rad, n, "e_scale_rad")
         self.de_scale = per_joint(config.de_scale_rad_s, n, "de_scale_rad_s")
-        self._fuzzy_gains = bool(config.fuzzy_gains)
-        if config.fuzzy_switching:
-            self._switch_mode = SWITCH_FUZZY
         super().__init__(config, context)
 
     def _kernel_args(self) -> dict:
         c = self.config
-        return {"fis2": self.fis2, "fis1": self.fis1, "e_gain": self._edge / self.e_scale,
+        return {"fis2": self.fis2 if c.fuzzy_gains else None, "fis1": self.fis1 if c.fuzzy_switching else None,
+                "e_gain": self._edge / self.e_scale,
                 "de_gain": self._edge / self.de_scale, "spreads": (c.spread_kp, c.spread_ki),
                 "universe": (c.universe.lo, c.universe.hi), "f1_max": self._f1_max}
 

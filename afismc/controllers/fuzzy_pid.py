@@ -34,13 +34,15 @@ class _Schedule:
 
 
 class _FuzzyGains:
-    """Gain scheduling by FIS-2 (mixed into a PID-family controller)."""
+    """Gain scheduling by FIS-2 (mixed in before a PID-family controller)."""
 
-    def _setup_schedule(self, config, n):
+    def __init__(self, config, context):
         u = config.universe
+        n = context.n_joints
         self.fis = fuzzy.fis2(u, u, u, u)
         self._e_gain = u.hi / per_joint(config.e_scale_rad, n, "e_scale_rad")
         self._de_gain = u.hi / per_joint(config.de_scale_rad_s, n, "de_scale_rad_s")
+        super().__init__(config, context)
 
     def gains(self, e, de):
         c = self.config
@@ -66,10 +68,6 @@ class FuzzyPID(_FuzzyGains, PID):
     Config = FuzzyPIDConfig
     SIGNALS = ("tau_nominal", "kp", "ki")
 
-    def __init__(self, config, context):
-        self._setup_schedule(config, context.n_joints)
-        super().__init__(config, context)
-
 
 @dataclass(frozen=True)
 class FOFuzzyPIDConfig(FOPIDConfig, _Schedule):
@@ -79,7 +77,3 @@ class FOFuzzyPIDConfig(FOPIDConfig, _Schedule):
 class FOFuzzyPID(_FuzzyGains, FOPID):
     name = "fo_fuzzy_pid"
     Config = FOFuzzyPIDConfig
-
-    def __init__(self, config, context):
-        self._setup_schedule(config, context.n_joints)
-        super().__init__(config, context)

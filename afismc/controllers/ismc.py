@@ -63,29 +63,27 @@ class ISMC(Controller):
         """What the compiled law needs beyond the ISMC gains (AFISMC adds its fuzzy blocks)."""
         return {}
 
-    # how the compiled law schedules gains and switches (AFISMC sets these)
-    _fuzzy_gains = False
-    _switch_mode = SWITCH_SAT
-    _edge = 1.0
-
     def _setup_kernel(self, fis2=None, fis1=None, e_gain=None, de_gain=None, spreads=(0.0, 0.0),
                       universe=(-1.0, 1.0), f1_max=1.0):
-        """Pack the compiled law's parameters (ISMC: constant gains, sat or sign).
+        """Pack the compiled law's parameters.  ISMC: constant gains, sat or sign; with ``fis2``
+        the gains are scheduled, with ``fis1`` it switches by FIS-1 (AFISMC passes them).
 
         ``_par`` (6, n): Kp0, Ki0, Gamma, s gain (1/phi, or U_hi/phi for FIS-1), e and de gains of
         FIS-2; ``_cfg``: dt, spread_kp, spread_ki, universe lo and hi, F1(U_hi), first tick,
         fuzzy gains, switching mode.
         """
         n = self.n
-        if self.config.switching == "sign" and self._switch_mode != SWITCH_FUZZY:
-            self._switch_mode = SWITCH_SIGN
-        s_gain = self._edge / self.phi if self._switch_mode == SWITCH_FUZZY else 1.0 / self.phi
+        if fis1 is not None:
+            switch_mode, s_gain = SWITCH_FUZZY, universe[1] / self.phi
+        else:
+            switch_mode = SWITCH_SIGN if self.config.switching == "sign" else SWITCH_SAT
+            s_gain = 1.0 / self.phi
         ones = np.ones(n)
         self._par = np.stack([self.kp0, self.ki0, self.gamma, s_gain,
                               ones if e_gain is None else np.asarray(e_gain, dtype=float),
                               ones if de_gain is None else np.asarray(de_gain, dtype=float)])
         self._cfg = np.array([self.dt_s, spreads[0], spreads[1], universe[0], universe[1], f1_max,
-                              1.0, float(self._fuzzy_gains), float(self._switch_mode)])
+                              1.0, float(fis2 is not None), float(switch_mode)])
         self._f2 = (fis2 or _PLACEHOLDER_FIS2).tables
         self._f1 = (fis1 or _PLACEHOLDER_FIS1).tables
 
