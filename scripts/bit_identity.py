@@ -1,0 +1,164 @@
+"""Check that a change keeps behaviour bit for bit: run the shipped experiments on an old commit and
+on the working tree, then compare every summary.json metric and every recorded array.
+
+    python scripts/bit_identity.py OLD_COMMIT [--only ramp,step] [--cache DIR]
+
+The old commit is exported with ``git archive`` into a temporary folder and run with this
+interpreter (so both sides use the same numpy, MuJoCo and numba); each side runs
+``afismc run experiments/<name>.toml --no-plots --no-logs`` in a fresh process.  Compared:
+
+* every case's ``ok``, ``error`` and every metric in summary.json (floats exactly);
+* every array of every ``<case>.npz`` (same names, shapes, dtypes and bytes);
+* a study's (``[montecarlo]``) per-run seed, ok, failed_at_s, link scales and metrics.
+
+Keys that only the new side has (a metric added, say) are listed, not counted as differences;
+a key that disappeared is one.
+
+Exit status 0 when everything is identical, 1 otherwise (each difference is printed with its
+size).  ``--cache DIR`` keeps the old side's outputs in DIR and reuses them on the next call.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def experiments(root: Path) -> list[str]:
+    return sorted(p.stem for p in (root / "experiments").glob("*.toml"))
+
+
+def export(commit: str, dest: Path) -> str:
+    sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", commit], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    dest.mkdir(parents=True, exist_ok=True)
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", "--format=tar", sha], capture_output=True,
+                             check=True).stdout
+    with tarfile.open(fileobj=__import__("io").BytesIO(archive)) as tar:
+        tar.extractall(dest, filter="data")
+    return sha
+
+
+def run_side(tree: Path, names: list[str], out: Path) -> dict[str, float]:
+    """Run each experiment of ``tree`` with ``tree``'s afismc; returns wall seconds per experiment."""
+    env = dict(os.environ, PYTHONPATH=str(tree), MPLBACKEND="Agg")
+    code = "import sys; from afismc.cli import main; sys.argv[0] = 'afismc'; main()"
+    walls = {}
+    for name in names:
+        t0 = time.perf_counter()
+        r = subprocess.run([sys.executable, "-c", code, "run", f"experiments/{name}.toml", "--out", str(out),
+                            "--no-plots", "--no-logs"], cwd=tree, env=env, capture_output=True, text=True)
+        walls[name] = time.perf_counter() - t0
+        if not (out / name / "summary.json").exists():
+            raise SystemExit(f"{tree}: experiment {name} wrote no summary (exit {r.returncode}):\n"
+                             f"{r.stdout[-2000:]}\n{r.stderr[-4000:]}")
+    return walls
+
+
+ADDED: set[str] = set()          # keys the new side adds (reported, not a difference)
+
+
+def _diff(path: str, a, b, out: list[str]) -> None:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            if k not in b:
+                out.append(f"{path}.{k}: only in old")
+            elif k not in a:
+                ADDED.add(k)
+            else:
+                _diff(f"{path}.{k}", a[k], b[k], out)
+    elif isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            out.append(f"{path}: {len(a)} vs {len(b)} elements")
+        for i, (x, y) in enumerate(zip(a, b)):
+            _diff(f"{path}[{i}]", x, y, out)
+    elif a != b and not (isinstance(a, float) and isinstance(b, float) and np.isnan(a) and np.isnan(b)):
+        if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
+            rel = abs(a - b) / max(abs(a), abs(b), 1e-300)
+            out.append(f"{path}: {a!r} vs {b!r} (relative {rel:.1e})")
+        else:
+            out.append(f"{path}: {a!r} vs {b!r}")
+
+
+def compare(name: str, old: Path, new: Path) -> list[str]:
+    diffs: list[str] = []
+    so = json.loads((old / name / "summary.json").read_text())
+    sn = json.loads((new / name / "summary.json").read_text())
+    if "runs" in so:                                    # a study
+        keep = ("run", "seed", "ok", "failed_at_s", "link_scales", "metrics")
+        _diff(f"{name}.runs", [{k: r.get(k) for k in keep} for r in so["runs"]],
+              [{k: r.get(k) for k in keep} for r in sn["runs"]], diffs)
+        _diff(f"{name}.percentiles", so["percentiles"], sn["percentiles"], diffs)
+        return diffs
+    co = {c["name"]: c for c in so["cases"]}
+    cn = {c["name"]: c for c in sn["cases"]}
+    if list(co) != list(cn):
+        diffs.append(f"{name}: cases {list(co)} vs {list(cn)}")
+    for case in co:
+        if case not in cn:
+            continue
+        for key in ("ok", "error", "metrics"):
+            _diff(f"{name}/{case}.{key}", co[case][key], cn[case][key], diffs)
+        fo, fn = co[case]["files"]["data"], cn[case]["files"]["data"]
+        with np.load(old / name / Path(fo).name) as a, np.load(new / name / Path(fn).name) as b:
+            if sorted(a.files) != sorted(b.files):
+                diffs.append(f"{name}/{case}.npz: arrays {sorted(a.files)} vs {sorted(b.files)}")
+            for k in sorted(set(a.files) & set(b.files)):
+                x, y = a[k], b[k]
+                if x.shape != y.shape or x.dtype != y.dtype:
+                    diffs.append(f"{name}/{case}.npz[{k}]: {x.dtype}{x.shape} vs {y.dtype}{y.shape}")
+                elif x.tobytes() != y.tobytes():
+                    with np.errstate(invalid="ignore"):
+                        d = np.nanmax(np.abs(x.astype(float) - y.astype(float)))
+                    n = int(np.sum(x.view(np.uint8).reshape(x.size, -1) != y.view(np.uint8).reshape(y.size, -1))
+                            if x.size else 0)
+                    diffs.append(f"{name}/{case}.npz[{k}]: {n} bytes differ, max abs difference {d:.3g}")
+    return diffs
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("old", help="the commit to compare against (e.g. HEAD~3)")
+    ap.add_argument("--only", default="", help="comma-separated experiment names (default: all shipped)")
+    ap.add_argument("--cache", type=Path, default=None, help="keep and reuse the old side's outputs here")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory(prefix="afismc-identity-") as tmp:
+        tmp = Path(tmp)
+        sha = export(args.old, tmp / "old")
+        names = args.only.split(",") if args.only else experiments(tmp / "old")
+        cache = args.cache / sha if args.cache else tmp / "old-runs"
+        todo = [n for n in names if not (cache / n / "summary.json").exists()]
+        print(f"old {sha[:10]}: running {len(todo)} of {len(names)} experiments (cache {cache})", flush=True)
+        walls_old = run_side(tmp / "old", todo, cache)
+        print("new (working tree): running", len(names), "experiments", flush=True)
+        walls_new = run_side(ROOT, names, tmp / "new-runs")
+        failed = 0
+        for name in names:
+            diffs = compare(name, cache, tmp / "new-runs")
+            w = f"(old {walls_old[name]:.1f} s, " if name in walls_old else "(old cached, "
+            w += f"new {walls_new[name]:.1f} s)"
+            print(f"{'identical' if not diffs else 'DIFFERENT'}  {name} {w}")
+            for d in diffs[:20]:
+                print("    " + d)
+            if len(diffs) > 20:
+                print(f"    ... and {len(diffs) - 20} more")
+            failed += bool(diffs)
+    if ADDED:
+        print("keys the new side adds (not compared): " + ", ".join(sorted(ADDED)))
+    print(f"{len(names) - failed} of {len(names)} experiments identical to {sha[:10]}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
