@@ -39,8 +39,10 @@ screenshot: $(STAMP) vulkan
 	test -e runs/ramp/AFISMC.rrd || $(BIN)/afismc run experiments/ramp.toml
 	$(BIN)/afismc screenshot runs/ramp/AFISMC.rrd reports/ramp_afismc_rerun.png --time 6
 
+# AGAINST=<commit> also measures that commit's step and Monte Carlo beside this tree's
+AGAINST ?=
 bench: $(STAMP)
-	$(BIN)/afismc bench
+	$(BIN)/afismc bench $(if $(AGAINST),--against $(AGAINST))
 
 # runs/ and caches only: reports/ and bench/ hold committed results (make report / make bench redo them)
 clean:

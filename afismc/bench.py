@@ -37,7 +37,10 @@ import mujoco
 import numpy as np
 
 from . import __version__, fuzzy
-from .experiment import default_sinks, load_experiment, run_case
+from .experiment import default_sinks, load_experiment
+from .logs.runinfo import provenance
+from .plant import Plant
+from .simulate import run_case
 
 GOALS = {"fis_speedup_min": 500.0, "fis_max_abs_diff": 1e-9, "ratio_to_mj_step_max": 4.0,
          "ratio_with_logging_max": 5.0, "montecarlo_wall_seconds_max": 60.0, "montecarlo_peak_rss_mb_max": 2048.0}
@@ -113,8 +116,6 @@ def _ramp_case(duration_s: float):
 
 
 def bench_step(duration_s: float = 10.0, repeats: int = 5) -> tuple[dict, str]:
-    from .plant import Plant
-
     exp, case = _ramp_case(duration_s)
     plant = Plant(case.plant, case.control_period_s)
     m, d = plant.model, plant.data
@@ -167,11 +168,12 @@ def bench_step(duration_s: float = 10.0, repeats: int = 5) -> tuple[dict, str]:
     }, buf.getvalue()
 
 
-def bench_montecarlo(runs: int, out_root: Path) -> dict:
-    cmd = [sys.executable, "-m", "afismc.cli", "montecarlo", str(ROOT / "experiments" / "montecarlo.toml"),
+def bench_montecarlo(runs: int, out_root: Path, tree: Path = ROOT) -> dict:
+    """``afismc montecarlo experiments/montecarlo.toml`` of source tree ``tree`` in a fresh process."""
+    cmd = [sys.executable, "-m", "afismc.cli", "montecarlo", str(tree / "experiments" / "montecarlo.toml"),
            "--runs", str(runs), "--out", str(out_root)]
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tree, env=_env(tree))
     wall_total = time.perf_counter() - t0
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stdout}\n{proc.stderr}")
@@ -189,6 +191,57 @@ def bench_montecarlo(runs: int, out_root: Path) -> dict:
         "rms_rad_percentiles": summary["percentiles"]["rms_rad"],
         "experiment": "experiments/montecarlo.toml",
     }
+
+
+def _env(tree: Path) -> dict:
+    return dict(os.environ, PYTHONPATH=str(tree), MPLBACKEND="Agg")
+
+
+_STEP_SCRIPT = ("import json, sys; from afismc.bench import bench_step; "
+                "r, _ = bench_step(duration_s=float(sys.argv[1]), repeats=int(sys.argv[2])); print(json.dumps(r))")
+
+
+def bench_step_in(tree: Path, duration_s: float, repeats: int) -> dict:
+    """:func:`bench_step` of source tree ``tree``, in a fresh process (so both trees start alike)."""
+    proc = subprocess.run([sys.executable, "-c", _STEP_SCRIPT, str(duration_s), str(repeats)], cwd=tree,
+                          env=_env(tree), capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"bench_step in {tree} failed:\n{proc.stderr[-3000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def bench_against(commit: str, mc_runs: int, quick: bool, log=print) -> dict:
+    """The step and Monte Carlo figures of an older commit beside this tree's, alternately in fresh
+    processes on this machine in this run (old, new, old, new), so that drift hits both alike."""
+    sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", commit], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    duration, repeats, runs = (0.5, 1, 8) if quick else (10.0, 5, mc_runs)
+    out = {"commit": sha, "step": {"old": [], "new": []}, "montecarlo": {"old": [], "new": []}}
+    with tempfile.TemporaryDirectory(prefix="afismc-bench-") as tmp:
+        old = Path(tmp) / "old"
+        old.mkdir()
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", "--format=tar", sha], capture_output=True,
+                                 check=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(old)], input=archive, check=True)
+        for rnd in range(2):
+            for side, tree in (("old", old), ("new", ROOT)):
+                log(f"against {sha[:10]}: step, {side} ({rnd + 1}/2) ...")
+                out["step"][side].append(bench_step_in(tree, duration, repeats))
+        for rnd in range(2):
+            for side, tree in (("old", old), ("new", ROOT)):
+                log(f"against {sha[:10]}: montecarlo {runs} runs, {side} ({rnd + 1}/2) ...")
+                with tempfile.TemporaryDirectory() as runs_dir:
+                    out["montecarlo"][side].append(bench_montecarlo(runs, Path(runs_dir), tree))
+    med = lambda xs, key: float(np.median([x[key] for x in xs]))     # noqa: E731
+    out["step_ratio_old"] = med(out["step"]["old"], "ratio_to_mj_step")
+    out["step_ratio_new"] = med(out["step"]["new"], "ratio_to_mj_step")
+    out["montecarlo_wall_s_old"] = med(out["montecarlo"]["old"], "wall_seconds")
+    out["montecarlo_wall_s_new"] = med(out["montecarlo"]["new"], "wall_seconds")
+    out["montecarlo_peak_mb_old"] = med(out["montecarlo"]["old"], "peak_rss_mb")
+    out["montecarlo_peak_mb_new"] = med(out["montecarlo"]["new"], "peak_rss_mb")
+    out["step_new_over_old"] = out["step_ratio_new"] / out["step_ratio_old"]
+    out["montecarlo_new_over_old"] = out["montecarlo_wall_s_new"] / out["montecarlo_wall_s_old"]
+    return out
 
 
 def machine() -> dict:
@@ -209,14 +262,16 @@ def machine() -> dict:
         pass
     import numba
 
-    from .logs.runinfo import provenance
     return {"cpu": cpu, "cores": os.cpu_count(), "memory_gb": mem_gb, "numba": numba.__version__,
             "numba_threading_layer": numba.config.THREADING_LAYER,
             "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
             **provenance()}
 
 
-def run_bench(out_dir: Path = Path("bench"), mc_runs: int = 1000, quick: bool = False, log=print) -> dict:
+def run_bench(out_dir: Path = Path("bench"), mc_runs: int = 1000, quick: bool = False, log=print,
+              against: str | None = None) -> dict:
+    """Measure everything; with ``against`` (a commit) also that commit's step and Monte Carlo
+    figures beside this tree's (:func:`bench_against`), written under ``against``."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     log("fis: scikit-fuzzy vs ours ...")
@@ -228,6 +283,8 @@ def run_bench(out_dir: Path = Path("bench"), mc_runs: int = 1000, quick: bool = 
         mc = bench_montecarlo(8 if quick else mc_runs, Path(tmp))
     results = {"fis": fis, "step": step, "montecarlo": mc, "machine": machine(), "quick": quick,
                "afismc": __version__}
+    if against:
+        results["against"] = bench_against(against, mc_runs, quick, log)
     results["goals"] = {
         "fis_speedup": {"goal": f">= {GOALS['fis_speedup_min']:g}", "met": fis["speedup"] >= GOALS["fis_speedup_min"]},
         "fis_max_abs_diff": {"goal": f"<= {GOALS['fis_max_abs_diff']:g}",
@@ -275,6 +332,21 @@ def _markdown(r: dict, profile: str) -> str:
               f"the closed loop is {s['ratio_to_mj_step_c_loop']:.2f}x that.",
               f"- Monte Carlo timings: {json.dumps(m['timings_s'])}",
               f"- Monte Carlo RMS error percentiles (rad): {json.dumps(m['rms_rad_percentiles'])}",
+              *_against_lines(r.get("against")),
               "", "## Where the closed loop's time goes (cProfile of a 2 s run, by own time)", "", "```",
               profile.strip(), "```", ""]
     return "\n".join(lines)
+
+
+def _against_lines(a: dict | None) -> list[str]:
+    if not a:
+        return []
+    return ["", f"Against commit {a['commit'][:10]} (alternately in fresh processes, this run, this machine; "
+            "medians of 2 each):", "",
+            "| figure | old | new | new / old |", "|---|---|---|---|",
+            f"| closed-loop step / mj_step | {a['step_ratio_old']:.3f} | {a['step_ratio_new']:.3f} | "
+            f"{a['step_new_over_old']:.3f} |",
+            f"| Monte Carlo wall time (s) | {a['montecarlo_wall_s_old']:.1f} | {a['montecarlo_wall_s_new']:.1f} | "
+            f"{a['montecarlo_new_over_old']:.3f} |",
+            f"| Monte Carlo peak memory (MB) | {a['montecarlo_peak_mb_old']:.0f} | {a['montecarlo_peak_mb_new']:.0f} | "
+            f"{a['montecarlo_peak_mb_new'] / a['montecarlo_peak_mb_old']:.3f} |"]

@@ -1,4 +1,8 @@
-"""Command line: ``afismc run | montecarlo | tune | bench | report | rrd | view | screenshot | list``."""
+"""Command line: ``afismc run | montecarlo | tune | bench | report | rrd | view | screenshot | list``.
+
+Each command imports the modules it needs when it runs, so that ``afismc --help`` starts at once
+(MuJoCo, numba and Rerun take seconds to load); none of these imports is needed to break a cycle.
+"""
 
 from __future__ import annotations
 
@@ -88,7 +92,7 @@ def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool):
 
 
 def _study(exp, mc, out_root: Path) -> dict:
-    from .montecarlo import run_study
+    from .study import run_study
 
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeElapsedColumn(), console=console, transient=True) as bar:
@@ -127,7 +131,8 @@ def montecarlo(experiment_file: Path, runs, seed, case_name, threads, out_root: 
     """Monte Carlo over the uncertainty of one case of EXPERIMENT_FILE (its draws, per run)."""
     import dataclasses
 
-    from .experiment import MonteCarloConfig, load_experiment
+    from .experiment import load_experiment
+    from .study import MonteCarloConfig
 
     try:
         exp = load_experiment(experiment_file)
@@ -188,11 +193,13 @@ def tune(experiment_file: Path, budget, out_root: Path):
 @click.option("--out", "out_dir", default="bench", show_default=True, type=click.Path(path_type=Path))
 @click.option("--runs", type=int, default=1000, show_default=True, help="Monte Carlo runs")
 @click.option("--quick", is_flag=True, help="small sizes, to check the benchmark itself (not a measurement)")
-def bench(out_dir: Path, runs: int, quick: bool):
+@click.option("--against", default=None, metavar="COMMIT",
+              help="also measure COMMIT's step and Monte Carlo beside this tree's, alternately")
+def bench(out_dir: Path, runs: int, quick: bool, against: str | None):
     """Measure fuzzy inference, the control step and a Monte Carlo; write bench/results.{json,md}."""
     from .bench import run_bench
 
-    results = run_bench(out_dir, mc_runs=runs, quick=quick, log=console.print)
+    results = run_bench(out_dir, mc_runs=runs, quick=quick, log=console.print, against=against)
     f, s, m = results["fis"], results["step"], results["montecarlo"]
     console.print(f"fis: {f['speedup']:.0f}x scikit-fuzzy ({f['ours_us']:.2f} us vs {f['skfuzzy_us']:.0f} us), "
                   f"max diff {f['max_abs_diff']:.2g}")
@@ -272,14 +279,46 @@ def screenshot(rrd_file: Path, png_file: Path, time_s: float | None):
     console.print(f"wrote {shoot(rrd_file, png_file, time_s)}")
 
 
+def _config_classes() -> dict[str, type]:
+    """The config tables a user can look up: every controller, and the case's parts."""
+    from .case import CaseConfig
+    from .controllers import REGISTRY
+    from .references import REFERENCE_KINDS
+    from .study import MonteCarloConfig
+    from .tuning import TuningConfig
+
+    return ({name: cls.Config for name, cls in sorted(REGISTRY.items())}
+            | {"case": CaseConfig, "montecarlo": MonteCarloConfig, "tuning": TuningConfig}
+            | {f"reference.{k}": v for k, v in REFERENCE_KINDS.items()})
+
+
 @main.command("list")
-def list_cmd():
-    """List the shipped experiments and registered controllers."""
+@click.option("--params", "params", default=None, metavar="NAME",
+              help="the keys of a config table: a controller (its controller_params), case, montecarlo, "
+                   "tuning or reference.<kind>")
+def list_cmd(params: str | None):
+    """List the shipped experiments and registered controllers, or one config table's keys."""
+    from .config import describe
     from .controllers import REGISTRY
 
+    if params is not None:
+        classes = _config_classes()
+        if params not in classes:
+            console.print(f"[red]error:[/red] --params {params!r} is not a config table; allowed: "
+                          + ", ".join(classes))
+            sys.exit(2)
+        cls = classes[params]
+        table = Table(title=f"{params}: {(cls.__doc__ or '').strip().splitlines()[0]}")
+        for col in ("key", "type", "default", "range", "doc"):
+            table.add_column(col, overflow="fold")
+        for row in describe(cls):
+            table.add_row(row["key"], row["type"], str(row["default"]), row["range"], row["doc"])
+        console.print(table)
+        return
     for p in sorted(Path("experiments").glob("*.toml")):
         console.print(p.stem)
     console.print("controllers: " + ", ".join(sorted(REGISTRY)))
+    console.print("config keys of any of them: afismc list --params NAME")
 
 
 if __name__ == "__main__":

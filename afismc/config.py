@@ -86,7 +86,8 @@ def _type_name(tp: Any) -> str:
     if get_origin(tp) is tuple:
         args = get_args(tp)
         inner = _type_name(args[0]) if args else "values"
-        return f"a list of {inner} (or a single one)" if args and args[-1] is Ellipsis else "a list"
+        plural = {"a number": "numbers", "an integer": "integers", "a string": "strings"}.get(inner, inner)
+        return f"a list of {plural} (or a single one)" if args and args[-1] is Ellipsis else "a list"
     if _is_dataclass_type(tp):
         return f"a table ({tp.__name__})"
     if get_origin(tp) in (Union, types.UnionType):
@@ -206,3 +207,21 @@ def per_joint(values: tuple[float, ...], n: int, what: str) -> np.ndarray:
         raise ConfigError(f"'{what}' must have 1 or {n} elements (one per joint), got {arr.size}")
     return arr.copy()
 
+
+
+def describe(cls: type, prefix: str = "") -> list[dict]:
+    """Every field of config ``cls`` (nested tables flattened to dotted keys): key, allowed type,
+    default, range and doc, for ``afismc list --params`` and generated references."""
+    rows = []
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        tp = hints[f.name]
+        default = f.default if f.default is not dataclasses.MISSING else "(required)"
+        if _is_dataclass_type(tp) and default != "(required)":
+            rows += describe(tp, prefix=f"{prefix}{f.name}.")
+            continue
+        rows.append({"key": prefix + f.name, "type": _type_name(tp), "default": to_dict(default),
+                     "range": _range_text(f.metadata), "doc": f.metadata.get("doc", "")})
+    return rows

@@ -77,8 +77,8 @@ RULE_LIST_AS_PRINTED = (
 @dataclass(frozen=True)
 class Universe:
     """A sampled universe of discourse: ``n_points`` evenly spaced on [lo, hi]."""
-    lo: float = -0.01
-    hi: float = 0.01
+    lo: float = param(-0.01, doc="lower end, in the units of what it scales (normalised, 1)")
+    hi: float = param(0.01, doc="upper end, in the units of what it scales (normalised, 1)")
     n_points: int = param(241, ge=3, doc="samples; n_points - 1 must be a multiple of (sets - 1)")
 
     def samples(self) -> np.ndarray:
@@ -213,7 +213,7 @@ class FuzzySystem:
 
         No allocation and no checks beyond numba's: the call for hot loops.
         """
-        if x0.size >= _PARALLEL_MIN:
+        if x0.size >= PARALLEL_MIN:
             _fis_kernel_parallel(x0, x1, self._k_f, self._k_i, out, numba.get_num_threads())
         else:
             _fis_kernel(x0, x1, self._k_f, self._k_i, out)
@@ -239,7 +239,8 @@ def _centroid(x: np.ndarray, abc: np.ndarray, cut: np.ndarray) -> np.ndarray:
 
 # --- the compiled kernel ----------------------------------------------------------------------
 
-_PARALLEL_MIN = 512          # elements from which the kernel runs on all cores
+#: elements from which the kernel runs on all cores
+PARALLEL_MIN = 512
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -371,7 +372,7 @@ _MAX_SETS = 16
 
 
 @numba.njit(cache=True, nogil=True)
-def _eval_one(x0, x1, kf, ki, mu0, mu1, cut, q, out, row):
+def eval_one(x0, x1, kf, ki, mu0, mu1, cut, q, out, row):
     """One evaluation (inputs x0, x1; x1 = x0 for one input) into out[row, :n_outputs]."""
     _memberships(x0, kf[0, 0], kf[0, 1], int(kf[0, 2]), mu0)
     _memberships(x1, kf[1, 0], kf[1, 1], int(kf[1, 2]), mu1)
@@ -391,28 +392,26 @@ def _eval_one(x0, x1, kf, ki, mu0, mu1, cut, q, out, row):
 
 @numba.njit(cache=True, nogil=True)
 def _fis_kernel(x0, x1, kf, ki, out):
-    mu0, mu1, cut, q, _ = _scratch_arrays()
+    mu0, mu1, cut, q, _ = scratch_arrays()
     for n in range(x0.shape[0]):
-        _eval_one(x0[n], x1[n], kf, ki, mu0, mu1, cut, q, out, n)
+        eval_one(x0[n], x1[n], kf, ki, mu0, mu1, cut, q, out, n)
 
 
 @numba.njit(cache=True, parallel=True)
 def _fis_kernel_parallel(x0, x1, kf, ki, out, n_chunks):
     size = (x0.shape[0] + n_chunks - 1) // n_chunks
     for c in numba.prange(n_chunks):
-        mu0, mu1, cut, q, _ = _scratch_arrays()
+        mu0, mu1, cut, q, _ = scratch_arrays()
         for n in range(c * size, min((c + 1) * size, x0.shape[0])):
-            _eval_one(x0[n], x1[n], kf, ki, mu0, mu1, cut, q, out, n)
+            eval_one(x0[n], x1[n], kf, ki, mu0, mu1, cut, q, out, n)
 
 
 @numba.njit(cache=True, nogil=True)
-def _scratch_arrays():
+def scratch_arrays():
     """Work arrays of :func:`eval_one`: memberships (2x), cuts, points, one output row."""
     return (np.empty(16), np.empty(16), np.empty((2, 16)), np.empty(16), np.empty((1, 2)))
 
 
-eval_one = _eval_one
-scratch_arrays = _scratch_arrays
 
 # --- the thesis's two systems ------------------------------------------------------------------
 

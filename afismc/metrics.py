@@ -1,11 +1,17 @@
-"""Tracking metrics (thesis Chapter 4 and the usual ones), from a run's arrays.
+"""Tracking metrics (thesis Chapter 4 and the usual ones): from a run's arrays, or online.
 
 Errors are e = q - q_d in rad, sampled at the control ticks t_k = k dt; integrals are sums
-times dt (rectangle rule, the same rule the controllers integrate with).
+times dt (rectangle rule, the same rule the controllers integrate with).  A recorded run's
+metrics come from its arrays (:func:`tracking_metrics`, :func:`cartesian_metrics`,
+:func:`step_metrics`); a run that keeps no trajectory (a study) accumulates the same metrics tick
+by tick (:func:`accumulate`, :func:`finish_sums`), tested against the array definitions.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
+import numba
 import numpy as np
 
 #: keys of :func:`tracking_metrics`, with units
@@ -97,4 +103,84 @@ def cartesian_metrics(p_m, p_des_m) -> dict:
     return {
         "eq41_as_printed_mean_m": float(np.mean(np.sqrt(sq) / 3.0)),
         "cartesian_rms_m": float(np.sqrt(np.mean(sq) / 3.0)),
+    }
+
+
+# --- the online accumulator (runs that keep no trajectories) ----------------------------------
+
+#: the metrics :func:`finish_sums` gives (everything but the step figures, which need the whole run)
+ONLINE = ("rms_rad", "max_abs_error_rad", "iae_rad_s", "ise_rad2_s", "itae_rad_s2", "control_energy_nm2_s",
+          "chattering_nm_per_s", "saturation_fraction", "rms_per_joint_rad", "max_abs_error_per_joint_rad",
+          "itae_per_joint_rad_s2", "eq41_as_printed_mean_m", "cartesian_rms_m")
+
+
+class MetricSums(NamedTuple):
+    """Running sums of one run, advanced tick by tick by :func:`accumulate` (compiled code calls it).
+
+    ``joint`` (5, n): sum e^2, max |e|, sum t |e|, sum |tau_k - tau_k-1|, tau of the last tick;
+    ``total`` (7,): sum over joints of |e|, sum t |e|, sum tau^2, saturated samples,
+    sum |p - p_d|^2, ticks, sum |p - p_d| / 3.
+    """
+    joint: np.ndarray
+    total: np.ndarray
+
+
+def new_sums(n_joints: int) -> MetricSums:
+    return MetricSums(np.zeros((5, n_joints)), np.zeros(7))
+
+
+@numba.njit(cache=True, nogil=True)
+def accumulate(sums, t_s, q, q_des, tau, tip, tip_des, limit):
+    """Add one tick at time ``t_s`` (s): joint angles q and q_des (rad, (n,)), commanded torque tau
+    (N m, (n,)), tool point and its reference (m, (3,)), torque limits (N m, (n,))."""
+    J, T = sums.joint, sums.total
+    n = q.shape[0]
+    s_abs = 0.0
+    for i in range(n):
+        e = q[i] - q_des[i]
+        J[0, i] += e * e
+        a = abs(e)
+        if a > J[1, i]:
+            J[1, i] = a
+        J[2, i] += t_s * a
+        s_abs += a
+        T[2] += tau[i] * tau[i]
+        if abs(tau[i]) >= limit[i] * (1 - 1e-12):
+            T[3] += 1.0
+        if T[5] > 0.0:
+            J[3, i] += abs(tau[i] - J[4, i])
+        J[4, i] = tau[i]
+    T[0] += s_abs
+    T[1] += t_s * s_abs
+    sq = 0.0
+    for j in range(tip.shape[0]):
+        d = tip[j] - tip_des[j]
+        T[4] += d * d
+        sq += d * d
+    T[6] += np.sqrt(sq) / 3.0
+    T[5] += 1.0
+
+
+def finish_sums(sums: MetricSums, dt_s: float) -> dict:
+    """The metrics (names and meanings of :data:`ALL_METRICS`, the keys of :data:`ONLINE`) of a
+    run from its sums; equal to :func:`tracking_metrics` and :func:`cartesian_metrics` of the
+    recorded run up to the order of summation (tested)."""
+    J, T = sums.joint, sums.total
+    n = J.shape[1]
+    ticks = max(T[5], 1.0)
+    duration = max(T[5] * dt_s, dt_s)
+    return {
+        "rms_rad": float(np.sqrt(J[0].sum() / (ticks * n))),
+        "max_abs_error_rad": float(J[1].max()),
+        "iae_rad_s": float(T[0] * dt_s),
+        "ise_rad2_s": float(J[0].sum() * dt_s),
+        "itae_rad_s2": float(T[1] * dt_s),
+        "control_energy_nm2_s": float(T[2] * dt_s),
+        "chattering_nm_per_s": float(J[3].sum() / duration),
+        "saturation_fraction": float(T[3] / (ticks * n)),
+        "rms_per_joint_rad": np.sqrt(J[0] / ticks).tolist(),
+        "max_abs_error_per_joint_rad": J[1].tolist(),
+        "itae_per_joint_rad_s2": (J[2] * dt_s).tolist(),
+        "eq41_as_printed_mean_m": float(T[6] / ticks),
+        "cartesian_rms_m": float(np.sqrt(T[4] / ticks / 3.0)),
     }

@@ -27,6 +27,10 @@ accessors (``mj_kinematics`` or ``mj_forward``), so every accessor returns the s
 Divergence (MuJoCo's bad-acceleration/position/velocity/control warnings, a non-finite state, or a joint
 speed beyond ``PlantOptions.max_joint_speed_rad_s``) raises :class:`DivergenceError` naming the
 time and the joint.  MuJoCo's autoreset is disabled, so nothing is reset silently.
+
+Compiled code steps the plant through :meth:`Plant.kernel_view` (the MuJoCo arrays and addresses it
+may touch, resolved once) and hands back to :meth:`Plant.check` (the divergence diagnosis) and
+:meth:`Plant.invalidate_derived` (the accessors recompute what stepping made stale).
 """
 
 from __future__ import annotations
@@ -34,7 +38,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import mujoco
 import numpy as np
@@ -85,10 +89,11 @@ class PlantOptions:
     Per-joint and per-link tuples take one value (applied to all) or one per joint/link.
     """
 
-    model: Literal["planar3", "puma560"] = "planar3"
+    model: Literal["planar3", "puma560"] = param("planar3", doc="the MJCF in models/ (planar3.xml, puma560.xml)")
     timestep_s: float | None = param(None, gt=0.0, le=0.1,
                                      doc="physics step in s; None keeps the MJCF's value")
-    integrator: Literal["RK4", "Euler", "implicit", "implicitfast", "file"] = "file"
+    integrator: Literal["RK4", "Euler", "implicit", "implicitfast", "file"] = param(
+        "file", doc="MuJoCo's integrator; file keeps the MJCF's")
     mass_scale: tuple[float, ...] = param((1.0,), gt=0.0, doc="factor on each link's mass (1)")
     inertia_scale: tuple[float, ...] = param((1.0,), gt=0.0, doc="factor on each link's inertia (1)")
     damping_nm_s_per_rad: tuple[float, ...] | None = param(
@@ -97,7 +102,7 @@ class PlantOptions:
         None, ge=0.0, doc="Coulomb (dry) joint friction, N m; None keeps the MJCF's")
     armature_kg_m2: tuple[float, ...] | None = param(
         None, ge=0.0, doc="rotor inertia added at each joint, kg m^2; None keeps the MJCF's")
-    max_joint_speed_rad_s: float = param(100.0, gt=0.0, doc="a faster joint is a divergence")
+    max_joint_speed_rad_s: float = param(100.0, gt=0.0, doc="a faster joint is a divergence, rad/s")
     weld: tuple[str, ...] = param((), empty_ok=True, doc="joints removed and fixed at weld_rad (their bodies stay)")
     weld_rad: tuple[float, ...] = param((), empty_ok=True, doc="the angle of each welded joint, rad")
 
@@ -183,6 +188,46 @@ def _weld(spec: mujoco.MjSpec, options: PlantOptions, info: dict) -> None:
         spec.delete(joint)
 
 
+def lean(model: mujoco.MjModel) -> mujoco.MjModel:
+    """The model with MuJoCo's work that cannot change its motion switched off (exact, tested).
+
+    Energy is a diagnostic computed after the dynamics (:meth:`Plant.energy_j` computes it on
+    demand); the constraint stage is skipped only when the model has nothing it could act on (no
+    contacts, equalities, limits or dry friction).
+    """
+    model.opt.enableflags &= ~int(mujoco.mjtEnableBit.mjENBL_ENERGY)
+    no_contacts = bool(model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT) or model.ngeom == 0
+    if (no_contacts and model.neq == 0 and not model.jnt_limited.any() and not model.tendon_limited.any()
+            and not model.dof_frictionloss.any() and not model.tendon_frictionloss.any()):
+        model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    return model
+
+
+class PlantView(NamedTuple):
+    """What compiled code may read and write of one plant: MuJoCo's live arrays and addresses.
+
+    ``model_address``/``data_address`` are the ``mjModel*``/``mjData*`` for MuJoCo's C functions;
+    ``q_address``, ``dq_address`` and ``actuator`` index the plant's joints (in
+    :attr:`Plant.joint_names` order) in qpos, qvel/qfrc_applied and ctrl; ``site`` is the tool site.
+    """
+    model_address: int
+    data_address: int
+    n_substeps: int
+    qpos: np.ndarray
+    qvel: np.ndarray
+    ctrl: np.ndarray
+    qfrc_applied: np.ndarray
+    site_xpos: np.ndarray
+    xpos: np.ndarray
+    xquat: np.ndarray
+    warning_numbers: np.ndarray
+    q_address: np.ndarray
+    dq_address: np.ndarray
+    actuator: np.ndarray
+    site: int
+    max_joint_speed_rad_s: float
+
+
 def active_joints(options: PlantOptions) -> tuple[str, ...]:
     """The joints that remain after welding, in the model's order."""
     return tuple(j for j in MODELS[options.model]["joints"] if j not in options.weld)
@@ -198,8 +243,7 @@ class Plant:
 
     def __init__(self, options: PlantOptions, control_period_s: float):
         self.options = options
-        self.spec = build_spec(options)
-        self.model = self.spec.compile()
+        self.model = lean(build_spec(options).compile())
         self.data = mujoco.MjData(self.model)
         if not self.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_AUTORESET:
             raise ConfigError(f"model {options.model}: MuJoCo's autoreset must be disabled in the MJCF")
@@ -224,7 +268,8 @@ class Plant:
         if min(jid + aid) < 0:
             raise ConfigError(f"model {options.model}: a joint or actuator named in MODELS is missing")
         self._aid = np.array(aid)
-        self._site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, info["site"])
+        #: the tool site's id in the compiled model
+        self.site_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, info["site"])
         self.link_body_ids = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)
                                        for n in self.link_names])
         self.n_joints = len(jid)
@@ -251,6 +296,29 @@ class Plant:
         self._max_speed = float(options.max_joint_speed_rad_s)
         self._site_xpos, self._xpos, self._xquat = d.site_xpos, d.xpos, d.xquat
         self.reset()
+
+    def kernel_view(self) -> PlantView:
+        """The plant's MuJoCo arrays and addresses for compiled code (live: no copies).
+
+        The addresses come from the bindings' ``_address``, the one way MuJoCo's Python package
+        gives a struct's pointer to C callers; nothing else of MuJoCo's internals is read.
+        """
+        d = self.data
+        return PlantView(self.model._address, d._address, self.n_substeps, d.qpos, d.qvel, d.ctrl,
+                         d.qfrc_applied, d.site_xpos, d.xpos, d.xquat, self._warn_numbers,
+                         self._qadr.astype(np.int64), self._dadr.astype(np.int64), self._aid.astype(np.int64),
+                         int(self.site_id), float(self.options.max_joint_speed_rad_s))
+
+    @property
+    def warning_count(self) -> int:
+        """MuJoCo warnings counted so far that :meth:`check` has accepted as harmless (the baseline
+        a stepping loop compares ``warning_numbers.sum()`` with)."""
+        return self._warn_total
+
+    def invalidate_derived(self) -> None:
+        """Tell the plant that something stepped it behind its back (compiled code): derived
+        quantities are recomputed by the next accessor."""
+        self._fresh = ""
 
     # -- state -----------------------------------------------------------------------------
     def reset(self, q_rad: np.ndarray | None = None, dq_rad_s: np.ndarray | None = None) -> None:
@@ -287,9 +355,11 @@ class Plant:
         # the cheap test every step (NaN fails the comparison); the diagnosis only on a failure
         dq = self._dq_view if self._dq_view is not None else self._qvel[self._dadr]
         if self._warn_numbers.sum() != self._warn_total or not np.abs(dq).max() <= self._max_speed:
-            self._check()
+            self.check()
 
-    def _check(self) -> None:
+    def check(self) -> None:
+        """Diagnose the current state: raise :class:`DivergenceError` (time, joint, reason) if it
+        diverged; otherwise accept the warnings counted so far as harmless and return."""
         d = self.data
         qv = d.qvel[self._dadr]
         qp = d.qpos[self._qadr]
@@ -359,7 +429,7 @@ class Plant:
         if self._fresh == "":
             mujoco.mj_kinematics(self.model, self.data)
             self._fresh = "kinematics"
-        return self._site_xpos[self._site]
+        return self._site_xpos[self.site_id]
 
     def body_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """World positions (m, shape (nbody, 3)) and quaternions (w, x, y, z) of all bodies."""
@@ -384,13 +454,16 @@ class Plant:
         return self.data.qfrc_bias[self._dadr].copy()
 
     def energy_j(self) -> float:
-        """Total mechanical energy (potential + kinetic), J."""
+        """Total mechanical energy (potential + kinetic), J (computed on demand: see :func:`lean`)."""
         self._ensure("forward")
+        mujoco.mj_energyPos(self.model, self.data)
+        mujoco.mj_energyVel(self.model, self.data)
         return float(self.data.energy.sum())
 
     def mjcf(self) -> str:
-        """The compiled model as MJCF text, exactly as it runs (variants applied)."""
-        return self.spec.to_xml()
+        """The model as MJCF text, exactly as it runs (variants applied; rebuilt from the options,
+        so a plant keeps no spec in memory)."""
+        return build_spec(self.options).to_xml()
 
     def describe(self) -> dict:
         """Derived facts about this plant, for logs and summaries."""

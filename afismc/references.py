@@ -27,8 +27,8 @@ class RampRef:
     """q_d = q0 + rate t."""
     kind: Literal["ramp"] = "ramp"
     joints: tuple[int, ...] = param((0,), ge=0, doc="1-based joints that move; 0 = all")
-    q0_rad: tuple[float, ...] = (0.0,)
-    rate_rad_s: tuple[float, ...] = (0.1,)
+    q0_rad: tuple[float, ...] = param((0.0,), doc="q_d(0) per joint, rad")
+    rate_rad_s: tuple[float, ...] = param((0.1,), doc="slope of each moving joint, rad/s")
 
 
 @dataclass(frozen=True)
@@ -36,10 +36,10 @@ class SineRef:
     """q_d = q0 + A sin(2 pi f t + phase)."""
     kind: Literal["sine"] = "sine"
     joints: tuple[int, ...] = param((0,), ge=0, doc="1-based joints that move; 0 = all")
-    q0_rad: tuple[float, ...] = (0.0,)
-    amplitude_rad: tuple[float, ...] = (0.5,)
-    frequency_hz: tuple[float, ...] = param((0.25,), ge=0.0)
-    phase_rad: tuple[float, ...] = (0.0,)
+    q0_rad: tuple[float, ...] = param((0.0,), doc="centre of the sine per joint, rad")
+    amplitude_rad: tuple[float, ...] = param((0.5,), doc="amplitude A of each moving joint, rad")
+    frequency_hz: tuple[float, ...] = param((0.25,), ge=0.0, doc="frequency f, Hz")
+    phase_rad: tuple[float, ...] = param((0.0,), doc="phase at t = 0, rad")
 
 
 @dataclass(frozen=True)
@@ -47,9 +47,9 @@ class StepRef:
     """q_d = q0 + height * H(t - step_time_s) (dq_d = ddq_d = 0)."""
     kind: Literal["step"] = "step"
     joints: tuple[int, ...] = param((0,), ge=0, doc="1-based joints that move; 0 = all")
-    q0_rad: tuple[float, ...] = (0.0,)
-    height_rad: tuple[float, ...] = (0.5,)
-    step_time_s: float = param(0.0, ge=0.0)
+    q0_rad: tuple[float, ...] = param((0.0,), doc="value before the step per joint, rad")
+    height_rad: tuple[float, ...] = param((0.5,), doc="step height of each moving joint, rad")
+    step_time_s: float = param(0.0, ge=0.0, doc="time of the step, s")
 
 
 @dataclass(frozen=True)
@@ -57,35 +57,35 @@ class QuinticRef:
     """Rest-to-rest quintic from q0 to q1 over [start_time_s, start_time_s + move_time_s]."""
     kind: Literal["quintic"] = "quintic"
     joints: tuple[int, ...] = param((0,), ge=0, doc="1-based joints that move; 0 = all")
-    q0_rad: tuple[float, ...] = (0.0,)
-    q1_rad: tuple[float, ...] = (0.5,)
-    move_time_s: float = param(2.0, gt=0.0)
-    start_time_s: float = param(0.0, ge=0.0)
+    q0_rad: tuple[float, ...] = param((0.0,), doc="start angle per joint, rad")
+    q1_rad: tuple[float, ...] = param((0.5,), doc="end angle of each moving joint, rad")
+    move_time_s: float = param(2.0, gt=0.0, doc="duration of the move, s")
+    start_time_s: float = param(0.0, ge=0.0, doc="time the move starts, s")
 
 
 @dataclass(frozen=True)
 class LineRef:
     """Tool point on a straight line, rest-to-rest with a quintic time law (planar arm)."""
     kind: Literal["line"] = "line"
-    start_m: tuple[float, float] = (0.35, 0.1)
-    end_m: tuple[float, float] = (0.2, 0.3)
-    phi_rad: float = 0.0
-    move_time_s: float = param(3.0, gt=0.0)
-    elbow: Literal["up", "down"] = "up"
-    min_abs_det: float = param(1e-3, gt=0.0, doc="smallest |det J| allowed along the path")
+    start_m: tuple[float, float] = param((0.35, 0.1), doc="start (X, Y) of the tool point in the arm's plane, m")
+    end_m: tuple[float, float] = param((0.2, 0.3), doc="end (X, Y), m")
+    phi_rad: float = param(0.0, doc="tool orientation q1 + q2 + q3 along the path, rad")
+    move_time_s: float = param(3.0, gt=0.0, doc="duration of the move (quintic time law), s")
+    elbow: Literal["up", "down"] = param("up", doc="inverse-kinematics branch")
+    min_abs_det: float = param(1e-3, gt=0.0, doc="smallest |det J| allowed along the path, m^2 (J in m/rad)")
 
 
 @dataclass(frozen=True)
 class CircleRef:
     """Tool point on a circle at constant angular speed (planar arm)."""
     kind: Literal["circle"] = "circle"
-    center_m: tuple[float, float] = (0.3, 0.1)
-    radius_m: float = param(0.08, gt=0.0)
-    period_s: float = param(4.0, gt=0.0)
-    start_angle_rad: float = 0.0
-    phi_rad: float = 0.0
-    elbow: Literal["up", "down"] = "up"
-    min_abs_det: float = param(1e-3, gt=0.0, doc="smallest |det J| allowed along the path")
+    center_m: tuple[float, float] = param((0.3, 0.1), doc="centre (X, Y) in the arm's plane, m")
+    radius_m: float = param(0.08, gt=0.0, doc="radius, m")
+    period_s: float = param(4.0, gt=0.0, doc="time of one revolution, s")
+    start_angle_rad: float = param(0.0, doc="angle of the tool point on the circle at t = 0, rad")
+    phi_rad: float = param(0.0, doc="tool orientation q1 + q2 + q3 along the path, rad")
+    elbow: Literal["up", "down"] = param("up", doc="inverse-kinematics branch")
+    min_abs_det: float = param(1e-3, gt=0.0, doc="smallest |det J| allowed along the path, m^2 (J in m/rad)")
 
 
 ReferenceConfig = Union[RampRef, SineRef, StepRef, QuinticRef, LineRef, CircleRef]

@@ -3,9 +3,15 @@
 from __future__ import annotations
 
 import shutil
+import dataclasses
 from pathlib import Path
 
+import numpy as np
+
+from . import plots
 from .experiment import load_experiment, run_experiment, safe_name
+from .simulate import run_batch
+from .study import study_cases
 
 EXPERIMENTS = ("table4_1", "itae", "step_compare", "baselines", "puma560", "puma560_compare")
 MC_RUNS = 200          # runs per controller in the report's paired Monte Carlo (the file says 1000)
@@ -20,8 +26,6 @@ def _g(x, d=4):
 def write_report(experiments_dir: Path = Path("experiments"), runs_dir: Path = Path("runs"),
                  out_dir: Path = Path("reports"), progress=None) -> Path:
     """Run :data:`EXPERIMENTS`, then write the markdown report; returns its path."""
-    from . import plots
-
     out_dir.mkdir(parents=True, exist_ok=True)
     res = {}
     for name in EXPERIMENTS:
@@ -34,8 +38,27 @@ def write_report(experiments_dir: Path = Path("experiments"), runs_dir: Path = P
              "Errors e = q − q_d; RMS over time and the three joints. \"+20 %\" = link masses and "
              "inertias × 1.2 and motors delivering 20 % less than commanded. Control period 1 ms, "
              "RK4 at 1 ms, torque limit 50 N·m per joint, the same reference for every row.", ""]
-    t41 = res["table4_1"]
-    lines += ["## Table 4.1: RMS tracking error", "",
+    lines += table41_section(res["table4_1"], runs_dir, out_dir)
+    lines += itae_section(res["itae"])
+    lines += step_section(res["step_compare"], out_dir)
+    lines += baselines_section(res["baselines"])
+    if progress is not None:
+        progress("montecarlo")
+    lines += montecarlo_section(load_experiment(experiments_dir / "montecarlo.toml"), MC_RUNS, out_dir)
+    lines += puma_sections(res["puma560"], res["puma560_compare"])
+    lines += ["", "Per-case plots and data: `runs/<experiment>/<case>.png|.npz`."]
+    path = out_dir / "thesis.md"
+    path.write_text("\n".join(lines) + "\n")
+    for name in ("AFISM", "ISM"):
+        src = runs_dir / "table4_1" / f"{safe_name(name)}.png"
+        if src.exists():
+            shutil.copy(src, out_dir / f"table4_1_{safe_name(name)}.png")
+    return path
+
+
+def table41_section(t41: dict, runs_dir: Path, out_dir: Path) -> list[str]:
+    """Table 4.1 beside the thesis, and its claims."""
+    lines = ["## Table 4.1: RMS tracking error", "",
               "| case | belief | ours (rad) | thesis (rad) | ours / thesis | max abs e (rad) |",
               "|---|---|---|---|---|---|"]
     for name, r in t41.items():
@@ -55,16 +78,21 @@ def write_report(experiments_dir: Path = Path("experiments"), runs_dir: Path = P
               + "**. On the exact (corrected) belief the nominal computed-torque part cancels the "
                 "plant to ~1e-15, so what remains is the zero-order hold and the uncertainty.", ""]
     shutil.copy(runs_dir / "table4_1" / "compare.png", out_dir / "table4_1_errors.png")
-    lines += ["![Table 4.1 tracking errors](table4_1_errors.png)", ""]
-    it = res["itae"]
-    lines += ["## ITAE (eq. 4.2)", "", "| case | ours | thesis |", "|---|---|---|"]
+    return lines + ["![Table 4.1 tracking errors](table4_1_errors.png)", ""]
+
+
+def itae_section(it: dict) -> list[str]:
+    lines = ["## ITAE (eq. 4.2)", "", "| case | ours | thesis |", "|---|---|---|"]
     for name, r in it.items():
         th = (r.case.thesis or {}).get("itae_rad_s2")
         lines.append(f"| {name} | {_g(r.metrics['itae_rad_s2'])} | {_g(th)} |")
-    lines += ["", "ITAE is summed over the three joints (rad·s²) over 10 s; the thesis does not give "
-              "its reference or duration.", ""]
-    st = res["step_compare"]
-    lines += ["## Fig. 4.24: step response, AFISMC vs ISMC", "",
+    return lines + ["", "ITAE is summed over the three joints (rad·s²) over 10 s; the thesis does not give "
+                    "its reference or duration.", ""]
+
+
+def step_section(st: dict, out_dir: Path) -> list[str]:
+    """Fig. 4.24's claim on the step, per joint."""
+    lines = ["## Fig. 4.24: step response, AFISMC vs ISMC", "",
               "0.1 rad step on every joint at t = 0 from rest (a 0.5 rad step saturates both).", "",
               "| metric | joint | AFISM | ISM | AFISM lower? |", "|---|---|---|---|---|"]
     a, i = st["AFISM"].metrics, st["ISM"].metrics
@@ -80,27 +108,18 @@ def write_report(experiments_dir: Path = Path("experiments"), runs_dir: Path = P
               f"**{'reproduced' if verdict else 'NOT reproduced'}**; `tests/test_thesis_tables.py` "
               "marks it as a strict expected failure with these numbers.", ""]
     plots.step_figure(list(st.values()), out_dir / "step_compare.png", 0, "Fig. 4.24 on MuJoCo: joint 1")
-    lines += ["![step comparison](step_compare.png)", ""]
-    bl = res["baselines"]
-    lines += ["## Baselines on one plant (+20 % uncertainty, Table 4.1's reference)", "",
+    return lines + ["![step comparison](step_compare.png)", ""]
+
+
+def baselines_section(bl: dict) -> list[str]:
+    lines = ["## Baselines on one plant (+20 % uncertainty, Table 4.1's reference)", "",
               "| controller | RMS (rad) | max abs e (rad) | control energy (N²m²s) | chattering (N·m/s) |",
               "|---|---|---|---|---|"]
     for name, r in bl.items():
         m = r.metrics
         lines.append(f"| {name} | {_g(m['rms_rad'])} | {_g(m['max_abs_error_rad'])} | "
                      f"{_g(m['control_energy_nm2_s'])} | {_g(m['chattering_nm_per_s'])} |")
-    if progress is not None:
-        progress("montecarlo")
-    lines += montecarlo_section(load_experiment(experiments_dir / "montecarlo.toml"), MC_RUNS, out_dir)
-    lines += puma_sections(res["puma560"], res["puma560_compare"])
-    lines += ["", "Per-case plots and data: `runs/<experiment>/<case>.png|.npz`."]
-    path = out_dir / "thesis.md"
-    path.write_text("\n".join(lines) + "\n")
-    for name in ("AFISM", "ISM"):
-        src = runs_dir / "table4_1" / f"{safe_name(name)}.png"
-        if src.exists():
-            shutil.copy(src, out_dir / f"table4_1_{safe_name(name)}.png")
-    return path
+    return lines
 
 
 def puma_sections(t42: dict, cmp: dict) -> list[str]:
@@ -151,13 +170,6 @@ def puma_sections(t42: dict, cmp: dict) -> list[str]:
 
 def montecarlo_section(exp, runs: int, out_dir: Path) -> list[str]:
     """AFISMC vs ISMC over the same draws of plant parameters and disturbance (paired)."""
-    import dataclasses
-
-    import numpy as np
-
-    from . import plots
-    from .montecarlo import run_batch, study_cases
-
     mc = dataclasses.replace(exp.montecarlo, runs=runs)
     res = {name: run_batch(study_cases(exp, dataclasses.replace(mc, case=name))) for name in ("AFISMC", "ISMC")}
     a, i = (res[n].metrics["rms_rad"] for n in ("AFISMC", "ISMC"))

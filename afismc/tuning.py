@@ -27,7 +27,8 @@ import numpy as np
 
 from . import references
 from .config import ConfigError, build, param, to_dict
-from .experiment import CaseConfig, Experiment, run_case
+from .case import CaseConfig
+from .simulate import run_case
 
 GAIN_PREFIXES = ("kp", "ki", "kd", "gamma")
 ORDER_FIELDS = ("lambda_order", "mu_order")
@@ -38,12 +39,13 @@ class TuningConfig:
     """The ``[tuning]`` table: which cases, how many runs each, on which reference."""
     cases: tuple[str, ...] = param(("",), doc="names of the cases to tune (each gets the same budget)")
     budget: int = param(48, ge=1, le=10_000, doc="runs per case, the start included")
-    seed: int = param(0, ge=0)
-    duration_s: float = param(3.0, gt=0.0, le=600.0)
-    spread: float = param(10.0, gt=1.0, doc="gains drawn within [start / spread, start x spread]")
-    objective: str = "rms_rad"
-    max_saturation: float = param(0.05, ge=0.0, le=1.0, doc="runs saturating more than this score inf")
-    reference: Any = None                      # a reference table (its kind's keys), required
+    seed: int = param(0, ge=0, doc="seed of the search")
+    duration_s: float = param(3.0, gt=0.0, le=600.0, doc="length of each tuning run, s")
+    spread: float = param(10.0, gt=1.0, doc="gains drawn within [start / spread, start x spread], 1")
+    objective: str = param("rms_rad", doc="the metric minimised (a key of afismc.metrics.ALL_METRICS)")
+    max_saturation: float = param(0.05, ge=0.0, le=1.0,
+                                  doc="runs saturating more than this fraction of samples score inf, 1")
+    reference: Any = param(None, doc="the tuning reference (a reference table with its kind), required")
 
 
 def tuning_from_dict(data: dict, where: str) -> TuningConfig:
@@ -122,7 +124,8 @@ def tune_case(case: CaseConfig, cfg: TuningConfig, progress=None) -> dict:
             "tuned": tuned, "trace": trace}
 
 
-def tune_experiment(exp: Experiment, cfg: TuningConfig, out_root: Path = Path("runs"), progress=None) -> dict:
+def tune_experiment(exp, cfg: TuningConfig, out_root: Path = Path("runs"), progress=None) -> dict:
+    """Tune the cases of experiment ``exp`` (an :class:`afismc.experiment.Experiment`) that ``cfg`` names."""
     names = [c.name for c in exp.cases]
     chosen = [c for c in exp.cases if c.name in cfg.cases]
     missing = [n for n in cfg.cases if n not in names]

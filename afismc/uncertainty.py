@@ -28,17 +28,18 @@ from .plant import MODELS, PlantOptions
 
 @dataclass(frozen=True)
 class UncertaintyConfig:
-    param_delta: float = param(0.0, gt=-1.0, doc="relative change of link masses and inertias")
-    param_spread: float = param(0.0, ge=0.0, lt=1.0, doc="half-width of a uniform draw around delta")
+    """How the true plant differs from the belief, and what disturbs and blurs it (module docstring)."""
+    param_delta: float = param(0.0, gt=-1.0, doc="relative change of link masses and inertias, 1")
+    param_spread: float = param(0.0, ge=0.0, lt=1.0, doc="half-width of a uniform draw around delta, 1")
     param_links: tuple[int, ...] = param((0,), ge=0, doc="1-based links affected; 0 = all")
-    input_gain_error: float = param(0.0, gt=-1.0, le=1.0, doc="delivered = (1 + this) * commanded")
-    disturbance: Literal["none", "constant", "sine"] = "none"
+    input_gain_error: float = param(0.0, gt=-1.0, le=1.0, doc="delivered = (1 + this) * commanded, 1")
+    disturbance: Literal["none", "constant", "sine"] = param("none", doc="the external joint torque's shape")
     disturbance_nm: tuple[float, ...] = param((0.0,), doc="amplitude of d(t) per joint")
-    disturbance_hz: float = param(1.0, ge=0.0)
+    disturbance_hz: float = param(1.0, ge=0.0, doc="frequency of a sine disturbance, Hz")
     disturbance_spread: float = param(0.0, ge=0.0, le=1.0,
-                                      doc="each joint's amplitude x (1 + uniform(-spread, spread)), drawn per run")
-    noise_q_rad: float = param(0.0, ge=0.0, doc="std of encoder angle noise")
-    noise_dq_rad_s: float = param(0.0, ge=0.0, doc="std of velocity measurement noise")
+                                      doc="each joint's amplitude x (1 + uniform(-spread, spread)), drawn per run, 1")
+    noise_q_rad: float = param(0.0, ge=0.0, doc="standard deviation of encoder angle noise")
+    noise_dq_rad_s: float = param(0.0, ge=0.0, doc="standard deviation of velocity measurement noise")
 
     def label(self) -> str:
         """A short human description, for tables."""
@@ -79,29 +80,47 @@ def link_scales(unc: UncertaintyConfig, n_links: int, rng: np.random.Generator) 
     return np.where(affected, 1.0 + delta, 1.0)
 
 
-def perturbed_plant(options: PlantOptions, unc: UncertaintyConfig, rng: np.random.Generator) -> PlantOptions:
-    """``options`` with the parameter uncertainty applied on top of its own scales."""
+def scaled_plant(options: PlantOptions, scales: np.ndarray) -> PlantOptions:
+    """``options`` with each link's mass and inertia multiplied by ``scales`` (n_links,), on top
+    of the options' own scales."""
     n = len(MODELS[options.model]["links"])
-    k = link_scales(unc, n, rng)
-    mass = per_joint(options.mass_scale, n, "plant.mass_scale") * k
-    inertia = per_joint(options.inertia_scale, n, "plant.inertia_scale") * k
+    mass = per_joint(options.mass_scale, n, "plant.mass_scale") * scales
+    inertia = per_joint(options.inertia_scale, n, "plant.inertia_scale") * scales
     return dataclasses.replace(options, mass_scale=tuple(mass), inertia_scale=tuple(inertia))
+
+
+def perturbed_plant(options: PlantOptions, unc: UncertaintyConfig, rng: np.random.Generator) -> PlantOptions:
+    """``options`` with the parameter uncertainty drawn from ``rng`` applied on top of its own scales."""
+    return scaled_plant(options, link_scales(unc, len(MODELS[options.model]["links"]), rng))
+
+
+def disturbance_amplitude_nm(unc: UncertaintyConfig, n: int, rng: np.random.Generator | None = None) -> np.ndarray:
+    """Amplitude of d(t) per joint, N m, (n,); drawn from ``rng`` when ``disturbance_spread`` > 0
+    (zeros, and nothing drawn, without a disturbance)."""
+    if unc.disturbance == "none":
+        return np.zeros(n)
+    amp = per_joint(unc.disturbance_nm, n, "uncertainty.disturbance_nm")
+    if unc.disturbance_spread:
+        if rng is None:
+            raise ValueError("disturbance_spread needs the run's random generator")
+        amp = amp * (1.0 + rng.uniform(-unc.disturbance_spread, unc.disturbance_spread, n))
+    return amp
+
+
+def disturbance_wave(unc: UncertaintyConfig, t_s: np.ndarray) -> np.ndarray:
+    """d(t) / amplitude at times ``t_s`` (s), (N,): 0 (none), 1 (constant) or sin(2 pi f t)."""
+    t = np.asarray(t_s, dtype=float)
+    if unc.disturbance == "none":
+        return np.zeros(t.shape)
+    if unc.disturbance == "constant":
+        return np.ones(t.shape)
+    return np.sin(2 * np.pi * unc.disturbance_hz * t)
 
 
 def disturbance_nm(unc: UncertaintyConfig, t_s: np.ndarray, n: int,
                    rng: np.random.Generator | None = None) -> np.ndarray:
-    """External joint torque d(t), N m, shape (len(t_s), n); amplitudes drawn from ``rng`` if spread."""
-    amp = per_joint(unc.disturbance_nm, n, "uncertainty.disturbance_nm")
-    if unc.disturbance_spread and unc.disturbance != "none":
-        if rng is None:
-            raise ValueError("disturbance_spread needs the run's random generator")
-        amp = amp * (1.0 + rng.uniform(-unc.disturbance_spread, unc.disturbance_spread, n))
-    t = np.asarray(t_s)[:, None]
-    if unc.disturbance == "none":
-        return np.zeros((t.shape[0], n))
-    if unc.disturbance == "constant":
-        return np.broadcast_to(amp, (t.shape[0], n)).copy()
-    return amp * np.sin(2 * np.pi * unc.disturbance_hz * t)
+    """External joint torque d(t) = amplitude x wave, N m, shape (len(t_s), n)."""
+    return disturbance_amplitude_nm(unc, n, rng) * disturbance_wave(unc, t_s)[:, None]
 
 
 def measurement_noise(unc: UncertaintyConfig, n_steps: int, n: int, rng: np.random.Generator):

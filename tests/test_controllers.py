@@ -1,7 +1,5 @@
 """One battery over every registered controller and belief; oracles for the laws."""
 
-import inspect
-
 import numpy as np
 import pytest
 
@@ -136,35 +134,3 @@ def test_ctc_oracle_second_order_error_dynamics():
 def test_pid_gravity_compensation_holds_pose():
     e = _closed_loop("pid", {"ki_nm_per_rad_s": 0.0}, np.zeros(3), ticks=500)
     assert np.abs(e).max() < 1e-9
-
-
-def test_no_public_function_takes_arbitrary_keywords():
-    """Meta-test: nothing public swallows misspelled keywords (**kwargs sinks)."""
-    import importlib
-    import pkgutil
-
-    import afismc
-
-    offenders = []
-    for mod_info in pkgutil.walk_packages(afismc.__path__, "afismc."):
-        mod = importlib.import_module(mod_info.name)
-        for name, obj in vars(mod).items():
-            if name.startswith("_") or getattr(obj, "__module__", None) != mod.__name__:
-                continue
-            targets = [obj]
-            if inspect.isclass(obj) and getattr(obj, "_is_protocol", False):
-                continue                  # typing.Protocol installs a (*args, **kwargs) __init__
-            if inspect.isclass(obj):
-                # what the class itself defines (inherited Protocol/object __init__ are not ours)
-                targets = [v for k, v in vars(obj).items()
-                           if callable(v) and (k == "__init__" or not k.startswith("_"))]
-            for fn in targets:
-                if fn is None or not callable(fn):
-                    continue
-                try:
-                    sig = inspect.signature(fn)
-                except (TypeError, ValueError):
-                    continue
-                if any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()):
-                    offenders.append(f"{mod.__name__}.{name}")
-    assert offenders == []

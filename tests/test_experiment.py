@@ -8,7 +8,9 @@ import pytest
 
 from afismc import metrics, references
 from afismc.config import ConfigError
-from afismc.experiment import case_from_dict, load_experiment, run_case, run_experiment
+from afismc.case import case_from_dict
+from afismc.experiment import load_experiment, run_experiment
+from afismc.simulate import run_case
 
 
 def write(tmp_path, text, name="x.toml"):

@@ -29,7 +29,7 @@ def test_jacobian_matches_mj_jacsite(plant, rng):
     for qi in q:
         plant.reset(qi)
         plant._ensure("forward")
-        mujoco.mj_jacSite(plant.model, plant.data, jacp, jacr, plant._site)
+        mujoco.mj_jacSite(plant.model, plant.data, jacp, jacr, plant.site_id)
         # world (x, z, rotation about -y) are the thesis's (x, y, phi)
         mj = np.stack([jacp[0], jacp[2], -jacr[1]])
         err = max(err, np.abs(kin.jacobian(qi) - mj).max())

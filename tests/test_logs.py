@@ -14,7 +14,9 @@ import numpy as np
 import pytest
 
 from afismc.config import to_dict
-from afismc.experiment import case_from_dict, load_experiment, run_case
+from afismc.case import case_from_dict
+from afismc.experiment import load_experiment
+from afismc.simulate import run_case
 from afismc.logs import pbwire
 from afismc.logs.mcap_log import McapSink, read_mcap
 from afismc.logs.rerun_log import RerunSink, record_from_result, rrd_from_mcap, write_rrd
@@ -93,7 +95,7 @@ def test_wire_encoding_equals_protobuf_serializer(logged):
         reader = make_reader(f)
         msgs = {}
         for schema, channel, msg in reader.iter_messages():
-            if msg.sequence == 123:
+            if msg.log_time == 123_000_000:
                 msgs[channel.topic] = (schema, msg.data)
     cls = {t: pbwire.message_class_from_schema(s.name, s.data) for t, (s, _) in msgs.items()}
     parsed = {t: cls[t].FromString(d) for t, (_, d) in msgs.items()}
@@ -120,7 +122,7 @@ import dataclasses, os, signal, sys
 from pathlib import Path
 sys.path.insert(0, {root!r})
 from tests.test_logs import _case
-from afismc.experiment import run_case
+from afismc.simulate import run_case
 from afismc.logs.mcap_log import McapSink
 
 class KilledAt(McapSink):
@@ -134,7 +136,7 @@ run_case(case, sinks=(KilledAt(Path({path!r}), exp.name, exp.path, exp.source_te
 """
 
 
-def test_sigkilled_writer_loses_at_most_the_open_chunk(tmp_path):
+def test_sigkilled_writer_loses_nothing_it_was_handed(tmp_path):
     path = tmp_path / "killed.mcap"
     kill_at = 3500
     proc = subprocess.run([sys.executable, "-c", _KILL_SCRIPT.format(root=str(ROOT), kill_at=kill_at,
@@ -147,8 +149,7 @@ def test_sigkilled_writer_loses_at_most_the_open_chunk(tmp_path):
     assert not run.complete and run.status == "running"   # cut off: never marked ok or failed
     assert "plant.xml" in run.attachments and "config" in run.metadata["afismc.run"]
     n = min(run.message_counts.values())
-    steps_per_chunk = round(1.0 / 0.001)
-    assert kill_at - steps_per_chunk * 1.05 <= n < kill_at, n    # lost at most ~1 s of signal
+    assert n == kill_at, n                                # every block handed over was flushed
     ref = run_case(_case(duration_s=6.0)[1])              # the same case, run to the end
     for k in ("q_rad", "tau_cmd_nm", "ctrl_s"):
         assert run.signals[k].tobytes() == ref.signals[k][:n].tobytes(), k
@@ -278,44 +279,6 @@ def test_headless_viewer_screenshot_shows_something(logged, tmp_path):
     img = imread(png)
     assert img.shape[0] >= 600 and img.shape[1] >= 800
     assert img[..., :3].std() > 0.05          # not a blank frame
-
-
-def test_block_writer_writes_exactly_what_mcap_writes():
-    """BlockWriter.add_message_rows gives the same bytes as mcap's add_message, chunking included."""
-    import io
-
-    from mcap.writer import CompressionType, Writer
-
-    from afismc.logs.mcap_log import BlockWriter
-
-    rng = np.random.default_rng(0)
-    widths = (40, 130, 7, 300)
-    outs = []
-    for cls in (Writer, BlockWriter):
-        buf = io.BytesIO()
-        w = cls(buf, chunk_size=20_000, compression=CompressionType.ZSTD)
-        w.start("", "test")
-        sid = w.register_schema("s", "protobuf", b"x")
-        for c in (1, 2, 3, 4):
-            assert w.register_channel(f"/t{c}", "protobuf", sid) == c
-        rng = np.random.default_rng(0)
-        k = 0
-        for block in range(12):
-            G = int(rng.integers(1, 400))
-            datas = [rng.integers(0, 256, (G, wd), dtype=np.uint8) for wd in widths]
-            times = (k + np.arange(G)) * 1_000_000
-            seqs = k + np.arange(G)
-            if cls is BlockWriter:
-                assert w._fast
-                w.add_message_rows((1, 2, 3, 4), datas, times, seqs)
-            else:
-                for g in range(G):
-                    for c in range(4):
-                        w.add_message(c + 1, int(times[g]), datas[c][g].tobytes(), int(times[g]), int(seqs[g]))
-            k += G
-        w.finish()
-        outs.append(buf.getvalue())
-    assert len(outs[0]) > 100_000 and outs[0] == outs[1]
 
 
 def test_vectorised_timestamps_match_the_scalar_encoding():

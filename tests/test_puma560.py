@@ -14,7 +14,8 @@ from afismc.beliefs.puma560 import Puma560Belief, Puma560Params, forward_tool
 from afismc.config import ConfigError
 from afismc.controllers import REGISTRY, Context, make_controller
 from afismc.controllers.fopid import gl_apply, gl_weights
-from afismc.experiment import case_from_dict, run_case
+from afismc.case import case_from_dict
+from afismc.simulate import run_case
 from afismc.plant import Plant, PlantOptions
 
 WELDINGS = {

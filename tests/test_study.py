@@ -1,4 +1,4 @@
-"""Monte Carlo: run k of a batch is the single run with the same draw; studies from files and the CLI."""
+"""Studies (Monte Carlo): run k is the single run with the same draw; study files, summaries and the CLI."""
 
 import dataclasses
 import json
@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from afismc import montecarlo as mc
+from afismc import study as mc
 from afismc.cli import main
 from afismc.config import ConfigError
 from afismc.controllers import controller_config
-from afismc.experiment import load_experiment, run_case
+from afismc.experiment import load_experiment
+from afismc.simulate import run_batch, run_case
 from afismc.uncertainty import UncertaintyConfig
 
 STUDY = """
@@ -43,9 +44,9 @@ def study_file(tmp_path, text=STUDY, name="study.toml"):
     return p
 
 
-@pytest.mark.parametrize("controller", ["afismc", "ismc", "ctc"])
+@pytest.mark.parametrize("controller", ["afismc", "ismc", "ctc", "fopid"])
 def test_batch_run_equals_single_run(tmp_path, controller):
-    """Every draw (masses, inertias, disturbance amplitudes, noise, input gain) and every step."""
+    """Every draw (masses, inertias, disturbance amplitudes, noise, input gain), every signal, bit for bit."""
     exp = load_experiment(study_file(tmp_path))
     unc = UncertaintyConfig(param_spread=0.2, input_gain_error=-0.1, disturbance="sine",
                             disturbance_nm=(1.0,), disturbance_spread=0.5, noise_q_rad=1e-5,
@@ -53,29 +54,38 @@ def test_batch_run_equals_single_run(tmp_path, controller):
     template = dataclasses.replace(exp.cases[0], uncertainty=unc, duration_s=0.4, controller=controller,
                                    controller_params=controller_config(controller, {}))
     cases = [dataclasses.replace(template, name=f"r{k}", seed=mc.run_seed(9, k)) for k in range(5)]
-    res = mc.run_batch(cases, record=True, threads=2)
+    res = run_batch(cases, record=True, threads=2)
     assert res.ok.all()
     scales = set()
     for k, case in enumerate(cases):
         single = run_case(case)
-        assert np.abs(single.signals["q_rad"] - res.q_rad[k]).max() <= 1e-12
-        assert np.abs(single.signals["tau_cmd_nm"] - res.tau_cmd_nm[k]).max() <= 1e-12
-        for key in ("rms_rad", "max_abs_error_rad", "iae_rad_s", "itae_rad_s2", "control_energy_nm2_s",
-                    "saturation_fraction", "cartesian_rms_m"):
-            assert res.metrics[key][k] == pytest.approx(single.metrics[key], rel=1e-9, abs=1e-15), key
-        assert np.allclose(res.metrics["rms_per_joint_rad"][k], single.metrics["rms_per_joint_rad"], rtol=1e-9)
+        for name, arr in single.signals.items():
+            assert np.array_equal(arr, res.signals[name][k], equal_nan=True), name
+        for key in mc.RUN_METRICS:
+            assert res.metrics[key][k] == pytest.approx(single.metrics[key], rel=1e-12, abs=1e-300), key
         scales.add(tuple(res.link_scales[k]))
     assert len(scales) == 5                         # every run drew its own plant
 
 
-def test_sharding_changes_nothing(tmp_path):
+def test_threads_change_nothing(tmp_path):
     exp = load_experiment(study_file(tmp_path))
     cases = mc.study_cases(exp, exp.montecarlo)
-    a = mc.run_batch(cases, threads=1)
-    b = mc.run_batch(cases, threads=2)
-    c = mc.run_batch(cases, threads=3)
-    for key in mc.RUN_METRICS:
+    a = run_batch(cases, threads=1)
+    b = run_batch(cases, threads=2)
+    c = run_batch(cases, threads=3)
+    for key in a.metrics:
         assert a.metrics[key].tobytes() == b.metrics[key].tobytes() == c.metrics[key].tobytes()
+
+
+def test_a_batch_mixes_cases(tmp_path):
+    """Each run is its own case: controllers, references and durations may differ."""
+    exp = load_experiment(study_file(tmp_path))
+    a, i = exp.cases
+    mixed = [a, dataclasses.replace(i, duration_s=0.1), dataclasses.replace(a, seed=3)]
+    res = run_batch(mixed)
+    assert res.ok.all() and res.steps == 300
+    assert res.metrics["rms_rad"][0] != res.metrics["rms_rad"][2]      # another draw
+    assert res.metrics["rms_rad"][1] == pytest.approx(run_case(mixed[1]).metrics["rms_rad"], rel=1e-12)
 
 
 def test_diverging_runs_are_marked_not_raised(tmp_path):
@@ -84,11 +94,12 @@ def test_diverging_runs_are_marked_not_raised(tmp_path):
     slow = dataclasses.replace(tmpl.plant, max_joint_speed_rad_s=0.05)     # the ramp moves at 0.1 rad/s
     cases = [dataclasses.replace(tmpl, name=f"r{k}", seed=k, plant=slow) for k in range(3)]
     cases[1] = dataclasses.replace(cases[1], plant=tmpl.plant)
-    res = mc.run_batch(cases)
+    res = run_batch(cases)
     assert list(res.ok) == [False, True, False]
     bad = ~res.ok
     assert np.all(np.isfinite(res.failed_at_s[bad])) and np.all(np.isnan(res.failed_at_s[~bad]))
     assert np.all(np.isnan(res.metrics["rms_rad"][bad])) and np.isfinite(res.metrics["rms_rad"][1])
+    assert "beyond the bound" in res.errors[0] and res.errors[1] is None
 
 
 def test_run_seeds_are_distinct_and_stable():
@@ -177,7 +188,7 @@ def test_the_shipped_study_in_full():
 
     exp = load_experiment(Path(__file__).resolve().parent.parent / "experiments" / "montecarlo.toml")
     cases = mc.study_cases(exp, exp.montecarlo)
-    res = mc.run_batch(cases)
+    res = run_batch(cases)
     assert res.ok.all() and len(cases) == 1000
     k = 137
     single = run_case(cases[k])

@@ -7,7 +7,10 @@ A belief is never the plant.  Every belief offers, vectorised over leading axes 
 * ``gravity(q) -> (..., n)``          N m
 * ``bias(q, dq) -> (..., n)``         N m, N(q, dq) = c + g
 * ``terms_into(q, dq, M, N)``          M(q) and N(q, dq) for (B, n) inputs into preallocated
-  (B, n, n) and (B, n) arrays: the hot path of model-based controllers (compiled where it matters)
+  (B, n, n) and (B, n) arrays (compiled)
+* ``gravity_into(q, g)``               g(q) into a preallocated (B, n) array (compiled)
+* ``kernels()``                        the compiled functions behind the two, for compiled callers
+  (:class:`BeliefKernels`)
 
 Registered beliefs, by (model, name): see :data:`BELIEFS`.
 """
@@ -19,6 +22,8 @@ from typing import Protocol
 import numpy as np
 
 from ..config import ConfigError
+from ..plant import PlantOptions
+from .kernels import BeliefKernels
 from .planar3 import Planar3AsPrinted, Planar3Corrected, Planar3Params
 from .puma560 import Puma560Belief, Puma560Params
 
@@ -32,6 +37,8 @@ class Belief(Protocol):
     def gravity(self, q: np.ndarray) -> np.ndarray: ...
     def bias(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray: ...
     def terms_into(self, q: np.ndarray, dq: np.ndarray, M: np.ndarray, N: np.ndarray) -> None: ...
+    def gravity_into(self, q: np.ndarray, g: np.ndarray) -> None: ...
+    def kernels(self) -> BeliefKernels: ...
 
 
 BELIEFS = {
@@ -46,8 +53,6 @@ BELIEFS = {
 def make_belief(plant, name: str) -> Belief:
     """The belief ``name`` about a plant (its :class:`~afismc.plant.PlantOptions`, or a model name
     for a model without variants that matter); an unknown pair lists the known ones."""
-    from ..plant import PlantOptions
-
     opts = plant if isinstance(plant, PlantOptions) else PlantOptions(model=plant)
     try:
         make = BELIEFS[(opts.model, name)]
@@ -57,5 +62,5 @@ def make_belief(plant, name: str) -> Belief:
     return make(opts)
 
 
-__all__ = ["Belief", "BELIEFS", "make_belief", "Planar3Corrected", "Planar3AsPrinted", "Planar3Params",
+__all__ = ["Belief", "BeliefKernels", "BELIEFS", "make_belief", "Planar3Corrected", "Planar3AsPrinted", "Planar3Params",
            "Puma560Belief", "Puma560Params"]

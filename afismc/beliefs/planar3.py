@@ -24,6 +24,7 @@ import numba
 import numpy as np
 
 from ..config import param
+from .kernels import BeliefKernels
 
 
 @dataclass(frozen=True)
@@ -120,9 +121,13 @@ class Planar3Corrected:
         """M(q) into M (B, 3, 3) and N(q, dq) into N (B, 3) for q, dq (B, 3): compiled, no allocation."""
         _corrected_terms(self._consts, _NO_INTS, q, dq, M, N)
 
-    def compiled_terms(self):
-        """(kernel, floats, ints): ``kernel(floats, ints, q, dq, M, N)`` is :meth:`terms_into`."""
-        return _corrected_terms, self._consts, _NO_INTS
+    def gravity_into(self, q: np.ndarray, g: np.ndarray) -> None:
+        """g(q) into g (B, 3) for q (B, 3): compiled, no allocation."""
+        _corrected_gravity(self._consts, _NO_INTS, q, g)
+
+    def kernels(self) -> BeliefKernels:
+        """The compiled calls of :meth:`terms_into` and :meth:`gravity_into` with their parameters."""
+        return BeliefKernels(_corrected_terms, _corrected_gravity, self._consts, _NO_INTS)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -173,6 +178,16 @@ def _corrected_terms(k, unused, q, dq, M, N):
             N[r, i] = c[i] + g[i]
 
 
+@numba.njit(cache=True, nogil=True)
+def _corrected_gravity(k, unused, q, g):
+    """g(q) for each row (g does not depend on dq; the row function is evaluated at dq = 0)."""
+    M = np.empty((3, 3))
+    c = np.empty(3)
+    zero = np.zeros(3)
+    for r in range(q.shape[0]):
+        _corrected_row(k, q[r], zero, M, c, g[r])
+
+
 def _parts(kernel, consts, q, dq):
     """(M, c, g) of a planar belief for q, dq of any shape (..., 3), from its compiled kernel."""
     q = np.asarray(q, dtype=float)
@@ -218,9 +233,13 @@ class Planar3AsPrinted:
         """M(q) into M (B, 3, 3) and b + g into N (B, 3) for q, dq (B, 3): compiled, no allocation."""
         _as_printed_terms(_NO_FLOATS, _NO_INTS, q, dq, M, N)
 
-    def compiled_terms(self):
-        """(kernel, floats, ints): ``kernel(floats, ints, q, dq, M, N)`` is :meth:`terms_into`."""
-        return _as_printed_terms, _NO_FLOATS, _NO_INTS
+    def gravity_into(self, q: np.ndarray, g: np.ndarray) -> None:
+        """The printed g(q) into g (B, 3) for q (B, 3): compiled, no allocation."""
+        _as_printed_gravity(_NO_FLOATS, _NO_INTS, q, g)
+
+    def kernels(self) -> BeliefKernels:
+        """The compiled calls of :meth:`terms_into` and :meth:`gravity_into` with their parameters."""
+        return BeliefKernels(_as_printed_terms, _as_printed_gravity, _NO_FLOATS, _NO_INTS)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -271,3 +290,13 @@ def _as_printed_terms(unused_f, unused_i, q, dq, M, N):
         _as_printed_row(q[r], dq[r], M[r], bv, g)
         for i in range(3):
             N[r, i] = bv[i] + g[i]
+
+
+@numba.njit(cache=True, nogil=True)
+def _as_printed_gravity(unused_f, unused_i, q, g):
+    """The printed g(q) for each row (evaluated at dq = 0; g does not depend on it)."""
+    M = np.empty((3, 3))
+    bv = np.empty(3)
+    zero = np.zeros(3)
+    for r in range(q.shape[0]):
+        _as_printed_row(q[r], zero, M, bv, g[r])

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from .kernels import BeliefKernels
+
 HALF_PI = np.pi / 2
 
 
@@ -117,7 +119,7 @@ class Puma560Belief:
         """g(q), N m, shape (..., n)."""
         shape, q2, dq2 = self._rows(q, None)
         N = np.empty((len(q2), self.n_joints))
-        _rne_batch(self._links, self.active, self.q_fixed, q2, dq2, dq2, self._grav, N)
+        self.gravity_into(q2, N)
         return N.reshape(shape + (self.n_joints,))
 
     def coriolis(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
@@ -135,9 +137,13 @@ class Puma560Belief:
         """M(q) into M (B, n, n) and N(q, dq) into N (B, n): compiled, one call for the batch."""
         _terms_packed(self._packed, self.active, q, dq, M, N)
 
-    def compiled_terms(self):
-        """(kernel, floats, ints): ``kernel(floats, ints, q, dq, M, N)`` is :meth:`terms_into`."""
-        return _terms_packed, self._packed, self.active
+    def gravity_into(self, q: np.ndarray, g: np.ndarray) -> None:
+        """g(q) into g (B, n) for q (B, n): compiled, one call for the batch."""
+        _gravity_packed(self._packed, self.active, q, g)
+
+    def kernels(self) -> BeliefKernels:
+        """The compiled calls of :meth:`terms_into` and :meth:`gravity_into` with their parameters."""
+        return BeliefKernels(_terms_packed, _gravity_packed, self._packed, self.active)
 
     # -- kinematics -------------------------------------------------------------------------
     def tool_position(self, q: np.ndarray) -> np.ndarray:
@@ -318,3 +324,12 @@ def _terms_packed(pf, active, q, dq, M, N):
     n = active.shape[0]
     links = pf[:60].reshape((6, 10))
     _terms(links, active, pf[60:66], pf[66:66 + n], pf[66 + n:66 + 2 * n], pf[66 + 2 * n], q, dq, M, N)
+
+
+@numba.njit(cache=True, nogil=True)
+def _gravity_packed(pf, active, q, g):
+    """g(q) of the active joints, row by row (RNEA at zero velocity and acceleration)."""
+    n = active.shape[0]
+    links = pf[:60].reshape((6, 10))
+    zero = np.zeros((q.shape[0], n))
+    _rne_batch(links, active, pf[60:66], q, zero, zero, pf[66 + 2 * n], g)

@@ -32,58 +32,62 @@ import numpy as np
 
 from .. import fuzzy
 from ..config import ConfigError, param, per_joint
-from .ismc import ISMC, ISMCConfig
+from .ismc import ISMC, ISMCConfig, ISMCParams, ismc_params, scheduled_gain
 
 
 @dataclass(frozen=True)
 class AFISMCConfig(ISMCConfig):
-    e_scale_rad: tuple[float, ...] = param((0.01,), gt=0.0, doc="|e| that maps to the universe edge")
-    de_scale_rad_s: tuple[float, ...] = param((0.1,), gt=0.0, doc="|de| that maps to the universe edge")
-    spread_kp: float = param(0.5, ge=0.0, lt=1.0, doc="Kp varies within Kp_base (1 +/- spread)")
-    spread_ki: float = param(0.5, ge=0.0, lt=1.0, doc="Ki varies within Ki_base (1 +/- spread)")
-    universe: fuzzy.Universe = fuzzy.Universe()
-    fuzzy_switching: bool = True
-    fuzzy_gains: bool = True
+    """ISMC's gains plus the two fuzzy blocks' scales (FIS-1 shapes the switching, FIS-2
+    schedules Kp and Ki); with both switched off AFISMC is ISMC exactly."""
+    e_scale_rad: tuple[float, ...] = param((0.01,), gt=0.0, doc="|e| that maps to FIS-2's universe edge, rad")
+    de_scale_rad_s: tuple[float, ...] = param((0.1,), gt=0.0, doc="|de| that maps to FIS-2's universe edge, rad/s")
+    spread_kp: float = param(0.5, ge=0.0, lt=1.0, doc="Kp varies within Kp_base (1 +/- spread), 1 (a fraction)")
+    spread_ki: float = param(0.5, ge=0.0, lt=1.0, doc="Ki varies within Ki_base (1 +/- spread), 1 (a fraction)")
+    universe: fuzzy.Universe = param(fuzzy.Universe(), doc="the universe of both systems' inputs and outputs, "
+                                     "1 (normalised; the scales above give it units)")
+    fuzzy_switching: bool = param(True, doc="FIS-1 replaces sat(s/phi) (false: ISMC's switching)")
+    fuzzy_gains: bool = param(True, doc="FIS-2 schedules Kp and Ki (false: ISMC's constant gains)")
+
+
+def afismc_params(config: AFISMCConfig, context) -> ISMCParams:
+    """The law's parameters: ISMC's, with the fuzzy systems the config switches on."""
+    u = config.universe
+    if not (u.lo < 0 < u.hi):
+        raise ConfigError(f"afismc.universe must contain 0 (lo < 0 < hi), got [{u.lo}, {u.hi}]")
+    return ismc_params(config, context,
+                       fis1=fuzzy.fis1(u, u) if config.fuzzy_switching else None,
+                       fis2=fuzzy.fis2(u, u, u, u) if config.fuzzy_gains else None,
+                       e_scale_rad=config.e_scale_rad, de_scale_rad_s=config.de_scale_rad_s,
+                       spreads=(config.spread_kp, config.spread_ki))
 
 
 class AFISMC(ISMC):
+    """Adaptive fuzzy ISMC: ISMC's law with FIS-1 switching and FIS-2 gains (module docstring)."""
     name = "afismc"
     Config = AFISMCConfig
 
+    @staticmethod
+    def params(config, context):
+        return afismc_params(config, context)
+
     def __init__(self, config: AFISMCConfig, context):
-        n = context.n_joints
         u = config.universe
-        if not (u.lo < 0 < u.hi):
-            raise ConfigError(f"afismc.universe must contain 0 (lo < 0 < hi), got [{u.lo}, {u.hi}]")
+        #: the two fuzzy systems (for the numpy oracle; the compiled law reads their tables)
         self.fis1 = fuzzy.fis1(u, u)
         self.fis2 = fuzzy.fis2(u, u, u, u)
-        self._edge = u.hi
-        self._f1_max = float(self.fis1(np.array(u.hi))[0])
-        self.e_scale = per_joint(config.e_scale_rad, n, "e_scale_rad")
-        self.de_scale = per_joint(config.de_scale_rad_s, n, "de_scale_rad_s")
         super().__init__(config, context)
-
-    def _kernel_args(self) -> dict:
-        c = self.config
-        return {"fis2": self.fis2 if c.fuzzy_gains else None, "fis1": self.fis1 if c.fuzzy_switching else None,
-                "e_gain": self._edge / self.e_scale,
-                "de_gain": self._edge / self.de_scale, "spreads": (c.spread_kp, c.spread_ki),
-                "universe": (c.universe.lo, c.universe.hi), "f1_max": self._f1_max}
 
     def gains(self, e, de):
         if not self.config.fuzzy_gains:
             return super().gains(e, de)
-        u = self.config.universe
-        kp_out, ki_out = self.fis2(e * (self._edge / self.e_scale), de * (self._edge / self.de_scale))
-        y_kp = (kp_out - u.lo) / (u.hi - u.lo)
-        y_ki = (ki_out - u.lo) / (u.hi - u.lo)
-        c = self.config
-        kp = self.kp0 * (1.0 - c.spread_kp + 2.0 * c.spread_kp * y_kp)
-        ki = self.ki0 * (1.0 - c.spread_ki + 2.0 * c.spread_ki * y_ki)
-        return kp, ki
+        c, p = self.config, self.params_tuple
+        kp_out, ki_out = self.fis2(e * p.e_gain, de * p.de_gain)
+        return (scheduled_gain(p.kp0_per_s, c.spread_kp, kp_out, c.universe.lo, c.universe.hi),
+                scheduled_gain(p.ki0_per_s2, c.spread_ki, ki_out, c.universe.lo, c.universe.hi))
 
     def switching(self, s):
         if not self.config.fuzzy_switching:
             return super().switching(s)
-        (out,) = self.fis1(s * (self._edge / self.phi))
-        return out / self._f1_max
+        u = self.config.universe
+        (out,) = self.fis1(s * (u.hi / per_joint(self.config.phi_rad_s, self.n, "phi_rad_s")))
+        return out / float(self.fis1(np.array(u.hi))[0])

@@ -1,15 +1,27 @@
-"""What every controller is: a small object with a fixed call signature and its own state.
+"""What every controller is: a frozen config, a pure parameter function, a compiled law, its state.
 
 Conventions (all controllers):
 
 * error e = q - q_d and de = dq - dq_d (the thesis uses both signs; this one throughout);
 * arrays carry a leading batch axis: q, dq, q_d, dq_d, ddq_d have shape (B, n) and the returned
   torque (B, n), in N m, already saturated to ``torque_limit_nm``;
-* state (integrals, initial errors, scheduled gains) is advanced exactly once per call, one call
-  per control tick of ``dt_s``; :meth:`Controller.reset` restores the state of a new run;
+* state (integrals, initial errors, histories) is advanced exactly once per call, one call per
+  control tick of ``dt_s``; :meth:`Controller.reset` restores the state of a new run;
 * after each call, :attr:`Controller.signals` holds that tick's internal signals, shape (B, n),
-  named in :attr:`Controller.SIGNALS`; they are views of one array,
-  :attr:`Controller.signal_block` (n_signals, B, n), which a recorder copies in one go.
+  named in :attr:`Controller.SIGNALS` with units in :attr:`Controller.SIGNAL_UNITS`; they are
+  views of one array, :attr:`Controller.signal_block` (n_signals, B, n).
+
+The law exists once, compiled (numba), as a function of rows r0..r1 of a batch::
+
+    law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, params, state, out)
+
+``k`` is the tick of the run (0 on the first), ``M0`` (B, n, n), ``N0`` (B, n) and ``g0`` (B, n)
+the belief's M(q), N(q, dq) = c + g and g(q) at the measured state (filled when
+:attr:`Controller.MODEL` asks for them), ``params`` the NamedTuple that the controller's pure
+``params(config, context)`` returns, ``state`` a NamedTuple of (B, ...) arrays and ``out``
+(1 + n_signals, B, n): ``out[0]`` the torque before saturation, ``out[1:]`` the signals.  The
+compiled tick (:mod:`afismc.kernel`) and :meth:`Controller.__call__` both call it;
+:meth:`Controller.law_numpy` is the same law in numpy, term by term, the oracle the tests hold it to.
 
 A controller is built from its frozen ``Config`` dataclass and a :class:`Context` (what the
 controller may know: its model belief, the joint count, the tick and the actuator limits).
@@ -18,8 +30,9 @@ controller may know: its model belief, the joint count, the tick and the actuato
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar, Literal, NamedTuple
 
+import numba
 import numpy as np
 
 from ..beliefs import Belief
@@ -27,23 +40,37 @@ from ..beliefs import Belief
 
 @dataclass(frozen=True)
 class Context:
-    """What a controller is given besides its gains."""
+    """What a controller is given besides its gains: its belief about the arm, the joint count,
+    the control tick ``dt_s`` (s) and the motors' torque limits ``torque_limit_nm`` (N m, (n,))."""
     belief: Belief
     n_joints: int
     dt_s: float
     torque_limit_nm: np.ndarray
 
 
+class CompiledLaw(NamedTuple):
+    """Everything the compiled tick needs of a controller: the law, its parameters, its state,
+    its output array and which belief terms it reads (``model``: "full", "gravity" or "none")."""
+    law: Any
+    params: tuple
+    state: tuple
+    out: np.ndarray
+    model: str
+
+
 class Controller:
-    """Base class: subclasses set ``name``, ``Config``, ``SIGNALS`` and implement ``_law``."""
+    """Base class: subclasses set ``name``, ``Config``, ``SIGNALS``/``SIGNAL_UNITS``, ``MODEL``,
+    the compiled ``law``, and implement ``params``, ``initial_state`` and ``law_numpy``."""
 
     name: ClassVar[str]
     Config: ClassVar[type]
     SIGNALS: ClassVar[tuple[str, ...]] = ()
-    #: unit of each signal
+    #: unit of each signal, in SIGNALS order
     SIGNAL_UNITS: ClassVar[dict[str, str]] = {}
-    #: whether a large batch may use every core (off when the caller runs batches in threads)
-    parallel: bool = True
+    #: which belief terms the law reads: M0 and N0 ("full"), g0 ("gravity") or none
+    MODEL: ClassVar[Literal["full", "gravity", "none"]] = "none"
+    #: the compiled law (see the module docstring)
+    law: ClassVar[Any]
 
     def __init__(self, config, context: Context):
         if not isinstance(config, self.Config):
@@ -55,40 +82,85 @@ class Controller:
         self.torque_limit_nm = np.asarray(context.torque_limit_nm, dtype=float)
         if self.torque_limit_nm.shape != (self.n,):
             raise ValueError(f"torque_limit_nm must have shape ({self.n},)")
-        self._neg_limit = -self.torque_limit_nm
-        self.batch = 0
-        self.signals: dict[str, np.ndarray] = {}
+        #: the law's parameters, a pure function of (config, context)
+        self.params_tuple = self.params(config, context)
         self.reset(1)
 
+    # -- what a subclass provides ------------------------------------------------------------
+    @staticmethod
+    def params(config, context: Context) -> tuple:
+        """The law's parameters (a NamedTuple) from the config and the context; pure."""
+        raise NotImplementedError
+
+    @staticmethod
+    def initial_state(params, batch: int, n: int) -> tuple:
+        """The state of a new run of ``batch`` simulations (a NamedTuple of arrays)."""
+        return ()
+
+    def law_numpy(self, q, dq, q_d, dq_d, ddq_d) -> np.ndarray:
+        """The law in numpy, term by term (the oracle of :attr:`law`); advances the state."""
+        raise NotImplementedError
+
+    # -- the common part ------------------------------------------------------------------------
     def reset(self, batch: int = 1) -> None:
         """Start a new run of ``batch`` parallel simulations."""
-        self.batch = int(batch)
+        B, n = int(batch), self.n
+        self.batch = B
         self.ticks = 0
-        self.signal_block = np.zeros((len(self.SIGNALS), self.batch, self.n))
-        self._reset_state()
-        self.signals = dict(zip(self.SIGNALS, self.signal_block))
+        self.state = self.initial_state(self.params_tuple, B, n)
+        self.out = np.zeros((1 + len(self.SIGNALS), B, n))
+        self.signal_block = self.out[1:]
+        self.signals: dict[str, np.ndarray] = dict(zip(self.SIGNALS, self.signal_block))
+        self._M0 = np.zeros((B, n, n))          # kg m^2
+        self._N0 = np.zeros((B, n))             # N m
+        self._g0 = np.zeros((B, n))             # N m
 
-    def _reset_state(self) -> None:
-        pass
+    def compiled(self) -> CompiledLaw:
+        """This controller's law, parameters and state for the compiled tick (batch of one)."""
+        if self.batch != 1:
+            raise ValueError(f"{self.name}: the compiled tick runs one simulation; reset(1) first")
+        return CompiledLaw(type(self).law, self.params_tuple, self.state, self.out, self.MODEL)
 
     def __call__(self, q: np.ndarray, dq: np.ndarray, q_d: np.ndarray, dq_d: np.ndarray,
                  ddq_d: np.ndarray) -> np.ndarray:
         """Torque (B, n) in N m for measured q (rad), dq (rad/s) and reference q_d, dq_d, ddq_d."""
         shape = (self.batch, self.n)
-        if not (q.shape == dq.shape == q_d.shape == dq_d.shape == ddq_d.shape == shape):
-            for name, arr in (("q", q), ("dq", dq), ("q_d", q_d), ("dq_d", dq_d), ("ddq_d", ddq_d)):
-                if arr.shape != shape:
-                    raise ValueError(f"{self.name}: {name} must have shape {shape}, got {arr.shape}")
-        tau = self._law(q, dq, q_d, dq_d, ddq_d)
+        arrays = [np.asarray(a, dtype=float) for a in (q, dq, q_d, dq_d, ddq_d)]
+        for name, arr in zip(("q", "dq", "q_d", "dq_d", "ddq_d"), arrays):
+            if arr.shape != shape:
+                raise ValueError(f"{self.name}: {name} must have shape {shape}, got {arr.shape}")
+        q, dq, q_d, dq_d, ddq_d = (np.ascontiguousarray(a) for a in arrays)
+        b = self.ctx.belief
+        if self.MODEL == "full":
+            b.terms_into(q, dq, self._M0, self._N0)
+        elif self.MODEL == "gravity":
+            b.gravity_into(q, self._g0)
+        type(self).law(0, self.batch, self.ticks, q, dq, q_d, dq_d, ddq_d, self._M0, self._N0, self._g0,
+                       self.params_tuple, self.state, self.out)
         self.ticks += 1
-        out = np.empty_like(tau)
-        np.minimum(tau, self.torque_limit_nm, out=out)
-        return np.maximum(out, self._neg_limit, out=out)
+        return saturate(self.out[0], self.torque_limit_nm)
 
-    def _law(self, q, dq, q_d, dq_d, ddq_d) -> np.ndarray:
-        raise NotImplementedError
+
+def saturate(tau_nm: np.ndarray, limit_nm: np.ndarray) -> np.ndarray:
+    """tau clipped to [-limit, limit] (a new array), as the compiled tick saturates."""
+    out = np.minimum(tau_nm, limit_nm)
+    return np.maximum(out, -limit_nm, out=out)
 
 
 def sat(x: np.ndarray) -> np.ndarray:
     """The thesis's sat(): x clipped to [-1, 1] (§3.2.1, after eq. 3.60)."""
     return np.clip(x, -1.0, 1.0)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def mass_times(M0, r, i, v, n):
+    """sum_j M0[r, i, j] v[j], summed in the order numpy's ``einsum`` uses on this machine's
+    SIMD units (two interleaved lanes: even j, then odd j, then their sum), so that a compiled law
+    equals its numpy form bit for bit."""
+    even = 0.0
+    odd = 0.0
+    for j in range(0, n, 2):
+        even += M0[r, i, j] * v[j]
+    for j in range(1, n, 2):
+        odd += M0[r, i, j] * v[j]
+    return even + odd

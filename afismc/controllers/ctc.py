@@ -8,34 +8,63 @@ With a perfect model the error obeys  e'' + Kd e' + Kp e = 0.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from ..config import param, per_joint
-from .base import Controller
+from .base import Controller, mass_times
 
 
 @dataclass(frozen=True)
 class CTCConfig:
-    kp_per_s2: tuple[float, ...] = param((400.0,), ge=0.0, doc="position gain (natural frequency^2)")
-    kd_per_s: tuple[float, ...] = param((40.0,), ge=0.0, doc="velocity gain (2 zeta omega)")
+    """PD gains of the computed-torque law, one value for every joint or one per joint."""
+    kp_per_s2: tuple[float, ...] = param((400.0,), ge=0.0, doc="position gain Kp (natural frequency^2), 1/s^2")
+    kd_per_s: tuple[float, ...] = param((40.0,), ge=0.0, doc="velocity gain Kd (2 zeta omega), 1/s")
+
+
+class CTCParams(NamedTuple):
+    kp_per_s2: np.ndarray
+    kd_per_s: np.ndarray
+
+
+@numba.njit(cache=True, nogil=True)
+def ctc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
+    """tau = M0 (ddq_d - Kd de - Kp e) + N0 for rows r0..r1; out: tau, tau_nominal."""
+    n = q.shape[1]
+    v = np.empty(n)
+    for r in range(r0, r1):
+        for i in range(n):
+            e = q[r, i] - q_d[r, i]
+            de = dq[r, i] - dq_d[r, i]
+            v[i] = ddq_d[r, i] - p.kd_per_s[i] * de - p.kp_per_s2[i] * e
+        for i in range(n):
+            tau = mass_times(M0, r, i, v, n) + N0[r, i]
+            out[0, r, i] = tau
+            out[1, r, i] = tau
 
 
 class CTC(Controller):
+    """Computed-torque control (eq. 3.51 with PD); signal tau_nominal (N m)."""
     name = "ctc"
     Config = CTCConfig
     SIGNALS = ("tau_nominal",)
     SIGNAL_UNITS = {"tau_nominal": "N m"}
+    MODEL = "full"
+    law = staticmethod(ctc_law)
 
-    def __init__(self, config: CTCConfig, context):
-        self.kp = per_joint(config.kp_per_s2, context.n_joints, "kp_per_s2")
-        self.kd = per_joint(config.kd_per_s, context.n_joints, "kd_per_s")
-        super().__init__(config, context)
+    @staticmethod
+    def params(config, context):
+        n = context.n_joints
+        return CTCParams(per_joint(config.kp_per_s2, n, "kp_per_s2"), per_joint(config.kd_per_s, n, "kd_per_s"))
 
-    def _law(self, q, dq, q_d, dq_d, ddq_d):
+    def law_numpy(self, q, dq, q_d, dq_d, ddq_d):
+        p = self.params_tuple
         e, de = q - q_d, dq - dq_d
         b = self.ctx.belief
-        v = ddq_d - self.kd * de - self.kp * e
+        v = ddq_d - p.kd_per_s * de - p.kp_per_s2 * e
         tau = np.einsum("...ij,...j->...i", b.mass_matrix(q), v) + b.bias(q, dq)
         self.signals["tau_nominal"][...] = tau
-        return tau
+        self.ticks += 1
+        return np.clip(tau, -self.torque_limit_nm, self.torque_limit_nm)

@@ -3,56 +3,142 @@
     tau = -Kp e - Ki int_0^t e dt - Kd de  (+ g0(q))
 
 with e = q - q_d (so the gains are positive).  A baseline: it knows no dynamics beyond g0.
+:mod:`afismc.controllers.fuzzy_pid` schedules Kp and Ki of the same law by FIS-2.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
+import numba
 import numpy as np
 
+from .. import fuzzy
 from ..config import param, per_joint
 from .base import Controller
+from .ismc import scheduled_gain
 
 
 @dataclass(frozen=True)
 class PIDConfig:
-    kp_nm_per_rad: tuple[float, ...] = param((400.0,), ge=0.0)
-    ki_nm_per_rad_s: tuple[float, ...] = param((400.0,), ge=0.0)
-    kd_nm_s_per_rad: tuple[float, ...] = param((40.0,), ge=0.0)
-    gravity_compensation: bool = True
+    """PID gains, one value for every joint or one per joint."""
+    kp_nm_per_rad: tuple[float, ...] = param((400.0,), ge=0.0, doc="proportional gain Kp, N m/rad")
+    ki_nm_per_rad_s: tuple[float, ...] = param((400.0,), ge=0.0, doc="integral gain Ki, N m/(rad s)")
+    kd_nm_s_per_rad: tuple[float, ...] = param((40.0,), ge=0.0, doc="derivative gain Kd, N m s/rad")
+    gravity_compensation: bool = param(True, doc="add the belief's gravity torque g0(q)")
+
+
+class GainSchedule(NamedTuple):
+    """FIS-2 scheduling of Kp and Ki (``active`` false: constant gains); see :func:`scheduled_gain`."""
+    active: bool
+    e_gain: np.ndarray             # U_hi / e_scale, 1/rad
+    de_gain: np.ndarray            # U_hi / de_scale, s/rad
+    spread_kp: float
+    spread_ki: float
+    universe_lo: float
+    universe_hi: float
+    fis2_floats: np.ndarray
+    fis2_ints: np.ndarray
+
+
+class PIDParams(NamedTuple):
+    kp: np.ndarray                 # N m/rad
+    ki: np.ndarray                 # N m/(rad s)
+    kd: np.ndarray                 # N m s/rad
+    dt_s: float
+    gravity_compensation: bool
+    schedule: GainSchedule
+    n_signals: int                 # 1 (tau_nominal) or 3 (with the scheduled kp, ki)
+
+
+class PIDState(NamedTuple):
+    int_e: np.ndarray              # int_0^t e dt, rad s, (B, n)
+
+
+_UNUSED_FIS2 = fuzzy.fis2()
+
+
+def no_schedule(n: int) -> GainSchedule:
+    """The schedule of a PID with constant gains."""
+    f, i = _UNUSED_FIS2.tables
+    return GainSchedule(False, np.ones(n), np.ones(n), 0.0, 0.0, -1.0, 1.0, f, i)
+
+
+def pid_params(config: PIDConfig, context, schedule: GainSchedule | None = None, n_signals: int = 1) -> PIDParams:
+    n = context.n_joints
+    return PIDParams(per_joint(config.kp_nm_per_rad, n, "kp_nm_per_rad"),
+                     per_joint(config.ki_nm_per_rad_s, n, "ki_nm_per_rad_s"),
+                     per_joint(config.kd_nm_s_per_rad, n, "kd_nm_s_per_rad"), float(context.dt_s),
+                     bool(config.gravity_compensation), schedule or no_schedule(n), n_signals)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def scheduled_gains(sch, i, e, de, kp, ki, scratch):
+    """(Kp, Ki) of joint i: scheduled by FIS-2 of (e, de) when ``sch.active``, else (kp, ki)."""
+    if not sch.active:
+        return kp, ki
+    mu0, mu1, cut, pts, fout = scratch
+    fuzzy.eval_one(e * sch.e_gain[i], de * sch.de_gain[i], sch.fis2_floats, sch.fis2_ints,
+                   mu0, mu1, cut, pts, fout, 0)
+    return (scheduled_gain(kp, sch.spread_kp, fout[0, 0], sch.universe_lo, sch.universe_hi),
+            scheduled_gain(ki, sch.spread_ki, fout[0, 1], sch.universe_lo, sch.universe_hi))
+
+
+@numba.njit(cache=True, nogil=True)
+def pid_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
+    """tau = -Kp e - Ki int e dt - Kd de (+ g0) for rows r0..r1; out: tau, tau_nominal (, kp, ki)."""
+    n = q.shape[1]
+    scratch = fuzzy.scratch_arrays()
+    for r in range(r0, r1):
+        for i in range(n):
+            e = q[r, i] - q_d[r, i]
+            de = dq[r, i] - dq_d[r, i]
+            kp, ki = scheduled_gains(p.schedule, i, e, de, p.kp[i], p.ki[i], scratch)
+            tau = -kp * e - ki * st.int_e[r, i] - p.kd[i] * de
+            if p.gravity_compensation:
+                tau = tau + g0[r, i]
+            st.int_e[r, i] += e * p.dt_s
+            out[0, r, i] = tau
+            out[1, r, i] = tau
+            if p.n_signals == 3:
+                out[2, r, i] = kp
+                out[3, r, i] = ki
 
 
 class PID(Controller):
+    """Independent-joint PID with gravity compensation (a baseline); signal tau_nominal (N m)."""
     name = "pid"
     Config = PIDConfig
     SIGNALS = ("tau_nominal",)
-    SIGNAL_UNITS = {"tau_nominal": "N m", "kp": "N m/rad", "ki": "N m/(rad s)"}
+    SIGNAL_UNITS = {"tau_nominal": "N m"}
+    MODEL = "gravity"
+    law = staticmethod(pid_law)
 
-    def __init__(self, config: PIDConfig, context):
-        n = context.n_joints
-        self.kp = per_joint(config.kp_nm_per_rad, n, "kp_nm_per_rad")
-        self.ki = per_joint(config.ki_nm_per_rad_s, n, "ki_nm_per_rad_s")
-        self.kd = per_joint(config.kd_nm_s_per_rad, n, "kd_nm_s_per_rad")
-        super().__init__(config, context)
+    @staticmethod
+    def params(config, context):
+        return pid_params(config, context)
 
-    def _reset_state(self):
-        self.int_e = np.zeros((self.batch, self.n))     # rad s
+    @staticmethod
+    def initial_state(params, batch, n):
+        return PIDState(np.zeros((batch, n)))
 
     def gains(self, e, de):
         """(Kp, Ki) for this tick: constant here (the fuzzy version schedules them)."""
-        return self.kp, self.ki
+        return self.params_tuple.kp, self.params_tuple.ki
 
-    def _law(self, q, dq, q_d, dq_d, ddq_d):
+    def law_numpy(self, q, dq, q_d, dq_d, ddq_d):
+        p = self.params_tuple
         e, de = q - q_d, dq - dq_d
         kp, ki = self.gains(e, de)
-        tau = -kp * e - ki * self.int_e - self.kd * de
-        if self.config.gravity_compensation:
+        tau = -kp * e - ki * self.state.int_e - p.kd * de
+        if p.gravity_compensation:
             tau = tau + self.ctx.belief.gravity(q)
-        self.int_e += e * self.dt_s
+        self.state.int_e[...] += e * self.dt_s
         sig = self.signals
         sig["tau_nominal"][...] = tau
         if "kp" in sig:
             sig["kp"][...] = kp
             sig["ki"][...] = ki
-        return tau
+        self.ticks += 1
+        return np.clip(tau, -self.torque_limit_nm, self.torque_limit_nm)

@@ -7,43 +7,82 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
+import numba
 import numpy as np
 
 from ..config import param, per_joint
-from .base import Controller, sat
+from .base import Controller, mass_times, sat
 
 
 @dataclass(frozen=True)
 class SMCConfig:
-    lambda_per_s: tuple[float, ...] = param((20.0,), gt=0.0)
-    gain_nm: tuple[float, ...] = param((20.0,), ge=0.0, doc="switching gain K")
-    boundary_layer_rad_s: tuple[float, ...] = param((0.1,), gt=0.0, doc="phi, in units of s")
-    switching: Literal["sat", "sign"] = "sat"
+    """Sliding surface slope, switching gain and boundary layer, per joint or one for all."""
+    lambda_per_s: tuple[float, ...] = param((20.0,), gt=0.0, doc="slope lambda of s = de + lambda e, 1/s")
+    gain_nm: tuple[float, ...] = param((20.0,), ge=0.0, doc="switching gain K, N m")
+    boundary_layer_rad_s: tuple[float, ...] = param((0.1,), gt=0.0, doc="boundary layer phi, rad/s (units of s)")
+    switching: Literal["sat", "sign"] = param("sat", doc="sat(s/phi) or sign(s)")
+
+
+class SMCParams(NamedTuple):
+    lambda_per_s: np.ndarray
+    gain_nm: np.ndarray
+    phi_rad_s: np.ndarray
+    sign: bool
+
+
+@numba.njit(cache=True, nogil=True)
+def smc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
+    """The SMC law for rows r0..r1; out: tau, s, tau_nominal, tau_switching."""
+    n = q.shape[1]
+    v = np.empty(n)
+    for r in range(r0, r1):
+        for i in range(n):
+            de = dq[r, i] - dq_d[r, i]
+            v[i] = ddq_d[r, i] - p.lambda_per_s[i] * de
+        for i in range(n):
+            e = q[r, i] - q_d[r, i]
+            de = dq[r, i] - dq_d[r, i]
+            s = de + p.lambda_per_s[i] * e
+            tau0 = mass_times(M0, r, i, v, n) + N0[r, i]
+            if p.sign:
+                u = 0.0 if s == 0.0 else (1.0 if s > 0.0 else -1.0)
+            else:
+                u = min(1.0, max(-1.0, s / p.phi_rad_s[i]))
+            tau1 = -p.gain_nm[i] * u
+            out[0, r, i] = tau0 + tau1
+            out[1, r, i] = s
+            out[2, r, i] = tau0
+            out[3, r, i] = tau1
 
 
 class SMC(Controller):
+    """Classic SMC; signals s (rad/s), tau_nominal and tau_switching (N m)."""
     name = "smc"
     Config = SMCConfig
     SIGNALS = ("s", "tau_nominal", "tau_switching")
     SIGNAL_UNITS = {"s": "rad/s", "tau_nominal": "N m", "tau_switching": "N m"}
+    MODEL = "full"
+    law = staticmethod(smc_law)
 
-    def __init__(self, config: SMCConfig, context):
+    @staticmethod
+    def params(config, context):
         n = context.n_joints
-        self.lam = per_joint(config.lambda_per_s, n, "lambda_per_s")
-        self.gain = per_joint(config.gain_nm, n, "gain_nm")
-        self.phi = per_joint(config.boundary_layer_rad_s, n, "boundary_layer_rad_s")
-        super().__init__(config, context)
+        return SMCParams(per_joint(config.lambda_per_s, n, "lambda_per_s"), per_joint(config.gain_nm, n, "gain_nm"),
+                         per_joint(config.boundary_layer_rad_s, n, "boundary_layer_rad_s"),
+                         config.switching == "sign")
 
-    def _law(self, q, dq, q_d, dq_d, ddq_d):
+    def law_numpy(self, q, dq, q_d, dq_d, ddq_d):
+        p = self.params_tuple
         e, de = q - q_d, dq - dq_d
-        s = de + self.lam * e
+        s = de + p.lambda_per_s * e
         b = self.ctx.belief
-        tau0 = np.einsum("...ij,...j->...i", b.mass_matrix(q), ddq_d - self.lam * de) + b.bias(q, dq)
-        u = np.sign(s) if self.config.switching == "sign" else sat(s / self.phi)
-        tau1 = -self.gain * u
+        tau0 = np.einsum("...ij,...j->...i", b.mass_matrix(q), ddq_d - p.lambda_per_s * de) + b.bias(q, dq)
+        u = np.sign(s) if p.sign else sat(s / p.phi_rad_s)
+        tau1 = -p.gain_nm * u
         self.signals["s"][...] = s
         self.signals["tau_nominal"][...] = tau0
         self.signals["tau_switching"][...] = tau1
-        return tau0 + tau1
+        self.ticks += 1
+        return np.clip(tau0 + tau1, -self.torque_limit_nm, self.torque_limit_nm)

@@ -23,148 +23,151 @@ case config as JSON, seed, experiment, versions, git commit, platform) and ``afi
 last status is ``running`` was cut off).  Attachments: ``plant.xml`` (the compiled MJCF exactly as
 it ran, variants applied) and the experiment file.
 
-Chunks hold about ``chunk_s`` (1 s) of signal and the file is flushed after every block the
-runner hands over, so a writer killed mid-run loses at most the open chunk.
+The file is written by foxglove-sdk's MCAP writer (no private state of any library is touched):
+the messages' protobuf bytes are built a block at a time here (:mod:`afismc.logs.pbwire`,
+:func:`encode_block`) and handed over one message at a time; the layout of the file is a pure
+function of the run (:func:`mcap_layout`).  Chunks hold at most ``chunk_s`` (1 s) of signal, and
+every block the runner hands over ends a chunk and is flushed, so a writer killed mid-run loses
+only what it had not been handed yet.  Sequence numbers are foxglove's own (from 1); a step's
+time is its ``log_time``.
 """
 
 from __future__ import annotations
 
 import json
-import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import foxglove
 import numpy as np
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.JointStates_pb2 import JointStates
-from mcap.opcode import Opcode
-from mcap.records import MessageIndex
-from mcap.writer import CompressionType, Writer
+from mcap.reader import NonSeekingReader, make_reader
+from mcap.records import Attachment, Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
 
 from ..config import to_dict
 from . import pbwire
 from .runinfo import provenance
 
-#: a Message record's header in a chunk: opcode, record length, channel, sequence, two times
-_RECORD_HEADER = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
-                           ("log_time", "<u8"), ("publish_time", "<u8")])      # 31 bytes, packed
-_MESSAGE_RECORD_BYTES = _RECORD_HEADER.itemsize
-_RECORD_LENGTH_OFFSET = 1 + 8                  # the record length counts what follows these
-
-
-class _PackedMessageIndex(MessageIndex):
-    """mcap's MessageIndex, written with one pack for all its (time, offset) pairs (same bytes)."""
-
-    def write(self, stream) -> None:
-        stream.start_record(Opcode.MESSAGE_INDEX)
-        stream.write2(self.channel_id)
-        stream.write4(len(self.records) * 16)
-        flat = [x for pair in self.records for x in pair]
-        stream.write(struct.pack(f"<{len(flat)}Q", *flat))
-        stream.finish_record()
-
-
-class BlockWriter(Writer):
-    """mcap's Writer with :meth:`add_message_rows`, a block of messages as one array.
-
-    ``Writer.add_message`` costs about 8 us a message in Python (a record object, four struct
-    packs, statistics); a run writes four a step.  :meth:`add_message_rows` does exactly what it
-    does, record for record (same bytes, same message indexes, statistics and chunking; a test
-    compares the files), with numpy.  It uses the Writer's private state, so it checks at
-    construction that it is there and otherwise falls back to ``add_message``.
-    """
-
-    def __init__(self, output, chunk_size: int, compression: CompressionType):
-        super().__init__(output, chunk_size=chunk_size, compression=compression)
-        self._fast = all(hasattr(self, a) for a in ("_Writer__chunk_builder", "_Writer__statistics",
-                                                    "_Writer__finalize_chunk", "_Writer__chunk_size"))
-
-    def add_message_rows(self, channels, datas, log_times_ns, sequences) -> None:
-        """Add G steps of one message per channel: step-major, channel-minor, as ``add_message``
-        would in that order (publish time = log time).
-
-        ``datas[c]`` is a (G, W_c) uint8 array, the payloads of channel ``channels[c]`` (a fixed
-        width within the call); ``log_times_ns`` and ``sequences`` are (G,) and non-decreasing.
-        """
-        G, C = len(log_times_ns), len(channels)
-        times = np.asarray(log_times_ns, dtype=np.uint64)
-        if not self._fast or self._Writer__chunk_builder is None:
-            for g in range(G):
-                for c in range(C):
-                    t = int(times[g])
-                    self.add_message(int(channels[c]), t, datas[c][g].tobytes(), t, int(sequences[g]))
-            return
-        parts, rec_len = [], []
-        H = _MESSAGE_RECORD_BYTES
-        for c in range(C):
-            h = np.empty(G, _RECORD_HEADER)
-            h["op"], h["channel"] = int(Opcode.MESSAGE), channels[c]
-            h["length"] = H - _RECORD_LENGTH_OFFSET + datas[c].shape[1]
-            h["sequence"], h["log_time"], h["publish_time"] = sequences, times, times
-            parts += [h.view(np.uint8).reshape(G, H), datas[c]]
-            rec_len.append(H + datas[c].shape[1])
-        flat = np.concatenate(parts, axis=1).reshape(-1)
-        width = sum(rec_len)
-        starts = (np.arange(G)[:, None] * width + np.cumsum([0] + rec_len[:-1])[None, :]).reshape(-1)
-        ends = starts + np.tile(rec_len, G)
-        chan = np.tile(np.asarray(channels, dtype=np.int64), G)
-        t_msg = np.repeat(times, C)
-        stats = self._Writer__statistics
-        cb = self._Writer__chunk_builder
-        limit = self._Writer__chunk_size
-        M, pos = G * C, 0
-        view = memoryview(flat)
-        while pos < M:
-            buf = cb.record_writer._buffer
-            cur = buf.tell()
-            base = int(starts[pos])
-            # add_message finalizes right after the first message that takes the chunk past the limit
-            j = int(np.searchsorted(ends[pos:] - base + cur, limit, side="right"))
-            last = min(M, pos + j + 1)
-            t0, t1 = int(t_msg[pos]), int(t_msg[last - 1])
-            stats.message_start_time = t0 if stats.message_count == 0 else min(t0, stats.message_start_time)
-            stats.message_end_time = max(t1, stats.message_end_time)
-            stats.message_count += last - pos
-            cb.message_start_time = t0 if cb.num_messages == 0 else min(t0, cb.message_start_time)
-            cb.message_end_time = max(t1, cb.message_end_time)
-            cb.num_messages += last - pos
-            offsets = starts[pos:last] - base + cur
-            first = pos % C          # channels in the order they first appear here (index order)
-            for c in tuple(channels[first:]) + tuple(channels[:first]):
-                sel = chan[pos:last] == c
-                count = int(sel.sum())
-                if not count:
-                    continue
-                stats.channel_message_counts[int(c)] += count
-                index = cb.message_indices.get(int(c))
-                if index is None:
-                    index = cb.message_indices[int(c)] = _PackedMessageIndex(channel_id=int(c), records=[])
-                index.records.extend(zip(t_msg[pos:last][sel].tolist(), offsets[sel].tolist()))
-            buf.write(view[base:int(ends[last - 1])])
-            if buf.tell() > limit:
-                self._Writer__finalize_chunk()
-            pos = last
-
-
 REFERENCE_FIELDS = ("q_des_rad", "dq_des_rad_s", "ddq_des_rad_s2", "tip_des_m")
 CONTROL_FIELDS = ("e_rad", "de_rad_s", "tau_cmd_nm", "tau_applied_nm", "disturbance_nm", "tip_m")
+TOPICS = ("/joint_states", "/tf", "/reference", "/control")
+#: bytes a Message record adds to its payload in a chunk (opcode, length, channel, sequence, 2 times)
+MESSAGE_RECORD_BYTES = 1 + 8 + 2 + 4 + 8 + 8
 
 
-def _units(fields, controller: str) -> dict[str, str]:
-    from ..experiment import SIGNAL_UNITS, controller_signal_units
-    units = {**SIGNAL_UNITS, "e_rad": "rad", "de_rad_s": "rad/s", **controller_signal_units(controller)}
-    return {f: units[f] for f in fields}
+@dataclass(frozen=True)
+class ChannelLayout:
+    """One channel: its schema (protobuf FileDescriptorSet), metadata and fixed message layout."""
+    topic: str
+    schema_name: str
+    schema_data: bytes
+    metadata: dict[str, str]
+
+
+@dataclass(frozen=True)
+class McapLayout:
+    """What a run's MCAP looks like, derived from the run alone (no file involved).
+
+    ``reference``/``control``/``joint_states`` encode a block of steps (block arrays by signal
+    name) into (G, W) payload bytes; ``transforms`` one layout per body (the timestamp, whose
+    length varies, is put in front per row); ``chunk_size_bytes`` holds ``chunk_s`` of signal.
+    """
+    channels: tuple[ChannelLayout, ...]
+    reference: pbwire.Layout
+    control: pbwire.Layout
+    joint_states: pbwire.Layout
+    transforms: tuple[pbwire.Layout, ...]
+    dt_ns: int
+    chunk_size_bytes: int
+
+
+def mcap_layout(joint_names, body_names, signal_names, units: dict[str, str], control_period_s: float,
+                chunk_s: float = 1.0) -> McapLayout:
+    """The channels, schemas and message layouts of a run's MCAP (see the module docstring)."""
+    n = len(joint_names)
+    control_fields = list(CONTROL_FIELDS) + [s for s in signal_names if s.startswith("ctrl_")]
+    width = {"tip_des_m": 3, "tip_m": 3}
+    ref_cls, ref_fd = pbwire.packed_double_message("afismc", "Reference", list(REFERENCE_FIELDS))
+    ctl_cls, ctl_fd = pbwire.packed_double_message("afismc", "Control", control_fields)
+    ref = pbwire.Layout()
+    for i, f in enumerate(REFERENCE_FIELDS):
+        ref.add_packed(i + 1, f, width.get(f, n))
+    ctl = pbwire.Layout()
+    for i, f in enumerate(control_fields):
+        ctl.add_packed(i + 1, f, width.get(f, n))
+    # JointStates.joints[j] = JointState{name=1, position=2, velocity=3, effort=5}
+    js = pbwire.Layout()
+    for j, name in enumerate(joint_names):
+        js.add_layout(2, pbwire.Layout().add_const(pbwire.length_delimited(1, name.encode()))
+                      .add_const(pbwire.tag(2, 1)).add_double("q_rad", j)
+                      .add_const(pbwire.tag(3, 1)).add_double("dq_rad_s", j)
+                      .add_const(pbwire.tag(5, 1)).add_double("tau_applied_nm", j))
+    # FrameTransform{timestamp=1, parent=2, child=3, translation=4, rotation=5}, without the timestamp
+    tfs = []
+    for b, name in enumerate(body_names):
+        vec, quat = pbwire.Layout(), pbwire.Layout()
+        for c in range(3):
+            vec.add_const(pbwire.tag(c + 1, 1)).add_double("body_pos_m", 3 * b + c)
+        for c, src in enumerate((1, 2, 3, 0)):          # MuJoCo w,x,y,z -> x,y,z,w
+            quat.add_const(pbwire.tag(c + 1, 1)).add_double("body_quat_wxyz", 4 * b + src)
+        tfs.append(pbwire.Layout().add_const(pbwire.length_delimited(2, b"world"))
+                   .add_const(pbwire.length_delimited(3, name.encode())).add_layout(4, vec).add_layout(5, quat))
+    joint_meta = {"joint_names": json.dumps(list(joint_names))}
+    channels = (
+        ChannelLayout("/joint_states", JointStates.DESCRIPTOR.full_name,
+                      pbwire.file_descriptor_set(JointStates.DESCRIPTOR.file), joint_meta),
+        ChannelLayout("/tf", FrameTransforms.DESCRIPTOR.full_name,
+                      pbwire.file_descriptor_set(FrameTransforms.DESCRIPTOR.file),
+                      joint_meta | {"body_names": json.dumps(list(body_names))}),
+        ChannelLayout("/reference", ref_cls.DESCRIPTOR.full_name, pbwire.file_descriptor_set(ref_fd),
+                      joint_meta | {"units": json.dumps({f: units[f] for f in REFERENCE_FIELDS})}),
+        ChannelLayout("/control", ctl_cls.DESCRIPTOR.full_name, pbwire.file_descriptor_set(ctl_fd),
+                      joint_meta | {"units": json.dumps({f: units[f] for f in control_fields})}))
+    # bytes per control step -> the chunk size that holds chunk_s of signal (derived, not configured)
+    ts_len = len(pbwire.length_delimited(1, pbwire.timestamp(999_999_999)))
+    per_step = (4 * MESSAGE_RECORD_BYTES + ref.size + ctl.size + ts_len + js.size
+                + sum(2 + ts_len + tf.size for tf in tfs))
+    return McapLayout(channels, ref, ctl, js, tuple(tfs), int(round(control_period_s * 1e9)),
+                      per_step * max(1, int(round(chunk_s / control_period_s))))
+
+
+def encode_block(layout: McapLayout, k0: int, k1: int, signals: dict[str, np.ndarray]):
+    """Steps k0..k1 as messages: yields (log_time_ns (G,), {topic: (G, W) payload bytes}) per run of
+    steps whose timestamps encode to the same length."""
+    B = k1 - k0
+    blk = {k: v[k0:k1].reshape(B, -1) for k, v in signals.items()}
+    blk["e_rad"] = blk["q_rad"] - blk["q_des_rad"]
+    blk["de_rad_s"] = blk["dq_rad_s"] - blk["dq_des_rad_s"]
+    js = layout.joint_states.encode(blk, B)
+    ref = layout.reference.encode(blk, B)
+    ctl = layout.control.encode(blk, B)
+    tfs = [tf.encode(blk, B) for tf in layout.transforms]
+    t_ns = (k0 + np.arange(B, dtype=np.int64)) * layout.dt_ns
+    for a, b, ts in pbwire.timestamp_field_runs(t_ns):
+        G, W = b - a, ts.shape[1]
+        tf_parts = []
+        for tf in tfs:             # FrameTransforms.transforms[b] = {timestamp, parent, child, ...}
+            prefix = np.frombuffer(pbwire.length_prefix(1, W + tf.shape[1]), dtype=np.uint8)
+            tf_parts += [np.broadcast_to(prefix, (G, len(prefix))), ts, tf[a:b]]
+        yield t_ns[a:b], {"/joint_states": np.concatenate([ts, js[a:b]], axis=1),
+                          "/tf": np.concatenate(tf_parts, axis=1), "/reference": ref[a:b], "/control": ctl[a:b]}
 
 
 class McapSink:
-    """Writes ``<out_dir>/<case>.mcap`` during a run (a :class:`afismc.experiment.Sink`).
+    """Writes ``<out_dir>/<case>.mcap`` during a run (an :class:`afismc.sinks.Sink`), through
+    foxglove-sdk's MCAP writer.
 
     Args:
         path: the file to write.
         experiment_name / experiment_path / experiment_text: the experiment the case came from
             (its file is attached as it was read).
-        chunk_s: seconds of signal per zstd chunk (the most a killed writer loses), s.
+        chunk_s: seconds of signal per zstd chunk at most, s (every block the run hands over also
+            ends a chunk and is flushed, so a killed writer loses at most what it had not yet
+            been handed).
     """
 
     def __init__(self, path: Path, experiment_name: str = "", experiment_path: str = "",
@@ -177,76 +180,23 @@ class McapSink:
         self.write_s = 0.0          #: wall time spent in this sink, s
         self._writer = None
 
-    # -- Sink protocol --------------------------------------------------------------------------
     def open(self, case, plant, signal_names, context) -> None:
         t0 = time.perf_counter()
-        self.case = case
-        n = plant.n_joints
-        self.joint_names = list(plant.joint_names)
-        self.body_names = list(plant.body_names)
-        self.ctrl_fields = [s for s in signal_names if s.startswith("ctrl_")]
-        self.control_fields = list(CONTROL_FIELDS) + self.ctrl_fields
-        width = {"tip_des_m": 3, "tip_m": 3}
-        ref_cls, ref_fd = pbwire.packed_double_message("afismc", "Reference", list(REFERENCE_FIELDS))
-        ctl_cls, ctl_fd = pbwire.packed_double_message("afismc", "Control", self.control_fields)
-        self._ref_layout = pbwire.Layout()
-        for i, f in enumerate(REFERENCE_FIELDS):
-            self._ref_layout.add_packed(i + 1, f, width.get(f, n))
-        self._ctl_layout = pbwire.Layout()
-        for i, f in enumerate(self.control_fields):
-            self._ctl_layout.add_packed(i + 1, f, width.get(f, n))
-        # JointStates.joints[j] = JointState{name=1, position=2, velocity=3, effort=5}
-        self._js_layout = pbwire.Layout()
-        for j, name in enumerate(self.joint_names):
-            inner = (pbwire.Layout().add_const(pbwire.length_delimited(1, name.encode()))
-                     .add_const(pbwire.tag(2, 1)).add_double("q_rad", j)
-                     .add_const(pbwire.tag(3, 1)).add_double("dq_rad_s", j)
-                     .add_const(pbwire.tag(5, 1)).add_double("tau_applied_nm", j))
-            self._js_layout.add_layout(2, inner)
-        # FrameTransform{timestamp=1, parent=2, child=3, translation=4, rotation=5}, without the
-        # timestamp (its varint length changes with time; it is put in front per row)
-        self._tf_layouts = []
-        for b, name in enumerate(self.body_names):
-            vec = pbwire.Layout()
-            for c in range(3):
-                vec.add_const(pbwire.tag(c + 1, 1)).add_double("body_pos_m", 3 * b + c)
-            quat = pbwire.Layout()
-            for c, src in enumerate((1, 2, 3, 0)):          # MuJoCo w,x,y,z -> x,y,z,w
-                quat.add_const(pbwire.tag(c + 1, 1)).add_double("body_quat_wxyz", 4 * b + src)
-            tf = (pbwire.Layout().add_const(pbwire.length_delimited(2, b"world"))
-                  .add_const(pbwire.length_delimited(3, name.encode()))
-                  .add_layout(4, vec).add_layout(5, quat))
-            self._tf_layouts.append(tf)
-        dt = plant.control_period_s
-        self._dt_ns = int(round(dt * 1e9))
-        # bytes per control step -> chunk size holding chunk_s of signal (derived, not configured)
-        ts_len = len(pbwire.length_delimited(1, pbwire.timestamp(999_999_999)))
-        per_step = (4 * _MESSAGE_RECORD_BYTES + self._ref_layout.size + self._ctl_layout.size
-                    + ts_len + self._js_layout.size
-                    + sum(2 + ts_len + tf.size for tf in self._tf_layouts))
-        steps_per_chunk = max(1, int(round(self.chunk_s / dt)))
-        self.chunk_size_bytes = per_step * steps_per_chunk
+        self.layout = mcap_layout(plant.joint_names, plant.body_names, signal_names, context["units"],
+                                  plant.control_period_s, self.chunk_s)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "wb")
-        w = self._writer = BlockWriter(self._file, chunk_size=self.chunk_size_bytes,
-                                  compression=CompressionType.ZSTD)
+        self._context = foxglove.Context()
+        options = MCAPWriteOptions(compression=MCAPCompression.Zstd, chunk_size=self.layout.chunk_size_bytes,
+                                   profile="")
+        self._writer = foxglove.open_mcap(self.path, allow_overwrite=True, context=self._context,
+                                          writer_options=options)
+        self._channels = {c.topic: foxglove.Channel(c.topic, message_encoding="protobuf", metadata=c.metadata,
+                                                    schema=foxglove.Schema(name=c.schema_name, encoding="protobuf",
+                                                                           data=c.schema_data),
+                                                    context=self._context)
+                          for c in self.layout.channels}
         prov = provenance()
-        w.start(profile="", library=f"afismc {prov['afismc_version']}")
-        ch_meta = {"joint_names": json.dumps(self.joint_names)}
-        self._ch = {}
-        for topic, cls, fd, fields in (
-                ("/joint_states", JointStates, JointStates.DESCRIPTOR.file, None),
-                ("/tf", FrameTransforms, FrameTransforms.DESCRIPTOR.file, None),
-                ("/reference", ref_cls, ref_fd, REFERENCE_FIELDS),
-                ("/control", ctl_cls, ctl_fd, self.control_fields)):
-            sid = w.register_schema(cls.DESCRIPTOR.full_name, "protobuf", pbwire.file_descriptor_set(fd))
-            meta = dict(ch_meta)
-            if fields is not None:
-                meta["units"] = json.dumps(_units(fields, case.controller))
-            if topic == "/tf":
-                meta["body_names"] = json.dumps(self.body_names)
-            self._ch[topic] = w.register_channel(topic, "protobuf", sid, meta)
-        run_meta = {
+        self._writer.write_metadata("afismc.run", {
             "experiment": self.experiment_name,
             "experiment_file": self.experiment_path,
             "case": case.name,
@@ -258,43 +208,27 @@ class McapSink:
             "n_steps": str(context.get("n_steps", case.n_steps)),
             "control_period_s": repr(plant.control_period_s),
             **prov,
-        }
-        w.add_metadata("afismc.run", run_meta)
-        w.add_metadata("afismc.status", {"status": "running"})
+        })
+        self._writer.write_metadata("afismc.status", {"status": "running"})
         now = time.time_ns()
-        w.add_attachment(now, 0, "plant.xml", "application/xml", plant.mjcf().encode())
+        self._writer.attach(log_time=now, create_time=now, name="plant.xml", media_type="application/xml",
+                            data=plant.mjcf().encode())
         if self.experiment_text:
-            w.add_attachment(now, 0, Path(self.experiment_path).name or "experiment.toml",
-                             "application/toml", self.experiment_text.encode())
-        self._file.flush()
+            self._writer.attach(log_time=now, create_time=now,
+                                name=Path(self.experiment_path).name or "experiment.toml",
+                                media_type="application/toml", data=self.experiment_text.encode())
+        self._writer.flush()
         self.write_s += time.perf_counter() - t0
 
     def write(self, k0: int, k1: int, t_s, signals) -> None:
         t0 = time.perf_counter()
-        B = k1 - k0
-        n = len(self.joint_names)
-        blk = {k: v[k0:k1].reshape(B, -1) for k, v in signals.items()}
-        blk["e_rad"] = blk["q_rad"] - blk["q_des_rad"]
-        blk["de_rad_s"] = blk["dq_rad_s"] - blk["dq_des_rad_s"]
-        js = self._js_layout.encode(blk, B)
-        ref = self._ref_layout.encode(blk, B)
-        ctl = self._ctl_layout.encode(blk, B)
-        tfs = [tf.encode(blk, B) for tf in self._tf_layouts]
-        assert blk["q_rad"].shape[1] == n
-        w = self._writer
-        c_js, c_tf, c_ref, c_ctl = (self._ch[t] for t in ("/joint_states", "/tf", "/reference", "/control"))
-        t_ns = (k0 + np.arange(B, dtype=np.int64)) * self._dt_ns
-        seq = k0 + np.arange(B, dtype=np.int64)
-        channels = (c_js, c_tf, c_ref, c_ctl)
-        for a, b, ts in pbwire.timestamp_field_runs(t_ns):
-            G, W = b - a, ts.shape[1]
-            tf_parts = []
-            for tf in tfs:             # FrameTransforms.transforms[b] = {timestamp, parent, child, ...}
-                prefix = np.frombuffer(pbwire.length_prefix(1, W + tf.shape[1]), dtype=np.uint8)
-                tf_parts += [np.broadcast_to(prefix, (G, len(prefix))), ts, tf[a:b]]
-            w.add_message_rows(channels, [np.concatenate([ts, js[a:b]], axis=1), np.concatenate(tf_parts, axis=1),
-                                          ref[a:b], ctl[a:b]], t_ns[a:b], seq[a:b])
-        self._file.flush()
+        channels = [(self._channels[t], t) for t in TOPICS]
+        for t_ns, payloads in encode_block(self.layout, k0, k1, signals):
+            rows = {t: [r.tobytes() for r in payloads[t]] for t in TOPICS}
+            for g, t in enumerate(t_ns.tolist()):
+                for ch, topic in channels:
+                    ch.log(rows[topic][g], log_time=t)
+        self._writer.flush()            # ends the chunk: everything handed over survives a kill
         self.write_s += time.perf_counter() - t0
 
     def close(self, result) -> None:
@@ -304,9 +238,10 @@ class McapSink:
         status = {"status": "ok" if result.ok else "failed", "error": result.error or "",
                   "steps_completed": str(len(result.t_s)),
                   "metrics": json.dumps(result.metrics, default=float)}
-        self._writer.add_metadata("afismc.status", status)
-        self._writer.finish()
-        self._file.close()
+        self._writer.write_metadata("afismc.status", status)
+        for ch in self._channels.values():
+            ch.close()
+        self._writer.close()
         self._writer = None
         result.files["mcap"] = str(self.path)
         self.write_s += time.perf_counter() - t0
@@ -336,84 +271,101 @@ class McapRun:
         return json.loads(self.metadata["afismc.run"]["config"])
 
 
+@dataclass
+class _Records:
+    """What a read collected, by kind (one pass over the file)."""
+    schemas: dict = field(default_factory=dict)
+    channels: dict = field(default_factory=dict)
+    rows: dict = field(default_factory=dict)              # topic -> [Message]
+    metadata: dict = field(default_factory=dict)          # name -> last record's dict
+    statuses: list = field(default_factory=list)          # every afismc.status, in order
+    attachments: dict = field(default_factory=dict)
+    complete: bool = True
+
+    def add_metadata(self, name: str, values) -> None:
+        self.metadata[name] = dict(values)
+        if name == "afismc.status":
+            self.statuses.append(dict(values))
+
+
+def _stream(f, path: Path) -> _Records:
+    out = _Records()
+    records = []
+    try:
+        for rec in StreamReader(f, skip_magic=False).records:
+            records.append(rec)
+    except Exception:          # a cut-off tail: keep every record read before it
+        out.complete = False
+    for rec in records:
+        if isinstance(rec, Schema):
+            out.schemas[rec.id] = rec
+        elif isinstance(rec, Channel):
+            out.channels[rec.id] = rec
+        elif isinstance(rec, Message):
+            out.rows.setdefault(out.channels[rec.channel_id].topic, []).append(rec)
+        elif isinstance(rec, Metadata):
+            out.add_metadata(rec.name, rec.metadata)
+        elif isinstance(rec, Attachment):
+            out.attachments[rec.name] = bytes(rec.data)
+    return out
+
+
+def _indexed(f, path: Path) -> _Records:
+    out = _Records()
+    reader = make_reader(f)
+    if isinstance(reader, NonSeekingReader):
+        raise ValueError(f"{path}: not a seekable MCAP")
+    if reader.get_summary() is None:
+        raise ValueError(f"{path}: no summary (the writer did not finish); read it with streaming=True")
+    for schema, channel, msg in reader.iter_messages(log_time_order=True):
+        out.schemas[schema.id] = schema
+        out.channels[channel.id] = channel
+        out.rows.setdefault(channel.topic, []).append(msg)
+    for m in reader.iter_metadata():
+        out.add_metadata(m.name, m.metadata)
+    for a in reader.iter_attachments():
+        out.attachments[a.name] = bytes(a.data)
+    return out
+
+
 def read_mcap(path: str | Path, streaming: bool = False) -> McapRun:
     """Read a run's MCAP: indexed (needs a finished file) or streaming (recovers a cut-off file)."""
-    from mcap.reader import NonSeekingReader, make_reader
-    from mcap.records import Attachment, Channel, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
-
     path = Path(path)
-    schemas, channels = {}, {}
-    rows: dict[str, list] = {}
-    metadata: dict[str, dict[str, str]] = {}
-    statuses: list[dict] = []
-    attachments: dict[str, bytes] = {}
-    complete = True
     with open(path, "rb") as f:
-        if streaming:
-            records = []
-            try:
-                for rec in StreamReader(f, skip_magic=False).records:
-                    records.append(rec)
-            except Exception:          # a cut-off tail: keep every record read before it
-                complete = False
-            for rec in records:
-                if isinstance(rec, Schema):
-                    schemas[rec.id] = rec
-                elif isinstance(rec, Channel):
-                    channels[rec.id] = rec
-                elif isinstance(rec, Message):
-                    rows.setdefault(channels[rec.channel_id].topic, []).append(rec)
-                elif isinstance(rec, Metadata):
-                    metadata[rec.name] = dict(rec.metadata)
-                    if rec.name == "afismc.status":
-                        statuses.append(dict(rec.metadata))
-                elif isinstance(rec, Attachment):
-                    attachments[rec.name] = bytes(rec.data)
-        else:
-            reader = make_reader(f)
-            if isinstance(reader, NonSeekingReader):
-                raise ValueError(f"{path}: not a seekable MCAP")
-            summary = reader.get_summary()
-            if summary is None:
-                raise ValueError(f"{path}: no summary (the writer did not finish); read it with streaming=True")
-            for schema, channel, msg in reader.iter_messages(log_time_order=True):
-                schemas[schema.id] = schema
-                channels[channel.id] = channel
-                rows.setdefault(channel.topic, []).append(msg)
-            for m in reader.iter_metadata():
-                metadata[m.name] = dict(m.metadata)
-                if m.name == "afismc.status":
-                    statuses.append(dict(m.metadata))
-            for a in reader.iter_attachments():
-                attachments[a.name] = bytes(a.data)
-    by_topic = {c.topic: c for c in channels.values()}
-    counts = {t: len(v) for t, v in rows.items()}
+        r = _stream(f, path) if streaming else _indexed(f, path)
+    by_topic = {c.topic: c for c in r.channels.values()}
+    counts = {t: len(v) for t, v in r.rows.items()}
     n = min(counts.values()) if counts else 0        # steps with every channel present
     joint_names = json.loads(by_topic["/joint_states"].metadata["joint_names"]) if "/joint_states" in by_topic else []
     body_names = json.loads(by_topic["/tf"].metadata["body_names"]) if "/tf" in by_topic else []
-    sig: dict[str, np.ndarray] = {}
-    seq = np.array([m.sequence for m in rows.get("/joint_states", [])[:n]], dtype=np.int64)
-    dt_s = float(metadata.get("afismc.run", {}).get("control_period_s", "nan"))
+    dt_s = float(r.metadata.get("afismc.run", {}).get("control_period_s", "nan"))
+    dt_ns = int(round(dt_s * 1e9)) if np.isfinite(dt_s) else 1
+    # the tick of each step from its log time (foxglove numbers sequences itself, from 1)
+    ticks = np.array([m.log_time for m in r.rows.get("/joint_states", [])[:n]], dtype=np.int64) // dt_ns
+    sig = _signals(r, by_topic, n) if n else {}
+    return McapRun(path, ticks * dt_s, sig, r.metadata, r.attachments, counts, joint_names, body_names,
+                   r.complete, r.statuses)
 
+
+def _signals(r: _Records, by_topic: dict, n: int) -> dict[str, np.ndarray]:
+    """The first n steps of every channel decoded back to the run's signal arrays."""
     def decode(topic):
         ch = by_topic[topic]
-        cls = pbwire.message_class_from_schema(schemas[ch.schema_id].name, schemas[ch.schema_id].data)
-        return [cls.FromString(m.data) for m in rows[topic][:n]]
+        cls = pbwire.message_class_from_schema(r.schemas[ch.schema_id].name, r.schemas[ch.schema_id].data)
+        return [cls.FromString(m.data) for m in r.rows[topic][:n]]
 
-    if n:
-        js = decode("/joint_states")
-        sig["q_rad"] = np.array([[j.position for j in m.joints] for m in js])
-        sig["dq_rad_s"] = np.array([[j.velocity for j in m.joints] for m in js])
-        sig["tau_applied_nm"] = np.array([[j.effort for j in m.joints] for m in js])
-        tf = decode("/tf")
-        sig["body_pos_m"] = np.array([[(x.translation.x, x.translation.y, x.translation.z)
+    sig: dict[str, np.ndarray] = {}
+    js = decode("/joint_states")
+    sig["q_rad"] = np.array([[j.position for j in m.joints] for m in js])
+    sig["dq_rad_s"] = np.array([[j.velocity for j in m.joints] for m in js])
+    sig["tau_applied_nm"] = np.array([[j.effort for j in m.joints] for m in js])
+    tf = decode("/tf")
+    sig["body_pos_m"] = np.array([[(x.translation.x, x.translation.y, x.translation.z)
+                                   for x in m.transforms] for m in tf])
+    sig["body_quat_wxyz"] = np.array([[(x.rotation.w, x.rotation.x, x.rotation.y, x.rotation.z)
                                        for x in m.transforms] for m in tf])
-        sig["body_quat_wxyz"] = np.array([[(x.rotation.w, x.rotation.x, x.rotation.y, x.rotation.z)
-                                           for x in m.transforms] for m in tf])
-        for topic in ("/reference", "/control"):
-            msgs = decode(topic)
-            for fdesc in msgs[0].DESCRIPTOR.fields:
-                sig[fdesc.name] = np.array([list(getattr(m, fdesc.name)) for m in msgs])
-    return McapRun(path, seq * dt_s, sig, metadata, attachments, counts, joint_names, body_names,
-                   complete, statuses)
+    for topic in ("/reference", "/control"):
+        msgs = decode(topic)
+        for fdesc in msgs[0].DESCRIPTOR.fields:
+            sig[fdesc.name] = np.array([list(getattr(m, fdesc.name)) for m in msgs])
+    return sig

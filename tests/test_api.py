@@ -1,0 +1,294 @@
+"""Package-wide meta-tests: the shape of the code, not its numbers.
+
+No import cycles (imports inside functions count), no access to another module's private names,
+every config field documented with a unit, every public type documented, every module saying its
+job, no function longer than 80 lines outside the compiled kernels, no keyword sinks.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import importlib
+import inspect
+import pkgutil
+import re
+import typing
+from pathlib import Path
+
+import pytest
+
+import afismc
+
+PACKAGE = Path(afismc.__file__).resolve().parent
+MODULES = sorted(m.name for m in pkgutil.walk_packages(afismc.__path__, "afismc."))
+
+
+def _source(name: str) -> tuple[Path, ast.Module]:
+    mod = importlib.import_module(name)
+    path = Path(mod.__file__)
+    return path, ast.parse(path.read_text(), filename=str(path))
+
+
+def _resolve(module: str, node: ast.ImportFrom) -> str:
+    if node.level == 0:
+        return node.module or ""
+    base = module.split(".")
+    is_pkg = Path(importlib.import_module(module).__file__).name == "__init__.py"
+    parts = base if is_pkg else base[:-1]
+    parts = parts[: len(parts) - (node.level - 1)]
+    return ".".join(parts + ([node.module] if node.module else []))
+
+
+def import_graph() -> dict[str, set[str]]:
+    """afismc module -> the afismc modules it imports anywhere (top level or inside functions)."""
+    graph: dict[str, set[str]] = {}
+    for name in ["afismc"] + MODULES:
+        _, tree = _source(name)
+        deps = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                deps |= {a.name for a in node.names if a.name.startswith("afismc")}
+            elif isinstance(node, ast.ImportFrom):
+                target = _resolve(name, node)
+                if not target.startswith("afismc"):
+                    continue
+                for a in node.names:            # `from . import x` may name a submodule
+                    sub = f"{target}.{a.name}"
+                    deps.add(sub if sub in MODULES else target)
+        graph[name] = {d for d in deps if d != name}
+    return graph
+
+
+def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Every cycle a depth-first walk meets (a package importing its own submodules is none)."""
+    state: dict[str, int] = {}
+    cycles = []
+
+    def visit(node, path):
+        state[node] = 1
+        for dep in sorted(graph.get(node, ())):
+            if dep.startswith(node + "."):
+                continue
+            if state.get(dep) == 1:
+                cycles.append(path[path.index(dep):] + [dep])
+            elif state.get(dep) is None:
+                visit(dep, path + [dep])
+        state[node] = 2
+
+    for node in graph:
+        if state.get(node) is None:
+            visit(node, [node])
+    return cycles
+
+
+def test_the_cycle_finder_finds_a_cycle():
+    assert find_cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == [["a", "b", "c", "a"]]
+    assert find_cycles({"p": {"p.x"}, "p.x": {"q"}, "q": set()}) == []
+
+
+def test_no_import_cycles():
+    assert find_cycles(import_graph()) == []
+
+
+def test_nothing_below_the_experiment_layer_imports_it():
+    graph = import_graph()
+    top = {"afismc.experiment", "afismc.cli", "afismc.report", "afismc.bench"}
+    offenders = sorted(m for m, deps in graph.items() if m not in top and deps & {"afismc.experiment"})
+    assert offenders == []
+
+
+#: private names the package may touch on objects it does not own, and why
+ALLOWED_PRIVATE = {
+    "_address": "MuJoCo's bindings give a struct's C pointer only as `_address` (plant.kernel_view)",
+    "_fields": "NamedTuple's public field list", "_replace": "NamedTuple's public API",
+    "_asdict": "NamedTuple's public API",
+}
+
+
+def private_accesses(tree: ast.Module, where: str) -> list[str]:
+    """`obj._x` where neither obj is self/cls nor _x a name this module defines, and
+    `from m import _x`; the names in :data:`ALLOWED_PRIVATE` are exempt."""
+    own = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
+    own |= {n.name for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
+    own |= {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute) and isinstance(n.ctx, ast.Store)}
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            for a in node.names:
+                if a.name.startswith("_") and not a.name.startswith("__"):
+                    found.append(f"{where}:{node.lineno}: from {node.module} import {a.name}")
+        if not isinstance(node, ast.Attribute):
+            continue
+        attr = node.attr
+        if not attr.startswith("_") or attr.startswith("__") or attr in ALLOWED_PRIVATE:
+            continue
+        if isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"):
+            continue
+        if attr not in own:
+            found.append(f"{where}:{node.lineno}: {ast.unparse(node)}")
+    return found
+
+
+def test_the_private_access_check_catches_one():
+    src = "import foo\nclass A:\n    def f(self, p):\n        self._own = 1\n        return p._qadr, p._own\n"
+    assert private_accesses(ast.parse(src), "x.py") == ["x.py:5: p._qadr"]
+    assert private_accesses(ast.parse("from m import _hidden\n"), "y.py") == ["y.py:1: from m import _hidden"]
+
+
+def test_no_access_to_another_modules_private_names():
+    offenders = []
+    for name in ["afismc"] + MODULES:
+        path, tree = _source(name)
+        offenders += private_accesses(tree, path.name)
+    assert offenders == []
+
+
+def _is_kernel(fn: ast.FunctionDef) -> bool:
+    return any("njit" in ast.unparse(d) or "numba" in ast.unparse(d) for d in fn.decorator_list)
+
+
+def test_no_function_over_80_lines_outside_compiled_kernels():
+    long = []
+    for name in ["afismc"] + MODULES:
+        path, tree = _source(name)
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and not _is_kernel(node):
+                length = node.end_lineno - node.lineno + 1
+                if length > 80:
+                    long.append(f"{path.name}:{node.lineno} {node.name} ({length} lines)")
+    assert long == []
+
+
+def test_every_module_says_its_job_in_its_first_docstring_line():
+    missing = []
+    for name in ["afismc"] + MODULES:
+        doc = importlib.import_module(name).__doc__ or ""
+        first = doc.strip().splitlines()[0] if doc.strip() else ""
+        if len(first) < 20:
+            missing.append(name)
+    assert missing == []
+
+
+def test_the_experiment_module_is_only_the_file_format_and_its_outputs():
+    assert len((PACKAGE / "experiment.py").read_text().splitlines()) < 250
+
+
+# --- configs ------------------------------------------------------------------------------------
+
+def config_types() -> set[type]:
+    """Every config dataclass reachable from a case, a study or a tuning table."""
+    from afismc.case import CaseConfig
+    from afismc.controllers import REGISTRY
+    from afismc.references import REFERENCE_KINDS
+    from afismc.study import MonteCarloConfig
+    from afismc.tuning import TuningConfig
+
+    roots = [CaseConfig, MonteCarloConfig, TuningConfig, *REFERENCE_KINDS.values(),
+             *(c.Config for c in REGISTRY.values())]
+    seen: set[type] = set()
+    todo = list(roots)
+    while todo:
+        cls = todo.pop()
+        if cls in seen:
+            continue
+        seen.add(cls)
+        for hint in typing.get_type_hints(cls).values():
+            for t in (hint, *typing.get_args(hint)):
+                if isinstance(t, type) and dataclasses.is_dataclass(t):
+                    todo.append(t)
+    return seen
+
+
+UNIT_SUFFIX = re.compile(r"_(s|s2|rad|rad_s|rad_s2|nm|m|hz|kg|kg_m2|m_s2|per_s|per_s2|nm_per_rad|"
+                         r"nm_per_rad_s|nm_s_per_rad|pct)$")
+UNIT_IN_DOC = re.compile(r"(, |\()(s|rad|rad/s|N m|kg|m|m\^2|Hz|1|1/s|1/s\^2|kg m\^2|N m s/rad)( |\)|$|,)")
+
+
+def test_every_config_field_has_a_doc_and_a_unit():
+    problems = []
+    for cls in sorted(config_types(), key=lambda c: c.__name__):
+        hints = typing.get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            if not f.init or f.name == "kind":
+                continue
+            doc = f.metadata.get("doc", "")
+            if not doc:
+                problems.append(f"{cls.__name__}.{f.name}: no doc")
+                continue
+            hint = hints[f.name]
+            args = typing.get_args(hint)
+            numeric = hint is float or float in args
+            if numeric and not (UNIT_SUFFIX.search(f.name) or UNIT_IN_DOC.search(doc)):
+                problems.append(f"{cls.__name__}.{f.name}: no unit in the name or the doc ({doc!r})")
+    assert problems == []
+
+
+def test_every_config_and_result_type_and_controller_is_documented():
+    from afismc import results
+    from afismc.controllers import REGISTRY
+
+    types = list(config_types()) + [results.RunResult, results.BatchResult] + list(REGISTRY.values())
+    undocumented = []
+    for cls in types:
+        doc = cls.__dict__.get("__doc__") or ""
+        if not doc.strip() or doc.startswith(f"{cls.__name__}("):      # dataclass's generated repr-doc
+            undocumented.append(cls.__name__)
+    assert undocumented == []
+
+
+def test_controller_signals_have_units_in_order():
+    from afismc.controllers import REGISTRY
+
+    for cls in REGISTRY.values():
+        assert tuple(cls.SIGNAL_UNITS) == cls.SIGNALS, cls.name
+        assert cls.MODEL in ("full", "gravity", "none")
+
+
+def test_the_recording_is_the_measured_signals():
+    from afismc import kernel, signals
+
+    assert kernel.Recording._fields[:-1] == tuple(s.name for s in signals.MEASURED)
+
+
+def test_config_reference_on_the_command_line():
+    from click.testing import CliRunner
+
+    from afismc.cli import main
+
+    r = CliRunner().invoke(main, ["list", "--params", "afismc"])
+    assert r.exit_code == 0, r.output
+    for field in ("e_scale_rad", "phi_rad_s", "spread_kp", "gamma_nm"):
+        assert field in r.output
+    assert "boundary layer" in r.output
+    r = CliRunner().invoke(main, ["list", "--params", "lqr"])
+    assert r.exit_code == 2 and "allowed:" in r.output and "afismc" in r.output
+
+
+def test_no_public_function_takes_arbitrary_keywords():
+    """Nothing public swallows misspelled keywords (**kwargs sinks)."""
+    offenders = []
+    for mod_name in MODULES:
+        mod = importlib.import_module(mod_name)
+        for name, obj in vars(mod).items():
+            if name.startswith("_") or getattr(obj, "__module__", None) != mod.__name__:
+                continue
+            targets = [obj]
+            if inspect.isclass(obj) and getattr(obj, "_is_protocol", False):
+                continue                  # typing.Protocol installs a (*args, **kwargs) __init__
+            if inspect.isclass(obj):
+                targets = [v for k, v in vars(obj).items()
+                           if callable(v) and (k == "__init__" or not k.startswith("_"))]
+            for fn in targets:
+                try:
+                    sig = inspect.signature(fn)
+                except (TypeError, ValueError):
+                    continue
+                if any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()):
+                    offenders.append(f"{mod.__name__}.{name}")
+    assert offenders == []
+
+
+@pytest.mark.parametrize("module", MODULES)
+def test_every_module_imports_alone(module):
+    importlib.import_module(module)
