@@ -197,7 +197,9 @@ def _env(tree: Path) -> dict:
     return dict(os.environ, PYTHONPATH=str(tree), MPLBACKEND="Agg")
 
 
-_STEP_SCRIPT = ("import json, sys; from afismc.bench import bench_step; "
+# both trees measured with MuJoCo's profiling timer off (afismc switches it off since it found that
+# it costs 40 % of a step; an older tree does not, and its ratio would then compare unlike steps)
+_STEP_SCRIPT = ("import json, sys, mujoco; mujoco.mj_resetCallbacks(); from afismc.bench import bench_step; "
                 "r, _ = bench_step(duration_s=float(sys.argv[1]), repeats=int(sys.argv[2])); print(json.dumps(r))")
 
 

@@ -47,6 +47,13 @@ from .config import ConfigError, param, per_joint
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 
+# MuJoCo's Python bindings install a profiling timer as the global ``mjcb_time`` callback; MuJoCo
+# then reads the clock around every stage of every step (measured here: 40 % of an RK4 mj_step
+# of the planar arm, 5.2 vs 3.1 us).  afismc uses none of MuJoCo's global callbacks and none of
+# its profiler timers, so it resets them to MuJoCo's defaults (none), through MuJoCo's public
+# ``mj_resetCallbacks``.  Physics is unchanged (tested bit for bit); only ``MjData.timer`` stays 0.
+mujoco.mj_resetCallbacks()
+
 #: model name -> (MJCF file, joint names, actuator names, link body names, tool site)
 MODELS: dict[str, dict] = {
     "planar3": {

@@ -2,6 +2,7 @@
 on the working tree, then compare every summary.json metric and every recorded array.
 
     python scripts/bit_identity.py OLD_COMMIT [--only ramp,step] [--cache DIR]
+                                   [--expect EXPERIMENT:METRIC:MAX_RELATIVE ...]
 
 The old commit is exported with ``git archive`` into a temporary folder and run with this
 interpreter (so both sides use the same numpy, MuJoCo and numba); each side runs
@@ -12,7 +13,9 @@ interpreter (so both sides use the same numpy, MuJoCo and numba); each side runs
 * a study's (``[montecarlo]``) per-run seed, ok, failed_at_s, link scales and metrics.
 
 Keys that only the new side has (a metric added, say) are listed, not counted as differences;
-a key that disappeared is one.
+a key that disappeared is one.  ``--expect montecarlo:cartesian_rms_m:1e-12`` states a known,
+explained difference: that metric of that experiment may differ by at most that relative amount
+(it is still printed, marked expected); anything else still fails.
 
 Exit status 0 when everything is identical, 1 otherwise (each difference is printed with its
 size).  ``--cache DIR`` keeps the old side's outputs in DIR and reuses them on the next call.
@@ -91,6 +94,16 @@ def _diff(path: str, a, b, out: list[str]) -> None:
             out.append(f"{path}: {a!r} vs {b!r}")
 
 
+def _expected(name: str, diff: str, expect: list[tuple[str, str, float]]) -> bool:
+    for exp_name, metric, tol in expect:
+        path = diff.split(": ", 1)[0]          # e.g. montecarlo.runs[3].metrics.cartesian_rms_m
+        on_metric = path.endswith(f".{metric}") or f".{metric}." in path
+        if name == exp_name and on_metric and "relative" in diff:
+            rel = float(diff.rsplit("relative ", 1)[1].rstrip(")"))
+            return rel <= tol
+    return False
+
+
 def compare(name: str, old: Path, new: Path) -> list[str]:
     diffs: list[str] = []
     so = json.loads((old / name / "summary.json").read_text())
@@ -132,7 +145,13 @@ def main() -> int:
     ap.add_argument("old", help="the commit to compare against (e.g. HEAD~3)")
     ap.add_argument("--only", default="", help="comma-separated experiment names (default: all shipped)")
     ap.add_argument("--cache", type=Path, default=None, help="keep and reuse the old side's outputs here")
+    ap.add_argument("--expect", action="append", default=[], metavar="EXPERIMENT:METRIC:MAX_RELATIVE",
+                    help="a known difference, allowed up to that relative size")
     args = ap.parse_args()
+    expect = []
+    for item in args.expect:
+        exp_name, metric, tol = item.split(":")
+        expect.append((exp_name, metric, float(tol)))
     with tempfile.TemporaryDirectory(prefix="afismc-identity-") as tmp:
         tmp = Path(tmp)
         sha = export(args.old, tmp / "old")
@@ -146,13 +165,19 @@ def main() -> int:
         failed = 0
         for name in names:
             diffs = compare(name, cache, tmp / "new-runs")
+            known = [d for d in diffs if _expected(name, d, expect)]
+            diffs = [d for d in diffs if d not in known]
             w = f"(old {walls_old[name]:.1f} s, " if name in walls_old else "(old cached, "
             w += f"new {walls_new[name]:.1f} s)"
-            print(f"{'identical' if not diffs else 'DIFFERENT'}  {name} {w}")
+            verdict = "DIFFERENT" if diffs else ("identical" if not known else "expected")
+            print(f"{verdict:9s}  {name} {w}")
             for d in diffs[:20]:
                 print("    " + d)
             if len(diffs) > 20:
                 print(f"    ... and {len(diffs) - 20} more")
+            if known:
+                worst = max(float(d.rsplit("relative ", 1)[1].rstrip(")")) for d in known)
+                print(f"    {len(known)} expected differences (--expect), the largest {worst:.1e} relative")
             failed += bool(diffs)
     if ADDED:
         print("keys the new side adds (not compared): " + ", ".join(sorted(ADDED)))
