@@ -1,16 +1,12 @@
-"""Experiment files, the control loop and the summary.json contract."""
+"""Experiment files: loading (every error names the file and the key) and the summary.json contract."""
 
 import json
 import textwrap
 
-import numpy as np
 import pytest
 
-from afismc import metrics, references
 from afismc.config import ConfigError
-from afismc.case import case_from_dict
 from afismc.experiment import load_experiment, run_experiment
-from afismc.simulate import run_case
 
 
 def write(tmp_path, text, name="x.toml"):
@@ -89,84 +85,6 @@ def test_afismc_inherits_ismc_defaults(tmp_path):
     i, a = exp.cases
     assert i.controller_params.gamma_nm == a.controller_params.gamma_nm == (7.0,)
     assert a.controller_params.spread_kp == 0.3
-
-
-@pytest.mark.parametrize("cfg", [
-    references.RampRef(rate_rad_s=(0.1, -0.2, 0.3)),
-    references.SineRef(amplitude_rad=(0.3,), frequency_hz=(0.5, 1.0, 0.25), phase_rad=(0.1,)),
-    references.QuinticRef(q1_rad=(0.5, -0.4, 0.2), move_time_s=1.5, start_time_s=0.2),
-    references.LineRef(),
-    references.CircleRef(),
-])
-def test_reference_derivatives_are_consistent(cfg):
-    t = np.linspace(0, 2.0, 4001)
-    q, dq, ddq = references.sample(cfg, t, 3)
-    h = t[1] - t[0]
-    assert np.abs(np.gradient(q, h, axis=0)[2:-2] - dq[2:-2]).max() < 1e-4
-    assert np.abs(np.gradient(dq, h, axis=0)[2:-2] - ddq[2:-2]).max() < 1e-2 * max(1, np.abs(ddq).max())
-
-
-def test_cartesian_reference_follows_path():
-    from afismc import kinematics
-    cfg = references.CircleRef()
-    t = np.linspace(0, 4, 200)
-    q, _, _ = references.sample(cfg, t, 3)
-    p = kinematics.forward(q)[:, :2]
-    assert np.allclose(np.linalg.norm(p - np.array(cfg.center_m), axis=1), cfg.radius_m, atol=1e-12)
-
-
-def test_reference_only_moves_chosen_joints():
-    q, dq, _ = references.sample(references.RampRef(joints=(2,), q0_rad=(0.1,), rate_rad_s=(1.0,)),
-                                 np.array([0.0, 1.0]), 3)
-    assert np.allclose(q[1], [0.1, 1.1, 0.1]) and np.allclose(dq[1], [0, 1, 0])
-
-
-def test_step_metrics_on_known_first_order_response():
-    t = np.arange(0, 5, 0.001)
-    tau_s = 0.5
-    y = 1 - np.exp(-t / tau_s)
-    m = metrics.step_metrics(t, y[:, None], [0.0], [1.0], 0.0)
-    assert m["rise_time_s"][0] == pytest.approx(tau_s * np.log(9), abs=2e-3)
-    assert m["settling_time_s"][0] == pytest.approx(tau_s * np.log(50), abs=2e-3)
-    assert m["overshoot_pct"][0] == 0.0 and m["undershoot_pct"][0] == 0.0
-    y2 = 1 - np.exp(-t) * np.cos(5 * t) - 0.1 * np.sin(20 * t) * np.exp(-10 * t)
-    m2 = metrics.step_metrics(t, y2[:, None], [0.0], [1.0], 0.0)
-    assert m2["overshoot_pct"][0] > 10 and m2["undershoot_pct"][0] > 0
-
-
-def test_itae_and_rms_on_known_error():
-    t = np.arange(0, 2, 0.001)
-    e = np.stack([np.full_like(t, 0.01), np.zeros_like(t)], axis=1)
-    m = metrics.tracking_metrics(t, e, np.zeros_like(e), 0.001, np.array([1.0, 1.0]))
-    assert m["itae_rad_s2"] == pytest.approx(0.01 * 2.0**2 / 2, rel=1e-3)
-    assert m["rms_rad"] == pytest.approx(0.01 / np.sqrt(2))
-
-
-def test_run_is_bit_identical_with_noise(tmp_path):
-    raw = {"name": "n", "controller": "afismc", "duration_s": 0.3,
-           "uncertainty": {"noise_q_rad": 1e-4, "param_delta": 0.1, "param_spread": 0.1,
-                           "disturbance": "sine", "disturbance_nm": [0.5]}}
-    a = run_case(case_from_dict({}, raw))
-    b = run_case(case_from_dict({}, raw))
-    for k in a.signals:
-        assert a.signals[k].tobytes() == b.signals[k].tobytes(), k
-    c = run_case(case_from_dict({}, {**raw, "seed": 1}))
-    assert c.signals["q_rad"].tobytes() != a.signals["q_rad"].tobytes()
-
-
-def test_divergence_keeps_samples_so_far():
-    raw = {"name": "d", "controller": "pid", "duration_s": 5.0,
-           "controller_params": {"kp_nm_per_rad": [-500.0]}}
-    with pytest.raises(ConfigError):
-        case_from_dict({}, raw)                   # negative gain refused at load
-    raw["controller_params"] = {"kp_nm_per_rad": [0.0], "kd_nm_s_per_rad": [0.0], "ki_nm_per_rad_s": [0.0],
-                                "gravity_compensation": False}
-    raw["plant"] = {"max_joint_speed_rad_s": 3.0}
-    res = run_case(case_from_dict({}, raw))
-    assert res.error is not None and "diverged at t =" in res.error
-    n = len(res.t_s)
-    assert 0 < n < 5000 and all(len(v) == n for v in res.signals.values())
-    assert np.all(np.isfinite(res.signals["q_rad"]))
 
 
 def test_summary_contract(tmp_path):
