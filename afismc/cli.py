@@ -11,7 +11,7 @@ from pathlib import Path
 
 import click
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
 from .config import ConfigError
@@ -54,8 +54,9 @@ def main():
               help="where runs/<name>/ is written")
 @click.option("--no-plots", is_flag=True, help="skip the PNG plots")
 @click.option("--no-logs", is_flag=True, help="skip the MCAP and Rerun files")
-def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool):
-    """Run every case of EXPERIMENT_FILE and print the results table."""
+@click.option("--fresh", is_flag=True, help="a study: start over instead of resuming its table")
+def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool, fresh: bool):
+    """Run every case of EXPERIMENT_FILE and print the results table (a study: run it)."""
     from .experiment import load_experiment, run_experiment
 
     try:
@@ -63,8 +64,8 @@ def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool):
     except ConfigError as exc:
         console.print(f"[red]error:[/red] {exc}")
         sys.exit(2)
-    if exp.montecarlo is not None:        # a study: the file's cases are its templates
-        _study(exp, exp.montecarlo, out_root)
+    if exp.study is not None:             # a Monte Carlo or a sweep: the file's cases are its templates
+        _study(exp, exp.study, out_root, fresh)
         return
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeElapsedColumn(), console=console, transient=True) as bar:
@@ -91,32 +92,39 @@ def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool):
     sys.exit(1 if failed else 0)
 
 
-def _study(exp, mc, out_root: Path) -> dict:
+def _study(exp, plan, out_root: Path, fresh: bool = False) -> dict:
     from .study import run_study
 
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                  TimeElapsedColumn(), console=console, transient=True) as bar:
-        task = bar.add_task(f"{exp.name}: {mc.runs} runs", total=1)
+                  TimeElapsedColumn(), TimeRemainingColumn(), console=console, transient=True) as bar:
+        task = bar.add_task(f"{exp.name}: {plan.n_runs} runs", total=1)
         try:
-            res, summary = run_study(exp, mc, out_root,
-                                     progress=lambda k, n: bar.update(task, completed=k, total=n))
+            summary = run_study(plan, out_root, fresh=fresh, description=exp.description,
+                                progress=lambda k, n: bar.update(task, completed=k, total=n))
         except ConfigError as exc:
             console.print(f"[red]error:[/red] {exc}")
             sys.exit(2)
-    m = summary["montecarlo"]
-    table = Table(title=f"{exp.name}: {mc.runs} runs of {m['template_case']}, seed {mc.seed} "
-                        f"({m['failed']} diverged)")
+    st = summary["study"]
+    table = Table(title=f"{exp.name}: {st['runs']} runs of {st['template_case']} in {st['cells']} cell(s), "
+                        f"seed {st['seed']} ({st['failed']} diverged)")
+    table.add_column("cell", justify="left")
     table.add_column("metric", justify="left")
-    for col in ("p5", "p25", "p50", "p75", "p95", "max"):
+    for col in ("p5", "p50", "p95", "max"):
         table.add_column(col, justify="right")
-    for key, p in summary["percentiles"].items():
-        if p is not None:
-            table.add_row(key, *(_fmt(p[c]) for c in ("p5", "p25", "p50", "p75", "p95", "max")))
+    for cell in summary["cells"][:40]:
+        label = ", ".join(f"{k}={v}" for k, v in cell["levels"].items()) or cell["name"]
+        for key in ("rms_rad", "max_abs_error_rad", "chattering_nm_per_s"):
+            p = cell["percentiles"][key]
+            if p is not None:
+                table.add_row(label, key, *(_fmt(p[c]) for c in ("p5", "p50", "p95", "max")))
+                label = ""
     console.print(table)
-    console.print(f"{mc.runs} x {m['sim_seconds_each']:g} s simulated in {m['wall_seconds']:.1f} s wall "
-                  f"({m['env_steps_per_s']:.3g} steps/s, peak memory {m['peak_rss_mb']:.0f} MB)")
-    console.print(f"wrote {summary['files']['summary']}, {summary['files']['runs_csv']}, "
-                  f"{summary['files']['histogram']}")
+    if len(summary["cells"]) > 40:
+        console.print(f"... and {len(summary['cells']) - 40} more cells (in {summary['files']['summary']})")
+    console.print(f"{st['runs']} runs ({st['chunks_run']} of {st['chunks']} chunks run here, {st['chunks_resumed']} "
+                  f"resumed) in {st['wall_seconds']:.1f} s wall ({st['env_steps_per_s']:.3g} steps/s, peak memory "
+                  f"{st['peak_rss_mb']:.0f} MB)")
+    console.print("wrote " + ", ".join(summary["files"].values()))
     return summary
 
 
@@ -127,25 +135,24 @@ def _study(exp, mc, out_root: Path) -> dict:
 @click.option("--case", "case_name", default=None, help="template case (default: the file's, else the first)")
 @click.option("--threads", type=int, default=None, help="threads (default: every core)")
 @click.option("--out", "out_root", default="runs", show_default=True, type=click.Path(path_type=Path))
-def montecarlo(experiment_file: Path, runs, seed, case_name, threads, out_root: Path):
+@click.option("--fresh", is_flag=True, help="start over instead of resuming the study's table")
+def montecarlo(experiment_file: Path, runs, seed, case_name, threads, out_root: Path, fresh: bool):
     """Monte Carlo over the uncertainty of one case of EXPERIMENT_FILE (its draws, per run)."""
-    import dataclasses
-
+    from .config import build, to_dict
     from .experiment import load_experiment
-    from .study import MonteCarloConfig
+    from .sweep import MonteCarloConfig
 
     try:
         exp = load_experiment(experiment_file)
         mc = exp.montecarlo or MonteCarloConfig()
         over = {k: v for k, v in (("runs", runs), ("seed", seed), ("case", case_name), ("threads", threads))
                 if v is not None}
-        from .config import build, to_dict
         mc = build(MonteCarloConfig, to_dict(mc) | over, where="command line", prefix="--")
-        exp = dataclasses.replace(exp, montecarlo=mc)
+        plan = exp.montecarlo_plan(mc)
     except ConfigError as exc:
         console.print(f"[red]error:[/red] {exc}")
         sys.exit(2)
-    _study(exp, mc, out_root)
+    _study(exp, plan, out_root, fresh)
 
 
 @main.command()

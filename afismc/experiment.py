@@ -15,8 +15,8 @@ An experiment file (``experiments/<name>.toml``) is data only::
 
 Every key is checked against :class:`afismc.case.CaseConfig` and the controller's config;
 unknown keys, wrong types and out-of-range values are errors that name the file and the key.
-Optional tables: ``[montecarlo]`` (:class:`afismc.study.MonteCarloConfig`: the file is a study)
-and ``[tuning]`` (:class:`afismc.tuning.TuningConfig`).
+Optional tables: ``[montecarlo]`` or ``[sweep]`` (the file is a study: :mod:`afismc.sweep`) and
+``[tuning]`` (:class:`afismc.tuning.TuningConfig`).
 
 :func:`run_experiment` runs every case and writes ``runs/<name>/``: ``summary.json`` (the public
 contract, :func:`case_summary`), ``<case>.npz`` (every recorded signal), ``<case>.png``,
@@ -40,7 +40,7 @@ from .logs.mcap_log import McapSink
 from .logs.rerun_log import RerunSink
 from .results import RunResult
 from .simulate import run_case
-from .study import MonteCarloConfig
+from .sweep import MonteCarloConfig, StudyPlan, montecarlo_plan, sweep_plan
 from .tuning import tuning_from_dict
 
 
@@ -54,9 +54,16 @@ class Experiment:
     source_text: str                         # the file as read (attached to every MCAP)
     montecarlo: MonteCarloConfig | None = None
     tuning: Any = None                       # afismc.tuning.TuningConfig from a [tuning] table, or None
+    study: StudyPlan | None = None           # the study of a [montecarlo] or [sweep] table, validated
+    raw_defaults: Any = None                 # the file's [defaults] and [[cases]] tables as read (a study
+    raw_cases: tuple = ()                    # re-plans from them, e.g. with other --runs)
+
+    def montecarlo_plan(self, mc: MonteCarloConfig) -> StudyPlan:
+        """A Monte Carlo of this file's cases with ``mc`` (the command line's overrides applied)."""
+        return montecarlo_plan(self.name, self.cases, self.raw_cases, mc, str(self.path))
 
 
-_TOP_KEYS = {"description", "defaults", "cases", "montecarlo", "tuning"}
+_TOP_KEYS = {"description", "defaults", "cases", "montecarlo", "sweep", "tuning"}
 
 
 def load_experiment(path: str | Path) -> Experiment:
@@ -93,13 +100,18 @@ def load_experiment(path: str | Path) -> Experiment:
         names.add(case.name)
         cases.append(case)
     allowed = ", ".join(repr(c.name) for c in cases)
-    mc = None
+    mc, study = None, None
+    if "montecarlo" in data and "sweep" in data:
+        raise ConfigError(f"{where}: a file is a Monte Carlo ([montecarlo]) or a sweep ([sweep]), not both")
     if "montecarlo" in data:
         if not isinstance(data["montecarlo"], dict):
             raise ConfigError(f"{where}: key 'montecarlo' must be a table")
         mc = build(MonteCarloConfig, data["montecarlo"], where=where, prefix="montecarlo.")
-        if mc.case and mc.case not in names:
-            raise ConfigError(f"{where}: key 'montecarlo.case' = {mc.case!r} is not a case; allowed: {allowed}")
+        study = montecarlo_plan(path.stem, cases, raw_cases, mc, where)
+    if "sweep" in data:
+        if not isinstance(data["sweep"], dict):
+            raise ConfigError(f"{where}: key 'sweep' must be a table")
+        study = sweep_plan(path.stem, defaults, cases, raw_cases, data["sweep"], where)
     tuning = None
     if "tuning" in data:
         if not isinstance(data["tuning"], dict):
@@ -108,7 +120,7 @@ def load_experiment(path: str | Path) -> Experiment:
         for name in tuning.cases:
             if name not in names:
                 raise ConfigError(f"{where}: key 'tuning.cases' names {name!r}, not a case; allowed: {allowed}")
-    return Experiment(path.stem, path, description, tuple(cases), text, mc, tuning)
+    return Experiment(path.stem, path, description, tuple(cases), text, mc, tuning, study, defaults, tuple(raw_cases))
 
 
 def case_summary(result: RunResult) -> dict:

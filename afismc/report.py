@@ -11,7 +11,6 @@ import numpy as np
 from . import plots
 from .experiment import load_experiment, run_experiment, safe_name
 from .simulate import run_batch
-from .study import study_cases
 
 EXPERIMENTS = ("table4_1", "itae", "step_compare", "baselines", "puma560", "puma560_compare")
 MC_RUNS = 200          # runs per controller in the report's paired Monte Carlo (the file says 1000)
@@ -171,7 +170,10 @@ def puma_sections(t42: dict, cmp: dict) -> list[str]:
 def montecarlo_section(exp, runs: int, out_dir: Path) -> list[str]:
     """AFISMC vs ISMC over the same draws of plant parameters and disturbance (paired)."""
     mc = dataclasses.replace(exp.montecarlo, runs=runs)
-    res = {name: run_batch(study_cases(exp, dataclasses.replace(mc, case=name))) for name in ("AFISMC", "ISMC")}
+    res = {}
+    for name in ("AFISMC", "ISMC"):
+        plan = exp.montecarlo_plan(dataclasses.replace(mc, case=name))
+        res[name] = run_batch([plan.case(i) for i in range(plan.n_runs)])
     a, i = (res[n].metrics["rms_rad"] for n in ("AFISMC", "ISMC"))
     ok = res["AFISMC"].ok & res["ISMC"].ok
     ratio = a[ok] / i[ok]

@@ -43,6 +43,7 @@ class BatchResult:
     """Many runs: their cases, draws, metrics and (when recorded) signals, runs along axis 0."""
     cases: list                              # CaseConfig of each run
     link_scales: np.ndarray                  # (B, n_links) factor on each link's mass and inertia
+    disturbance_amplitude_nm: np.ndarray     # (B, n) drawn amplitude of d(t) per joint, N m
     metrics: dict[str, np.ndarray]           # afismc.metrics.ONLINE name -> (B,) or (B, n)
     ok: np.ndarray                           # (B,) bool
     failed_at_s: np.ndarray                  # (B,) time of the divergence, s (nan if none)

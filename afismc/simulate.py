@@ -231,7 +231,8 @@ def _batch_run(case: CaseConfig, controllers: dict, record: bool, engine: Engine
             tick(run.k)
     except DivergenceError as exc:
         error, failed_at = str(exc), exc.time_s
-    out = {"link_scales": a.draws.link_scales, "error": error, "failed_at_s": failed_at,
+    out = {"link_scales": a.draws.link_scales, "amplitude": a.draws.disturbance_amplitude_nm,
+           "error": error, "failed_at_s": failed_at,
            "metrics": metrics.finish_sums(run.sums, a.plant.control_period_s)}
     if record:
         out["signals"] = run.signals()
@@ -239,16 +240,32 @@ def _batch_run(case: CaseConfig, controllers: dict, record: bool, engine: Engine
     return out
 
 
+def _stack(rows) -> np.ndarray:
+    """Rows as one float array, or an object array of rows when their lengths differ (a batch
+    that mixes arms with different joint counts)."""
+    try:
+        return np.array(rows, dtype=float)
+    except ValueError:
+        out = np.empty(len(rows), dtype=object)
+        out[:] = [np.asarray(r, dtype=float) for r in rows]
+        return out
+
+
 def _collect(cases, results, record: bool, wall_s: float, n_threads: int) -> BatchResult:
     ok = np.array([r["error"] is None for r in results])
     names = results[0]["metrics"].keys()
-    m = {k: np.array([r["metrics"][k] for r in results], dtype=float) for k in names}
-    for v in m.values():
-        v[~ok] = np.nan
+    m = {k: _stack([r["metrics"][k] for r in results]) for k in names}
+    for k, v in m.items():
+        if v.dtype == object:
+            for i in np.flatnonzero(~ok):
+                v[i] = np.full_like(v[i], np.nan)
+        else:
+            v[~ok] = np.nan
     signals = None
     if record:
         signals = {k: np.stack([r["signals"][k] for r in results]) for k in results[0]["signals"]}
-    return BatchResult(list(cases), np.array([r["link_scales"] for r in results]), m, ok,
+    return BatchResult(list(cases), _stack([r["link_scales"] for r in results]),
+                       _stack([r["amplitude"] for r in results]), m, ok,
                        np.array([r["failed_at_s"] for r in results], dtype=float), [r["error"] for r in results],
                        wall_s=wall_s, steps=max(c.n_steps for c in cases), signals=signals,
                        timings={"threads": n_threads})

@@ -1,109 +1,39 @@
-"""Studies: many runs of one case over its random draws (Monte Carlo), summarised.
+"""Running a study (a Monte Carlo or a sweep) chunk by chunk into its table, and summarising it.
 
-Run k of a study is the template case with its seed replaced by :func:`run_seed` (S, k); from
-that seed it draws what a single run of the case would draw (:func:`afismc.case.draw`: plant
-masses and inertias within ``uncertainty.param_spread``, encoder noise, disturbance amplitudes
-within ``disturbance_spread``), so run k of a study *is* ``afismc run`` of that case with that seed.
-The runs go through :func:`afismc.simulate.run_batch` (the one compiled tick, one run per core at
-a time, metrics accumulated online).  A diverging run stops (``ok`` false, with the time); the
-others go on.
+A study's plan (:mod:`afismc.sweep`) is cut into chunks of runs; each chunk runs through
+:func:`afismc.simulate.run_batch` (the one compiled tick, one run per core at a time, metrics
+accumulated online) and is written as one Parquet file of the table (:mod:`afismc.table`) before
+the next starts, so memory stays flat in the run count and a killed study resumes after its last
+finished chunk with nothing lost (the same command again; ``--fresh`` starts over).  The summary
+(``summary.json``) and the histogram are computed from the table.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
+import os
 import resource
-from dataclasses import dataclass
+import time
 from pathlib import Path
 
 import numpy as np
 
-from .case import CaseConfig
-from .config import ConfigError, param, to_dict
+from . import table as tbl
+from .config import to_dict
 from .metrics import ALL_METRICS
-from .results import BatchResult
 from .simulate import run_batch
-
-
-@dataclass(frozen=True)
-class MonteCarloConfig:
-    """A Monte Carlo study (an experiment file's ``[montecarlo]`` table)."""
-    runs: int = param(1000, ge=1, le=1_000_000, doc="number of runs")
-    seed: int = param(0, ge=0, doc="study seed; run k gets run_seed(seed, k)")
-    case: str = param("", doc="name of the template case; empty = the file's first case")
-    threads: int = param(0, ge=0, doc="threads for the runs; 0 = every core")
-
-
-def run_seed(study_seed: int, k: int) -> int:
-    """The seed of run k of a study (independent streams from one SeedSequence)."""
-    return int(np.random.SeedSequence([int(study_seed), int(k)]).generate_state(1, np.uint32)[0])
-
+from .sweep import MonteCarloConfig, StudyPlan, SweepConfig, montecarlo_plan, run_seed, sweep_plan
 
 #: per-run metrics of a study's summary (names and meanings of :mod:`afismc.metrics`)
 RUN_METRICS = {k: ALL_METRICS[k] for k in ("rms_rad", "max_abs_error_rad", "iae_rad_s", "itae_rad_s2",
                                             "control_energy_nm2_s", "saturation_fraction", "cartesian_rms_m",
                                             "ise_rad2_s", "chattering_nm_per_s")}
-
-
-# --- a study from an experiment file --------------------------------------------------------
-
-def study_cases(exp, mc: MonteCarloConfig) -> list[CaseConfig]:
-    """The cases of a study: the template case with run seeds (and names) of runs 0..N-1."""
-    if mc.case:
-        matches = [c for c in exp.cases if c.name == mc.case]
-        if not matches:
-            raise ConfigError(f"{exp.path}: montecarlo.case = {mc.case!r} is not a case; allowed: "
-                              + ", ".join(repr(c.name) for c in exp.cases))
-        template = matches[0]
-    else:
-        template = exp.cases[0]
-    u = template.uncertainty
-    if not (u.param_spread or u.disturbance_spread or u.noise_q_rad or u.noise_dq_rad_s):
-        raise ConfigError(f"{exp.path}: case {template.name!r} draws nothing: set uncertainty.param_spread, "
-                          "disturbance_spread or encoder noise for a Monte Carlo study")
-    return [dataclasses.replace(template, name=f"{template.name}#{k}", seed=run_seed(mc.seed, k))
-            for k in range(mc.runs)]
-
-
 PERCENTILES = (5, 25, 50, 75, 95)
+#: summary.json lists every run (seed, draws, metrics) up to this many runs; the table has them all
+SUMMARY_RUNS_MAX = 10_000
 
-
-def summarize(exp, mc: MonteCarloConfig, res: BatchResult) -> dict:
-    """The study's summary.json: config, timing, percentiles per metric and every run."""
-    c0 = res.cases[0]
-    pct = {}
-    for key in RUN_METRICS:
-        v = res.metrics[key][res.ok]
-        pct[key] = ({f"p{p}": float(np.percentile(v, p)) for p in PERCENTILES}
-                    | {"mean": float(v.mean()), "min": float(v.min()), "max": float(v.max())}
-                    if len(v) else None)
-    sim_s = res.steps * c0.control_period_s
-    runs = []
-    for i, case in enumerate(res.cases):
-        runs.append({"run": i, "seed": case.seed, "ok": bool(res.ok[i]),
-                     "failed_at_s": None if np.isnan(res.failed_at_s[i]) else float(res.failed_at_s[i]),
-                     "link_scales": res.link_scales[i].tolist(),
-                     "metrics": {k: (None if np.isnan(res.metrics[k][i]) else float(res.metrics[k][i]))
-                                 for k in RUN_METRICS}
-                     | {"rms_per_joint_rad": res.metrics["rms_per_joint_rad"][i].tolist()}})
-    return {
-        "experiment": exp.name,
-        "description": exp.description,
-        "montecarlo": to_dict(mc) | {
-            "template_case": c0.name.split("#")[0],
-            "sim_seconds_each": sim_s,
-            "wall_seconds": res.wall_s,
-            "env_steps_per_s": len(res.cases) * res.steps / res.wall_s,
-            "failed": int((~res.ok).sum()),
-            "peak_rss_mb": peak_rss_mb(),
-            "timings_s": res.timings,
-        },
-        "metric_units": RUN_METRICS,
-        "percentiles": pct,
-        "template_config": to_dict(dataclasses.replace(c0, name=c0.name.split("#")[0])),
-        "runs": runs,
-    }
+__all__ = ["MonteCarloConfig", "SweepConfig", "StudyPlan", "run_seed", "montecarlo_plan", "sweep_plan",
+           "run_plan", "run_study", "summarize", "RUN_METRICS"]
 
 
 def peak_rss_mb() -> float:
@@ -111,45 +41,125 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def run_study(exp, mc: MonteCarloConfig, out_root: Path = Path("runs"),
-              progress=None) -> tuple[BatchResult, dict]:
-    """Run a study; write summary.json, runs.csv and a histogram under ``<out_root>/<name>/``."""
-    cases = study_cases(exp, mc)
-    res = run_batch(cases, threads=mc.threads, progress=progress)
-    summary = summarize(exp, mc, res)
-    out = Path(out_root) / exp.name
+def run_plan(plan: StudyPlan, out: Path, *, fresh: bool = False, progress=None, runner=None) -> dict:
+    """Run the chunks of ``plan`` that ``out``'s table lacks; returns timing facts.
+
+    ``runner(plan, chunks, on_chunk)`` runs a list of (j, runs) chunks and calls
+    ``on_chunk(j, batch_result)`` as each finishes (default: here, chunk after chunk).
+    """
+    out = Path(out)
+    table_dir = out / "table"
+    done = tbl.done_chunks(out, plan, fresh)
+    table_dir.mkdir(parents=True, exist_ok=True)
+    _write_json(out / "study.json", tbl.manifest(plan))
+    chunks = [(j, r) for j, r in enumerate(plan.chunks()) if j not in done]
+    steps = [plan.case(i).n_steps for i in range(0, plan.n_runs, plan.runs)]      # per cell
+    total = sum(steps) * plan.runs
+    finished = [sum(steps[i // plan.runs] for j in done for i in plan.chunks()[j])]
+    t0 = time.perf_counter()
+
+    def on_chunk(j, res) -> None:
+        tbl.write_chunk(tbl.chunk_table(plan, plan.chunks()[j], res), tbl.chunk_path(table_dir, j))
+        finished[0] += sum(steps[i // plan.runs] for i in plan.chunks()[j])
+        if progress is not None:
+            progress(finished[0], total)
+
+    (runner or run_local)(plan, chunks, on_chunk, lambda k: progress and progress(finished[0] + k, total))
+    return {"wall_seconds": time.perf_counter() - t0, "chunks": len(plan.chunks()), "chunks_run": len(chunks),
+            "chunks_resumed": len(done), "chunk_runs": plan.chunk_runs, "engine": "local" if runner is None else
+            getattr(runner, "engine", "custom")}
+
+
+def run_local(plan: StudyPlan, chunks, on_chunk, tick=None) -> None:
+    """The local engine: each chunk on this machine's cores (``plan.threads``), one after another."""
+    for j, runs in chunks:
+        cases = [plan.case(i) for i in runs]
+        res = run_batch(cases, threads=plan.threads, progress=(lambda k, n: tick(k)) if tick else None)
+        on_chunk(j, res)
+
+
+def run_study(plan: StudyPlan, out_root: Path = Path("runs"), *, fresh: bool = False, progress=None,
+              runner=None, description: str = "") -> dict:
+    """Run a study into ``<out_root>/<experiment>/`` and write its summary.json (and histogram)."""
+    out = Path(out_root) / plan.experiment
     out.mkdir(parents=True, exist_ok=True)
-    summary["files"] = {"summary": str(out / "summary.json"), "runs_csv": str(out / "runs.csv"),
-                        "histogram": str(out / "histogram.png")}
-    _write_csv(res, out / "runs.csv")
-    _histogram(res, out / "histogram.png", f"{exp.name}: {len(cases)} runs of {summary['montecarlo']['template_case']}")
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    return res, summary
+    timing = run_plan(plan, out, fresh=fresh, progress=progress, runner=runner)
+    summary = summarize(plan, tbl.read(out), timing, description)
+    files = {"summary": str(out / "summary.json"), "table": str(out / "table"), "manifest": str(out / "study.json")}
+    if plan.kind == "montecarlo":
+        files["histogram"] = str(_histogram(summary, tbl.read(out, ["rms_rad", "max_abs_error_rad", "ok"]),
+                                            out / "histogram.png"))
+    summary["files"] = files
+    _write_json(out / "summary.json", summary)
+    return summary
 
 
-def _write_csv(res: BatchResult, path: Path) -> None:
-    n = res.metrics["rms_per_joint_rad"].shape[1]
-    head = (["run", "seed", "ok", "failed_at_s"] + [f"link{j + 1}_scale" for j in range(res.link_scales.shape[1])]
-            + list(RUN_METRICS) + [f"rms_joint{j + 1}_rad" for j in range(n)])
-    lines = [",".join(head)]
-    for i, case in enumerate(res.cases):
-        row = [str(i), str(case.seed), str(bool(res.ok[i])), repr(float(res.failed_at_s[i]))]
-        row += [repr(float(x)) for x in res.link_scales[i]]
-        row += [repr(float(res.metrics[k][i])) for k in RUN_METRICS]
-        row += [repr(float(x)) for x in res.metrics["rms_per_joint_rad"][i]]
-        lines.append(",".join(row))
-    path.write_text("\n".join(lines) + "\n")
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, allow_nan=False))
+    os.replace(tmp, path)
 
 
-def _histogram(res: BatchResult, path: Path, title: str) -> None:
+def _finite(x):
+    return None if x is None or not np.isfinite(x) else float(x)
+
+
+def _percentiles(v: np.ndarray) -> dict | None:
+    v = v[np.isfinite(v)]
+    if not len(v):
+        return None
+    return ({f"p{p}": float(np.percentile(v, p)) for p in PERCENTILES}
+            | {"mean": float(v.mean()), "min": float(v.min()), "max": float(v.max())})
+
+
+def summarize(plan: StudyPlan, table, timing: dict, description: str = "") -> dict:
+    """summary.json of a study from its table: per cell (and, for a Monte Carlo, overall) the
+    percentiles of every metric, the runs (up to SUMMARY_RUNS_MAX), config and timing."""
+    cols = table.to_pydict()
+    ok = np.array(cols["ok"], dtype=bool)
+    cell = np.array(cols["cell"])
+    metric = {k: np.array([np.nan if x is None else x for x in cols[k]], dtype=float) for k in RUN_METRICS}
+    n = len(ok)
+    sim_s = [plan.case(c * plan.runs).n_steps * plan.case(c * plan.runs).control_period_s for c in range(len(plan.cells))]
+    cells = []
+    for c, case in enumerate(plan.cells):
+        sel = cell == c
+        cells.append({"cell": c, "name": case.name, "levels": plan.labels(c * plan.runs), "runs": int(sel.sum()),
+                      "failed": int((~ok & sel).sum()),
+                      "percentiles": {k: _percentiles(metric[k][sel & ok]) for k in RUN_METRICS}})
+    steps_total = sum(plan.case(c * plan.runs).n_steps for c in range(len(plan.cells))) * plan.runs
+    out = {"experiment": plan.experiment, "description": description,
+           "study": {"kind": plan.kind, "template_case": plan.template, "runs_per_cell": plan.runs, "seed": plan.seed,
+                     "cells": len(plan.cells), "runs": n, "failed": int((~ok).sum()),
+                     "axes": {a.name: list(a.labels) for a in plan.axes}, "peak_rss_mb": peak_rss_mb(), **timing,
+                     "env_steps_per_s": steps_total * timing["chunks_run"] / max(timing["chunks"], 1)
+                                        / max(timing["wall_seconds"], 1e-9)},
+           "metric_units": RUN_METRICS, "cells": cells,
+           "template_config": to_dict(plan.cells[0]) if len(plan.cells) == 1 else None}
+    if plan.kind == "montecarlo":
+        out["montecarlo"] = {"runs": plan.runs, "seed": plan.seed, "case": plan.template, "threads": plan.threads,
+                             "template_case": plan.template, "sim_seconds_each": sim_s[0],
+                             "wall_seconds": timing["wall_seconds"], "env_steps_per_s": out["study"]["env_steps_per_s"],
+                             "failed": int((~ok).sum()), "peak_rss_mb": peak_rss_mb(), "timings_s": timing}
+        out["percentiles"] = {k: _percentiles(metric[k][ok]) for k in RUN_METRICS}
+    if n <= SUMMARY_RUNS_MAX:
+        out["runs"] = [{"run": int(cols["run"][i]), "seed": int(cols["seed"][i]), "ok": bool(ok[i]),
+                        "failed_at_s": _finite(cols["failed_at_s"][i]), "link_scales": cols["link_scales"][i],
+                        "metrics": {k: _finite(metric[k][i]) for k in RUN_METRICS}
+                        | {"rms_per_joint_rad": cols["rms_per_joint_rad"][i]}} for i in range(n)]
+    return out
+
+
+def _histogram(summary: dict, table, path: Path) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    ok = np.array(table.column("ok").to_pylist(), dtype=bool)
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     for ax, key, label in ((axes[0], "rms_rad", "joint RMS error (rad)"),
                            (axes[1], "max_abs_error_rad", "max |e| (rad)")):
-        v = res.metrics[key][res.ok]
+        v = np.array(table.column(key).to_pylist(), dtype=float)[ok]
         ax.hist(v, bins=40, color="#4c72b0")
         for p in (5, 50, 95):
             if len(v):
@@ -159,7 +169,12 @@ def _histogram(res: BatchResult, path: Path, title: str) -> None:
         ax.set_xlabel(label)
         ax.set_ylabel("runs")
         ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 3))
-    fig.suptitle(title + (f" ({int((~res.ok).sum())} diverged)" if not res.ok.all() else ""))
+    s = summary["study"]
+    fig.suptitle(f"{summary['experiment']}: {s['runs']} runs of {s['template_case']}"
+                 + (f" ({s['failed']} diverged)" if s["failed"] else ""))
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
+    fig.savefig(tmp, dpi=110)
     plt.close(fig)
+    os.replace(tmp, path)
+    return path

@@ -1,4 +1,4 @@
-"""Studies (Monte Carlo): run k is the single run with the same draw; study files, summaries and the CLI."""
+"""Studies: run k is the single run with the same draw; Monte Carlo and sweep files, the table, resume, the CLI."""
 
 import dataclasses
 import json
@@ -8,7 +8,11 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+import duckdb
+import pyarrow.parquet as pq
+
 from afismc import study as mc
+from afismc import table as tbl
 from afismc.cli import main
 from afismc.config import ConfigError
 from afismc.controllers import controller_config
@@ -67,9 +71,13 @@ def test_batch_run_equals_single_run(tmp_path, controller):
     assert len(scales) == 5                         # every run drew its own plant
 
 
+def plan_cases(plan):
+    return [plan.case(i) for i in range(plan.n_runs)]
+
+
 def test_threads_change_nothing(tmp_path):
     exp = load_experiment(study_file(tmp_path))
-    cases = mc.study_cases(exp, exp.montecarlo)
+    cases = plan_cases(exp.study)
     a = run_batch(cases, threads=1)
     b = run_batch(cases, threads=2)
     c = run_batch(cases, threads=3)
@@ -110,13 +118,12 @@ def test_run_seeds_are_distinct_and_stable():
 
 
 def test_study_file_errors(tmp_path):
-    with pytest.raises(ConfigError, match=r"unknown key 'montecarlo.run'; allowed keys here: case, runs, seed, threads"):
+    with pytest.raises(ConfigError, match=r"unknown key 'montecarlo.run'; allowed keys here: case, chunk_runs, runs"):
         load_experiment(study_file(tmp_path, STUDY.replace("runs = 6", "run = 6")))
     with pytest.raises(ConfigError, match=r"montecarlo.case' = 'PID' is not a case; allowed: 'AFISMC', 'ISMC'"):
         load_experiment(study_file(tmp_path, STUDY.replace("seed = 4", "seed = 4\ncase = 'PID'")))
-    exp = load_experiment(study_file(tmp_path, STUDY.replace("param_spread = 0.2", "param_spread = 0.0")))
     with pytest.raises(ConfigError, match="draws nothing"):
-        mc.study_cases(exp, exp.montecarlo)
+        load_experiment(study_file(tmp_path, STUDY.replace("param_spread = 0.2", "param_spread = 0.0")))
 
 
 def test_cli_study_writes_the_summary_contract(tmp_path):
@@ -136,8 +143,8 @@ def test_cli_study_writes_the_summary_contract(tmp_path):
     assert p["min"] <= p["p5"] <= p["p50"] <= p["p95"] <= p["max"]
     assert [run["seed"] for run in s["runs"]] == [mc.run_seed(7, k) for k in range(5)]
     assert s["template_config"]["controller"] == "ismc"
-    rows = (out / "study" / "runs.csv").read_text().strip().splitlines()
-    assert len(rows) == 6 and rows[0].startswith("run,seed,ok")
+    table = tbl.read(out / "study")
+    assert table.num_rows == 5 and table.column("seed").to_pylist() == [mc.run_seed(7, k) for k in range(5)]
     assert (out / "study" / "histogram.png").stat().st_size > 10_000
     # `afismc run` on a file with [montecarlo] runs the study too
     r = CliRunner().invoke(main, ["run", str(path), "--out", str(tmp_path / "runs2")])
@@ -187,10 +194,149 @@ def test_the_shipped_study_in_full():
     from pathlib import Path
 
     exp = load_experiment(Path(__file__).resolve().parent.parent / "experiments" / "montecarlo.toml")
-    cases = mc.study_cases(exp, exp.montecarlo)
+    cases = plan_cases(exp.study)
     res = run_batch(cases)
     assert res.ok.all() and len(cases) == 1000
     k = 137
     single = run_case(cases[k])
     assert res.metrics["rms_rad"][k] == pytest.approx(single.metrics["rms_rad"], rel=1e-9)
     assert np.percentile(res.metrics["rms_rad"], 95) < 10 * np.percentile(res.metrics["rms_rad"], 5)
+
+
+SWEEP = """
+description = "a small sweep"
+[sweep]
+runs = 2
+seed = 3
+chunk_runs = 5
+[sweep.grid]
+controller = ["ismc", "afismc"]
+"uncertainty.param_delta" = [0.0, 0.2]
+[[sweep.axes]]
+name = "reference"
+[[sweep.axes.levels]]
+label = "ramp"
+reference = { kind = "ramp", rate_rad_s = [0.1] }
+[[sweep.axes.levels]]
+label = "circle"
+reference = { kind = "circle", period_s = 2.0 }
+start = "at_rest_on_reference"
+[defaults]
+duration_s = 0.2
+[defaults.uncertainty]
+param_spread = 0.1
+[[cases]]
+name = "T"
+controller = "ismc"
+"""
+
+
+def test_a_sweep_is_a_grid_of_validated_cells(tmp_path):
+    exp = load_experiment(study_file(tmp_path, SWEEP, "sweep.toml"))
+    plan = exp.study
+    assert plan.kind == "sweep" and len(plan.cells) == 8 and plan.n_runs == 16
+    assert [a.name for a in plan.axes] == ["controller", "uncertainty.param_delta", "reference"]
+    c = plan.cells[-1]
+    assert c.controller == "afismc" and c.uncertainty.param_delta == 0.2 and c.reference.kind == "circle"
+    assert c.start == "at_rest_on_reference" and c.uncertainty.param_spread == 0.1      # the template's, kept
+    assert plan.labels(15) == {"controller": "afismc", "uncertainty.param_delta": "0.2", "reference": "circle"}
+    assert plan.case(1).seed == plan.case(3).seed == mc.run_seed(3, 1)               # paired across cells
+    assert [len(r) for r in plan.chunks()] == [5, 5, 5, 1]
+
+
+DELTA = '"uncertainty.param_delta" = [0.0, 0.2]'
+
+
+@pytest.mark.parametrize("old, new, message", [
+    (DELTA, DELTA, None),
+    (DELTA, '"uncertainty.param_dleta" = [0.0]',
+     r"sweep cell \[.*uncertainty.param_dleta=0.0.*unknown key 'uncertainty.param_dleta'"),
+    (DELTA, '"uncertainty.param_delta" = [0.0, -2.0]', r"uncertainty.param_delta' = -2.0 is out of range"),
+    (DELTA, '"uncertainty.param_delta" = []', r"'sweep.grid.uncertainty.param_delta' must be a non-empty list"),
+    ('controller = ["ismc", "afismc"]', 'controller = ["ismc", "lqr"]', r"unknown controller 'lqr'"),
+    ('label = "circle"', 'label = "ramp"', r"axis 'reference' has two levels with the same label"),
+    ('name = "reference"', 'name = "controller"', r"sweep axis 'controller' is given twice"),
+])
+def test_bad_sweep_keys_and_values_are_loader_errors(tmp_path, old, new, message):
+    text = SWEEP.replace(old, new)
+    path = study_file(tmp_path, text, "sweep.toml")
+    if message is None:
+        load_experiment(path)
+        return
+    with pytest.raises(ConfigError, match=message) as info:
+        load_experiment(path)
+    assert str(path) in str(info.value)
+
+
+def test_a_sweep_runs_into_one_table_that_duckdb_reads(tmp_path):
+    path = study_file(tmp_path, SWEEP, "sweep.toml")
+    r = CliRunner().invoke(main, ["run", str(path), "--out", str(tmp_path / "runs")])
+    assert r.exit_code == 0, r.output
+    out = tmp_path / "runs" / "sweep"
+    table = tbl.read(out)
+    assert table.num_rows == 16 and table.column("run").to_pylist() == list(range(16))
+    for col in ("controller", "uncertainty.param_delta", "reference", "seed", "link_scales", "rms_rad",
+                "chattering_nm_per_s", "rms_per_joint_rad", "ok", "failed_at_s"):
+        assert col in table.column_names, col
+    meta = json.loads(pq.read_schema(sorted((out / "table").glob("*.parquet"))[0]).metadata[b"afismc.study"])
+    assert meta["experiment"] == "sweep" and meta["plan"]["runs"] == 2 and "mujoco_version" in meta["provenance"]
+    p95 = duckdb.sql(f"select controller, quantile_cont(rms_rad, 0.95) as p95 from '{out}/table/*.parquet' "
+                     "group by controller order by controller").fetchall()
+    assert [row[0] for row in p95] == ["afismc", "ismc"] and all(row[1] > 0 for row in p95)
+    # row 13 is the single run of its cell with its seed
+    exp = load_experiment(path)
+    single = run_case(exp.study.case(13))
+    assert table.column("rms_rad")[13].as_py() == pytest.approx(single.metrics["rms_rad"], rel=1e-12)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["study"]["kind"] == "sweep" and len(s["cells"]) == 8 and s["study"]["runs"] == 16
+
+
+_KILL = r"""
+import os, signal, sys
+sys.path.insert(0, {root!r})
+from pathlib import Path
+from afismc import study, table
+from afismc.experiment import load_experiment
+written = table.write_chunk
+def write_then_maybe_die(t, path):
+    written(t, path)
+    if path.name == "chunk-{kill:06d}.parquet":
+        os.kill(os.getpid(), signal.SIGKILL)
+table.write_chunk = write_then_maybe_die
+exp = load_experiment({path!r})
+study.run_study(exp.study, Path({out!r}))
+"""
+
+
+def test_a_killed_study_resumes_to_the_same_table(tmp_path):
+    import random
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = str(Path(__file__).resolve().parent.parent)
+    path = study_file(tmp_path, SWEEP, "sweep.toml")
+    kill = random.Random().randrange(0, 3)                    # a random chunk of the first three
+    proc = subprocess.run([sys.executable, "-c", _KILL.format(root=root, kill=kill, path=str(path),
+                                                              out=str(tmp_path / "killed"))],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == -9, proc.stderr[-2000:]
+    out = tmp_path / "killed" / "sweep"
+    assert not (out / "summary.json").exists()                # nothing claims the study is complete
+    assert len(list((out / "table").glob("chunk-*.parquet"))) == kill + 1
+    exp = load_experiment(path)
+    summary = mc.run_study(exp.study, tmp_path / "killed")
+    assert summary["study"]["chunks_resumed"] == kill + 1 and summary["study"]["chunks_run"] == 3 - kill
+    whole = mc.run_study(exp.study, tmp_path / "whole")
+    assert whole["study"]["chunks_resumed"] == 0
+    assert tbl.read(out).drop(["error"]).equals(tbl.read(tmp_path / "whole" / "sweep").drop(["error"]))
+
+
+def test_a_changed_config_refuses_to_resume(tmp_path):
+    path = study_file(tmp_path, SWEEP, "sweep.toml")
+    mc.run_study(load_experiment(path).study, tmp_path / "runs")
+    changed = study_file(tmp_path, SWEEP.replace("duration_s = 0.2", "duration_s = 0.3"), "sweep.toml")
+    with pytest.raises(ConfigError, match=r"another config; it differs in .*duration_s: 0.2 -> 0.3.*--fresh"):
+        mc.run_study(load_experiment(changed).study, tmp_path / "runs")
+    again = mc.run_study(load_experiment(changed).study, tmp_path / "runs", fresh=True)
+    assert again["study"]["chunks_resumed"] == 0

@@ -27,12 +27,14 @@ With ``fuzzy_switching = false`` and ``fuzzy_gains = false`` AFISMC is ISMC exac
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from .. import fuzzy
-from ..config import ConfigError, param, per_joint
-from .ismc import ISMC, ISMCConfig, ISMCParams, ismc_params, scheduled_gain
+from ..config import ConfigError, param
+from .ismc import (FIS2_MAGNITUDE, FIS2_PROJECT, FIS2_THESIS, ISMC, ISMCConfig, ISMCParams, ismc_params,
+                   scheduled_gain)
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,9 @@ class AFISMCConfig(ISMCConfig):
                                      "1 (normalised; the scales above give it units)")
     fuzzy_switching: bool = param(True, doc="FIS-1 replaces sat(s/phi) (false: ISMC's switching)")
     fuzzy_gains: bool = param(True, doc="FIS-2 schedules Kp and Ki (false: ISMC's constant gains)")
+    fis2_sign: Literal["project", "thesis", "magnitude"] = param(
+        "project", doc="the errors FIS-2 reads: project (e, de) with e = q - q_d; thesis (-e, -de), e = q_d - q "
+                       "(§3.2.1 after eq. 3.51); magnitude (|e|, sign(e) de): |e| and whether it grows")
 
 
 def afismc_params(config: AFISMCConfig, context) -> ISMCParams:
@@ -58,7 +63,9 @@ def afismc_params(config: AFISMCConfig, context) -> ISMCParams:
                        fis1=fuzzy.fis1(u, u) if config.fuzzy_switching else None,
                        fis2=fuzzy.fis2(u, u, u, u) if config.fuzzy_gains else None,
                        e_scale_rad=config.e_scale_rad, de_scale_rad_s=config.de_scale_rad_s,
-                       spreads=(config.spread_kp, config.spread_ki))
+                       spreads=(config.spread_kp, config.spread_ki),
+                       fis2_sign={"project": FIS2_PROJECT, "thesis": FIS2_THESIS,
+                                  "magnitude": FIS2_MAGNITUDE}[config.fis2_sign])
 
 
 class AFISMC(ISMC):
@@ -81,13 +88,18 @@ class AFISMC(ISMC):
         if not self.config.fuzzy_gains:
             return super().gains(e, de)
         c, p = self.config, self.params_tuple
-        kp_out, ki_out = self.fis2(e * p.e_gain, de * p.de_gain)
+        if p.fis2_sign == FIS2_MAGNITUDE:
+            sign = np.where(e >= 0.0, 1.0, -1.0)
+            fe, fde = sign * e, sign * de
+        else:
+            fe, fde = p.fis2_sign * e, p.fis2_sign * de
+        kp_out, ki_out = self.fis2(fe * p.e_gain, fde * p.de_gain)
         return (scheduled_gain(p.kp0_per_s, c.spread_kp, kp_out, c.universe.lo, c.universe.hi),
                 scheduled_gain(p.ki0_per_s2, c.spread_ki, ki_out, c.universe.lo, c.universe.hi))
 
-    def switching(self, s):
+    def switching(self, s, phi):
         if not self.config.fuzzy_switching:
-            return super().switching(s)
+            return super().switching(s, phi)
         u = self.config.universe
-        (out,) = self.fis1(s * (u.hi / per_joint(self.config.phi_rad_s, self.n, "phi_rad_s")))
+        (out,) = self.fis1(s * (u.hi / phi))
         return out / float(self.fis1(np.array(u.hi))[0])

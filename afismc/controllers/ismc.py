@@ -42,6 +42,14 @@ class ISMCConfig:
     gamma_nm: tuple[float, ...] = param((20.0,), ge=0.0, doc="switching gain Gamma of eq. 3.55, N m")
     phi_rad_s: tuple[float, ...] = param((0.25,), gt=0.0, doc="boundary layer phi of sat(s/phi), rad/s (units of s)")
     switching: Literal["sat", "sign"] = param("sat", doc="sat(s/phi) (eq. 3.59) or sign(s) (eq. 3.55)")
+    sliding_surface: Literal["integrated", "eq3.53"] = param(
+        "eq3.53", doc="integrated: s = de - de(0) + z with dz/dt = Kp de + Ki e at each tick's gains (the "
+                      "integral term of eq. 3.52); eq3.53: the closed form, exact for constant gains only")
+    phi_rule: Literal["discrete_stability", "fixed"] = param(
+        "fixed", doc="discrete_stability: phi raised each tick to dt ||M0^-1|| Gamma u'(0) / loop_gain_max "
+                     "where that exceeds phi_rad_s; fixed: phi_rad_s")
+    loop_gain_max: float = param(1.0, gt=0.0, lt=2.0, doc="the switching loop's largest discrete loop product "
+                                 "the phi rule allows, 1 (the loop is stable below 2)")
 
 
 class ISMCParams(NamedTuple):
@@ -60,6 +68,12 @@ class ISMCParams(NamedTuple):
     f1_max: float                  # FIS-1's output at the universe edge (normalises it to 1)
     fuzzy_gains: bool              # schedule Kp, Ki by FIS-2
     switch_mode: int               # SWITCH_SAT, SWITCH_SIGN or SWITCH_FUZZY
+    fis2_sign: float               # FIS-2 reads (sign e, sign de): +1 e = q - q_d, -1 e = q_d - q (the thesis's)
+    integrated: bool               # s from the integrated surface (eq. 3.52) rather than eq. 3.53
+    phi_rule: bool                 # phi raised per tick by the discrete stability rule
+    loop_gain_max: float
+    switch_slope: float            # du/d(s/phi) at s = 0: 1 (sat), ~1.70 (FIS-1), 0 (sign: no phi)
+    phi0_rad_s: np.ndarray         # the configured phi
     fis2_floats: np.ndarray        # FIS-2's tables (FuzzySystem.tables)
     fis2_ints: np.ndarray
     fis1_floats: np.ndarray        # FIS-1's tables
@@ -67,10 +81,13 @@ class ISMCParams(NamedTuple):
 
 
 class ISMCState(NamedTuple):
-    """int_0^t e dt (rad s), e(0) (rad), de(0) (rad/s); each (B, n)."""
+    """int_0^t e dt (rad s), e(0) (rad), de(0) (rad/s), the integrated surface's z (rad/s) and the
+    last tick's e (rad); each (B, n)."""
     int_e: np.ndarray
     e0: np.ndarray
     de0: np.ndarray
+    z: np.ndarray
+    e_prev: np.ndarray
 
 
 _UNUSED_FIS2 = fuzzy.fis2()      # tables of the right types for a law that does not use them
@@ -79,7 +96,7 @@ _UNUSED_FIS1 = fuzzy.fis1()
 
 def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = None,
                 fis2: fuzzy.FuzzySystem | None = None, e_scale_rad=None, de_scale_rad_s=None,
-                spreads: tuple[float, float] = (0.0, 0.0)) -> ISMCParams:
+                spreads: tuple[float, float] = (0.0, 0.0), fis2_sign: float = 1.0) -> ISMCParams:
     """The law's parameters from ISMC's gains; with ``fis2`` (and its input scales and spreads)
     the gains are scheduled, with ``fis1`` the switching function is FIS-1 (AFISMC passes them).
 
@@ -92,9 +109,12 @@ def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = No
         edge = fis1.input_universes[0].hi
         switch_mode, s_gain = SWITCH_FUZZY, edge / phi
         f1_max = float(fis1(np.array(edge))[0])
+        h = 1e-6 * edge
+        slope = float((fis1(np.array(h))[0] - fis1(np.array(-h))[0]) / (2 * h)) * edge / f1_max
     else:
         switch_mode = SWITCH_SIGN if config.switching == "sign" else SWITCH_SAT
         s_gain, f1_max = 1.0 / phi, 1.0
+        slope = 0.0 if switch_mode == SWITCH_SIGN else 1.0
     ones = np.ones(n)
     if fis2 is not None:
         edge2 = fis2.input_universes[0].hi
@@ -108,7 +128,9 @@ def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = No
     return ISMCParams(per_joint(config.kp_per_s, n, "kp_per_s"), per_joint(config.ki_per_s2, n, "ki_per_s2"),
                       per_joint(config.gamma_nm, n, "gamma_nm"), s_gain, e_gain, de_gain, float(context.dt_s),
                       float(spreads[0]), float(spreads[1]), float(lo), float(hi), f1_max, fis2 is not None,
-                      switch_mode, f2[0], f2[1], f1[0], f1[1])
+                      switch_mode, float(fis2_sign), config.sliding_surface == "integrated",
+                      config.phi_rule == "discrete_stability" and switch_mode != SWITCH_SIGN,
+                      float(config.loop_gain_max), slope, phi, f2[0], f2[1], f1[0], f1[1])
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -121,19 +143,49 @@ def scheduled_gain(base, spread, fis_out, lo, hi):
     return base * (1.0 - spread + 2.0 * spread * (fis_out - lo) / (hi - lo))
 
 
+#: FIS-2's input reading: the project's sign, the thesis's sign, or |e| with de signed by e
+FIS2_PROJECT, FIS2_THESIS, FIS2_MAGNITUDE = 1.0, -1.0, 0.0
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def fis2_inputs(e, de, mode):
+    """What FIS-2 reads for errors (e, de) (project sign): (e, de), (-e, -de) (the thesis's sign,
+    e = q_d - q), or (|e|, sign(e) de) ("magnitude": |e| and d|e|/dt, the same in either sign)."""
+    if mode == FIS2_MAGNITUDE:
+        return (e, de) if e >= 0.0 else (-e, -de)
+    return mode * e, mode * de
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def inverse_mass_norm(M0, r, n):
+    """||M0^-1||_2 of row r, kg^-1 m^-2: 1 / the smallest singular value of M0 (M0 need not be
+    symmetric: the as-printed belief's is not)."""
+    A = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for k in range(n):
+                acc += M0[r, k, i] * M0[r, k, j]
+            A[i, j] = acc
+    return 1.0 / np.sqrt(np.linalg.eigvalsh(A)[0])
+
+
 @numba.njit(cache=True, nogil=True)
 def ismc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
     """Eqs. 3.51-3.60 for rows r0..r1 of a batch (B, n), with AFISMC's FIS-2 gains and FIS-1 switching.
 
-    ``p`` is :class:`ISMCParams`, ``st`` :class:`ISMCState`; ``out`` (6, B, n) receives tau, s,
-    tau_nominal, tau_switching, Kp, Ki.  With fuzzy gains, Kp and Ki follow :func:`scheduled_gain`
-    of FIS-2's outputs; the switching function is sat(s/phi), sign(s) or FIS-1 / F1(U_hi).
+    ``p`` is :class:`ISMCParams`, ``st`` :class:`ISMCState`; ``out`` (7, B, n) receives tau, s,
+    tau_nominal, tau_switching, Kp, Ki, phi.  With fuzzy gains, Kp and Ki follow
+    :func:`scheduled_gain` of FIS-2's outputs.  s is eq. 3.53, or the integrated surface of eq.
+    3.52 (z advances by Kp (e_k - e_k-1) + Ki e_k dt at each tick's gains).  The switching
+    function is sat(s/phi), sign(s) or FIS-1 / F1(U_hi); with the phi rule, phi is at least
+    dt ||M0^-1|| Gamma u'(0) / loop_gain_max this tick.
     """
     n = q.shape[1]
     first = k == 0
     lo, hi = p.universe_lo, p.universe_hi
-    int_e, e0, de0 = st.int_e, st.e0, st.de0
-    tau, s_out, tau0_out, tau1_out, kp_out, ki_out = out[0], out[1], out[2], out[3], out[4], out[5]
+    int_e, e0, de0, z, e_prev = st.int_e, st.e0, st.de0, st.z, st.e_prev
+    tau, s_out, tau0_out, tau1_out, kp_out, ki_out, phi_out = out[0], out[1], out[2], out[3], out[4], out[5], out[6]
     mu0, mu1, cut, pts, fout = fuzzy.scratch_arrays()
     for r in range(r0, r1):
         for i in range(n):
@@ -142,24 +194,40 @@ def ismc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
             if first:
                 e0[r, i] = e
                 de0[r, i] = de
+                e_prev[r, i] = e
             kp, ki = p.kp0_per_s[i], p.ki0_per_s2[i]
             if p.fuzzy_gains:                                    # FIS-2, Tables 3.4 / 3.5
-                fuzzy.eval_one(e * p.e_gain[i], de * p.de_gain[i], p.fis2_floats, p.fis2_ints,
+                fe, fde = fis2_inputs(e, de, p.fis2_sign)
+                fuzzy.eval_one(fe * p.e_gain[i], fde * p.de_gain[i], p.fis2_floats, p.fis2_ints,
                                mu0, mu1, cut, pts, fout, 0)
                 kp = scheduled_gain(kp, p.spread_kp, fout[0, 0], lo, hi)
                 ki = scheduled_gain(ki, p.spread_ki, fout[0, 1], lo, hi)
             kp_out[r, i] = kp
             ki_out[r, i] = ki
             tau1_out[r, i] = ddq_d[r, i] - kp * de - ki * e     # v, kept here until tau0 is done
-            s_out[r, i] = de + kp * (e - e0[r, i]) + ki * int_e[r, i] - de0[r, i]      # (3.53)
-            int_e[r, i] += e * p.dt_s
+            if p.integrated:                                     # (3.52): z integrates the nominal loop
+                z[r, i] += kp * (e - e_prev[r, i])
+                s_out[r, i] = de - de0[r, i] + z[r, i]
+                z[r, i] += ki * e * p.dt_s
+                e_prev[r, i] = e
+            else:                                                # (3.53)
+                s_out[r, i] = de + kp * (e - e0[r, i]) + ki * int_e[r, i] - de0[r, i]
+                int_e[r, i] += e * p.dt_s
         for i in range(n):
             t0 = N0[r, i]
             for j in range(n):
                 t0 += M0[r, i, j] * tau1_out[r, j]
             tau0_out[r, i] = t0                                                          # (3.51)
+        inv_norm = inverse_mass_norm(M0, r, n) if p.phi_rule else 0.0
         for i in range(n):
-            x = s_out[r, i] * p.s_gain[i]
+            s_gain, phi = p.s_gain[i], p.phi0_rad_s[i]
+            if p.phi_rule:                                       # discrete stability of the switching loop
+                need = p.dt_s * inv_norm * p.gamma_nm[i] * p.switch_slope / p.loop_gain_max
+                if need > phi:
+                    s_gain = s_gain * (phi / need)
+                    phi = need
+            phi_out[r, i] = phi
+            x = s_out[r, i] * s_gain
             if p.switch_mode == SWITCH_SAT:                      # sat(s / phi)
                 u = min(1.0, max(-1.0, x))
             elif p.switch_mode == SWITCH_SIGN:                   # sign(s)
@@ -171,14 +239,14 @@ def ismc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
             tau[r, i] = tau0_out[r, i] + tau1_out[r, i]                                  # (3.60)
 
 
-
 class ISMC(Controller):
     """Integral sliding mode control (eqs. 3.51-3.60); signals s (rad/s), the nominal and
     switching torques (N m) and the gains in use (1/s, 1/s^2)."""
     name = "ismc"
     Config = ISMCConfig
-    SIGNALS = ("s", "tau_nominal", "tau_switching", "kp", "ki")
-    SIGNAL_UNITS = {"s": "rad/s", "tau_nominal": "N m", "tau_switching": "N m", "kp": "1/s", "ki": "1/s^2"}
+    SIGNALS = ("s", "tau_nominal", "tau_switching", "kp", "ki", "phi")
+    SIGNAL_UNITS = {"s": "rad/s", "tau_nominal": "N m", "tau_switching": "N m", "kp": "1/s", "ki": "1/s^2",
+                    "phi": "rad/s"}
     MODEL = "full"
 
     @staticmethod
@@ -187,7 +255,7 @@ class ISMC(Controller):
 
     @staticmethod
     def initial_state(params, batch, n):
-        return ISMCState(*np.zeros((3, batch, n)))
+        return ISMCState(*np.zeros((5, batch, n)))
 
     # hooks of the numpy oracle (AFISMC replaces them) ---------------------------------------
     def gains(self, e: np.ndarray, de: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -195,11 +263,21 @@ class ISMC(Controller):
         p = self.params_tuple
         return np.broadcast_to(p.kp0_per_s, e.shape), np.broadcast_to(p.ki0_per_s2, e.shape)
 
-    def switching(self, s: np.ndarray) -> np.ndarray:
+    def switching(self, s: np.ndarray, phi: np.ndarray) -> np.ndarray:
         """The bounded switching function u(s) in [-1, 1]: sat(s/phi) or sign(s)."""
         if self.config.switching == "sign":
             return np.sign(s)
-        return sat(s / per_joint(self.config.phi_rad_s, self.n, "phi_rad_s"))
+        return sat(s / phi)
+
+    def boundary_layer(self, M0: np.ndarray) -> np.ndarray:
+        """phi (B, n) in use: phi_rad_s, raised by the discrete stability rule where it applies."""
+        p = self.params_tuple
+        phi = np.broadcast_to(p.phi0_rad_s, (len(M0), self.n))
+        if not p.phi_rule:
+            return phi
+        inv = np.linalg.norm(np.linalg.inv(M0), ord=2, axis=(-2, -1))
+        need = p.dt_s * inv[:, None] * p.gamma_nm * p.switch_slope / p.loop_gain_max
+        return np.maximum(phi, need)
 
     def law_numpy(self, q, dq, q_d, dq_d, ddq_d):
         e, de = q - q_d, dq - dq_d
@@ -207,19 +285,29 @@ class ISMC(Controller):
         if self.ticks == 0:
             st.e0[...] = e
             st.de0[...] = de
+            st.e_prev[...] = e
         kp, ki = self.gains(e, de)
         b = self.ctx.belief
+        M0 = b.mass_matrix(q)
         v = ddq_d - kp * de - ki * e
-        tau0 = np.einsum("...ij,...j->...i", b.mass_matrix(q), v) + b.bias(q, dq)      # (3.51)
-        s = de + kp * (e - st.e0) + ki * st.int_e - st.de0                              # (3.53)
-        tau1 = -self.params_tuple.gamma_nm * self.switching(s)                          # (3.55)
-        st.int_e[...] += e * self.dt_s
+        tau0 = np.einsum("...ij,...j->...i", M0, v) + b.bias(q, dq)                   # (3.51)
+        if self.params_tuple.integrated:                                                # (3.52)
+            st.z[...] += kp * (e - st.e_prev)
+            s = de - st.de0 + st.z
+            st.z[...] += ki * e * self.dt_s
+            st.e_prev[...] = e
+        else:
+            s = de + kp * (e - st.e0) + ki * st.int_e - st.de0                          # (3.53)
+            st.int_e[...] += e * self.dt_s
+        phi = self.boundary_layer(M0)
+        tau1 = -self.params_tuple.gamma_nm * self.switching(s, phi)                     # (3.55)
         sig = self.signals
         sig["s"][...] = s
         sig["tau_nominal"][...] = tau0
         sig["tau_switching"][...] = tau1
         sig["kp"][...] = kp
         sig["ki"][...] = ki
+        sig["phi"][...] = phi
         self.ticks += 1
         return np.clip(tau0 + tau1, -self.torque_limit_nm, self.torque_limit_nm)            # (3.60)
 
