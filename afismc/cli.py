@@ -55,7 +55,11 @@ def main():
 @click.option("--no-plots", is_flag=True, help="skip the PNG plots")
 @click.option("--no-logs", is_flag=True, help="skip the MCAP and Rerun files")
 @click.option("--fresh", is_flag=True, help="a study: start over instead of resuming its table")
-def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool, fresh: bool):
+@click.option("--engine", type=click.Choice(["local", "ray"]), default="local", show_default=True,
+              help="a study: run its chunks here, or as Ray tasks")
+@click.option("--address", default=None, help="with --engine ray: a running cluster (default: start a local one)")
+def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool, fresh: bool, engine: str,
+        address: str | None):
     """Run every case of EXPERIMENT_FILE and print the results table (a study: run it)."""
     from .experiment import load_experiment, run_experiment
 
@@ -65,7 +69,15 @@ def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool, fr
         console.print(f"[red]error:[/red] {exc}")
         sys.exit(2)
     if exp.study is not None:             # a Monte Carlo or a sweep: the file's cases are its templates
-        _study(exp, exp.study, out_root, fresh)
+        _study(exp, exp.study, out_root, fresh, _runner(engine, address))
+        if exp.claims is not None:
+            from .claims import analyse
+
+            res = analyse(exp.study, exp.claims, Path(out_root) / exp.name)
+            c = res["counts"]
+            console.print(f"claims: {exp.claims.subject} RMS <= {exp.claims.baseline} in {c['wins']} of {c['fair']} "
+                          f"fair cells, chattering within {exp.claims.max_chattering_ratio:g}x in {c['calm']}; "
+                          f"wrote claims.json, claims.md, claims.png in {Path(out_root) / exp.name}")
         return
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeElapsedColumn(), console=console, transient=True) as bar:
@@ -92,14 +104,25 @@ def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool, fr
     sys.exit(1 if failed else 0)
 
 
-def _study(exp, plan, out_root: Path, fresh: bool = False) -> dict:
+def _runner(engine: str, address: str | None):
+    if engine == "local":
+        if address:
+            console.print("[red]error:[/red] --address needs --engine ray")
+            sys.exit(2)
+        return None
+    from .ray_engine import RayRunner
+
+    return RayRunner(address)
+
+
+def _study(exp, plan, out_root: Path, fresh: bool = False, runner=None) -> dict:
     from .study import run_study
 
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeElapsedColumn(), TimeRemainingColumn(), console=console, transient=True) as bar:
         task = bar.add_task(f"{exp.name}: {plan.n_runs} runs", total=1)
         try:
-            summary = run_study(plan, out_root, fresh=fresh, description=exp.description,
+            summary = run_study(plan, out_root, fresh=fresh, description=exp.description, runner=runner,
                                 progress=lambda k, n: bar.update(task, completed=k, total=n))
         except ConfigError as exc:
             console.print(f"[red]error:[/red] {exc}")
@@ -136,7 +159,11 @@ def _study(exp, plan, out_root: Path, fresh: bool = False) -> dict:
 @click.option("--threads", type=int, default=None, help="threads (default: every core)")
 @click.option("--out", "out_root", default="runs", show_default=True, type=click.Path(path_type=Path))
 @click.option("--fresh", is_flag=True, help="start over instead of resuming the study's table")
-def montecarlo(experiment_file: Path, runs, seed, case_name, threads, out_root: Path, fresh: bool):
+@click.option("--engine", type=click.Choice(["local", "ray"]), default="local", show_default=True,
+              help="run the chunks here, or as Ray tasks")
+@click.option("--address", default=None, help="with --engine ray: a running cluster (default: start a local one)")
+def montecarlo(experiment_file: Path, runs, seed, case_name, threads, out_root: Path, fresh: bool, engine: str,
+               address: str | None):
     """Monte Carlo over the uncertainty of one case of EXPERIMENT_FILE (its draws, per run)."""
     from .config import build, to_dict
     from .experiment import load_experiment
@@ -152,7 +179,7 @@ def montecarlo(experiment_file: Path, runs, seed, case_name, threads, out_root: 
     except ConfigError as exc:
         console.print(f"[red]error:[/red] {exc}")
         sys.exit(2)
-    _study(exp, plan, out_root, fresh)
+    _study(exp, plan, out_root, fresh, _runner(engine, address))
 
 
 @main.command()
@@ -160,7 +187,7 @@ def montecarlo(experiment_file: Path, runs, seed, case_name, threads, out_root: 
 @click.option("--budget", type=int, default=None, help="runs per case (default: the file's [tuning] budget)")
 @click.option("--out", "out_root", default="runs", show_default=True, type=click.Path(path_type=Path))
 def tune(experiment_file: Path, budget, out_root: Path):
-    """Tune the cases named in EXPERIMENT_FILE's [tuning] table (random search, same budget each)."""
+    """Tune the cases named in EXPERIMENT_FILE's [tuning] table (Optuna TPE, same budget each; resumes)."""
     import dataclasses
 
     from .experiment import load_experiment
@@ -184,7 +211,7 @@ def tune(experiment_file: Path, budget, out_root: Path):
             bar.update(task, completed=done[0], description=f"{name}: {i}/{n}, best {best:.4g}")
 
         out = tune_experiment(exp, cfg, out_root, progress)
-    table = Table(title=f"{exp.name}: random search, {cfg.budget} runs each, seed {cfg.seed}, "
+    table = Table(title=f"{exp.name}: {cfg.sampler} search, {cfg.budget} runs each, seed {cfg.seed}, "
                         f"{cfg.objective} on the tuning reference")
     for col in ("case", "start", "best", "best run"):
         table.add_column(col)

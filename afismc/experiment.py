@@ -35,6 +35,7 @@ import numpy as np
 
 from . import plots as plotting
 from .case import CaseConfig, case_from_dict
+from .claims import claims_from_dict
 from .config import ConfigError, build, to_dict
 from .logs.mcap_log import McapSink
 from .logs.rerun_log import RerunSink
@@ -55,6 +56,7 @@ class Experiment:
     montecarlo: MonteCarloConfig | None = None
     tuning: Any = None                       # afismc.tuning.TuningConfig from a [tuning] table, or None
     study: StudyPlan | None = None           # the study of a [montecarlo] or [sweep] table, validated
+    claims: Any = None                       # afismc.claims.ClaimsConfig of a [claims] table, or None
     raw_defaults: Any = None                 # the file's [defaults] and [[cases]] tables as read (a study
     raw_cases: tuple = ()                    # re-plans from them, e.g. with other --runs)
 
@@ -63,7 +65,7 @@ class Experiment:
         return montecarlo_plan(self.name, self.cases, self.raw_cases, mc, str(self.path))
 
 
-_TOP_KEYS = {"description", "defaults", "cases", "montecarlo", "sweep", "tuning"}
+_TOP_KEYS = {"description", "defaults", "cases", "montecarlo", "sweep", "tuning", "claims"}
 
 
 def load_experiment(path: str | Path) -> Experiment:
@@ -112,6 +114,11 @@ def load_experiment(path: str | Path) -> Experiment:
         if not isinstance(data["sweep"], dict):
             raise ConfigError(f"{where}: key 'sweep' must be a table")
         study = sweep_plan(path.stem, defaults, cases, raw_cases, data["sweep"], where)
+    claims = None
+    if "claims" in data:
+        if not isinstance(data["claims"], dict):
+            raise ConfigError(f"{where}: key 'claims' must be a table")
+        claims = claims_from_dict(data["claims"], study, where)
     tuning = None
     if "tuning" in data:
         if not isinstance(data["tuning"], dict):
@@ -120,7 +127,8 @@ def load_experiment(path: str | Path) -> Experiment:
         for name in tuning.cases:
             if name not in names:
                 raise ConfigError(f"{where}: key 'tuning.cases' names {name!r}, not a case; allowed: {allowed}")
-    return Experiment(path.stem, path, description, tuple(cases), text, mc, tuning, study, defaults, tuple(raw_cases))
+    return Experiment(path.stem, path, description, tuple(cases), text, mc, tuning, study, claims, defaults,
+                      tuple(raw_cases))
 
 
 def case_summary(result: RunResult) -> dict:

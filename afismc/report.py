@@ -9,10 +9,13 @@ from pathlib import Path
 import numpy as np
 
 from . import plots
+from . import report_claims as rc
 from .experiment import load_experiment, run_experiment, safe_name
+from .study import run_study
 from .simulate import run_batch
 
-EXPERIMENTS = ("table4_1", "itae", "step_compare", "baselines", "puma560", "puma560_compare")
+EXPERIMENTS = ("table4_1", "table4_1_thesis_setup", "itae", "step_compare", "baselines", "puma560",
+               "puma560_compare")
 MC_RUNS = 200          # runs per controller in the report's paired Monte Carlo (the file says 1000)
 
 
@@ -38,9 +41,20 @@ def write_report(experiments_dir: Path = Path("experiments"), runs_dir: Path = P
              "inertias × 1.2 and motors delivering 20 % less than commanded. Control period 1 ms, "
              "RK4 at 1 ms, torque limit 50 N·m per joint, the same reference for every row.", ""]
     lines += table41_section(res["table4_1"], runs_dir, out_dir)
+    if progress is not None:
+        progress("table4_1_search")
+    run_study(load_experiment(experiments_dir / "table4_1_search.toml").study, runs_dir, fresh=True)
+    lines += rc.table41_section(runs_dir, {n: r.metrics["rms_rad"] for n, r in res["table4_1_thesis_setup"].items()})
     lines += itae_section(res["itae"])
     lines += step_section(res["step_compare"], out_dir)
     lines += baselines_section(res["baselines"])
+    if progress is not None:
+        progress("claims")
+    claims = rc.run_claims(experiments_dir, runs_dir)
+    design = rc.run_claims(experiments_dir, runs_dir, "design_set")
+    lines += rc.claims_section(claims, design, runs_dir, out_dir)
+    lines += rc.mechanism_section()
+    lines += rc.stability_section()
     if progress is not None:
         progress("montecarlo")
     lines += montecarlo_section(load_experiment(experiments_dir / "montecarlo.toml"), MC_RUNS, out_dir)

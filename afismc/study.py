@@ -67,7 +67,7 @@ def run_plan(plan: StudyPlan, out: Path, *, fresh: bool = False, progress=None, 
     (runner or run_local)(plan, chunks, on_chunk, lambda k: progress and progress(finished[0] + k, total))
     return {"wall_seconds": time.perf_counter() - t0, "chunks": len(plan.chunks()), "chunks_run": len(chunks),
             "chunks_resumed": len(done), "chunk_runs": plan.chunk_runs, "engine": "local" if runner is None else
-            getattr(runner, "engine", "custom")}
+            getattr(runner, "engine", "custom"), "engine_startup_s": getattr(runner, "startup_s", 0.0)}
 
 
 def run_local(plan: StudyPlan, chunks, on_chunk, tick=None) -> None:

@@ -117,6 +117,14 @@ class StudyPlan:
     def fingerprint(self) -> str:
         return hashlib.sha256(json.dumps(self.fingerprint_data(), sort_keys=True).encode()).hexdigest()
 
+    def with_controller_params(self, overrides: dict[str, dict], experiment: str) -> "StudyPlan":
+        """The same study with ``overrides`` (controller name -> config keys) applied to every cell
+        of that controller, under another experiment name (its own runs/ folder)."""
+        cells = tuple(dataclasses.replace(c, controller_params=dataclasses.replace(c.controller_params,
+                                                                                   **overrides[c.controller]))
+                      if c.controller in overrides else c for c in self.cells)
+        return dataclasses.replace(self, cells=cells, experiment=experiment)
+
 
 def _template(exp_cases, raw_cases, name: str, where: str, table: str):
     names = [c.name for c in exp_cases]

@@ -1,34 +1,43 @@
 """One tuning procedure for every controller of a comparison (an experiment file's ``[tuning]``).
 
-The procedure, the same for all: random search with a fixed budget of runs on a *tuning*
-reference (different from the evaluation one), from a seeded generator, minimising one metric
-(by default the joint RMS error).  Candidate 0 is the case's own gains; the others draw every
-tunable gain independently:
+The procedure, the same for all: a fixed budget of runs on a *tuning* reference (different from
+the evaluation one), minimising one metric (by default the joint RMS error), from the case's own
+gains (trial 0).  Every tunable gain is searched independently:
 
 * gains (``kp*``, ``ki*``, ``kd*``, ``gamma*``): log-uniform within [start / spread, start x spread]
   (``spread`` = 10 by default), one value shared by all joints (the start's first element);
 * fractional orders (``lambda_order``, ``mu_order``): uniform within [0.5, 1.5].
 
-A run that diverges or saturates more than ``max_saturation`` of its samples scores infinity.
-The result is the best candidate's controller parameters, to be written into the experiment file
-(with the procedure, budget and seed stated there).
+``sampler = "tpe"`` (the default) searches with Optuna's TPE sampler, seeded; trials are kept in
+a journal file (``runs/<name>/tuning/<case>.journal``), so a stopped tuning resumes where it
+stopped (every finished trial kept; the trials after the stop come from a sampler seeded anew, so
+they may differ from an uninterrupted tuning's), and a larger budget continues it; ``workers`` > 1 runs trials in parallel threads, each with its own sampler seed (then the
+order of the trials, and so the result, depends on timing); ``pruning`` stops a trial early, at a
+quarter, half or three quarters of its run, when its error so far is worse than the median of the
+trials before it.  ``sampler = "random"`` is the first release's random search (its draws exactly).
+A run that diverges or saturates more than ``max_saturation`` of its samples scores infinity.  The
+result is the best trial's controller parameters, to be written into the experiment file (with
+the procedure, budget and seed stated there), and each case's optimisation history as a PNG.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
+import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
-from . import references
+from . import metrics, references
+from .case import CaseConfig, assemble
 from .config import ConfigError, build, param, to_dict
-from .case import CaseConfig
-from .simulate import run_case
+from .plant import DivergenceError
+from .simulate import Run
 
 GAIN_PREFIXES = ("kp", "ki", "kd", "gamma")
 ORDER_FIELDS = ("lambda_order", "mu_order")
@@ -36,7 +45,7 @@ ORDER_FIELDS = ("lambda_order", "mu_order")
 
 @dataclass(frozen=True)
 class TuningConfig:
-    """The ``[tuning]`` table: which cases, how many runs each, on which reference."""
+    """The ``[tuning]`` table: which cases, how many runs each, on which reference, how searched."""
     cases: tuple[str, ...] = param(("",), doc="names of the cases to tune (each gets the same budget)")
     budget: int = param(48, ge=1, le=10_000, doc="runs per case, the start included")
     seed: int = param(0, ge=0, doc="seed of the search")
@@ -46,6 +55,10 @@ class TuningConfig:
     max_saturation: float = param(0.05, ge=0.0, le=1.0,
                                   doc="runs saturating more than this fraction of samples score inf, 1")
     reference: Any = param(None, doc="the tuning reference (a reference table with its kind), required")
+    sampler: Literal["tpe", "random"] = param("tpe", doc="tpe: Optuna's TPE, seeded; random: the first "
+                                              "release's random search")
+    workers: int = param(1, ge=1, le=64, doc="trials in parallel (threads), each sampler with its own seed")
+    pruning: bool = param(False, doc="stop a trial at 1/4, 1/2 or 3/4 of its run when worse than the median")
 
 
 def tuning_from_dict(data: dict, where: str) -> TuningConfig:
@@ -58,6 +71,9 @@ def tuning_from_dict(data: dict, where: str) -> TuningConfig:
                           + ", ".join(repr(k) for k in references.REFERENCE_KINDS))
     ref_cfg = build(references.REFERENCE_KINDS[kind], ref, where=where, prefix="tuning.reference.")
     cfg = build(TuningConfig, {k: v for k, v in data.items() if k != "reference"}, where=where, prefix="tuning.")
+    if cfg.objective not in metrics.ONLINE or "per_joint" in cfg.objective:
+        raise ConfigError(f"{where}: key 'tuning.objective' = {cfg.objective!r} is not a run metric; allowed: "
+                          + ", ".join(k for k in metrics.ONLINE if "per_joint" not in k))
     return dataclasses.replace(cfg, reference=ref_cfg)
 
 
@@ -92,36 +108,193 @@ def candidates(params, budget: int, spread: float, rng: np.random.Generator) -> 
     return out
 
 
-def score(case: CaseConfig, objective: str, max_saturation: float) -> tuple[float, dict]:
-    res = run_case(case)
-    m = res.metrics
-    if not res.ok or m.get("saturation_fraction", 0.0) > max_saturation or objective not in m:
-        return math.inf, m
-    value = float(m[objective])
-    return (value if math.isfinite(value) else math.inf), m
+def score(case: CaseConfig, objective: str, max_saturation: float, report=None) -> tuple[float, dict]:
+    """The objective of one run (inf if it diverges or saturates too much), and its metrics.
+
+    ``report(fraction, value_so_far)`` is called at 1/4, 1/2 and 3/4 of the run and may return True
+    to stop it there (pruning); the run then scores the value so far, marked ``pruned``.
+    """
+    run = Run(assemble(case), record=False)
+    N, dt = run.n_steps, run.a.plant.control_period_s
+    try:
+        for part in (1, 2, 3, 4):
+            run.advance(N * part // 4)
+            if part < 4 and report is not None:
+                so_far = metrics.finish_sums(run.sums, dt)
+                if report(part / 4, _value(so_far, objective, max_saturation)):
+                    return _value(so_far, objective, max_saturation), so_far | {"pruned": True}
+    except DivergenceError:
+        return math.inf, {}
+    m = metrics.finish_sums(run.sums, dt)
+    return _value(m, objective, max_saturation), m
 
 
-def tune_case(case: CaseConfig, cfg: TuningConfig, progress=None) -> dict:
-    """Random search for one case; returns the best parameters and the trace."""
-    rng = np.random.default_rng([cfg.seed, sum(map(ord, case.name))])
+def _value(m: dict, objective: str, max_saturation: float) -> float:
+    if m.get("saturation_fraction", 0.0) > max_saturation:
+        return math.inf
+    v = float(m[objective])
+    return v if math.isfinite(v) else math.inf
+
+
+def _tuned(params) -> dict:
+    return {k: v for k, v in to_dict(params).items() if k in _tunable(params)}
+
+
+def tune_case(case: CaseConfig, cfg: TuningConfig, progress=None, journal_dir: Path | None = None) -> dict:
+    """Tune one case (see the module docstring); returns the best parameters and the trace."""
     trial_case = dataclasses.replace(case, reference=cfg.reference, duration_s=cfg.duration_s, thesis=None)
-    best = (math.inf, None, None)
-    trace = []
+    if cfg.sampler == "random":
+        return _random_search(case, trial_case, cfg, progress)
+    return _optuna_search(case, trial_case, cfg, progress, journal_dir)
+
+
+def _result(case, cfg, trace, best_value, best_params, extra=None) -> dict:
+    if best_params is None:
+        raise ConfigError(f"tuning {case.name}: every one of the {cfg.budget} candidates diverged or saturated")
+    return {"case": case.name, "controller": case.controller, "objective": cfg.objective, "sampler": cfg.sampler,
+            "start_value": trace[0], "best_value": best_value, "best_index": trace.index(best_value),
+            "tuned": _tuned(best_params), "trace": trace} | (extra or {})
+
+
+def _random_search(case, trial_case, cfg, progress) -> dict:
+    rng = np.random.default_rng([cfg.seed, sum(map(ord, case.name))])        # the first release's draws
+    best, trace = (math.inf, None), []
     for i, params in enumerate(candidates(case.controller_params, cfg.budget, cfg.spread, rng)):
-        value, m = score(dataclasses.replace(trial_case, controller_params=params), cfg.objective,
-                         cfg.max_saturation)
+        value, _ = score(dataclasses.replace(trial_case, controller_params=params), cfg.objective, cfg.max_saturation)
         trace.append(value)
         if value < best[0]:
-            best = (value, params, m)
+            best = (value, params)
         if progress is not None:
             progress(case.name, i + 1, cfg.budget, best[0])
-    value, params, _ = best
-    if params is None:
-        raise ConfigError(f"tuning {case.name}: every one of the {cfg.budget} candidates diverged or saturated")
-    tuned = {k: v for k, v in to_dict(params).items() if k in _tunable(params)}
-    return {"case": case.name, "controller": case.controller, "objective": cfg.objective,
-            "start_value": trace[0], "best_value": value, "best_index": trace.index(value),
-            "tuned": tuned, "trace": trace}
+    return _result(case, cfg, trace, best[0], best[1])
+
+
+def _suggest(trial, params) -> Any:
+    """The trial's controller config: every tunable field drawn from its range (module docstring)."""
+    changes = {}
+    for name, kind in _tunable(params).items():
+        start = getattr(params, name)
+        if kind == "order":
+            changes[name] = trial.suggest_float(name, 0.5, 1.5)
+        elif float(start[0]) > 0.0:
+            changes[name] = (trial.suggest_float(name, float(start[0]) / trial.study.user_attrs["spread"],
+                                                 float(start[0]) * trial.study.user_attrs["spread"], log=True),)
+    return dataclasses.replace(params, **changes)
+
+
+def _fingerprint(case: CaseConfig, cfg: TuningConfig) -> str:
+    data = {"case": to_dict(case), "tuning": to_dict(dataclasses.replace(cfg, cases=(), workers=1, budget=1))}
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+
+
+def _optuna_search(case, trial_case, cfg, progress, journal_dir) -> dict:
+    import optuna
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    if journal_dir is None:
+        storage = optuna.storages.InMemoryStorage()
+    else:
+        journal_dir.mkdir(parents=True, exist_ok=True)
+        storage = JournalStorage(JournalFileBackend(str(journal_dir / f"{_stem(case.name)}.journal")))
+    fp = _fingerprint(case, cfg)
+    pruner = optuna.pruners.MedianPruner(n_startup_trials=5) if cfg.pruning else optuna.pruners.NopPruner()
+    seed = _case_seed(cfg.seed, case.name)
+    study = optuna.create_study(study_name=case.name, storage=storage, direction="minimize", load_if_exists=True,
+                                sampler=_tpe(seed), pruner=pruner)
+    if study.user_attrs.get("fingerprint", fp) != fp:
+        raise ConfigError(f"tuning {case.name}: {journal_dir} holds a tuning of another config (case, reference, "
+                          "budget or search); delete its journal or tune into another --out")
+    if not study.trials:
+        study.set_user_attr("fingerprint", fp)
+        study.set_user_attr("spread", cfg.spread)
+        study.enqueue_trial({k: v[0] if isinstance(v, list) else v for k, v in _tuned(case.controller_params).items()})
+    done = threading.Lock()
+
+    def objective(trial) -> float:
+        params = _suggest(trial, case.controller_params)
+
+        def report(fraction, value):
+            trial.report(value if math.isfinite(value) else 1e300, int(fraction * 4))
+            return trial.should_prune()
+
+        value, m = score(dataclasses.replace(trial_case, controller_params=params), cfg.objective,
+                         cfg.max_saturation, report if cfg.pruning else None)
+        if m.get("pruned"):
+            raise optuna.TrialPruned()
+        if progress is not None:
+            with done:
+                progress(case.name, len(trial.study.trials), cfg.budget, _best(trial.study))
+        return value
+
+    stop = optuna.study.MaxTrialsCallback(cfg.budget, states=None)
+    workers = []
+    for w in range(cfg.workers):
+        s = study if w == 0 else optuna.load_study(study_name=case.name, storage=storage, pruner=pruner,
+                                                   sampler=_tpe(seed + w))
+        workers.append(threading.Thread(target=s.optimize, args=(objective,),
+                                        kwargs={"n_trials": cfg.budget, "callbacks": [stop]}, daemon=True))
+    for t in workers:
+        t.start()
+    for t in workers:
+        t.join()
+    trials = sorted(study.get_trials(deepcopy=False), key=lambda t: t.number)[:cfg.budget]
+    trace = [t.value if t.state == optuna.trial.TrialState.COMPLETE else math.inf for t in trials]
+    complete = [t for t in trials if t.state == optuna.trial.TrialState.COMPLETE and math.isfinite(t.value)]
+    if not complete:
+        return _result(case, cfg, trace, math.inf, None)
+    best = min(complete, key=lambda t: (t.value, t.number))
+    params = case.controller_params if best.number == 0 else dataclasses.replace(
+        case.controller_params, **{k: ((v,) if isinstance(getattr(case.controller_params, k), tuple) else v)
+                                    for k, v in best.params.items()})
+    extra = {"pruned": sum(t.state == optuna.trial.TrialState.PRUNED for t in trials), "study": study}
+    return _result(case, cfg, trace, best.value, params, extra)
+
+
+def _case_seed(seed: int, name: str) -> int:
+    """A case's own sampler seed: independent streams per case from one study seed (as the random
+    search draws with default_rng([seed, sum(map(ord, name))]))."""
+    return int(np.random.SeedSequence([seed, sum(map(ord, name))]).generate_state(1)[0])
+
+
+def _tpe(seed: int):
+    """Optuna's TPE, multivariate (the gains of a law act together, so their joint density is modelled)."""
+    import optuna
+
+    return optuna.samplers.TPESampler(seed=seed, multivariate=True)
+
+
+def _best(study) -> float:
+    try:
+        return float(study.best_value)
+    except ValueError:
+        return math.inf
+
+
+def _stem(name: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "+-_." else "_" for ch in name.replace("%", "pct"))
+
+
+def _history_png(result: dict, path: Path) -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    v = np.array(result["trace"], dtype=float)
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ok = np.isfinite(v)
+    ax.semilogy(np.flatnonzero(ok), v[ok], ".", color="#4c72b0", label="trial")
+    best = np.minimum.accumulate(np.where(ok, v, np.inf))
+    ax.semilogy(np.arange(len(v))[np.isfinite(best)], best[np.isfinite(best)], "-", color="k", label="best so far")
+    ax.set_xlabel("trial")
+    ax.set_ylabel(result["objective"])
+    ax.set_title(f"{result['case']} ({result['sampler']}): optimisation history", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
 
 
 def tune_experiment(exp, cfg: TuningConfig, out_root: Path = Path("runs"), progress=None) -> dict:
@@ -132,11 +305,17 @@ def tune_experiment(exp, cfg: TuningConfig, out_root: Path = Path("runs"), progr
     if missing:
         raise ConfigError(f"{exp.path}: tuning.cases names {missing[0]!r}, not a case; allowed: "
                           + ", ".join(repr(n) for n in names))
-    results = [tune_case(c, cfg, progress) for c in chosen]
-    out = {"experiment": exp.name, "tuning": to_dict(cfg), "results": results}
     path = Path(out_root) / exp.name
     path.mkdir(parents=True, exist_ok=True)
-    (path / "tuning.json").write_text(json.dumps(out, indent=2, default=float))
+    results = []
+    for c in chosen:
+        r = tune_case(c, cfg, progress, journal_dir=path / "tuning")
+        r.pop("study", None)
+        r["trace"] = [v if math.isfinite(v) else None for v in r["trace"]]
+        r["history_png"] = str(_history_png(r, path / f"tuning-{_stem(c.name)}.png"))
+        results.append(r)
+    out = {"experiment": exp.name, "tuning": to_dict(cfg), "results": results}
+    (path / "tuning.json").write_text(json.dumps(out, indent=2, allow_nan=False))
     out["file"] = str(path / "tuning.json")
     return out
 

@@ -93,7 +93,7 @@ def test_no_import_cycles():
 
 def test_nothing_below_the_experiment_layer_imports_it():
     graph = import_graph()
-    top = {"afismc.experiment", "afismc.cli", "afismc.report", "afismc.bench"}
+    top = {"afismc.experiment", "afismc.cli", "afismc.report", "afismc.report_claims", "afismc.bench"}
     offenders = sorted(m for m, deps in graph.items() if m not in top and deps & {"afismc.experiment"})
     assert offenders == []
 

@@ -98,11 +98,35 @@ def test_afismc_without_fuzzy_is_ismc():
 
 
 def test_afismc_gains_are_base_at_zero_error():
-    c = make_controller("afismc", {}, ctx())
+    c = make_controller("afismc", {"gain_filter": "none"}, ctx())
     kp, ki = c.gains(np.zeros((1, 3)), np.zeros((1, 3)))
     assert np.allclose(kp, 40.0, atol=1e-12) and np.allclose(ki, 400.0, atol=1e-12)
-    kp2, _ = c.gains(np.full((1, 3), 1.0), np.full((1, 3), 1.0))      # e, de PB -> Kp PB
-    assert np.all(kp2 > 40.0 * 1.3)
+    kp2, ki2 = c.gains(np.full((1, 3), 1.0), np.full((1, 3), 1.0))     # |e| PB and growing -> Kp PB, Ki Z
+    assert np.all(kp2 > 40.0 * 1.3) and np.all(ki2 < 400.0 * 0.7)
+
+
+def test_the_magnitude_reading_is_the_same_for_either_sign_of_the_error():
+    c = make_controller("afismc", {"gain_filter": "none"}, ctx())
+    rng = np.random.default_rng(4)
+    e, de = rng.normal(0, 0.01, (1, 3)), rng.normal(0, 0.1, (1, 3))
+    a, b = c.gains(e, de), c.gains(-e, -de)
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    p = make_controller("afismc", {"gain_filter": "none", "fis2_sign": "project"}, ctx())
+    assert not np.allclose(p.gains(e, de)[0], p.gains(-e, -de)[0])     # the printed tables are not
+
+
+def test_the_gain_filter_has_the_loop_time_constant():
+    """tau = 1/sqrt(Ki_base) = 50 ms: after tau the filtered gain has moved 1 - 1/e of a step."""
+    c = make_controller("afismc", {}, ctx())
+    raw = make_controller("afismc", {"gain_filter": "none"}, ctx())
+    e, de = np.full((1, 3), 1.0), np.full((1, 3), 1.0)
+    target = raw.gains(e, de)[0]
+    c.reset(1)
+    for _ in range(50):                                 # 50 ticks of 1 ms
+        kp, _ = c.gains(e, de)
+        c.ticks += 1
+    moved = (kp - 40.0) / (target - 40.0)
+    assert np.allclose(moved, 1 - np.exp(-1), atol=0.01)
 
 
 def _closed_loop(name, params, q0_err, ticks=1500, dt=0.001):

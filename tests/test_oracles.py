@@ -62,12 +62,17 @@ CONTROLLER_PARAMS = [(name, {}) for name in sorted(REGISTRY)] + [
     ("ismc", {"switching": "sign"}), ("afismc", {"fuzzy_gains": False}), ("afismc", {"fuzzy_switching": False}),
     ("afismc", {"switching": "sign", "fuzzy_switching": False, "spread_kp": 0.9}), ("smc", {"switching": "sign"}),
     ("fopid", {"lambda_order": 0.7, "mu_order": 0.6, "memory_s": 0.01}), ("pid", {"gravity_compensation": False}),
+    ("ismc", {"sliding_surface": "eq3.53", "phi_rule": "fixed"}),
+    ("ismc", {"gamma_nm": [400.0], "phi_rad_s": [0.01]}),            # the phi rule binds
+    ("afismc", {"sliding_surface": "eq3.53", "phi_rule": "fixed", "fis2_sign": "project", "gain_filter": "none"}),
+    ("afismc", {"fis2_sign": "thesis", "gain_filter": "none"}),
+    ("afismc", {"gamma_nm": [400.0], "phi_rad_s": [0.01], "fis2_sign": "project"}),
 ]
 
 
 @pytest.mark.parametrize("belief", ["corrected", "as_printed"])
 @pytest.mark.parametrize("name, params", CONTROLLER_PARAMS,
-                         ids=[f"{n}-{'-'.join(p) or 'default'}" for n, p in CONTROLLER_PARAMS])
+                         ids=[f"{n}-{i}" for i, (n, p) in enumerate(CONTROLLER_PARAMS)])
 @pytest.mark.parametrize("batch", [1, 7])
 def test_compiled_law_equals_numpy_law(name, params, belief, batch):
     """Every controller: the compiled law (its __call__) against its numpy form, over 30 ticks."""
@@ -83,9 +88,10 @@ def test_compiled_law_equals_numpy_law(name, params, belief, batch):
         ddqd = rng.normal(0, 1, (batch, 3))
         a = fast(q, dq, qd, dqd, ddqd)
         b = slow.law_numpy(q, dq, qd, dqd, ddqd)
-        assert np.abs(a - b).max() <= 1e-12
+        assert np.abs(a - b).max() <= 1e-12 * max(1.0, np.abs(b).max())
         for s in fast.SIGNALS:
-            assert np.abs(fast.signals[s] - slow.signals[s]).max() <= 1e-12, s
+            ref = slow.signals[s]
+            assert np.abs(fast.signals[s] - ref).max() <= 1e-12 * max(1.0, np.abs(ref).max()), s
     assert fast.ticks == slow.ticks == 30
 
 

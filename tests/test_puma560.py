@@ -199,11 +199,18 @@ def test_tuning_improves_on_the_start_with_a_small_budget(tmp_path):
     from afismc.tuning import candidates, tune_experiment
 
     exp = load_experiment(Path(__file__).resolve().parent.parent / "experiments" / "puma560_compare.toml")
-    cfg = dataclasses.replace(exp.tuning, budget=4, duration_s=0.5, cases=("PID",))
-    out = tune_experiment(exp, cfg, tmp_path)
-    r = out["results"][0]
-    assert len(r["trace"]) == 4 and r["best_value"] == min(r["trace"]) <= r["start_value"]
-    assert set(r["tuned"]) == {"kp_nm_per_rad", "ki_nm_per_rad_s", "kd_nm_s_per_rad"}
+    for sampler in ("tpe", "random"):
+        cfg = dataclasses.replace(exp.tuning, budget=6, duration_s=0.5, cases=("PID",), sampler=sampler)
+        out = tune_experiment(exp, cfg, tmp_path / sampler)
+        r = out["results"][0]
+        finite = [v for v in r["trace"] if v is not None]
+        assert len(r["trace"]) == 6 and r["best_value"] == min(finite) <= r["start_value"] == r["trace"][0]
+        assert set(r["tuned"]) == {"kp_nm_per_rad", "ki_nm_per_rad_s", "kd_nm_s_per_rad"}
+        assert Path(r["history_png"]).stat().st_size > 5_000
+    # the TPE search is seeded: the same trials again (from a fresh journal)
+    again = tune_experiment(exp, dataclasses.replace(cfg, sampler="tpe"), tmp_path / "tpe2")
+    assert again["results"][0]["trace"] == json.loads((tmp_path / "tpe" / "puma560_compare" / "tuning.json")
+                                                      .read_text())["results"][0]["trace"]
     # the draws are seeded: the same candidates twice, other candidates for another seed
     params = exp.cases[0].controller_params
     a = candidates(params, 5, 10.0, np.random.default_rng(1))
@@ -226,6 +233,21 @@ def test_puma_run_is_logged_and_drawn(tmp_path):
     assert m.njnt == 3 and m.nu == 3                      # the welded model, as it ran
     assert (tmp_path / "AFISM.rrd").stat().st_size > 100_000
     assert res.ok
+
+
+def test_a_stopped_tuning_resumes_from_its_journal(tmp_path):
+    from afismc.experiment import load_experiment
+    from afismc.tuning import tune_experiment
+
+    exp = load_experiment(Path(__file__).resolve().parent.parent / "experiments" / "puma560_compare.toml")
+    cfg = dataclasses.replace(exp.tuning, budget=4, duration_s=0.3, cases=("ISMC",))
+    whole = tune_experiment(exp, dataclasses.replace(cfg, budget=8), tmp_path / "whole")["results"][0]
+    tune_experiment(exp, cfg, tmp_path / "parts")                       # stopped after 4 trials ...
+    resumed = tune_experiment(exp, dataclasses.replace(cfg, budget=8), tmp_path / "parts")["results"][0]
+    assert resumed["trace"][:4] == whole["trace"][:4] and len(resumed["trace"]) == 8
+    other = dataclasses.replace(cfg, budget=8, duration_s=0.4)            # ... but not into another config
+    with pytest.raises(ConfigError, match="holds a tuning of another config"):
+        tune_experiment(exp, other, tmp_path / "parts")
 
 
 def test_tune_cli(tmp_path):

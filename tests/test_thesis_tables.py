@@ -69,12 +69,11 @@ def test_rows_at_or_below_thesis_rms(table4_1):
 
 @pytest.mark.xfail(strict=True, reason=(
     "Fig. 4.24's claim (AFISMC lower rise time, settling time and undershoot than ISMC) does not "
-    "reproduce on the MuJoCo plant.  0.1 rad step on every joint, shared base gains (phi 0.25 rad/s), "
-    "measured per joint 1/2/3: rise AFISM 0.079/0.182/0.185 s vs ISM 0.090/0.179/0.180 s; settling "
-    "0.225/1.545/0.379 s vs 0.374/0.268/0.277 s; undershoot (joint 1) 10.8 % vs 7.4 %.  AFISMC wins "
-    "joint 1's rise and settling only, and its scheduled gains chatter during the step (1.1e5 vs "
-    "96 N m/s).  With FIS-2 scaled to the step (e 0.1 rad, de 1 rad/s) it is worse on every joint's "
-    "rise time (0.113/0.196/0.202 s)."))
+    "reproduce on the MuJoCo plant.  0.1 rad step on every joint, shared base gains, default reading, "
+    "measured per joint 1/2/3: rise AFISM 0.221/0.286/0.290 s vs ISM 0.090/0.179/0.180 s; settling "
+    "0.426/0.459/0.462 s vs 0.374/0.268/0.277 s; undershoot (joint 1) 4.3 % vs 7.4 % (lower, as "
+    "claimed).  FIS-2 lowers Ki while |e| is large, which slows the rise; chattering is now "
+    "83 vs 96 N m/s (the 2019-literal reading chattered at 1.1e5)."))
 def test_fig_4_24_step_claim(step_compare):
     a, i = step_compare["AFISM"].metrics, step_compare["ISM"].metrics
     for j in range(3):
@@ -128,6 +127,11 @@ def test_compare_is_on_one_plant_and_reference(puma560_compare):
     assert {c.controller for c in cases} == {"pid", "fopid", "fuzzy_pid", "fo_fuzzy_pid", "ismc", "afismc"}
 
 
+@pytest.mark.xfail(strict=True, reason=(
+    "With every controller tuned by Optuna's TPE (48 runs each, the same procedure), the PID family "
+    "ranks FO-Fuzzy-PID 4.34e-4 < PID 5.91e-4 < FOPID 6.84e-4 < Fuzzy-PID 7.28e-4 rad, not in the "
+    "quoted order (FO-Fuzzy-PID < FOPID < Fuzzy-PID < PID); the weaker random search of the first "
+    "release had reproduced it."))
 def test_compare_ranking_of_the_pid_family_matches_the_quoted_one(puma560_compare):
     """Quoted (Mohammed et al. 2016): FO-Fuzzy-PID < FOPID < Fuzzy-PID < PID."""
     quoted = ["FO-Fuzzy-PID", "FOPID", "Fuzzy-PID", "PID"]
@@ -138,3 +142,28 @@ def test_compare_ranking_of_the_pid_family_matches_the_quoted_one(puma560_compar
 def test_compare_sliding_modes_lead(puma560_compare):
     best_pid = min(rms(puma560_compare, n) for n in ("PID", "FOPID", "Fuzzy-PID", "FO-Fuzzy-PID"))
     assert rms(puma560_compare, "AFISMC") < rms(puma560_compare, "ISMC") < best_pid
+
+
+# --- Table 4.1 in magnitude (experiments/table4_1_thesis_setup.toml, the search's best setup) -----
+
+@pytest.fixture(scope="module")
+def thesis_setup(tmp_path_factory):
+    return _rms(tmp_path_factory, "table4_1_thesis_setup")
+
+
+def test_thesis_like_setup_keeps_table_4_1s_orderings(thesis_setup):
+    assert rms(thesis_setup, "AFISM") < rms(thesis_setup, "ISM")
+    assert rms(thesis_setup, "AFISM+20%") < rms(thesis_setup, "ISM+20%")
+    assert rms(thesis_setup, "AFISM+20%") > rms(thesis_setup, "AFISM")
+    assert rms(thesis_setup, "ISM+20%") > rms(thesis_setup, "ISM")
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "No setup of the search (experiments/table4_1_search.toml, 324 setups) puts all four rows within "
+    "2x of the thesis's figures; the best, committed as experiments/table4_1_thesis_setup.toml, gives "
+    "AFISM 4.47e-4 (3.1x), AFISM+20% 1.52e-3 (0.69x), ISM 6.05e-4 (0.26x), ISM+20% 1.60e-3 (0.33x): "
+    "the thesis's AFISM is 16x below its ISM without uncertainty, which two laws sharing their "
+    "nominal dynamics do not give."))
+def test_thesis_like_setup_matches_table_4_1_within_2x(thesis_setup):
+    for name, r in thesis_setup.items():
+        assert 0.5 <= r.metrics["rms_rad"] / r.case.thesis["rms_rad"] <= 2.0, name

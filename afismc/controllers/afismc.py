@@ -32,7 +32,7 @@ from typing import Literal
 import numpy as np
 
 from .. import fuzzy
-from ..config import ConfigError, param
+from ..config import ConfigError, param, per_joint
 from .ismc import (FIS2_MAGNITUDE, FIS2_PROJECT, FIS2_THESIS, ISMC, ISMCConfig, ISMCParams, ismc_params,
                    scheduled_gain)
 
@@ -49,8 +49,11 @@ class AFISMCConfig(ISMCConfig):
                                      "1 (normalised; the scales above give it units)")
     fuzzy_switching: bool = param(True, doc="FIS-1 replaces sat(s/phi) (false: ISMC's switching)")
     fuzzy_gains: bool = param(True, doc="FIS-2 schedules Kp and Ki (false: ISMC's constant gains)")
+    gain_filter: Literal["none", "loop"] = param(
+        "loop", doc="loop: the scheduled gains pass a first-order filter with the nominal loop's time "
+                    "constant 1/sqrt(Ki_base) (a schedule slower than the loop it schedules); none: raw")
     fis2_sign: Literal["project", "thesis", "magnitude"] = param(
-        "project", doc="the errors FIS-2 reads: project (e, de) with e = q - q_d; thesis (-e, -de), e = q_d - q "
+        "magnitude", doc="the errors FIS-2 reads: project (e, de) with e = q - q_d; thesis (-e, -de), e = q_d - q "
                        "(§3.2.1 after eq. 3.51); magnitude (|e|, sign(e) de): |e| and whether it grows")
 
 
@@ -65,7 +68,9 @@ def afismc_params(config: AFISMCConfig, context) -> ISMCParams:
                        e_scale_rad=config.e_scale_rad, de_scale_rad_s=config.de_scale_rad_s,
                        spreads=(config.spread_kp, config.spread_ki),
                        fis2_sign={"project": FIS2_PROJECT, "thesis": FIS2_THESIS,
-                                  "magnitude": FIS2_MAGNITUDE}[config.fis2_sign])
+                                  "magnitude": FIS2_MAGNITUDE}[config.fis2_sign],
+                       gain_time_constant_s=(1.0 / np.sqrt(per_joint(config.ki_per_s2, context.n_joints, "ki_per_s2"))
+                                             if config.gain_filter == "loop" else None))
 
 
 class AFISMC(ISMC):
@@ -94,8 +99,17 @@ class AFISMC(ISMC):
         else:
             fe, fde = p.fis2_sign * e, p.fis2_sign * de
         kp_out, ki_out = self.fis2(fe * p.e_gain, fde * p.de_gain)
-        return (scheduled_gain(p.kp0_per_s, c.spread_kp, kp_out, c.universe.lo, c.universe.hi),
-                scheduled_gain(p.ki0_per_s2, c.spread_ki, ki_out, c.universe.lo, c.universe.hi))
+        kp = scheduled_gain(p.kp0_per_s, c.spread_kp, kp_out, c.universe.lo, c.universe.hi)
+        ki = scheduled_gain(p.ki0_per_s2, c.spread_ki, ki_out, c.universe.lo, c.universe.hi)
+        if not p.gain_filtered:
+            return kp, ki
+        st = self.state
+        if self.ticks == 0:
+            st.kp_f[...] = p.kp0_per_s
+            st.ki_f[...] = p.ki0_per_s2
+        st.kp_f[...] += p.gain_alpha * (kp - st.kp_f)
+        st.ki_f[...] += p.gain_alpha * (ki - st.ki_f)
+        return st.kp_f.copy(), st.ki_f.copy()
 
     def switching(self, s, phi):
         if not self.config.fuzzy_switching:
@@ -103,3 +117,20 @@ class AFISMC(ISMC):
         u = self.config.universe
         (out,) = self.fis1(s * (u.hi / phi))
         return out / float(self.fis1(np.array(u.hi))[0])
+
+
+#: The reading of the first release (named so that it stays reachable): the sliding variable by
+#: eq. 3.53 with each tick's scheduled gains, phi fixed, FIS-2 reading (e, de) in the project's
+#: sign, gains unfiltered.  It chatters whenever a run has a transient (the report measures why).
+READING_2019_LITERAL = {
+    "ismc": {"sliding_surface": "eq3.53", "phi_rule": "fixed"},
+    "afismc": {"sliding_surface": "eq3.53", "phi_rule": "fixed", "fis2_sign": "project", "gain_filter": "none"},
+}
+#: The default reading: eq. 3.52's integrated surface, the per-tick stability rule for phi, FIS-2
+#: reading |e| and whether it grows, the scheduled gains filtered at the loop's time constant.
+READING_DEFAULT = {
+    "ismc": {"sliding_surface": "integrated", "phi_rule": "discrete_stability"},
+    "afismc": {"sliding_surface": "integrated", "phi_rule": "discrete_stability", "fis2_sign": "magnitude",
+               "gain_filter": "loop"},
+}
+

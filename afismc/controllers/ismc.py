@@ -43,10 +43,10 @@ class ISMCConfig:
     phi_rad_s: tuple[float, ...] = param((0.25,), gt=0.0, doc="boundary layer phi of sat(s/phi), rad/s (units of s)")
     switching: Literal["sat", "sign"] = param("sat", doc="sat(s/phi) (eq. 3.59) or sign(s) (eq. 3.55)")
     sliding_surface: Literal["integrated", "eq3.53"] = param(
-        "eq3.53", doc="integrated: s = de - de(0) + z with dz/dt = Kp de + Ki e at each tick's gains (the "
+        "integrated", doc="integrated: s = de - de(0) + z with dz/dt = Kp de + Ki e at each tick's gains (the "
                       "integral term of eq. 3.52); eq3.53: the closed form, exact for constant gains only")
     phi_rule: Literal["discrete_stability", "fixed"] = param(
-        "fixed", doc="discrete_stability: phi raised each tick to dt ||M0^-1|| Gamma u'(0) / loop_gain_max "
+        "discrete_stability", doc="discrete_stability: phi raised each tick to dt ||M0^-1|| Gamma u'(0) / loop_gain_max "
                      "where that exceeds phi_rad_s; fixed: phi_rad_s")
     loop_gain_max: float = param(1.0, gt=0.0, lt=2.0, doc="the switching loop's largest discrete loop product "
                                  "the phi rule allows, 1 (the loop is stable below 2)")
@@ -74,6 +74,8 @@ class ISMCParams(NamedTuple):
     loop_gain_max: float
     switch_slope: float            # du/d(s/phi) at s = 0: 1 (sat), ~1.70 (FIS-1), 0 (sign: no phi)
     phi0_rad_s: np.ndarray         # the configured phi
+    gain_filtered: bool            # the scheduled gains pass a first-order filter
+    gain_alpha: np.ndarray         # its discrete factor dt / (tau + dt) per joint
     fis2_floats: np.ndarray        # FIS-2's tables (FuzzySystem.tables)
     fis2_ints: np.ndarray
     fis1_floats: np.ndarray        # FIS-1's tables
@@ -81,13 +83,15 @@ class ISMCParams(NamedTuple):
 
 
 class ISMCState(NamedTuple):
-    """int_0^t e dt (rad s), e(0) (rad), de(0) (rad/s), the integrated surface's z (rad/s) and the
-    last tick's e (rad); each (B, n)."""
+    """int_0^t e dt (rad s), e(0) (rad), de(0) (rad/s), the integrated surface's z (rad/s), the
+    last tick's e (rad) and the filtered gains (1/s, 1/s^2); each (B, n)."""
     int_e: np.ndarray
     e0: np.ndarray
     de0: np.ndarray
     z: np.ndarray
     e_prev: np.ndarray
+    kp_f: np.ndarray
+    ki_f: np.ndarray
 
 
 _UNUSED_FIS2 = fuzzy.fis2()      # tables of the right types for a law that does not use them
@@ -96,7 +100,8 @@ _UNUSED_FIS1 = fuzzy.fis1()
 
 def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = None,
                 fis2: fuzzy.FuzzySystem | None = None, e_scale_rad=None, de_scale_rad_s=None,
-                spreads: tuple[float, float] = (0.0, 0.0), fis2_sign: float = 1.0) -> ISMCParams:
+                spreads: tuple[float, float] = (0.0, 0.0), fis2_sign: float = 1.0,
+                gain_time_constant_s: np.ndarray | None = None) -> ISMCParams:
     """The law's parameters from ISMC's gains; with ``fis2`` (and its input scales and spreads)
     the gains are scheduled, with ``fis1`` the switching function is FIS-1 (AFISMC passes them).
 
@@ -130,7 +135,9 @@ def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = No
                       float(spreads[0]), float(spreads[1]), float(lo), float(hi), f1_max, fis2 is not None,
                       switch_mode, float(fis2_sign), config.sliding_surface == "integrated",
                       config.phi_rule == "discrete_stability" and switch_mode != SWITCH_SIGN,
-                      float(config.loop_gain_max), slope, phi, f2[0], f2[1], f1[0], f1[1])
+                      float(config.loop_gain_max), slope, phi, gain_time_constant_s is not None,
+                      ones if gain_time_constant_s is None else context.dt_s / (gain_time_constant_s + context.dt_s),
+                      f2[0], f2[1], f1[0], f1[1])
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -184,7 +191,7 @@ def ismc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
     n = q.shape[1]
     first = k == 0
     lo, hi = p.universe_lo, p.universe_hi
-    int_e, e0, de0, z, e_prev = st.int_e, st.e0, st.de0, st.z, st.e_prev
+    int_e, e0, de0, z, e_prev, kp_f, ki_f = st.int_e, st.e0, st.de0, st.z, st.e_prev, st.kp_f, st.ki_f
     tau, s_out, tau0_out, tau1_out, kp_out, ki_out, phi_out = out[0], out[1], out[2], out[3], out[4], out[5], out[6]
     mu0, mu1, cut, pts, fout = fuzzy.scratch_arrays()
     for r in range(r0, r1):
@@ -200,8 +207,17 @@ def ismc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
                 fe, fde = fis2_inputs(e, de, p.fis2_sign)
                 fuzzy.eval_one(fe * p.e_gain[i], fde * p.de_gain[i], p.fis2_floats, p.fis2_ints,
                                mu0, mu1, cut, pts, fout, 0)
-                kp = scheduled_gain(kp, p.spread_kp, fout[0, 0], lo, hi)
-                ki = scheduled_gain(ki, p.spread_ki, fout[0, 1], lo, hi)
+                kp_raw = scheduled_gain(kp, p.spread_kp, fout[0, 0], lo, hi)
+                ki_raw = scheduled_gain(ki, p.spread_ki, fout[0, 1], lo, hi)
+                if p.gain_filtered:                              # the schedule, slower than the loop
+                    if first:
+                        kp_f[r, i] = kp
+                        ki_f[r, i] = ki
+                    kp_f[r, i] += p.gain_alpha[i] * (kp_raw - kp_f[r, i])
+                    ki_f[r, i] += p.gain_alpha[i] * (ki_raw - ki_f[r, i])
+                    kp, ki = kp_f[r, i], ki_f[r, i]
+                else:
+                    kp, ki = kp_raw, ki_raw
             kp_out[r, i] = kp
             ki_out[r, i] = ki
             tau1_out[r, i] = ddq_d[r, i] - kp * de - ki * e     # v, kept here until tau0 is done
@@ -255,7 +271,7 @@ class ISMC(Controller):
 
     @staticmethod
     def initial_state(params, batch, n):
-        return ISMCState(*np.zeros((5, batch, n)))
+        return ISMCState(*np.zeros((7, batch, n)))
 
     # hooks of the numpy oracle (AFISMC replaces them) ---------------------------------------
     def gains(self, e: np.ndarray, de: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

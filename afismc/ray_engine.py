@@ -1,0 +1,99 @@
+"""Studies on a Ray cluster: each chunk of runs is one Ray task (one CPU, one thread), retried when
+its worker dies; the driver writes the table as chunks come back (:func:`afismc.study.run_plan`).
+
+Every run of a chunk is the same compiled tick on its own draws, so a chunk's rows do not depend
+on where it ran: the table equals the local engine's bit for bit (tested on a two-node cluster
+with a worker killed mid-study).  Progress crosses processes through a small actor the tasks add
+their simulated ticks to, so the command line shows one bar with an ETA as for local runs.
+
+When to use which (measured on this 2-core machine, README): the local engine is the default and
+as fast on one machine; Ray pays 3-4 s to start, about 250 MB per worker, and pays off when a study
+spans machines (``--address`` of a running cluster, e.g. ``ray start --head`` on one machine and
+``ray start --address HEAD:6379`` on the others, all with afismc installed in the same place).
+"""
+
+from __future__ import annotations
+
+import os
+
+import ray
+
+from .simulate import run_batch
+from .sweep import StudyPlan
+
+
+@ray.remote(num_cpus=0)
+class _Progress:
+    """Ticks simulated so far by every task of a study."""
+
+    def __init__(self):
+        self.ticks = 0
+
+    def add(self, ticks: int) -> None:
+        self.ticks += ticks
+
+    def total(self) -> int:
+        return self.ticks
+
+
+@ray.remote(num_cpus=1, max_retries=5, retry_exceptions=False)
+def _run_chunk(plan: StudyPlan, runs: list[int], progress, pid_log: str | None = None):
+    """One chunk's runs on this worker, one thread; reports ticks to ``progress`` as it goes."""
+    if pid_log:
+        with open(pid_log, "a") as f:
+            f.write(f"{os.getpid()}\n")
+    last = [0]
+
+    def tick(k, n):
+        if k - last[0] >= 20_000 or k == n:
+            progress.add.remote(k - last[0])
+            last[0] = k
+
+    return run_batch([plan.case(i) for i in runs], threads=1, progress=tick)
+
+
+class RayRunner:
+    """The Ray engine for :func:`afismc.study.run_plan` (``runner=RayRunner(address)``).
+
+    Args:
+        address: a running cluster's address; None starts a local Ray instance (and stops it after).
+        num_cpus: CPUs of a local instance (default: every core).
+        pid_log: if given, every task appends its worker's pid to this file (for fault tests).
+    """
+
+    engine = "ray"
+
+    def __init__(self, address: str | None = None, num_cpus: int | None = None, pid_log: str | None = None):
+        self.address = address
+        self.num_cpus = num_cpus
+        self.pid_log = pid_log
+        self.startup_s = 0.0
+
+    def __call__(self, plan: StudyPlan, chunks, on_chunk, tick=None) -> None:
+        import time
+
+        t0 = time.perf_counter()
+        started_here = not ray.is_initialized()
+        if started_here:
+            ray.init(address=self.address, num_cpus=None if self.address else self.num_cpus,
+                     include_dashboard=False, log_to_driver=False, configure_logging=False)
+        self.startup_s = time.perf_counter() - t0
+        try:
+            progress = _Progress.remote()
+            plan_ref = ray.put(plan)
+            refs = {_run_chunk.remote(plan_ref, list(runs), progress, self.pid_log): j for j, runs in chunks}
+            pending = list(refs)
+            done_ticks = 0
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1, timeout=0.5)
+                for ref in done:
+                    res = ray.get(ref)
+                    j = refs[ref]
+                    done_ticks += sum(c.n_steps for c in res.cases)
+                    on_chunk(j, res)
+                if tick is not None:
+                    in_flight = max(0, ray.get(progress.total.remote()) - done_ticks)
+                    tick(in_flight)
+        finally:
+            if started_here:
+                ray.shutdown()

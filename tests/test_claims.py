@@ -1,0 +1,133 @@
+"""AFISMC's claim on work nobody tuned on: the claims matrix (experiments/claims.toml), run whole.
+
+The matrix takes about 15 s on 2 cores, so `make test` runs all of it.  Its goal (AFISMC's RMS at
+or below ISMC's in 90 % of the fair cells) is not met: that test is a strict expected failure with
+the numbers; the chattering goal and what the ablation found are asserted.  Each fair cell's
+verdict is checked against the committed report (reports/claims.json): a cell the report says
+AFISMC wins must still be won, a cell it loses is a strict expected failure naming its numbers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from afismc.claims import analyse
+from afismc.controllers.afismc import READING_2019_LITERAL, READING_DEFAULT, AFISMCConfig
+from afismc.controllers.ismc import ISMCConfig
+from afismc.experiment import load_experiment
+from afismc.study import run_study
+
+ROOT = Path(__file__).resolve().parent.parent
+REPORTED = json.loads((ROOT / "reports" / "claims.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def matrix(tmp_path_factory):
+    exp = load_experiment(ROOT / "experiments" / "claims.toml")
+    out = tmp_path_factory.mktemp("claims")
+    run_study(exp.study, out)
+    return analyse(exp.study, exp.claims, out / "claims")
+
+
+def _fair(result):
+    return [c for c in result["cells"] if c.get("fair")]
+
+
+def test_the_matrix_is_the_documented_one(matrix):
+    axes = matrix["axes"]
+    assert len(axes["reference"]) == 12 and len(axes["start"]) == 2 and len(axes["uncertainty"]) == 6
+    assert axes["controller"] == ["ISMC", "AFISMC", "AFISMC FIS-1 only", "AFISMC FIS-2 only", "SMC", "CTC"]
+    c = matrix["counts"]
+    # a step, a quintic and a line start at rest either way: their two starts are one run
+    assert c["cells"] == 144 and c["duplicates"] == 3 * 2 * 6
+    assert c["fair"] >= 90
+
+
+def test_afismc_chattering_within_1_5x_ismc_in_every_fair_cell(matrix):
+    worst = max(_fair(matrix), key=lambda c: c["chattering_ratio"])
+    assert worst["chattering_ratio"] <= 1.5, worst["levels"]
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "The claims matrix's RMS goal is not met: with the default reading AFISMC's RMS is at or below "
+    "ISMC's in 65 of 108 fair cells (60 %), not 90 %. FIS-1 alone wins 89 of 108; FIS-2 lengthens "
+    "the transients from rest and after steps (its tables trade Kp against Ki, so Kp*Ki, which sets "
+    "the transient's integral of e^2, falls at large errors). Numbers and cells: reports/thesis.md, "
+    "reports/claims.md."))
+def test_afismc_rms_at_or_below_ismc_in_90_percent_of_fair_cells(matrix):
+    c = matrix["counts"]
+    assert c["wins"] >= 0.9 * c["fair"]
+
+
+def test_fis1_alone_is_never_worse_than_ismc_by_more_than_one_percent(matrix):
+    """The ablation: FIS-1 (the steeper switching function) is what AFISMC's wins come from."""
+    worst = max(c["by_controller"]["AFISMC FIS-1 only"]["rms_rad"] / c["by_controller"]["ISMC"]["rms_rad"]
+                for c in _fair(matrix))
+    assert worst <= 1.01
+    assert matrix["counts"]["ablation"]["AFISMC FIS-1 only"]["wins_vs_baseline"] >= 0.8 * matrix["counts"]["fair"]
+
+
+def test_the_2019_literal_reading_chatters_and_the_default_does_not(matrix):
+    """The fix: one transient cell (circle fast, at rest, +20 %) under both readings."""
+    exp = load_experiment(ROOT / "experiments" / "claims.toml")
+    cell = next(i for i, c in enumerate(exp.study.cells)
+                if c.controller == "afismc" and c.controller_params.fuzzy_gains and c.controller_params.fuzzy_switching
+                and c.reference.kind == "circle" and c.reference.period_s == 2.0
+                and c.start == "at_rest_on_reference" and c.uncertainty.param_delta == 0.2)
+    ismc = next(i for i, c in enumerate(exp.study.cells)
+                if c.controller == "ismc" and c.reference == exp.study.cells[cell].reference
+                and c.start == exp.study.cells[cell].start and c.uncertainty == exp.study.cells[cell].uncertainty)
+    from afismc.simulate import run_case
+    literal = dataclasses.replace(exp.study.cells[cell], controller_params=dataclasses.replace(
+        exp.study.cells[cell].controller_params, **READING_2019_LITERAL["afismc"]))
+    base = run_case(exp.study.cells[ismc]).metrics["chattering_nm_per_s"]
+    assert run_case(literal).metrics["chattering_nm_per_s"] > 10 * base
+    assert run_case(exp.study.cells[cell]).metrics["chattering_nm_per_s"] <= 1.5 * base
+
+
+def test_the_documented_default_reading_is_the_one_the_matrix_ran():
+    """README's table, the config defaults, READING_DEFAULT and the committed matrix agree."""
+    readme = (ROOT / "README.md").read_text()
+    section = readme.split("## How AFISMC reads the thesis", 1)[1].split("\n## ", 1)[0]
+    documented = dict(re.findall(r"^\| `(\w+)` \| `\"?([\w.]+)\"?` \|", section, flags=re.M))
+    defaults = {f.name: f.default for f in dataclasses.fields(AFISMCConfig)}
+    reading = READING_DEFAULT["afismc"]
+    assert set(reading) <= set(documented)
+    for key, value in reading.items():
+        assert defaults[key] == value == documented[key], key
+    for key, value in READING_DEFAULT["ismc"].items():
+        assert {f.name: f.default for f in dataclasses.fields(ISMCConfig)}[key] == value, key
+    assert {k: REPORTED["reading"]["AFISMC"][k] for k in reading} == reading
+
+
+def test_the_matrix_gives_what_the_report_says(matrix):
+    """The committed report's counts are this code's counts (make report regenerates both)."""
+    assert matrix["counts"] == REPORTED["counts"]
+
+
+def _reported_cells():
+    cells = [c for c in REPORTED["cells"] if c.get("fair")]
+    params = []
+    for c in cells:
+        label = ", ".join(c["levels"].values())
+        if c["win"]:
+            params.append(pytest.param(c, id=label))
+        else:
+            reason = (f"AFISMC loses this cell: RMS {c['by_controller']['AFISMC']['rms_rad']:.4g} vs ISMC "
+                      f"{c['by_controller']['ISMC']['rms_rad']:.4g} rad (ratio {c['rms_ratio']:.4f})")
+            params.append(pytest.param(c, id=label, marks=pytest.mark.xfail(strict=True, reason=reason)))
+    return params
+
+
+@pytest.mark.parametrize("reported", _reported_cells())
+def test_afismc_rms_at_or_below_ismc_in_the_cell(matrix, reported):
+    cell = next(c for c in matrix["cells"] if c["levels"] == reported["levels"])
+    by = cell["by_controller"]
+    assert by["AFISMC"]["rms_rad"] <= by["ISMC"]["rms_rad"]
+    assert np.isclose(cell["rms_ratio"], reported["rms_ratio"], rtol=1e-9)
