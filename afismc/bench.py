@@ -168,10 +168,10 @@ def bench_step(duration_s: float = 10.0, repeats: int = 5) -> tuple[dict, str]:
     }, buf.getvalue()
 
 
-def bench_montecarlo(runs: int, out_root: Path, tree: Path = ROOT) -> dict:
+def bench_montecarlo(runs: int, out_root: Path, tree: Path = ROOT, extra: tuple = ()) -> dict:
     """``afismc montecarlo experiments/montecarlo.toml`` of source tree ``tree`` in a fresh process."""
     cmd = [sys.executable, "-m", "afismc.cli", "montecarlo", str(tree / "experiments" / "montecarlo.toml"),
-           "--runs", str(runs), "--out", str(out_root)]
+           "--runs", str(runs), "--out", str(out_root), *extra]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tree, env=_env(tree))
     wall_total = time.perf_counter() - t0
@@ -191,6 +191,35 @@ def bench_montecarlo(runs: int, out_root: Path, tree: Path = ROOT) -> dict:
         "rms_rad_percentiles": summary["percentiles"]["rms_rad"],
         "experiment": "experiments/montecarlo.toml",
     }
+
+
+def bench_study(sizes: tuple[int, ...], ray_runs: int, log=print) -> tuple[dict, dict]:
+    """(study, ray): the chunked study at each size (runs/s, peak MB, fresh processes), and the
+    Ray engine against the local one on the same runs (wall with and without Ray's start-up)."""
+    study = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in sizes:
+            log(f"study: {n} runs of experiments/montecarlo.toml, chunked ...")
+            m = bench_montecarlo(n, Path(tmp) / f"local{n}")
+            study[str(n)] = {"runs": n, "wall_seconds": m["wall_seconds"], "runs_per_s": n / m["wall_seconds"],
+                             "peak_rss_mb": m["peak_rss_mb"], "chunk_runs": m["timings_s"]["chunk_runs"],
+                             "cpu_seconds_per_run_second": os.cpu_count() * m["wall_seconds"]
+                             / (n * m["sim_seconds_each"])}
+        if len(sizes) > 1:
+            study["peak_ratio_largest_to_smallest"] = (study[str(sizes[-1])]["peak_rss_mb"]
+                                                       / study[str(sizes[0])]["peak_rss_mb"])
+        log(f"ray: {ray_runs} runs on a local Ray instance ...")
+        local = bench_montecarlo(ray_runs, Path(tmp) / "ray-local")
+        ray_m = bench_montecarlo(ray_runs, Path(tmp) / "ray", extra=("--engine", "ray"))
+    startup = ray_m["timings_s"].get("engine_startup_s", 0.0)
+    ray = {"runs": ray_runs, "local_wall_seconds": local["wall_seconds"],
+           "ray_wall_seconds": ray_m["wall_seconds"], "ray_startup_seconds": startup,
+           "ray_wall_without_startup_seconds": ray_m["wall_seconds"] - startup,
+           "ray_process_wall_seconds": ray_m["process_wall_seconds"],
+           "ray_over_local": (ray_m["wall_seconds"] - startup) / local["wall_seconds"],
+           "ray_peak_rss_mb_driver": ray_m["peak_rss_mb"], "local_peak_rss_mb": local["peak_rss_mb"],
+           "same_percentiles": ray_m["rms_rad_percentiles"] == local["rms_rad_percentiles"]}
+    return study, ray
 
 
 def _env(tree: Path) -> dict:
@@ -271,7 +300,7 @@ def machine() -> dict:
 
 
 def run_bench(out_dir: Path = Path("bench"), mc_runs: int = 1000, quick: bool = False, log=print,
-              against: str | None = None) -> dict:
+              against: str | None = None, study_sizes: tuple[int, ...] = (1000, 20000)) -> dict:
     """Measure everything; with ``against`` (a commit) also that commit's step and Monte Carlo
     figures beside this tree's (:func:`bench_against`), written under ``against``."""
     out_dir = Path(out_dir)
@@ -283,8 +312,9 @@ def run_bench(out_dir: Path = Path("bench"), mc_runs: int = 1000, quick: bool = 
     log(f"montecarlo: {mc_runs if not quick else 8} runs ...")
     with tempfile.TemporaryDirectory() as tmp:
         mc = bench_montecarlo(8 if quick else mc_runs, Path(tmp))
-    results = {"fis": fis, "step": step, "montecarlo": mc, "machine": machine(), "quick": quick,
-               "afismc": __version__}
+    study, ray = bench_study((8, 16) if quick else study_sizes, 8 if quick else mc_runs, log)
+    results = {"fis": fis, "step": step, "montecarlo": mc, "study": study, "ray": ray, "machine": machine(),
+               "quick": quick, "afismc": __version__}
     if against:
         results["against"] = bench_against(against, mc_runs, quick, log)
     results["goals"] = {
@@ -300,6 +330,9 @@ def run_bench(out_dir: Path = Path("bench"), mc_runs: int = 1000, quick: bool = 
                                             and mc["wall_seconds"] <= GOALS["montecarlo_wall_seconds_max"])},
         "montecarlo_peak_rss_mb": {"goal": f"<= {GOALS['montecarlo_peak_rss_mb_max']:g}",
                                    "met": mc["peak_rss_mb"] <= GOALS["montecarlo_peak_rss_mb_max"]},
+        "study_peak_flat": {"goal": "largest study's peak <= 1.2 x the smallest's",
+                            "met": study.get("peak_ratio_largest_to_smallest", 1.0) <= 1.2},
+        "ray_within_10_percent": {"goal": "Ray wall without start-up <= 1.1 x local", "met": ray["ray_over_local"] <= 1.1},
     }
     (out_dir / "results.json").write_text(json.dumps(results, indent=2))
     (out_dir / "results.md").write_text(_markdown(results, profile))
@@ -334,6 +367,7 @@ def _markdown(r: dict, profile: str) -> str:
               f"the closed loop is {s['ratio_to_mj_step_c_loop']:.2f}x that.",
               f"- Monte Carlo timings: {json.dumps(m['timings_s'])}",
               f"- Monte Carlo RMS error percentiles (rad): {json.dumps(m['rms_rad_percentiles'])}",
+              *_study_lines(r),
               *_against_lines(r.get("against")),
               "", "## Where the closed loop's time goes (cProfile of a 2 s run, by own time)", "", "```",
               profile.strip(), "```", ""]
@@ -352,3 +386,17 @@ def _against_lines(a: dict | None) -> list[str]:
             f"{a['montecarlo_new_over_old']:.3f} |",
             f"| Monte Carlo peak memory (MB) | {a['montecarlo_peak_mb_old']:.0f} | {a['montecarlo_peak_mb_new']:.0f} | "
             f"{a['montecarlo_peak_mb_new'] / a['montecarlo_peak_mb_old']:.3f} |"]
+
+
+def _study_lines(r: dict) -> list[str]:
+    s, ray = r["study"], r["ray"]
+    sizes = [v for k, v in s.items() if k.isdigit()]
+    lines = ["", "Studies (`afismc montecarlo experiments/montecarlo.toml --runs N`, chunked, fresh processes):", "",
+             "| runs | wall (s) | runs/s | peak memory (MB) | chunk | CPU s per simulated s |", "|---|---|---|---|---|---|"]
+    for v in sizes:
+        lines.append(f"| {v['runs']} | {v['wall_seconds']:.1f} | {v['runs_per_s']:.1f} | {v['peak_rss_mb']:.0f} | "
+                     f"{v['chunk_runs']} | {v['cpu_seconds_per_run_second']:.4f} |")
+    lines += ["", f"Ray ({ray['runs']} runs, a local instance on every core): {ray['ray_wall_seconds']:.1f} s, of which "
+              f"{ray['ray_startup_seconds']:.1f} s start-up; without it {ray['ray_over_local']:.2f} x the local engine's "
+              f"{ray['local_wall_seconds']:.1f} s; same results: {ray['same_percentiles']}."]
+    return lines

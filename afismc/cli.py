@@ -2,6 +2,11 @@
 
 Each command imports the modules it needs when it runs, so that ``afismc --help`` starts at once
 (MuJoCo, numba and Rerun take seconds to load); none of these imports is needed to break a cycle.
+
+Exit codes: 0 done; 1 a case diverged (or every run of a study); 2 bad input (the message names
+the file, the key and what is allowed); 3 an output that cannot be written (disk full, file-size
+limit, permissions, another run writing into the folder); 130 / 143 interrupted by SIGINT /
+SIGTERM (what finished stays valid, the run cut off is marked so).
 """
 
 from __future__ import annotations
@@ -14,7 +19,11 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
+import functools
+
+from . import interrupts
 from .config import ConfigError
+from .files import OutputError
 
 console = Console(width=None if sys.stdout.isatty() else 170)
 
@@ -43,6 +52,26 @@ def results_table(title: str, summary: dict) -> Table:
     return table
 
 
+def guarded(fn):
+    """Signals handled (:mod:`afismc.interrupts`), and every expected failure turned into a message
+    and its exit code instead of a traceback."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with interrupts.handling():
+            try:
+                return fn(*args, **kwargs)
+            except ConfigError as exc:
+                console.print(f"[red]error:[/red] {exc}")
+                sys.exit(2)
+            except OutputError as exc:
+                console.print(f"[red]error:[/red] {exc}")
+                sys.exit(3)
+            except interrupts.Interrupted as exc:
+                console.print(f"[yellow]{exc}[/yellow]: {getattr(exc, 'what', 'stopped')}")
+                sys.exit(exc.exit_code)
+    return wrapper
+
+
 @click.group()
 def main():
     """afismc: ISMC and AFISMC on MuJoCo arms, reproducing Yitbark (2019)."""
@@ -58,16 +87,13 @@ def main():
 @click.option("--engine", type=click.Choice(["local", "ray"]), default="local", show_default=True,
               help="a study: run its chunks here, or as Ray tasks")
 @click.option("--address", default=None, help="with --engine ray: a running cluster (default: start a local one)")
+@guarded
 def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool, fresh: bool, engine: str,
         address: str | None):
     """Run every case of EXPERIMENT_FILE and print the results table (a study: run it)."""
     from .experiment import load_experiment, run_experiment
 
-    try:
-        exp = load_experiment(experiment_file)
-    except ConfigError as exc:
-        console.print(f"[red]error:[/red] {exc}")
-        sys.exit(2)
+    exp = load_experiment(experiment_file)
     if exp.study is not None:             # a Monte Carlo or a sweep: the file's cases are its templates
         _study(exp, exp.study, out_root, fresh, _runner(engine, address))
         if exp.claims is not None:
@@ -90,8 +116,13 @@ def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool, fr
         def progress(k, n):
             bar.update(task, completed=k, total=n)
 
-        results, summary = run_experiment(exp, out_root, on_case_start=start, progress=progress,
-                                          plots=not no_plots, logs=not no_logs)
+        try:
+            results, summary = run_experiment(exp, out_root, on_case_start=start, progress=progress,
+                                              plots=not no_plots, logs=not no_logs)
+        except interrupts.Interrupted as exc:
+            exc.what = (f"the case in progress is marked interrupted (its MCAP failed, with the steps it completed); "
+                        f"{Path(out_root) / exp.name / 'summary.json'} lists what ran")
+            raise
     console.print(results_table(f"{exp.name}: {exp.description}", summary))
     out = Path(out_root) / exp.name
     what = "data/plots" + ("" if no_logs else "/.mcap/.rrd")
@@ -124,9 +155,10 @@ def _study(exp, plan, out_root: Path, fresh: bool = False, runner=None) -> dict:
         try:
             summary = run_study(plan, out_root, fresh=fresh, description=exp.description, runner=runner,
                                 progress=lambda k, n: bar.update(task, completed=k, total=n))
-        except ConfigError as exc:
-            console.print(f"[red]error:[/red] {exc}")
-            sys.exit(2)
+        except interrupts.Interrupted as exc:
+            exc.what = ("the study's finished chunks are kept in its table; run the same command again to resume "
+                        "(no summary.json was written)")
+            raise
     st = summary["study"]
     table = Table(title=f"{exp.name}: {st['runs']} runs of {st['template_case']} in {st['cells']} cell(s), "
                         f"seed {st['seed']} ({st['failed']} diverged)")
@@ -148,6 +180,11 @@ def _study(exp, plan, out_root: Path, fresh: bool = False, runner=None) -> dict:
                   f"resumed) in {st['wall_seconds']:.1f} s wall ({st['env_steps_per_s']:.3g} steps/s, peak memory "
                   f"{st['peak_rss_mb']:.0f} MB)")
     console.print("wrote " + ", ".join(summary["files"].values()))
+    if st["failed"]:
+        console.print(f"[yellow]{st['failed']} of {st['runs']} runs diverged[/yellow] (ok = false in the table, with "
+                      "the time and the reason)")
+    if st["failed"] == st["runs"]:
+        sys.exit(1)
     return summary
 
 
@@ -162,6 +199,7 @@ def _study(exp, plan, out_root: Path, fresh: bool = False, runner=None) -> dict:
 @click.option("--engine", type=click.Choice(["local", "ray"]), default="local", show_default=True,
               help="run the chunks here, or as Ray tasks")
 @click.option("--address", default=None, help="with --engine ray: a running cluster (default: start a local one)")
+@guarded
 def montecarlo(experiment_file: Path, runs, seed, case_name, threads, out_root: Path, fresh: bool, engine: str,
                address: str | None):
     """Monte Carlo over the uncertainty of one case of EXPERIMENT_FILE (its draws, per run)."""
@@ -169,38 +207,35 @@ def montecarlo(experiment_file: Path, runs, seed, case_name, threads, out_root: 
     from .experiment import load_experiment
     from .sweep import MonteCarloConfig
 
-    try:
-        exp = load_experiment(experiment_file)
-        mc = exp.montecarlo or MonteCarloConfig()
-        over = {k: v for k, v in (("runs", runs), ("seed", seed), ("case", case_name), ("threads", threads))
-                if v is not None}
-        mc = build(MonteCarloConfig, to_dict(mc) | over, where="command line", prefix="--")
-        plan = exp.montecarlo_plan(mc)
-    except ConfigError as exc:
-        console.print(f"[red]error:[/red] {exc}")
-        sys.exit(2)
-    _study(exp, plan, out_root, fresh, _runner(engine, address))
+    exp = load_experiment(experiment_file)
+    mc = exp.montecarlo or MonteCarloConfig()
+    over = {k: v for k, v in (("runs", runs), ("seed", seed), ("case", case_name), ("threads", threads))
+            if v is not None}
+    mc = build(MonteCarloConfig, to_dict(mc) | over, where="command line", prefix="--")
+    _study(exp, exp.montecarlo_plan(mc), out_root, fresh, _runner(engine, address))
 
 
 @main.command()
 @click.argument("experiment_file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--budget", type=int, default=None, help="runs per case (default: the file's [tuning] budget)")
 @click.option("--out", "out_root", default="runs", show_default=True, type=click.Path(path_type=Path))
+@guarded
 def tune(experiment_file: Path, budget, out_root: Path):
     """Tune the cases named in EXPERIMENT_FILE's [tuning] table (Optuna TPE, same budget each; resumes)."""
     import dataclasses
 
+    from .config import build, to_dict
     from .experiment import load_experiment
-    from .tuning import toml_snippet, tune_experiment
+    from .tuning import TuningConfig, toml_snippet, tune_experiment
 
-    try:
-        exp = load_experiment(experiment_file)
-        if exp.tuning is None:
-            raise ConfigError(f"{experiment_file}: no [tuning] table (cases, budget, seed, duration_s, reference)")
-        cfg = exp.tuning if budget is None else dataclasses.replace(exp.tuning, budget=budget)
-    except ConfigError as exc:
-        console.print(f"[red]error:[/red] {exc}")
-        sys.exit(2)
+    exp = load_experiment(experiment_file)
+    if exp.tuning is None:
+        raise ConfigError(f"{experiment_file}: no [tuning] table (cases, budget, seed, duration_s, reference)")
+    cfg = exp.tuning
+    if budget is not None:          # checked like the file's key: range and type
+        build(TuningConfig, {k: v for k, v in to_dict(cfg).items() if k != "reference"} | {"budget": budget},
+              where="command line", prefix="--")
+        cfg = dataclasses.replace(cfg, budget=budget)
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeElapsedColumn(), console=console, transient=True) as bar:
         task = bar.add_task("", total=cfg.budget * len(cfg.cases))
@@ -246,6 +281,7 @@ def bench(out_dir: Path, runs: int, quick: bool, against: str | None):
 
 @main.command()
 @click.option("--out", "out_dir", default="reports", show_default=True, type=click.Path(path_type=Path))
+@guarded
 def report(out_dir: Path):
     """Run the thesis's experiments and write reports/thesis.md with plots."""
     from .report import write_report
@@ -259,15 +295,12 @@ def report(out_dir: Path):
 @click.argument("mcap_file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("-o", "--out", "out_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="the .rrd to write (default: next to the MCAP)")
+@guarded
 def rrd(mcap_file: Path, out_file: Path | None):
     """Rebuild a case's Rerun recording from its MCAP alone."""
     from .logs.rerun_log import rrd_from_mcap
 
-    try:
-        path = rrd_from_mcap(mcap_file, out_file)
-    except (KeyError, ValueError) as exc:
-        console.print(f"[red]error:[/red] {mcap_file}: not an afismc run record ({exc})")
-        sys.exit(2)
+    path = rrd_from_mcap(mcap_file, out_file)
     console.print(f"wrote {path}")
 
 
@@ -285,6 +318,7 @@ def _recordings(run: Path) -> list[Path]:
 @main.command()
 @click.argument("run", type=click.Path(exists=True, path_type=Path))
 @click.option("--print-only", is_flag=True, help="print the viewer command instead of running it")
+@guarded
 def view(run: Path, print_only: bool):
     """Open RUN (a runs/<name> folder, an .rrd or an .mcap) in the Rerun viewer."""
     import os
@@ -306,6 +340,7 @@ def view(run: Path, print_only: bool):
 @click.argument("rrd_file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.argument("png_file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--time", "time_s", type=float, default=None, help="time cursor, s (default: the end)")
+@guarded
 def screenshot(rrd_file: Path, png_file: Path, time_s: float | None):
     """Render RRD_FILE in a headless Rerun viewer and save PNG_FILE (needs a Vulkan driver)."""
     from .logs.screenshot import screenshot as shoot

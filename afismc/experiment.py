@@ -25,7 +25,6 @@ contract, :func:`case_summary`), ``<case>.npz`` (every recorded signal), ``<case
 
 from __future__ import annotations
 
-import json
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,10 +32,12 @@ from typing import Any
 
 import numpy as np
 
+from . import interrupts
 from . import plots as plotting
 from .case import CaseConfig, case_from_dict
 from .claims import claims_from_dict
 from .config import ConfigError, build, to_dict
+from .files import FolderLock, atomic, check_names, safe_name, strict_json
 from .logs.mcap_log import McapSink
 from .logs.rerun_log import RerunSink
 from .results import RunResult
@@ -92,6 +93,8 @@ def load_experiment(path: str | Path) -> Experiment:
     raw_cases = data.get("cases")
     if not isinstance(raw_cases, list) or not raw_cases:
         raise ConfigError(f"{where}: key 'cases' must be a non-empty array of tables ([[cases]])")
+    check_names([r.get("name", "") if isinstance(r, dict) and isinstance(r.get("name", ""), str) else "?"
+                 for r in raw_cases], where)
     cases, names = [], set()
     for i, raw in enumerate(raw_cases):
         if not isinstance(raw, dict):
@@ -131,8 +134,10 @@ def load_experiment(path: str | Path) -> Experiment:
                       tuple(raw_cases))
 
 
-def case_summary(result: RunResult) -> dict:
-    """The summary.json entry of a case (public contract: fields may be added, none renamed)."""
+def case_summary(result: RunResult, status: str | None = None) -> dict:
+    """The summary.json entry of a case (public contract: fields may be added, none renamed).
+
+    ``status`` is ``ok``, ``failed`` (diverged: ``error`` says where) or ``interrupted``."""
     c = result.case
     return {
         "name": c.name,
@@ -144,15 +149,19 @@ def case_summary(result: RunResult) -> dict:
         "thesis": c.thesis,
         "files": dict(result.files),
         "ok": result.ok,
+        "status": status or ("ok" if result.ok else "failed"),
         "error": result.error,
+        "steps_completed": len(result.t_s),
         "wall_s": result.wall_s,
         "config": to_dict(c),
     }
 
 
 def write_case_data(result: RunResult, path: Path) -> Path:
-    """All recorded arrays of a case as a compressed .npz (t_s plus every signal)."""
-    np.savez_compressed(path, t_s=result.t_s, **result.signals)
+    """All recorded arrays of a case as a compressed .npz (t_s plus every signal), whole or absent."""
+    with atomic(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, t_s=result.t_s, **result.signals)
     return path
 
 
@@ -171,30 +180,55 @@ def run_experiment(exp: Experiment, out_root: Path = Path("runs"), *, sinks_for=
     ``sinks_for(case, out_dir)`` returns the sinks (log writers) of a case (default: an MCAP and a
     Rerun recording per case, see :func:`default_sinks`; none with ``logs=False``);
     ``on_case_start(i, case)`` and ``progress(k, n)`` report progress.  Returns (results, summary).
+
+    One run at a time writes into a folder (a lock file; a second refuses).  The folder's old
+    summary.json is removed first, and the new one is written when every case has run, so no
+    summary vouches for files of another run.  Interrupted (:class:`afismc.interrupts.Interrupted`),
+    the summary lists the cases run so far and the one cut off, then the interrupt goes on.
     """
     out = Path(out_root) / exp.name
-    out.mkdir(parents=True, exist_ok=True)
-    results = []
-    for i, case in enumerate(exp.cases):
-        if on_case_start is not None:
-            on_case_start(i, case)
-        if sinks_for is not None:
-            sinks = tuple(sinks_for(case, out))
-        else:
-            sinks = tuple(default_sinks(exp, case, out)) if logs else ()
-        res = run_case(case, sinks=sinks, progress=progress)
-        stem = safe_name(case.name)
-        res.files["data"] = str(write_case_data(res, out / f"{stem}.npz"))
-        if plots:
-            res.files["plots"] = [str(plotting.case_figure(res, out / f"{stem}.png"))]
-        results.append(res)
+    results: list[RunResult] = []
+    with FolderLock(out):
+        (out / "summary.json").unlink(missing_ok=True)
+        statuses: list[str] = []
+        try:
+            for i, case in enumerate(exp.cases):
+                interrupts.check()
+                if on_case_start is not None:
+                    on_case_start(i, case)
+                sinks = tuple(sinks_for(case, out)) if sinks_for is not None else (
+                    tuple(default_sinks(exp, case, out)) if logs else ())
+                try:
+                    res = run_case(case, sinks=sinks, progress=progress)
+                except interrupts.Interrupted as exc:
+                    if exc.partial is not None:
+                        results.append(exc.partial)
+                        statuses.append("interrupted")
+                    raise
+                stem = safe_name(case.name)
+                res.files["data"] = str(write_case_data(res, out / f"{stem}.npz"))
+                if plots:
+                    res.files["plots"] = [str(plotting.case_figure(res, out / f"{stem}.png"))]
+                results.append(res)
+                statuses.append("ok" if res.ok else "failed")
+        except interrupts.Interrupted as exc:
+            _write_summary(exp, out, results, statuses, plots=False, interrupted=str(exc))
+            raise
+        summary = _write_summary(exp, out, results, statuses, plots)
+    return results, summary
+
+
+def _write_summary(exp: Experiment, out: Path, results, statuses, plots: bool, interrupted: str | None = None) -> dict:
     summary = {"experiment": exp.name, "description": exp.description,
-               "cases": [case_summary(r) for r in results]}
+               "status": "interrupted" if interrupted else "complete",
+               "cases": [case_summary(r, s) for r, s in zip(results, statuses)]}
+    if interrupted:
+        summary["interrupted"] = {"reason": interrupted, "cases_not_run": [c.name for c in exp.cases[len(results):]]}
     if plots and results:
         cmp = plotting.compare_figure(results, out / "compare.png", f"{exp.name}: tracking error")
         summary["files"] = {"compare_plot": str(cmp)}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
-    return results, summary
+    strict_json(out / "summary.json", summary, default=_json_default)
+    return summary
 
 
 def _json_default(x):
@@ -203,9 +237,3 @@ def _json_default(x):
     if isinstance(x, np.ndarray):
         return x.tolist()
     raise TypeError(f"not JSON serialisable: {type(x).__name__}")
-
-
-def safe_name(name: str) -> str:
-    """A case name as a file stem: 'AFISM+20%' -> 'AFISM+20pct'."""
-    out = name.replace("%", "pct")
-    return "".join(ch if ch.isalnum() or ch in "+-_." else "_" for ch in out)

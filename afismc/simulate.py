@@ -23,7 +23,7 @@ from typing import Literal
 
 import numpy as np
 
-from . import metrics
+from . import interrupts, metrics
 from .case import Assembled, CaseConfig, assemble
 from .kernel import MODEL_FLAGS, CaseInputs, Recording, no_recording, run_ticks
 from .plant import DivergenceError
@@ -139,6 +139,7 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None, flus
     error, raised, flushed = None, None, 0
     try:
         while run.k < N:
+            interrupts.check()
             run.advance(min(N, flushed + flush_every), engine)
             writer.write(flushed, run.k, t, signals)
             flushed = run.k
@@ -146,7 +147,9 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None, flus
                 progress(run.k, N)
     except DivergenceError as exc:
         error = str(exc)
-    except BaseException as exc:     # a bug or Ctrl-C: finish the logs (marked failed), then re-raise
+    except interrupts.Interrupted as exc:   # a signal: finish the logs (marked failed), then go on
+        error, raised = str(exc), exc
+    except BaseException as exc:     # a bug: finish the logs (marked failed), then re-raise
         error, raised = f"{type(exc).__name__}: {exc}", exc
     k_done = run.k
     if k_done < N:
@@ -164,10 +167,18 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None, flus
     result.wall_s = time.perf_counter() - wall0
     if progress is not None:
         progress(N, N)
+    close_error = None
     for s in sinks:
-        s.close(result)
+        try:
+            s.close(result)
+        except BaseException as exc:     # close every sink; report the first failure
+            close_error = close_error or exc
+    if isinstance(raised, interrupts.Interrupted):
+        raised.partial = result
     if raised is not None:
         raise raised
+    if close_error is not None:
+        raise close_error
     return result
 
 
@@ -227,6 +238,7 @@ def _batch_run(case: CaseConfig, controllers: dict, record: bool, engine: Engine
     error, failed_at = None, np.nan
     try:
         while run.k < run.n_steps:
+            interrupts.check()
             run.advance(min(run.n_steps, run.k + block), engine)
             tick(run.k)
     except DivergenceError as exc:

@@ -10,15 +10,15 @@ finished chunk with nothing lost (the same command again; ``--fresh`` starts ove
 
 from __future__ import annotations
 
-import json
-import os
 import resource
 import time
 from pathlib import Path
 
 import numpy as np
 
+from . import interrupts
 from . import table as tbl
+from .files import FolderLock, atomic, strict_json
 from .config import to_dict
 from .metrics import ALL_METRICS
 from .simulate import run_batch
@@ -51,7 +51,7 @@ def run_plan(plan: StudyPlan, out: Path, *, fresh: bool = False, progress=None, 
     table_dir = out / "table"
     done = tbl.done_chunks(out, plan, fresh)
     table_dir.mkdir(parents=True, exist_ok=True)
-    _write_json(out / "study.json", tbl.manifest(plan))
+    strict_json(out / "study.json", tbl.manifest(plan))
     chunks = [(j, r) for j, r in enumerate(plan.chunks()) if j not in done]
     steps = [plan.case(i).n_steps for i in range(0, plan.n_runs, plan.runs)]      # per cell
     total = sum(steps) * plan.runs
@@ -73,6 +73,7 @@ def run_plan(plan: StudyPlan, out: Path, *, fresh: bool = False, progress=None, 
 def run_local(plan: StudyPlan, chunks, on_chunk, tick=None) -> None:
     """The local engine: each chunk on this machine's cores (``plan.threads``), one after another."""
     for j, runs in chunks:
+        interrupts.check()
         cases = [plan.case(i) for i in runs]
         res = run_batch(cases, threads=plan.threads, progress=(lambda k, n: tick(k)) if tick else None)
         on_chunk(j, res)
@@ -82,22 +83,18 @@ def run_study(plan: StudyPlan, out_root: Path = Path("runs"), *, fresh: bool = F
               runner=None, description: str = "") -> dict:
     """Run a study into ``<out_root>/<experiment>/`` and write its summary.json (and histogram)."""
     out = Path(out_root) / plan.experiment
-    out.mkdir(parents=True, exist_ok=True)
-    timing = run_plan(plan, out, fresh=fresh, progress=progress, runner=runner)
-    summary = summarize(plan, tbl.read(out), timing, description)
-    files = {"summary": str(out / "summary.json"), "table": str(out / "table"), "manifest": str(out / "study.json")}
-    if plan.kind == "montecarlo":
-        files["histogram"] = str(_histogram(summary, tbl.read(out, ["rms_rad", "max_abs_error_rad", "ok"]),
-                                            out / "histogram.png"))
-    summary["files"] = files
-    _write_json(out / "summary.json", summary)
+    with FolderLock(out):
+        (out / "summary.json").unlink(missing_ok=True)      # written again when the table is whole
+        timing = run_plan(plan, out, fresh=fresh, progress=progress, runner=runner)
+        summary = summarize(plan, tbl.read(out), timing, description)
+        files = {"summary": str(out / "summary.json"), "table": str(out / "table"),
+                 "manifest": str(out / "study.json")}
+        if plan.kind == "montecarlo":
+            files["histogram"] = str(_histogram(summary, tbl.read(out, ["rms_rad", "max_abs_error_rad", "ok"]),
+                                                out / "histogram.png"))
+        summary["files"] = files
+        strict_json(out / "summary.json", summary)
     return summary
-
-
-def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, allow_nan=False))
-    os.replace(tmp, path)
 
 
 def _finite(x):
@@ -173,8 +170,7 @@ def _histogram(summary: dict, table, path: Path) -> Path:
     fig.suptitle(f"{summary['experiment']}: {s['runs']} runs of {s['template_case']}"
                  + (f" ({s['failed']} diverged)" if s["failed"] else ""))
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
-    fig.savefig(tmp, dpi=110)
+    with atomic(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
-    os.replace(tmp, path)
     return path

@@ -33,9 +33,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from . import metrics, references
+from . import interrupts, metrics, references
 from .case import CaseConfig, assemble
 from .config import ConfigError, build, param, to_dict
+from .files import strict_json
 from .plant import DivergenceError
 from .simulate import Run
 
@@ -160,6 +161,7 @@ def _random_search(case, trial_case, cfg, progress) -> dict:
     rng = np.random.default_rng([cfg.seed, sum(map(ord, case.name))])        # the first release's draws
     best, trace = (math.inf, None), []
     for i, params in enumerate(candidates(case.controller_params, cfg.budget, cfg.spread, rng)):
+        interrupts.check()
         value, _ = score(dataclasses.replace(trial_case, controller_params=params), cfg.objective, cfg.max_saturation)
         trace.append(value)
         if value < best[0]:
@@ -213,6 +215,7 @@ def _optuna_search(case, trial_case, cfg, progress, journal_dir) -> dict:
     done = threading.Lock()
 
     def objective(trial) -> float:
+        interrupts.check()
         params = _suggest(trial, case.controller_params)
 
         def report(fraction, value):
@@ -315,7 +318,7 @@ def tune_experiment(exp, cfg: TuningConfig, out_root: Path = Path("runs"), progr
         r["history_png"] = str(_history_png(r, path / f"tuning-{_stem(c.name)}.png"))
         results.append(r)
     out = {"experiment": exp.name, "tuning": to_dict(cfg), "results": results}
-    (path / "tuning.json").write_text(json.dumps(out, indent=2, allow_nan=False))
+    strict_json(path / "tuning.json", out)
     out["file"] = str(path / "tuning.json")
     return out
 

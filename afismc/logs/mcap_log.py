@@ -35,6 +35,7 @@ time is its ``log_time``.
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,6 +50,7 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from ..config import to_dict
+from ..files import OutputError
 from . import pbwire
 from .runinfo import provenance
 
@@ -188,8 +190,13 @@ class McapSink:
         self._context = foxglove.Context()
         options = MCAPWriteOptions(compression=MCAPCompression.Zstd, chunk_size=self.layout.chunk_size_bytes,
                                    profile="")
-        self._writer = foxglove.open_mcap(self.path, allow_overwrite=True, context=self._context,
-                                          writer_options=options)
+        #: written here while the run runs; renamed to ``path`` once the file is finished
+        self.partial_path = self.path.with_name(f".{self.path.name}.partial")
+        try:
+            self._writer = foxglove.open_mcap(self.partial_path, allow_overwrite=True, context=self._context,
+                                              writer_options=options)
+        except Exception as exc:
+            raise OutputError(f"{self.path}: cannot open it for writing: {exc}") from exc
         self._channels = {c.topic: foxglove.Channel(c.topic, message_encoding="protobuf", metadata=c.metadata,
                                                     schema=foxglove.Schema(name=c.schema_name, encoding="protobuf",
                                                                            data=c.schema_data),
@@ -232,17 +239,24 @@ class McapSink:
         self.write_s += time.perf_counter() - t0
 
     def close(self, result) -> None:
+        """Mark the file ``ok`` or ``failed`` (with the reason and the steps completed), finish
+        it, and rename it into place; a file that cannot be finished stays ``.partial``."""
         t0 = time.perf_counter()
         if self._writer is None:
             return
         status = {"status": "ok" if result.ok else "failed", "error": result.error or "",
                   "steps_completed": str(len(result.t_s)),
                   "metrics": json.dumps(result.metrics, default=float)}
-        self._writer.write_metadata("afismc.status", status)
-        for ch in self._channels.values():
-            ch.close()
-        self._writer.close()
-        self._writer = None
+        writer, self._writer = self._writer, None
+        try:
+            writer.write_metadata("afismc.status", status)
+            for ch in self._channels.values():
+                ch.close()
+            writer.close()
+            os.replace(self.partial_path, self.path)
+        except Exception as exc:
+            raise OutputError(f"{self.path}: cannot finish it ({exc}); what was written is in "
+                              f"{self.partial_path}") from exc
         result.files["mcap"] = str(self.path)
         self.write_s += time.perf_counter() - t0
 

@@ -29,6 +29,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ..files import atomic
+
 TIMELINE = "sim_time"
 
 
@@ -144,7 +146,8 @@ def write_rrd(record: RunRecord, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream("afismc", recording_id=record.recording_id)
-    rec.save(path, default_blueprint=blueprint(record))
+    memory = rec.memory_recording()        # built in memory, then written whole by this process
+    rr.send_blueprint(blueprint(record), make_active=False, make_default=True, recording=rec)
     rr.send_recording_name(record.title, recording=rec)
     t, sig = record.t_s, record.signals
     model = mujoco.MjModel.from_xml_string(record.mjcf_xml)
@@ -182,7 +185,10 @@ def write_rrd(record: RunRecord, path: str | Path) -> Path:
             if f"ctrl_{g}" in sig:
                 _series(rr, rec, f"/plots/gains/{jn}/{g}", t, sig[f"ctrl_{g}"][:, j], f"{g} {jn}")
     rec.flush()
+    data = memory.drain_as_bytes()
     rec.disconnect()
+    with atomic(path) as tmp:
+        tmp.write_bytes(data)
     return path
 
 
