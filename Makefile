@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 NAME   ?= ramp
 export MPLBACKEND := Agg
 
-.PHONY: test test-slow experiment report bench screenshot vulkan clean distclean venv
+.PHONY: test test-slow test-long experiment report bench screenshot vulkan clean distclean venv
 
 venv: $(STAMP)
 
@@ -22,6 +22,10 @@ test: $(STAMP)
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
+
+# the longer suites CI runs after make test: the full study, the long fuzz campaign
+test-long: $(STAMP)
+	$(BIN)/python -m pytest -q -m "slow or fuzz"
 
 experiment: $(STAMP)
 	$(BIN)/afismc run experiments/$(NAME).toml

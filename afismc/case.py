@@ -110,9 +110,35 @@ class Assembled:
         return self.draws.disturbance_amplitude_nm * self.disturbance_wave[:, None]
 
 
+#: the largest reference angle, rad, and the most a single run may record, bytes
+Q_LIMIT_RAD = 1000.0
+RECORD_LIMIT_BYTES = 2 * 1024**3
+
+
+def record_bytes(case: CaseConfig, n_signals: int = 8) -> int:
+    """Bytes a recorded run of ``case`` allocates (every signal of afismc.signals, float64)."""
+    n = len(active_joints(case.plant))
+    nb = len(MODELS[case.plant.model]["links"]) + 1
+    per_tick = 8 * (n * (8 + n_signals) + 6 + nb * 7)
+    return case.n_steps * per_tick
+
+
+def check_record_size(case: CaseConfig, n_signals: int = 8) -> None:
+    """A recorded run must fit RECORD_LIMIT_BYTES (a study records nothing and has no such limit)."""
+    size = record_bytes(case, n_signals)
+    if size > RECORD_LIMIT_BYTES:
+        raise ConfigError(f"case {case.name!r}: duration_s / control_period_s = {case.n_steps} ticks would record "
+                          f"{size / 1024**3:.1f} GiB; allowed: at most {RECORD_LIMIT_BYTES / 1024**3:.0f} GiB for a "
+                          "recorded run: shorten duration_s, raise control_period_s, or run it as a study "
+                          "([montecarlo] / [sweep]), which records nothing")
+
+
 def assemble(case: CaseConfig, controller: Controller | None = None) -> Assembled:
     """Build ``case`` (its plant from its draws).  ``controller``, if given, is reused (reset to a
     new run): it must be the case's controller, params and belief (a study reuses one per worker)."""
+    if case.n_steps < 1:
+        raise ConfigError(f"case {case.name!r}: duration_s = {case.duration_s} is less than one control_period_s "
+                          f"= {case.control_period_s}; allowed: at least one tick")
     n = len(active_joints(case.plant))
     draws = draw(case, n)
     plant = Plant(plant_options(case, draws), case.control_period_s)
@@ -138,9 +164,17 @@ def reference_arrays(reference, n_steps: int, dt_s: float, n_joints: int):
     """(q_d, dq_d, ddq_d), each (N, n), of a reference on the tick grid (cached: a study's runs
     share them; the arrays are read-only)."""
     t = np.arange(n_steps) * dt_s
-    arrays = references.sample(reference, t, n_joints)
-    for a in arrays:
+    with np.errstate(all="ignore"):
+        arrays = references.sample(reference, t, n_joints)
+    names = ("q_d", "dq_d", "ddq_d")
+    for name, a in zip(names, arrays):
+        if not np.isfinite(a).all():
+            raise ConfigError(f"reference ({reference.kind}): {name} is not finite; check its keys "
+                              "(afismc list --params reference." + reference.kind + ")")
         a.flags.writeable = False
+    if np.abs(arrays[0]).max() > Q_LIMIT_RAD:
+        raise ConfigError(f"reference ({reference.kind}): q_d reaches {np.abs(arrays[0]).max():.3g} rad; allowed: "
+                          f"|q_d| <= {Q_LIMIT_RAD:g} rad")
     return arrays
 
 
@@ -227,8 +261,8 @@ def case_from_dict(defaults: dict, raw: dict, where: str = "<case>") -> CaseConf
             if k not in metrics.ALL_METRICS:
                 raise ConfigError(f"{where}: key 'thesis.{k}' is not a metric; allowed: "
                                   + ", ".join(sorted(metrics.ALL_METRICS)))
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ConfigError(f"{where}: key 'thesis.{k}' must be a number")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(float(v)):
+                raise ConfigError(f"{where}: key 'thesis.{k}' = {v!r} must be a finite number")
         merged["thesis"] = {k: float(v) for k, v in thesis.items()}
     case = build(CaseConfig, merged, where=where)
     try:

@@ -11,6 +11,7 @@ SIGTERM (what finished stays valid, the run cut off is marked so).
 
 from __future__ import annotations
 
+import functools
 import sys
 from pathlib import Path
 
@@ -19,11 +20,9 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
-import functools
-
 from . import interrupts
 from .config import ConfigError
-from .files import OutputError
+from .files import OutputError, RecordError
 
 console = Console(width=None if sys.stdout.isatty() else 170)
 
@@ -60,7 +59,7 @@ def guarded(fn):
         with interrupts.handling():
             try:
                 return fn(*args, **kwargs)
-            except ConfigError as exc:
+            except (ConfigError, RecordError) as exc:
                 console.print(f"[red]error:[/red] {exc}")
                 sys.exit(2)
             except OutputError as exc:
@@ -300,19 +299,30 @@ def rrd(mcap_file: Path, out_file: Path | None):
     """Rebuild a case's Rerun recording from its MCAP alone."""
     from .logs.rerun_log import rrd_from_mcap
 
-    path = rrd_from_mcap(mcap_file, out_file)
-    console.print(f"wrote {path}")
+    path, what = rrd_from_mcap(mcap_file, out_file)
+    console.print(f"wrote {path} from {what}")
 
 
 def _recordings(run: Path) -> list[Path]:
+    """The recordings to show, each checked (a bad one is a RecordError: exit 2)."""
+    from .logs.mcap_log import verify
+    from .logs.rerun_log import check_rrd
+
     if run.is_dir():
         files = sorted(run.glob("*.rrd"))
         if not files:
-            raise click.ClickException(f"{run}: no .rrd files here (run the experiment without --no-logs)")
-        return files
-    if run.suffix in (".rrd", ".mcap"):
-        return [run]
-    raise click.ClickException(f"{run}: expected a run folder, an .rrd or an .mcap file")
+            raise ConfigError(f"{run}: no .rrd files here (run the experiment without --no-logs)")
+    elif run.suffix in (".rrd", ".mcap"):
+        files = [run]
+    else:
+        raise ConfigError(f"{run}: expected a run folder, an .rrd or an .mcap file")
+    for f in files:
+        if f.suffix == ".rrd":
+            check_rrd(f)
+        elif verify(f) == "cut off":
+            console.print(f"[yellow]{f}: cut off (the writer did not finish it); the viewer shows what it "
+                          "holds[/yellow]")
+    return files
 
 
 @main.command()

@@ -51,7 +51,14 @@ def _range_text(meta: Mapping[str, Any]) -> str:
     return " and ".join(parts)
 
 
+#: every integer a config takes is below this (numpy, seeds and MuJoCo take 64-bit integers)
+INT_LIMIT = 2**63
+
+
 def _check_range(value: float, meta: Mapping[str, Any], where: str, key: str) -> None:
+    if isinstance(value, int) and abs(value) >= INT_LIMIT:
+        raise ConfigError(f"{where}: key '{key}' = {_short(value)} is out of range; allowed: an integer "
+                          f"below 2^63" + (f", {_range_text(meta)}" if _range_text(meta) else ""))
     ok = True
     if meta.get("gt") is not None and not value > meta["gt"]:
         ok = False
@@ -64,8 +71,13 @@ def _check_range(value: float, meta: Mapping[str, Any], where: str, key: str) ->
     if not np.isfinite(value):
         ok = False
     if not ok:
-        raise ConfigError(f"{where}: key '{key}' = {value!r} is out of range; allowed: "
+        raise ConfigError(f"{where}: key '{key}' = {_short(value)} is out of range; allowed: "
                           f"{_range_text(meta) or 'a finite number'}")
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _is_dataclass_type(tp: Any) -> bool:
@@ -123,14 +135,19 @@ def convert(value: Any, tp: Any, meta: Mapping[str, Any], where: str, key: str) 
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-            raise ConfigError(f"{where}: key '{key}' = {value!r} must be an integer")
+            raise ConfigError(f"{where}: key '{key}' = {_short(value)} must be an integer")
         _check_range(int(value), meta, where, key)
         return int(value)
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-            raise ConfigError(f"{where}: key '{key}' = {value!r} must be a number")
-        _check_range(float(value), meta, where, key)
-        return float(value)
+            raise ConfigError(f"{where}: key '{key}' = {_short(value)} must be a number")
+        try:
+            number = float(value)
+        except OverflowError:
+            raise ConfigError(f"{where}: key '{key}' = {_short(value)} is out of range; allowed: "
+                              f"{_range_text(meta) or 'a finite number'}") from None
+        _check_range(number, meta, where, key)
+        return number
     if tp is str:
         if not isinstance(value, str):
             raise ConfigError(f"{where}: key '{key}' = {value!r} must be a string")
@@ -225,3 +242,29 @@ def describe(cls: type, prefix: str = "") -> list[dict]:
         rows.append({"key": prefix + f.name, "type": _type_name(tp), "default": to_dict(default),
                      "range": _range_text(f.metadata), "doc": f.metadata.get("doc", "")})
     return rows
+
+
+#: what bad input can make the libraries below raise (MuJoCo, numpy, float arithmetic, recursion)
+_BAD_INPUT = (ValueError, TypeError, OverflowError, ZeroDivisionError, FloatingPointError, ArithmeticError,
+              IndexError, KeyError, RecursionError, MemoryError)
+
+
+def checked(where: str, build_it, *args):
+    """``build_it(*args)``, with any error bad input can cause turned into a ConfigError naming ``where``."""
+    try:
+        return build_it(*args)
+    except ConfigError as exc:
+        if str(exc).startswith(where.split(":")[0]):
+            raise
+        raise ConfigError(f"{where}: {exc}") from None
+    except _BAD_INPUT as exc:
+        raise ConfigError(f"{where}: cannot be built as written ({type(exc).__name__}: {exc}); check its "
+                          "values against afismc list --params") from None
+
+
+def table_of(data: dict, key: str, where: str):
+    """``data[key]`` if it is a table, None if absent; anything else is an error naming the key."""
+    value = data.get(key)
+    if value is not None and not isinstance(value, dict):
+        raise ConfigError(f"{where}: key '{key}' must be a table")
+    return value

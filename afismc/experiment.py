@@ -34,9 +34,9 @@ import numpy as np
 
 from . import interrupts
 from . import plots as plotting
-from .case import CaseConfig, case_from_dict
+from .case import CaseConfig, case_from_dict, check_record_size
 from .claims import claims_from_dict
-from .config import ConfigError, build, to_dict
+from .config import ConfigError, build, checked, table_of, to_dict
 from .files import FolderLock, atomic, check_names, safe_name, strict_json
 from .logs.mcap_log import McapSink
 from .logs.rerun_log import RerunSink
@@ -70,66 +70,65 @@ _TOP_KEYS = {"description", "defaults", "cases", "montecarlo", "sweep", "tuning"
 
 
 def load_experiment(path: str | Path) -> Experiment:
-    """Read and fully validate an experiment file (nothing runs)."""
+    """Read and fully validate an experiment file (nothing runs); any bad input is a ConfigError."""
     path = Path(path)
     where = str(path)
-    if not path.exists():
-        known = sorted(p.stem for p in path.parent.glob("*.toml")) if path.parent.exists() else []
+    if not path.is_file():
+        known = sorted(p.stem for p in path.parent.glob("*.toml")) if path.parent.is_dir() else []
         raise ConfigError(f"{where}: no such experiment file; known in {path.parent}: {', '.join(known) or 'none'}")
-    text = path.read_text()
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{where}: not UTF-8 text (byte {exc.start}); allowed: a TOML file in UTF-8") from None
+    except OSError as exc:
+        raise ConfigError(f"{where}: cannot read it: {exc.strerror}") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{where}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{where}: not valid TOML here: arrays or tables nested too deep") from None
+    return experiment_from_data(data, path, text)
+
+
+def experiment_from_data(data: dict, path: Path, text: str = "") -> Experiment:
+    """An experiment from a parsed file's tables (``path`` names it in every error)."""
+    where = str(path)
     unknown = sorted(set(data) - _TOP_KEYS)
     if unknown:
         raise ConfigError(f"{where}: unknown key '{unknown[0]}'; allowed keys here: {', '.join(sorted(_TOP_KEYS))}")
     description = data.get("description", "")
     if not isinstance(description, str):
         raise ConfigError(f"{where}: key 'description' must be a string")
-    defaults = data.get("defaults", {})
-    if not isinstance(defaults, dict):
-        raise ConfigError(f"{where}: key 'defaults' must be a table")
+    defaults = table_of(data, "defaults", where) or {}
     raw_cases = data.get("cases")
-    if not isinstance(raw_cases, list) or not raw_cases:
+    if not isinstance(raw_cases, list) or not raw_cases or not all(isinstance(r, dict) for r in raw_cases):
         raise ConfigError(f"{where}: key 'cases' must be a non-empty array of tables ([[cases]])")
-    check_names([r.get("name", "") if isinstance(r, dict) and isinstance(r.get("name", ""), str) else "?"
-                 for r in raw_cases], where)
-    cases, names = [], set()
-    for i, raw in enumerate(raw_cases):
-        if not isinstance(raw, dict):
-            raise ConfigError(f"{where}: cases[{i}] must be a table")
-        case = case_from_dict(defaults, raw, where=f"{where}: cases[{i}]")
-        if case.name in names:
-            raise ConfigError(f"{where}: cases[{i}]: duplicate case name {case.name!r}")
-        names.add(case.name)
-        cases.append(case)
-    allowed = ", ".join(repr(c.name) for c in cases)
+    check_names([r["name"] if isinstance(r.get("name"), str) else "?" for r in raw_cases], where)
+    cases = [checked(f"{where}: cases[{i}]", case_from_dict, defaults, raw, f"{where}: cases[{i}]")
+             for i, raw in enumerate(raw_cases)]
+    names = [c.name for c in cases]
+    allowed = ", ".join(repr(n) for n in names)
     mc, study = None, None
     if "montecarlo" in data and "sweep" in data:
         raise ConfigError(f"{where}: a file is a Monte Carlo ([montecarlo]) or a sweep ([sweep]), not both")
-    if "montecarlo" in data:
-        if not isinstance(data["montecarlo"], dict):
-            raise ConfigError(f"{where}: key 'montecarlo' must be a table")
+    if table_of(data, "montecarlo", where) is not None:
         mc = build(MonteCarloConfig, data["montecarlo"], where=where, prefix="montecarlo.")
-        study = montecarlo_plan(path.stem, cases, raw_cases, mc, where)
-    if "sweep" in data:
-        if not isinstance(data["sweep"], dict):
-            raise ConfigError(f"{where}: key 'sweep' must be a table")
-        study = sweep_plan(path.stem, defaults, cases, raw_cases, data["sweep"], where)
+        study = checked(f"{where}: [montecarlo]", montecarlo_plan, path.stem, cases, raw_cases, mc, where)
+    if table_of(data, "sweep", where) is not None:
+        study = checked(f"{where}: [sweep]", sweep_plan, path.stem, defaults, cases, raw_cases, data["sweep"], where)
     claims = None
-    if "claims" in data:
-        if not isinstance(data["claims"], dict):
-            raise ConfigError(f"{where}: key 'claims' must be a table")
+    if table_of(data, "claims", where) is not None:
         claims = claims_from_dict(data["claims"], study, where)
     tuning = None
-    if "tuning" in data:
-        if not isinstance(data["tuning"], dict):
-            raise ConfigError(f"{where}: key 'tuning' must be a table")
+    if table_of(data, "tuning", where) is not None:
         tuning = tuning_from_dict(data["tuning"], where)
         for name in tuning.cases:
             if name not in names:
                 raise ConfigError(f"{where}: key 'tuning.cases' names {name!r}, not a case; allowed: {allowed}")
+    if study is None:                      # the cases run recorded: they must fit in memory
+        for i, c in enumerate(cases):
+            checked(f"{where}: cases[{i}]", check_record_size, c)
     return Experiment(path.stem, path, description, tuple(cases), text, mc, tuning, study, claims, defaults,
                       tuple(raw_cases))
 

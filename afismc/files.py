@@ -25,6 +25,11 @@ from .config import ConfigError
 NAME_MAX = 120
 
 
+class RecordError(ValueError):
+    """A file that is not a whole, valid afismc record (an MCAP or an .rrd); the message names the
+    file and why."""
+
+
 class OutputError(RuntimeError):
     """An output file or folder that cannot be written (disk full, file-size limit, permissions);
     the message names the path."""

@@ -79,7 +79,7 @@ class Universe:
     """A sampled universe of discourse: ``n_points`` evenly spaced on [lo, hi]."""
     lo: float = param(-0.01, doc="lower end, in the units of what it scales (normalised, 1)")
     hi: float = param(0.01, doc="upper end, in the units of what it scales (normalised, 1)")
-    n_points: int = param(241, ge=3, doc="samples; n_points - 1 must be a multiple of (sets - 1)")
+    n_points: int = param(241, ge=3, le=100_001, doc="samples; n_points - 1 must be a multiple of (sets - 1)")
 
     def samples(self) -> np.ndarray:
         return np.linspace(self.lo, self.hi, self.n_points)

@@ -46,6 +46,8 @@ import numpy as np
 from .config import ConfigError, param, per_joint
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+#: physics steps per control tick at most (more is a run that never ends: 1e-9 s steps, say)
+MAX_SUBSTEPS = 10_000
 
 # MuJoCo's Python bindings install a profiling timer as the global ``mjcb_time`` callback; MuJoCo
 # then reads the clock around every stage of every step (measured here: 40 % of an RK4 mj_step
@@ -173,6 +175,9 @@ def _weld(spec: mujoco.MjSpec, options: PlantOptions, info: dict) -> None:
     if len(set(options.weld)) != len(options.weld):
         raise ConfigError(f"plant.weld names a joint twice: {list(options.weld)}")
     joints = info["joints"]
+    if len(set(options.weld)) >= len(joints):
+        raise ConfigError(f"plant.weld welds every joint of {options.model} ({', '.join(joints)}); allowed: at "
+                          "most all but one")
     for name, angle in zip(options.weld, options.weld_rad):
         if name not in joints:
             raise ConfigError(f"plant.weld: model {options.model} has no joint {name!r}; allowed: "
@@ -250,12 +255,19 @@ class Plant:
 
     def __init__(self, options: PlantOptions, control_period_s: float):
         self.options = options
-        self.model = lean(build_spec(options).compile())
+        try:
+            self.model = lean(build_spec(options).compile())
+        except ValueError as exc:                     # MuJoCo's compiler refuses the variant
+            raise ConfigError(f"plant: MuJoCo cannot compile model {options.model} with these options "
+                              f"(mass_scale, inertia_scale, damping, frictionloss, armature, timestep_s): {exc}") from None
         self.data = mujoco.MjData(self.model)
         if not self.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_AUTORESET:
             raise ConfigError(f"model {options.model}: MuJoCo's autoreset must be disabled in the MJCF")
         self.timestep_s = float(self.model.opt.timestep)
         ratio = control_period_s / self.timestep_s
+        if not ratio <= MAX_SUBSTEPS:
+            raise ConfigError(f"control_period_s = {control_period_s!r} is {ratio:.3g} physics steps of timestep_s = "
+                              f"{self.timestep_s!r}; allowed: at most {MAX_SUBSTEPS} steps per control tick")
         n_sub = int(round(ratio))
         if n_sub < 1 or abs(ratio - n_sub) > 1e-9 * max(1.0, ratio):
             raise ConfigError(

@@ -24,7 +24,7 @@ from typing import Literal
 import numpy as np
 
 from . import interrupts, metrics
-from .case import Assembled, CaseConfig, assemble
+from .case import Assembled, CaseConfig, assemble, check_record_size
 from .kernel import MODEL_FLAGS, CaseInputs, Recording, no_recording, run_ticks
 from .plant import DivergenceError
 from .results import BatchResult, RunResult, compute_metrics
@@ -128,6 +128,7 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None, flus
     blocks of ``flush_every`` ticks, on a background thread (:class:`afismc.sinks.SinkWriter`).
     """
     wall0 = time.perf_counter()
+    check_record_size(case)
     run = Run(assemble(case), record=True)
     plant, N = run.a.plant, run.n_steps
     t, signals = run.a.t_s, run.signals()

@@ -67,7 +67,7 @@ def tuning_from_dict(data: dict, where: str) -> TuningConfig:
     if not isinstance(ref, dict):
         raise ConfigError(f"{where}: key 'tuning.reference' must be a reference table (the tuning reference)")
     kind = ref.get("kind", "ramp")
-    if kind not in references.REFERENCE_KINDS:
+    if not isinstance(kind, str) or kind not in references.REFERENCE_KINDS:
         raise ConfigError(f"{where}: key 'tuning.reference.kind' = {kind!r} is not allowed; allowed: "
                           + ", ".join(repr(k) for k in references.REFERENCE_KINDS))
     ref_cfg = build(references.REFERENCE_KINDS[kind], ref, where=where, prefix="tuning.reference.")

@@ -97,9 +97,9 @@ def perturbed_plant(options: PlantOptions, unc: UncertaintyConfig, rng: np.rando
 def disturbance_amplitude_nm(unc: UncertaintyConfig, n: int, rng: np.random.Generator | None = None) -> np.ndarray:
     """Amplitude of d(t) per joint, N m, (n,); drawn from ``rng`` when ``disturbance_spread`` > 0
     (zeros, and nothing drawn, without a disturbance)."""
+    amp = per_joint(unc.disturbance_nm, n, "uncertainty.disturbance_nm")     # checked even when unused
     if unc.disturbance == "none":
         return np.zeros(n)
-    amp = per_joint(unc.disturbance_nm, n, "uncertainty.disturbance_nm")
     if unc.disturbance_spread:
         if rng is None:
             raise ValueError("disturbance_spread needs the run's random generator")

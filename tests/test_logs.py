@@ -221,7 +221,8 @@ def test_rrd_has_the_arm_the_plots_and_one_row_per_step(logged):
 
 def test_rrd_rebuilt_from_mcap_alone_equals_the_in_run_one(logged, tmp_path):
     _, _, res, out = logged
-    rebuilt = rrd_from_mcap(out / "run.mcap", tmp_path / "rebuilt.rrd")
+    rebuilt, what = rrd_from_mcap(out / "run.mcap", tmp_path / "rebuilt.rrd")
+    assert what.startswith("all ")
     same = subprocess.run([RERUN, "rrd", "compare", "--unordered", str(out / "run.rrd"), str(rebuilt)],
                           capture_output=True, text=True)
     assert same.returncode == 0, same.stdout[-2000:] + same.stderr[-2000:]
@@ -265,7 +266,7 @@ def test_cli_rrd_and_view(logged, tmp_path):
     bad = tmp_path / "notes.txt"
     bad.write_text("x")
     v = CliRunner().invoke(main, ["view", str(bad)])
-    assert v.exit_code != 0 and "expected a run folder" in v.output
+    assert v.exit_code == 2 and "expected a run folder" in v.output
 
 
 _ICD = Path("/usr/share/vulkan/icd.d/lvp_icd.x86_64.json")

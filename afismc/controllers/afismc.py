@@ -41,8 +41,8 @@ from .ismc import (FIS2_MAGNITUDE, FIS2_PROJECT, FIS2_THESIS, ISMC, ISMCConfig, 
 class AFISMCConfig(ISMCConfig):
     """ISMC's gains plus the two fuzzy blocks' scales (FIS-1 shapes the switching, FIS-2
     schedules Kp and Ki); with both switched off AFISMC is ISMC exactly."""
-    e_scale_rad: tuple[float, ...] = param((0.01,), gt=0.0, doc="|e| that maps to FIS-2's universe edge, rad")
-    de_scale_rad_s: tuple[float, ...] = param((0.1,), gt=0.0, doc="|de| that maps to FIS-2's universe edge, rad/s")
+    e_scale_rad: tuple[float, ...] = param((0.01,), ge=1e-9, doc="|e| that maps to FIS-2's universe edge, rad")
+    de_scale_rad_s: tuple[float, ...] = param((0.1,), ge=1e-9, doc="|de| that maps to FIS-2's universe edge, rad/s")
     spread_kp: float = param(0.5, ge=0.0, lt=1.0, doc="Kp varies within Kp_base (1 +/- spread), 1 (a fraction)")
     spread_ki: float = param(0.5, ge=0.0, lt=1.0, doc="Ki varies within Ki_base (1 +/- spread), 1 (a fraction)")
     universe: fuzzy.Universe = param(fuzzy.Universe(), doc="the universe of both systems' inputs and outputs, "

@@ -26,8 +26,8 @@ from .pid import PID, GainSchedule, PIDConfig, pid_params
 
 @dataclass(frozen=True)
 class _Schedule:
-    e_scale_rad: tuple[float, ...] = param((0.01,), gt=0.0, doc="|e| that maps to FIS-2's universe edge, rad")
-    de_scale_rad_s: tuple[float, ...] = param((0.1,), gt=0.0, doc="|de| that maps to FIS-2's universe edge, rad/s")
+    e_scale_rad: tuple[float, ...] = param((0.01,), ge=1e-9, doc="|e| that maps to FIS-2's universe edge, rad")
+    de_scale_rad_s: tuple[float, ...] = param((0.1,), ge=1e-9, doc="|de| that maps to FIS-2's universe edge, rad/s")
     spread_kp: float = param(0.5, ge=0.0, lt=1.0, doc="Kp varies within Kp_base (1 +/- spread), 1 (a fraction)")
     spread_ki: float = param(0.5, ge=0.0, lt=1.0, doc="Ki varies within Ki_base (1 +/- spread), 1 (a fraction)")
     universe: fuzzy.Universe = param(fuzzy.Universe(), doc="FIS-2's universe of inputs and outputs, 1 (normalised)")

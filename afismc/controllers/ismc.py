@@ -40,7 +40,7 @@ class ISMCConfig:
     kp_per_s: tuple[float, ...] = param((40.0,), gt=0.0, doc="Kp of eqs. 3.51/3.53 (multiplies de), 1/s")
     ki_per_s2: tuple[float, ...] = param((400.0,), gt=0.0, doc="Ki of eqs. 3.51/3.53 (multiplies e), 1/s^2")
     gamma_nm: tuple[float, ...] = param((20.0,), ge=0.0, doc="switching gain Gamma of eq. 3.55, N m")
-    phi_rad_s: tuple[float, ...] = param((0.25,), gt=0.0, doc="boundary layer phi of sat(s/phi), rad/s (units of s)")
+    phi_rad_s: tuple[float, ...] = param((0.25,), ge=1e-6, doc="boundary layer phi of sat(s/phi), rad/s (units of s)")
     switching: Literal["sat", "sign"] = param("sat", doc="sat(s/phi) (eq. 3.59) or sign(s) (eq. 3.55)")
     sliding_surface: Literal["integrated", "eq3.53"] = param(
         "integrated", doc="integrated: s = de - de(0) + z with dz/dt = Kp de + Ki e at each tick's gains (the "

@@ -21,7 +21,7 @@ class SMCConfig:
     """Sliding surface slope, switching gain and boundary layer, per joint or one for all."""
     lambda_per_s: tuple[float, ...] = param((20.0,), gt=0.0, doc="slope lambda of s = de + lambda e, 1/s")
     gain_nm: tuple[float, ...] = param((20.0,), ge=0.0, doc="switching gain K, N m")
-    boundary_layer_rad_s: tuple[float, ...] = param((0.1,), gt=0.0, doc="boundary layer phi, rad/s (units of s)")
+    boundary_layer_rad_s: tuple[float, ...] = param((0.1,), ge=1e-6, doc="boundary layer phi, rad/s (units of s)")
     switching: Literal["sat", "sign"] = param("sat", doc="sat(s/phi) or sign(s)")
 
 

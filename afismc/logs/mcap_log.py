@@ -36,7 +36,9 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 import time
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -50,7 +52,7 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from ..config import to_dict
-from ..files import OutputError
+from ..files import OutputError, RecordError
 from . import pbwire
 from .runinfo import provenance
 
@@ -230,12 +232,15 @@ class McapSink:
     def write(self, k0: int, k1: int, t_s, signals) -> None:
         t0 = time.perf_counter()
         channels = [(self._channels[t], t) for t in TOPICS]
-        for t_ns, payloads in encode_block(self.layout, k0, k1, signals):
-            rows = {t: [r.tobytes() for r in payloads[t]] for t in TOPICS}
-            for g, t in enumerate(t_ns.tolist()):
-                for ch, topic in channels:
-                    ch.log(rows[topic][g], log_time=t)
-        self._writer.flush()            # ends the chunk: everything handed over survives a kill
+        try:
+            for t_ns, payloads in encode_block(self.layout, k0, k1, signals):
+                rows = {t: [r.tobytes() for r in payloads[t]] for t in TOPICS}
+                for g, t in enumerate(t_ns.tolist()):
+                    for ch, topic in channels:
+                        ch.log(rows[topic][g], log_time=t)
+            self._writer.flush()        # ends the chunk: everything handed over survives a kill
+        except Exception as exc:        # the writer's disk is full, or its file too large
+            raise OutputError(f"{self.path}: cannot write it: {exc}") from exc
         self.write_s += time.perf_counter() - t0
 
     def close(self, result) -> None:
@@ -285,6 +290,44 @@ class McapRun:
         return json.loads(self.metadata["afismc.run"]["config"])
 
 
+MAGIC = b"\x89MCAP0\r\n"
+
+
+def verify(path: Path) -> str:
+    """"complete" if ``path`` is a finished MCAP whose data and summary CRCs hold, "cut off" if it
+    starts as an MCAP but was never finished; anything else raises :class:`RecordError`.
+
+    The chunk CRCs are checked by the readers (``validate_crcs``); these two CRCs cover every other
+    byte of a finished file (MCAP's data section CRC is over the file from its magic to the
+    DataEnd record, the summary CRC over the summary up to the footer's CRC field).
+    """
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise RecordError(f"{path}: cannot read it: {exc.strerror}") from None
+    if not data:
+        raise RecordError(f"{path}: empty file, not a run record")
+    if not data.startswith(MAGIC):
+        raise RecordError(f"{path}: not an MCAP file (no MCAP magic at its start)")
+    footer_len = 1 + 8 + 20
+    if not data.endswith(MAGIC) or len(data) < 2 * len(MAGIC) + footer_len + 13:
+        return "cut off"
+    footer = len(data) - len(MAGIC) - footer_len
+    if data[footer] != 0x02:
+        return "cut off"
+    summary_start, _, summary_crc = struct.unpack("<QQI", data[footer + 9:footer + footer_len])
+    if summary_start and summary_crc and zlib.crc32(data[summary_start:footer + 9 + 16]) != summary_crc:
+        raise RecordError(f"{path}: corrupt: the summary section's CRC does not match")
+    data_end = (summary_start or footer) - 13
+    if data_end < len(MAGIC) or data[data_end] != 0x0F:
+        raise RecordError(f"{path}: corrupt: no DataEnd record where the footer says the data ends")
+    (data_crc,) = struct.unpack("<I", data[data_end + 9:data_end + 13])
+    if data_crc and zlib.crc32(data[:data_end]) != data_crc:
+        raise RecordError(f"{path}: corrupt: the data section's CRC does not match (a changed byte)")
+    return "complete"
+
+
 @dataclass
 class _Records:
     """What a read collected, by kind (one pass over the file)."""
@@ -306,9 +349,9 @@ def _stream(f, path: Path) -> _Records:
     out = _Records()
     records = []
     try:
-        for rec in StreamReader(f, skip_magic=False).records:
+        for rec in StreamReader(f, skip_magic=False, validate_crcs=True).records:
             records.append(rec)
-    except Exception:          # a cut-off tail: keep every record read before it
+    except Exception:          # a cut-off (or corrupt) tail: keep every record read before it
         out.complete = False
     for rec in records:
         if isinstance(rec, Schema):
@@ -326,7 +369,7 @@ def _stream(f, path: Path) -> _Records:
 
 def _indexed(f, path: Path) -> _Records:
     out = _Records()
-    reader = make_reader(f)
+    reader = make_reader(f, validate_crcs=True)
     if isinstance(reader, NonSeekingReader):
         raise ValueError(f"{path}: not a seekable MCAP")
     if reader.get_summary() is None:
@@ -343,10 +386,22 @@ def _indexed(f, path: Path) -> _Records:
 
 
 def read_mcap(path: str | Path, streaming: bool = False) -> McapRun:
-    """Read a run's MCAP: indexed (needs a finished file) or streaming (recovers a cut-off file)."""
+    """Read a run's MCAP, every CRC checked (:func:`verify`): indexed (a finished file) or streaming
+    (also a cut-off file: every whole chunk before the cut).  A file that is empty, not an MCAP,
+    corrupt or not an afismc run record raises :class:`RecordError`."""
     path = Path(path)
-    with open(path, "rb") as f:
-        r = _stream(f, path) if streaming else _indexed(f, path)
+    integrity = verify(path)
+    if integrity == "cut off" and not streaming:
+        raise RecordError(f"{path}: cut off (the writer did not finish it); read it with streaming=True")
+    try:
+        with open(path, "rb") as f:
+            r = _stream(f, path) if streaming else _indexed(f, path)
+    except RecordError:
+        raise
+    except Exception as exc:
+        raise RecordError(f"{path}: corrupt: {type(exc).__name__}: {exc}") from None
+    if "afismc.run" not in r.metadata or "/joint_states" not in {c.topic for c in r.channels.values()}:
+        raise RecordError(f"{path}: an MCAP, but not an afismc run record (no afismc.run metadata or channels)")
     by_topic = {c.topic: c for c in r.channels.values()}
     counts = {t: len(v) for t, v in r.rows.items()}
     n = min(counts.values()) if counts else 0        # steps with every channel present

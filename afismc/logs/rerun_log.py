@@ -30,6 +30,8 @@ import mujoco
 import numpy as np
 
 from ..files import atomic
+from ..files import RecordError
+from .mcap_log import read_mcap, verify
 
 TIMELINE = "sim_time"
 
@@ -192,16 +194,32 @@ def write_rrd(record: RunRecord, path: str | Path) -> Path:
     return path
 
 
-def rrd_from_mcap(mcap_path: str | Path, rrd_path: str | Path | None = None) -> Path:
-    """Rebuild a run's ``.rrd`` from its MCAP alone (streaming read, so a cut-off file works too)."""
-    from .mcap_log import read_mcap
-
+def rrd_from_mcap(mcap_path: str | Path, rrd_path: str | Path | None = None) -> tuple[Path, str]:
+    """Rebuild a run's ``.rrd`` from its MCAP alone, every CRC checked; returns (path, what was read:
+    "all N steps" or "N of M steps: cut off").  A corrupt file raises :class:`RecordError`."""
     mcap_path = Path(mcap_path)
+    run = read_mcap(mcap_path, streaming=verify(mcap_path) == "cut off")
+    n = len(run.t_s)
+    if n == 0:
+        raise RecordError(f"{mcap_path}: holds no whole step to draw")
+    expected = run.metadata["afismc.run"].get("n_steps", "?")
+    what = f"all {n} steps" if run.complete else f"{n} of {expected} steps: the file was cut off"
+    return write_rrd(record_from_mcap(run), rrd_path or mcap_path.with_suffix(".rrd")), what
+
+
+RRD_MAGIC = b"RRF2"
+
+
+def check_rrd(path: Path) -> None:
+    """Refuse an .rrd that is empty or not a Rerun recording (RecordError naming the file)."""
     try:
-        run = read_mcap(mcap_path)
-    except Exception:
-        run = read_mcap(mcap_path, streaming=True)
-    return write_rrd(record_from_mcap(run), rrd_path or mcap_path.with_suffix(".rrd"))
+        head = Path(path).read_bytes()[:4]
+    except OSError as exc:
+        raise RecordError(f"{path}: cannot read it: {exc.strerror}") from None
+    if not head:
+        raise RecordError(f"{path}: empty file, not a recording")
+    if head != RRD_MAGIC:
+        raise RecordError(f"{path}: not a Rerun recording (no RRF2 header)")
 
 
 class RerunSink:
