@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 NAME   ?= ramp
 export MPLBACKEND := Agg
 
-.PHONY: test test-slow test-long experiment report bench screenshot vulkan clean distclean venv
+.PHONY: test test-slow test-long experiment report bench screenshot web-screenshot vulkan chromium clean distclean venv
 
 venv: $(STAMP)
 
@@ -37,6 +37,14 @@ report: $(STAMP)
 VULKAN_ICD := /usr/share/vulkan/icd.d/lvp_icd.x86_64.json
 vulkan:
 	@test -e $(VULKAN_ICD) || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends mesa-vulkan-drivers; }
+
+# Debian's Chromium, for the browser test of `afismc view --web` (tests/test_web.py).
+chromium:
+	@command -v chromium >/dev/null || test -x /usr/lib/chromium/chromium || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium; }
+
+# The ramp run in Rerun's web viewer, as headless Chromium shows it (the browser test keeps its shot).
+web-screenshot: $(STAMP) chromium
+	AFISMC_SCREENSHOT_DIR=reports $(BIN)/python -m pytest -q tests/test_web.py
 
 # A picture of the ramp experiment's AFISMC case, as the headless Rerun viewer draws it.
 screenshot: $(STAMP) vulkan

@@ -303,47 +303,56 @@ def rrd(mcap_file: Path, out_file: Path | None):
     console.print(f"wrote {path} from {what}")
 
 
-def _recordings(run: Path) -> list[Path]:
-    """The recordings to show, each checked (a bad one is a RecordError: exit 2)."""
-    from .logs.mcap_log import verify
-    from .logs.rerun_log import check_rrd
-
-    if run.is_dir():
-        files = sorted(run.glob("*.rrd"))
-        if not files:
-            raise ConfigError(f"{run}: no .rrd files here (run the experiment without --no-logs)")
-    elif run.suffix in (".rrd", ".mcap"):
-        files = [run]
-    else:
-        raise ConfigError(f"{run}: expected a run folder, an .rrd or an .mcap file")
-    for f in files:
-        if f.suffix == ".rrd":
-            check_rrd(f)
-        elif verify(f) == "cut off":
-            console.print(f"[yellow]{f}: cut off (the writer did not finish it); the viewer shows what it "
-                          "holds[/yellow]")
-    return files
-
-
 @main.command()
 @click.argument("run", type=click.Path(exists=True, path_type=Path))
-@click.option("--print-only", is_flag=True, help="print the viewer command instead of running it")
+@click.option("--cases", default=None, metavar="A,B",
+              help="a run folder: the cases to show together (default every one); a study: its run numbers "
+                   "(default 0,1,2,3)")
+@click.option("--web", is_flag=True, help="serve Rerun's web viewer on 127.0.0.1 instead of opening a window")
+@click.option("--port", type=click.IntRange(1, 65535), default=None,
+              help="with --web: the page's port (default 9090 when free, else any free one)")
+@click.option("--print-only", is_flag=True, help="prepare the recording and print the viewer command instead of running it")
 @guarded
-def view(run: Path, print_only: bool):
-    """Open RUN (a runs/<name> folder, an .rrd or an .mcap) in the Rerun viewer."""
-    import os
+def view(run: Path, cases: str | None, web: bool, port: int | None, print_only: bool):
+    """Show RUN (a runs/<name> folder, a study's folder, an .rrd or an .mcap) in Rerun's viewer:
+    a window where there is a display, else (or with --web) the web viewer on 127.0.0.1 until Ctrl-C."""
     import shlex
-    import subprocess
+    import tempfile
+    import time
 
+    from . import viewer
     from .logs.screenshot import rerun_executable
 
-    cmd = [rerun_executable(), *map(str, _recordings(run))]
-    if print_only or not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        if not print_only:
-            console.print("no display here; open the recordings on a machine with one:")
-        console.print(shlex.join(cmd))
-        return
-    sys.exit(subprocess.call(cmd))
+    work = Path(tempfile.mkdtemp(prefix="afismc-view-"))
+    keep = print_only
+    try:
+        rrd, what = viewer.prepare(run, [c.strip() for c in cases.split(",")] if cases else None, work)
+        console.print(f"showing {what}")
+        if print_only:
+            click.echo(shlex.join([rerun_executable(), str(rrd)]))
+            return
+        if not web and viewer.has_display():
+            sys.exit(viewer.native(rrd))
+        if not web:
+            console.print("no display here (DISPLAY and WAYLAND_DISPLAY unset): serving the web viewer instead")
+        server = viewer.serve_web(rrd, port or viewer.WEB_PORT, log=work / "viewer.log")
+        try:
+            click.echo(f"open {server.url}")
+            click.echo("from another machine, forward both ports over SSH, then open the same URL there:")
+            click.echo(f"  {viewer.tunnel_hint(server)}")
+            click.echo("Ctrl-C stops the viewer")
+            while server.process.poll() is None:
+                interrupts.check()
+                time.sleep(0.2)
+            interrupts.check()
+            raise RecordError(f"{rrd}: Rerun's web viewer exited by itself (status {server.process.returncode})")
+        except interrupts.Interrupted:
+            console.print("viewer stopped")
+        finally:
+            server.stop()
+    finally:
+        if not keep:
+            viewer.remove(work)
 
 
 @main.command()

@@ -114,6 +114,23 @@ class StudyPlan:
                 "axes": [[a.name, list(a.labels)] for a in self.axes], "runs": self.runs, "seed": self.seed,
                 "chunk_runs": self.chunk_runs, "cells": [to_dict(c) for c in self.cells]}
 
+    @classmethod
+    def from_data(cls, data: dict, experiment: str, where: str = "study.json") -> "StudyPlan":
+        """The plan whose :meth:`fingerprint_data` is ``data`` (read back from a study's manifest;
+        threads are this machine's).  Its fingerprint equals the original's, or this refuses."""
+        try:
+            cells = tuple(case_from_dict({}, c, f"{where}: plan.cells[{i}]") for i, c in enumerate(data["cells"]))
+            axes = tuple(Axis(name, tuple(labels)) for name, labels in data["axes"])
+            levels = tuple(itertools.product(*(range(len(a.labels)) for a in axes))) if axes else ((),)
+            plan = cls(experiment, data["kind"], data["template"], axes, cells,
+                       levels if len(levels) == len(cells) else tuple(() for _ in cells),
+                       int(data["runs"]), int(data["seed"]), 0, int(data["chunk_runs"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ConfigError(f"{where}: key 'plan' is not a study plan ({type(exc).__name__}: {exc})") from None
+        if plan.fingerprint_data() != data:
+            raise ConfigError(f"{where}: key 'plan' does not rebuild the same study (written by another version?)")
+        return plan
+
     def fingerprint(self) -> str:
         return hashlib.sha256(json.dumps(self.fingerprint_data(), sort_keys=True).encode()).hexdigest()
 

@@ -22,6 +22,7 @@ from afismc.logs.mcap_log import McapSink, read_mcap
 from afismc.logs.rerun_log import RerunSink, record_from_result, rrd_from_mcap, write_rrd
 from afismc.logs.screenshot import rerun_executable
 from afismc.plant import Plant
+from rrd_read import rrd_rows, rrd_values
 
 ROOT = Path(__file__).resolve().parents[1]
 RERUN = rerun_executable()
@@ -120,7 +121,7 @@ def test_wire_encoding_equals_protobuf_serializer(logged):
 _KILL_SCRIPT = r"""
 import dataclasses, os, signal, sys
 from pathlib import Path
-sys.path.insert(0, {root!r})
+sys.path[:0] = [{root!r}, {root!r} + "/tests"]
 from tests.test_logs import _case
 from afismc.simulate import run_case
 from afismc.logs.mcap_log import McapSink
@@ -173,36 +174,9 @@ def test_divergence_leaves_a_finished_mcap_marked_failed(tmp_path):
     assert run.signals["q_rad"].tobytes() == res.signals["q_rad"].tobytes()
 
 
-def _rrd_rows(path) -> dict[str, int]:
-    import warnings
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        from rerun.chunk import RrdReader
-    rows: dict[str, int] = {}
-    for c in RrdReader(str(path)).store().stream().to_chunks():
-        if not c.is_static:
-            rows[c.entity_path] = rows.get(c.entity_path, 0) + c.num_rows
-        else:
-            rows.setdefault(c.entity_path, 0)
-    return rows
-
-
-def _rrd_values(path, entity) -> np.ndarray:
-    import warnings
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        from rerun.chunk import RrdReader
-    out = []
-    for c in RrdReader(str(path)).store().stream().to_chunks():
-        if c.entity_path == entity and not c.is_static:
-            rb = c.to_record_batch()
-            out.append(np.array([v[0] for v in rb.column("Scalars:scalars").to_pylist()]))
-    return np.concatenate(out)
-
-
 def test_rrd_has_the_arm_the_plots_and_one_row_per_step(logged):
     _, case, res, out = logged
-    rows = _rrd_rows(out / "run.rrd")
+    rows = rrd_rows(out / "run.rrd")
     N = case.n_steps
     for body in ("link1", "link2", "link3"):
         assert rows[f"/world/{body}"] == N                     # a pose per step
@@ -214,7 +188,7 @@ def test_rrd_has_the_arm_the_plots_and_one_row_per_step(logged):
                     f"/plots/tau/{j}/nominal", f"/plots/tau/{j}/switching", f"/plots/s/{j}",
                     f"/plots/gains/{j}/kp", f"/plots/gains/{j}/ki"):
             assert rows[ent] == N, ent
-    np.testing.assert_array_equal(_rrd_values(out / "run.rrd", "/plots/s/j2"), res.signals["ctrl_s"][:, 1])
+    np.testing.assert_array_equal(rrd_values(out / "run.rrd", "/plots/s/j2"), res.signals["ctrl_s"][:, 1])
     verify = subprocess.run([RERUN, "rrd", "verify", str(out / "run.rrd")], capture_output=True, text=True)
     assert verify.returncode == 0, verify.stderr[-2000:]
 
@@ -243,7 +217,7 @@ def test_rerun_opens_the_mcap_and_decodes_the_channels(logged, tmp_path):
     conv = subprocess.run([RERUN, "mcap", "convert", str(out / "run.mcap"), "-o", str(dst)],
                           capture_output=True, text=True, timeout=120)
     assert conv.returncode == 0, conv.stderr[-2000:]
-    rows = _rrd_rows(dst)
+    rows = rrd_rows(dst)
     # Foxglove FrameTransforms become Rerun transforms (one row per body per step); the others
     # are decoded from their protobuf schemas (not raw blobs)
     assert rows["/tf"] == 3 * case.n_steps

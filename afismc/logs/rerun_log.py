@@ -107,8 +107,9 @@ def _log_geoms(rr, rec, model: mujoco.MjModel, body_path: dict[int, str]) -> Non
         rr.log(path, arch, static=True, recording=rec)
 
 
-def _series(rr, rec, path: str, t_s: np.ndarray, values: np.ndarray, name: str) -> None:
-    rr.log(path, rr.SeriesLines(names=[name]), static=True, recording=rec)
+def _series(rr, rec, path: str, t_s: np.ndarray, values: np.ndarray, name: str, colour=None) -> None:
+    style = rr.SeriesLines(names=[name]) if colour is None else rr.SeriesLines(names=[name], colors=[colour])
+    rr.log(path, style, static=True, recording=rec)
     rr.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t_s)],
                     columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)),
                     recording=rec)
@@ -128,36 +129,34 @@ def blueprint(record: RunRecord):
     trail = rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.infinite(),
                                  end=rrb.TimeRangeBoundary.cursor_relative())
     # camera: looking at the tool path from -y (the planar arm's plane is x-z), back by the reach
-    pts = np.concatenate([record.signals["tip_des_m"], record.signals["body_pos_m"][0]])
-    pts = pts[np.all(np.isfinite(pts), axis=1)]
-    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
-    reach = max(float(np.linalg.norm(pts - centre, axis=1).max()), 0.1)
-    eye = rrb.EyeControls3D(position=centre + reach * np.array([0.6, -2.6, 0.9]), look_target=centre,
-                            eye_up=[0.0, 0.0, 1.0])
     view3d = rrb.Spatial3DView(origin="/world", name=record.title, time_ranges=[trail],
-                               eye_controls=eye)
+                               eye_controls=_eye(record))
     return rrb.Blueprint(rrb.Horizontal(view3d, rrb.Grid(*plots), column_shares=[2, 3]),
                          rrb.TimePanel(timeline=TIMELINE, play_state="following"),
                          collapse_panels=True)
 
 
-def write_rrd(record: RunRecord, path: str | Path) -> Path:
-    """Write the recording of ``record`` to ``path`` (no viewer needed)."""
-    import rerun as rr
+# one colour per case when several share a plot (matplotlib's tab10), joints in lighter shades
+CASE_COLOURS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
+                (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    rec = rr.RecordingStream("afismc", recording_id=record.recording_id)
-    memory = rec.memory_recording()        # built in memory, then written whole by this process
-    rr.send_blueprint(blueprint(record), make_active=False, make_default=True, recording=rec)
-    rr.send_recording_name(record.title, recording=rec)
+
+def _shade(colour, j: int) -> list[int]:
+    f = min(0.2 * j, 0.6)
+    return [int(round(c + (255 - c) * f)) for c in colour]
+
+
+def _log_run(rr, rec, record: RunRecord, root: str = "", label: str = "", colour=None) -> None:
+    """Every entity of one run under ``root`` ("" or "/cases/<name>"); series names get ``label``
+    and, given a ``colour``, that colour (joint j a lighter shade of it)."""
     t, sig = record.t_s, record.signals
     model = mujoco.MjModel.from_xml_string(record.mjcf_xml)
     names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, model.nbody)]
     if names != list(record.body_names):
         raise ValueError(f"{record.title}: the MJCF's bodies {names} are not the logged {record.body_names}")
-    body_path = {0: "/world/static", **{b: f"/world/{n}" for b, n in enumerate(names, start=1)}}
-    rr.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True, recording=rec)
+    world = f"{root}/world"
+    body_path = {0: f"{world}/static", **{b: f"{world}/{n}" for b, n in enumerate(names, start=1)}}
+    rr.log(world, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True, recording=rec)
     _log_geoms(rr, rec, model, body_path)
     time_col = [rr.TimeColumn(TIMELINE, duration=t)]
     for b, n in enumerate(names):
@@ -165,33 +164,112 @@ def write_rrd(record: RunRecord, path: str | Path) -> Path:
                         columns=rr.Transform3D.columns(translation=sig["body_pos_m"][:, b],
                                                        quaternion=_xyzw(sig["body_quat_wxyz"][:, b])),
                         recording=rec)
-    rr.log("/world/tip/reference", rr.LineStrips3D([sig["tip_des_m"]], radii=[0.002],
-                                                   colors=[[40, 40, 40]]), static=True, recording=rec)
-    rr.send_columns("/world/tip/actual", indexes=time_col,
+    rr.log(f"{world}/tip/reference", rr.LineStrips3D([sig["tip_des_m"]], radii=[0.002], colors=[[40, 40, 40]]),
+           static=True, recording=rec)
+    rr.send_columns(f"{world}/tip/actual", indexes=time_col,
                     columns=rr.Points3D.columns(positions=sig["tip_m"]).partition(np.ones(len(t), dtype=int)),
                     recording=rec)
-    rr.log("/world/tip/actual", rr.Points3D.from_fields(radii=[0.004], colors=[[220, 40, 40]]),
+    rr.log(f"{world}/tip/actual", rr.Points3D.from_fields(radii=[0.004], colors=[[220, 40, 40]]),
            static=True, recording=rec)
     e = sig["q_rad"] - sig["q_des_rad"]
+    plots, tag = f"{root}/plots", (f"{label} " if label else "")
     for j, jn in enumerate(record.joint_names):
-        _series(rr, rec, f"/plots/q/{jn}/q", t, sig["q_rad"][:, j], f"q {jn}")
-        _series(rr, rec, f"/plots/q/{jn}/q_d", t, sig["q_des_rad"][:, j], f"q_d {jn}")
-        _series(rr, rec, f"/plots/e/{jn}", t, e[:, j], f"e {jn}")
-        _series(rr, rec, f"/plots/tau/{jn}/tau", t, sig["tau_cmd_nm"][:, j], f"tau {jn}")
+        c = None if colour is None else _shade(colour, j)
+        _series(rr, rec, f"{plots}/q/{jn}/q", t, sig["q_rad"][:, j], f"{tag}q {jn}", c)
+        _series(rr, rec, f"{plots}/q/{jn}/q_d", t, sig["q_des_rad"][:, j], f"{tag}q_d {jn}",
+                None if c is None else [40, 40, 40])
+        _series(rr, rec, f"{plots}/e/{jn}", t, e[:, j], f"{tag}e {jn}", c)
+        _series(rr, rec, f"{plots}/tau/{jn}/tau", t, sig["tau_cmd_nm"][:, j], f"{tag}tau {jn}", c)
         for part in ("nominal", "switching"):
             if f"ctrl_tau_{part}" in sig:
-                _series(rr, rec, f"/plots/tau/{jn}/{part}", t, sig[f"ctrl_tau_{part}"][:, j], f"tau_{part} {jn}")
+                _series(rr, rec, f"{plots}/tau/{jn}/{part}", t, sig[f"ctrl_tau_{part}"][:, j],
+                        f"{tag}tau_{part} {jn}")
         if "ctrl_s" in sig:
-            _series(rr, rec, f"/plots/s/{jn}", t, sig["ctrl_s"][:, j], f"s {jn}")
+            _series(rr, rec, f"{plots}/s/{jn}", t, sig["ctrl_s"][:, j], f"{tag}s {jn}")
         for g in ("kp", "ki"):
             if f"ctrl_{g}" in sig:
-                _series(rr, rec, f"/plots/gains/{jn}/{g}", t, sig[f"ctrl_{g}"][:, j], f"{g} {jn}")
+                _series(rr, rec, f"{plots}/gains/{jn}/{g}", t, sig[f"ctrl_{g}"][:, j], f"{tag}{g} {jn}")
+
+
+def _write(path: Path, recording_id: str, title: str, bp, log) -> Path:
+    """A recording built in memory by ``log(rr, rec)`` with blueprint ``bp``, written whole to ``path``."""
+    import rerun as rr
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rec = rr.RecordingStream("afismc", recording_id=recording_id)
+    memory = rec.memory_recording()        # built in memory, then written whole by this process
+    rr.send_blueprint(bp, make_active=True, make_default=True, recording=rec)
+    rr.send_recording_name(title, recording=rec)
+    log(rr, rec)
     rec.flush()
     data = memory.drain_as_bytes()
     rec.disconnect()
     with atomic(path) as tmp:
         tmp.write_bytes(data)
     return path
+
+
+def write_rrd(record: RunRecord, path: str | Path) -> Path:
+    """Write the recording of ``record`` to ``path`` (no viewer needed)."""
+    return _write(path, record.recording_id, record.title, blueprint(record),
+                  lambda rr, rec: _log_run(rr, rec, record))
+
+
+def case_root(record: RunRecord) -> str:
+    """The entity path of one run in a recording of several: ``/cases/<case>`` (the title's part
+    after the experiment's name, with anything but letters, digits, - and _ as _)."""
+    name = record.title.split("/", 1)[-1]
+    return "/cases/" + "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in name)
+
+
+def blueprint_many(records: list[RunRecord]):
+    """Several runs: their arms side by side (one 3D view each) beside shared plots that overlay
+    every run's error, torque and angles."""
+    import rerun.blueprint as rrb
+
+    views = []
+    for r in records:
+        root = case_root(r)
+        views.append(rrb.Spatial3DView(origin=f"{root}/world", name=r.title, eye_controls=_eye(r),
+                                       time_ranges=[rrb.VisibleTimeRange(
+                                           TIMELINE, start=rrb.TimeRangeBoundary.infinite(),
+                                           end=rrb.TimeRangeBoundary.cursor_relative())]))
+    roots = [case_root(r) for r in records]
+    def every(paths):                # the same series of every run
+        return [f"+ {root}/plots/{p}" for root, r in zip(roots, records) for jn in r.joint_names for p in paths(jn)]
+    shared = [rrb.TimeSeriesView(origin="/cases", name="error e = q - q_d (rad), every case",
+                                 contents=every(lambda jn: [f"e/{jn}"])),
+              rrb.TimeSeriesView(origin="/cases", name="torque tau (N m), every case",
+                                 contents=every(lambda jn: [f"tau/{jn}/tau"])),
+              rrb.TimeSeriesView(origin="/cases", name="q and q_d (rad), every case",
+                                 contents=every(lambda jn: [f"q/{jn}/q", f"q/{jn}/q_d"]))]
+    arms = rrb.Grid(*views) if len(views) > 1 else views[0]
+    return rrb.Blueprint(rrb.Horizontal(arms, rrb.Vertical(*shared), column_shares=[3, 2]),
+                         rrb.TimePanel(timeline=TIMELINE, play_state="following"), collapse_panels=True)
+
+
+def _eye(record: RunRecord):
+    import rerun.blueprint as rrb
+
+    pts = np.concatenate([record.signals["tip_des_m"], record.signals["body_pos_m"][0]])
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    reach = max(float(np.linalg.norm(pts - centre, axis=1).max()), 0.1)
+    return rrb.EyeControls3D(position=centre + reach * np.array([0.6, -2.6, 0.9]), look_target=centre,
+                             eye_up=[0.0, 0.0, 1.0])
+
+
+def write_rrd_many(records: list[RunRecord], path: str | Path, title: str) -> Path:
+    """One recording of several runs, each under ``/cases/<title>`` (see :func:`blueprint_many`)."""
+    if len({case_root(r) for r in records}) != len(records):
+        raise ValueError("two runs with the same name in one view")
+    rid = "afismc-" + hashlib.sha256(("|".join(r.title for r in records)).encode()).hexdigest()[:16]
+
+    def log(rr, rec):
+        for i, r in enumerate(records):
+            _log_run(rr, rec, r, case_root(r), r.title.split("/", 1)[-1], CASE_COLOURS[i % len(CASE_COLOURS)])
+    return _write(path, rid, title, blueprint_many(records), log)
 
 
 def rrd_from_mcap(mcap_path: str | Path, rrd_path: str | Path | None = None) -> tuple[Path, str]:
