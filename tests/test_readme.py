@@ -8,8 +8,8 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def test_readme_python_example_runs():
     text = (ROOT / "README.md").read_text()
-    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
-    assert blocks, "README has no python example"
+    blocks = [b for b in re.findall(r"```python\n(.*?)```", text, re.S) if "run_case(case)" in b]
+    assert len(blocks) == 1, "README has no python API example"
     namespace: dict = {}
     exec(compile(blocks[0], "README.md", "exec"), namespace)
     assert namespace["tau"].shape == (4, 3)
@@ -25,3 +25,24 @@ def test_readme_commands_are_make_targets():
         assert re.search(rf"^{target}:", makefile, re.M), target
     for name in re.findall(r"make experiment NAME=(\w+)", text):
         assert (ROOT / "experiments" / f"{name}.toml").exists()
+
+
+def readme_duckdb_example() -> str:
+    """The README's DuckDB query of a study's table (tests/test_study.py runs it on a sweep)."""
+    text = (ROOT / "README.md").read_text()
+    blocks = [b for b in re.findall(r"```python\n(.*?)```", text, re.S) if "duckdb" in b]
+    assert len(blocks) == 1, "README has no DuckDB example"
+    return blocks[0]
+
+
+def test_readme_commands_exist_with_their_options():
+    """Every `afismc <command> --option` the README shows is a command the CLI has, with that option."""
+    from afismc.cli import main
+    text = (ROOT / "README.md").read_text()
+    shown = re.findall(r"^afismc (\w[\w-]*)([^#\n]*)", text, re.M)
+    assert len(shown) >= 8
+    for name, rest in shown:
+        assert name in main.commands, name
+        options = {o for p in main.commands[name].params for o in p.opts}
+        for opt in re.findall(r"(?<!\S)(--[\w-]+)", rest):
+            assert opt in options, f"afismc {name} {opt}"

@@ -9,6 +9,7 @@ import pytest
 from click.testing import CliRunner
 
 import duckdb
+from test_readme import readme_duckdb_example
 import pyarrow.parquet as pq
 
 from afismc import study as mc
@@ -283,6 +284,10 @@ def test_a_sweep_runs_into_one_table_that_duckdb_reads(tmp_path):
     p95 = duckdb.sql(f"select controller, quantile_cont(rms_rad, 0.95) as p95 from '{out}/table/*.parquet' "
                      "group by controller order by controller").fetchall()
     assert [row[0] for row in p95] == ["afismc", "ismc"] and all(row[1] > 0 for row in p95)
+    readme = readme_duckdb_example().replace("runs/claims/table", f"{out}/table").replace(".show()", ".fetchall()")
+    ns: dict = {}
+    exec(compile(readme.replace("duckdb.sql(", "rows = duckdb.sql(", 1), "README.md", "exec"), ns)
+    assert len(ns["rows"]) == 4 and all(r[2] > 0 and r[3] >= 0 for r in ns["rows"])     # 2 controllers x 2 references
     # row 13 is the single run of its cell with its seed
     exp = load_experiment(path)
     single = run_case(exp.study.case(13))
