@@ -149,3 +149,27 @@ def test_online_metrics_equal_the_array_definitions(case):
     online = run_batch([case]).metrics
     for key in metrics.ONLINE:
         assert np.allclose(online[key][0], res.metrics[key], rtol=1e-12, atol=1e-300), key
+
+
+def test_inverse_mass_norm_equals_numpys_norm_of_the_inverse():
+    """The per-tick phi rule's ||M0^-1||_2 (closed form for three joints, LAPACK otherwise) against
+    numpy's 2-norm of the inverse.  On what the law sees, the beliefs' M0 at random states (the
+    corrected and PUMA ones symmetric, the as-printed one not), to 1e-11; on random matrices with
+    condition numbers up to ~1e6 the closed form keeps five digits (a cubic's roots lose digits as
+    they cluster), which is more than a stability rule with a margin of 1 needs."""
+    from afismc.controllers.ismc import inverse_mass_norm
+    from afismc.plant import PlantOptions
+    rng = np.random.default_rng(5)
+
+    def worst(mats):
+        rel = [abs(inverse_mass_norm(M[None], 0, len(M)) / np.linalg.norm(np.linalg.inv(M), 2) - 1) for M in mats]
+        return max(rel)
+    puma = PlantOptions(model="puma560", weld=("j4", "j5", "j6"), weld_rad=(0.0, 0.0, 0.0))
+    for belief in (make_belief("planar3", "corrected"), make_belief("planar3", "as_printed"),
+                   make_belief(puma, "no_friction")):
+        assert worst(belief.mass_matrix(rng.uniform(-np.pi, np.pi, (500, 3)))) <= 1e-11
+    A = rng.normal(size=(500, 3, 3))
+    assert worst(A @ A.transpose(0, 2, 1) + 1e-3 * np.eye(3)) <= 1e-4      # symmetric, ill-conditioned
+    assert worst(A) <= 1e-4                                                   # not symmetric
+    assert worst([np.diag([2.0, 0.5, 3.0]), np.eye(3), np.diag([4.0, 4.0, 1e-3])]) <= 1e-15
+    assert worst(rng.normal(size=(50, 4, 4)) + 4 * np.eye(4)) <= 1e-12        # four joints: LAPACK
