@@ -2,17 +2,22 @@
 
 from __future__ import annotations
 
-import shutil
 import dataclasses
+import shutil
+import tempfile
+import tomllib
 from pathlib import Path
 
 import numpy as np
 
 from . import plots
 from . import report_claims as rc
-from .experiment import load_experiment, run_experiment, safe_name
+from .experiment import experiment_from_data, load_experiment, run_experiment, safe_name
+from .config import to_dict
+from .files import write_text
 from .study import run_study
 from .simulate import run_batch
+from .tuning import toml_snippet, tune_experiment
 
 EXPERIMENTS = ("table4_1", "table4_1_thesis_setup", "itae", "step_compare", "baselines", "puma560",
                "puma560_compare")
@@ -59,9 +64,11 @@ def write_report(experiments_dir: Path = Path("experiments"), runs_dir: Path = P
         progress("montecarlo")
     lines += montecarlo_section(load_experiment(experiments_dir / "montecarlo.toml"), MC_RUNS, out_dir)
     lines += puma_sections(res["puma560"], res["puma560_compare"])
+    if progress is not None:
+        progress("tuning")
+    lines += tuning_section(experiments_dir / "puma560_compare.toml")
     lines += ["", "Per-case plots and data: `runs/<experiment>/<case>.png|.npz`."]
-    path = out_dir / "thesis.md"
-    path.write_text("\n".join(lines) + "\n")
+    path = write_text(out_dir / "thesis.md", "\n".join(lines) + "\n")
     for name in ("AFISM", "ISM"):
         src = runs_dir / "table4_1" / f"{safe_name(name)}.png"
         if src.exists():
@@ -160,8 +167,8 @@ def puma_sections(t42: dict, cmp: dict) -> list[str]:
     lines += ["## The thesis's comparison, measured on one plant (PUMA 560, wrist welded)", "",
               "`experiments/puma560_compare.toml`: joints 1–3 move (wrist welded at 0), quintic "
               "rest-to-rest move over 2 s, 4 s in all; every controller believes the rigid model with motor "
-              "inertia but without friction. Gains: one procedure for all (random search, 48 runs each, "
-              "seed 0, joint RMS on a different quintic move; `afismc tune`). The quoted figures are "
+              "inertia but without friction. Gains: one procedure for all (Optuna's TPE, 48 runs each, "
+              "seeded, joint RMS on a different quintic move; `afismc tune`; next section). The quoted figures are "
               "Mohammed, Bendary & Elserafi (2016), as the thesis cites them: another simulation, other "
               "references and GA-tuned gains.", "",
               "| rank | controller | ours: joint RMS (rad) | quoted (rad) | max abs e (rad) | ITAE | control energy (N²m²s) |",
@@ -208,4 +215,39 @@ def montecarlo_section(exp, runs: int, out_dir: Path) -> list[str]:
     plots.montecarlo_figure({n: r.metrics["rms_rad"][r.ok] for n, r in res.items()}, out_dir / "montecarlo_rms.png",
                             f"{runs} random plants: joint RMS error")
     lines += ["![Monte Carlo RMS](montecarlo_rms.png)", ""]
+    return lines
+
+
+def tuning_section(path: Path) -> list[str]:
+    """The comparison's tuning redone from the untuned defaults (the cases' controller_params
+    dropped) with both samplers, the file's budget each; the file's gains must be TPE's."""
+    text = path.read_text()
+    data = tomllib.loads(text)
+    for case in data["cases"]:
+        case.pop("controller_params", None)
+    untuned = experiment_from_data(data, path, text)
+    shipped = {c.name: c for c in load_experiment(path).cases}
+    cfg = untuned.tuning
+    best = {}
+    with tempfile.TemporaryDirectory(prefix="afismc-report-tuning-") as work:
+        for sampler in ("random", "tpe"):
+            out = tune_experiment(untuned, dataclasses.replace(cfg, sampler=sampler), Path(work) / sampler)
+            best.update({(r["case"], sampler): r for r in out["results"]})
+    lines = ["## Tuning the comparison: Optuna's TPE against the first release's random search", "",
+             f"`afismc tune {path}` redone here from every controller's untuned defaults: {cfg.budget} runs each "
+             f"({cfg.duration_s:g} s on the file's [tuning] reference, not the evaluated one), minimising the joint "
+             "RMS error; trial 0 is the defaults. TPE: Optuna's multivariate TPE sampler, seeded per case; random: "
+             "the first release's search, its draws exactly.", "",
+             "| controller | untuned (rad) | random search (rad) | TPE (rad) | TPE / random | the file's gains are TPE's |",
+             "|---|---|---|---|---|---|"]
+    wins = 0
+    for name in cfg.cases:
+        r, t = best[(name, "random")], best[(name, "tpe")]
+        wins += t["best_value"] <= r["best_value"]
+        given = to_dict(shipped[name].controller_params)
+        same = toml_snippet(t) == toml_snippet({"tuned": {k: given[k] for k in t["tuned"]}})
+        lines.append(f"| {name} | {_g(t['start_value'])} | {_g(r['best_value'])} | {_g(t['best_value'])} | "
+                     f"{t['best_value'] / r['best_value']:.3f} | {'yes' if same else '**no**'} |")
+    lines += ["", f"TPE reaches at least the random search's best on **{wins} of {len(cfg.cases)}** controllers "
+              "with the same budget.", ""]
     return lines
