@@ -38,6 +38,7 @@ import numpy as np
 
 from . import __version__, fuzzy
 from .experiment import default_sinks, load_experiment
+from .files import write_text
 from .logs.runinfo import provenance
 from .plant import Plant
 from .simulate import run_case
@@ -334,8 +335,8 @@ def run_bench(out_dir: Path = Path("bench"), mc_runs: int = 1000, quick: bool = 
                             "met": study.get("peak_ratio_largest_to_smallest", 1.0) <= 1.2},
         "ray_within_10_percent": {"goal": "Ray wall without start-up <= 1.1 x local", "met": ray["ray_over_local"] <= 1.1},
     }
-    (out_dir / "results.json").write_text(json.dumps(results, indent=2))
-    (out_dir / "results.md").write_text(_markdown(results, profile))
+    write_text(out_dir / "results.json", json.dumps(results, indent=2))
+    write_text(out_dir / "results.md", _markdown(results, profile))
     return results
 
 
@@ -356,7 +357,10 @@ def _markdown(r: dict, profile: str) -> str:
              g["ratio_with_logging"]),
             ("Monte Carlo wall time", f"{m['wall_seconds']:.1f} s for {m['runs']} x {m['sim_seconds_each']:g} s "
              f"({m['env_steps_per_s']:.3g} steps/s)", g["montecarlo_wall_seconds"]),
-            ("Monte Carlo peak memory", f"{m['peak_rss_mb']:.0f} MB", g["montecarlo_peak_rss_mb"])]
+            ("Monte Carlo peak memory", f"{m['peak_rss_mb']:.0f} MB", g["montecarlo_peak_rss_mb"]),
+            ("study peak memory, largest / smallest",
+             f"{r['study'].get('peak_ratio_largest_to_smallest', float('nan')):.2f}", g["study_peak_flat"]),
+            ("Ray wall without start-up / local", f"{r['ray']['ray_over_local']:.2f}", g["ray_within_10_percent"])]
     for name, val, goal in rows:
         lines.append(f"| {name} | {val} | {goal['goal']} | {'yes' if goal['met'] else '**no**'} |")
     lines += ["", "Other figures:", "",
