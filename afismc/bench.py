@@ -37,6 +37,7 @@ import mujoco
 import numpy as np
 
 from . import __version__, fuzzy
+from .config import ConfigError
 from .experiment import default_sinks, load_experiment
 from .files import write_text
 from .logs.runinfo import provenance
@@ -245,8 +246,12 @@ def bench_step_in(tree: Path, duration_s: float, repeats: int) -> dict:
 def bench_against(commit: str, mc_runs: int, quick: bool, log=print) -> dict:
     """The step and Monte Carlo figures of an older commit beside this tree's, alternately in fresh
     processes on this machine in this run (old, new, old, new), so that drift hits both alike."""
-    sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", commit], capture_output=True, text=True,
-                         check=True).stdout.strip()
+    found = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", "--quiet", f"{commit}^{{commit}}"],
+                           capture_output=True, text=True)
+    if found.returncode != 0:
+        raise ConfigError(f"--against {commit!r}: not a commit of {ROOT}; allowed: a commit, tag or branch "
+                          "(git log --oneline)")
+    sha = found.stdout.strip()
     duration, repeats, runs = (0.5, 1, 8) if quick else (10.0, 5, mc_runs)
     out = {"commit": sha, "step": {"old": [], "new": []}, "montecarlo": {"old": [], "new": []}}
     with tempfile.TemporaryDirectory(prefix="afismc-bench-") as tmp:

@@ -61,7 +61,7 @@ def case_figure(result, path: Path) -> Path:
         title += f"  -  FAILED: {result.error}"
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    _save(fig, path, 90)
+    save_png(fig, path, 90)
     plt.close(fig)
     return path
 
@@ -81,7 +81,7 @@ def compare_figure(results, path: Path, title: str) -> Path:
     axes[0, -1].legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    _save(fig, path, 90)
+    save_png(fig, path, 90)
     plt.close(fig)
     return path
 
@@ -99,7 +99,7 @@ def step_figure(results, path: Path, joint: int, title: str) -> Path:
     ax.legend(fontsize=8)
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
-    _save(fig, path, 90)
+    save_png(fig, path, 90)
     plt.close(fig)
     return path
 
@@ -111,7 +111,7 @@ def histogram(values: np.ndarray, path: Path, xlabel: str, title: str) -> Path:
     ax.set_ylabel("runs")
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
-    _save(fig, path, 90)
+    save_png(fig, path, 90)
     plt.close(fig)
     return path
 
@@ -129,16 +129,17 @@ def montecarlo_figure(values: dict, path, title: str):
     ax.set_title(title)
     ax.legend()
     fig.tight_layout()
-    _save(fig, path, 110)
+    save_png(fig, path, 110)
     plt.close(fig)
     return path
 
 
-def _save(fig, path: Path, dpi: int) -> None:
+def save_png(fig, path: Path, dpi: int) -> Path:
     """Save a figure whole or not at all (a temporary name, then a rename)."""
     import matplotlib.pyplot as plt
 
     with atomic(Path(path)) as tmp:
         fig.savefig(tmp, dpi=dpi, format="png")
     plt.close(fig)
+    return Path(path)
 

@@ -258,15 +258,9 @@ def table41_section(runs_dir: Path, thesis_setup: dict) -> list[str]:
               "0.062 put the +20 % rows far off.", "",
               "Sensitivity of the best setup: its score when one choice changes (the others kept):", "",
               "| choice | value | score |", "|---|---|---|"]
-    by_key = {tuple(s["setup"][a] for a in axes): s for s in setups}
     for a in axes:
         for s in setups:
             if all(s["setup"][b] == best["setup"][b] for b in axes if b != a):
                 mark = " (best)" if s is best else ""
                 lines.append(f"| {a} | {s['setup'][a]}{mark} | {s['score']:.2f} |")
-    del by_key
     return lines + [""]
-
-
-def write_json(path: Path, data) -> None:
-    path.write_text(json.dumps(data, indent=2))

@@ -18,9 +18,10 @@ import numpy as np
 
 from . import interrupts
 from . import table as tbl
-from .files import FolderLock, atomic, strict_json
+from .files import FolderLock, strict_json
 from .config import to_dict
 from .metrics import ALL_METRICS
+from .plots import save_png
 from .simulate import run_batch
 from .sweep import MonteCarloConfig, StudyPlan, SweepConfig, montecarlo_plan, run_seed, sweep_plan
 
@@ -53,7 +54,7 @@ def run_plan(plan: StudyPlan, out: Path, *, fresh: bool = False, progress=None, 
     table_dir.mkdir(parents=True, exist_ok=True)
     strict_json(out / "study.json", tbl.manifest(plan))
     chunks = [(j, r) for j, r in enumerate(plan.chunks()) if j not in done]
-    steps = [plan.case(i).n_steps for i in range(0, plan.n_runs, plan.runs)]      # per cell
+    steps = [c.n_steps for c in plan.cells]                  # per cell
     total = sum(steps) * plan.runs
     finished = [sum(steps[i // plan.runs] for j in done for i in plan.chunks()[j])]
     t0 = time.perf_counter()
@@ -117,14 +118,13 @@ def summarize(plan: StudyPlan, table, timing: dict, description: str = "") -> di
     cell = np.array(cols["cell"])
     metric = {k: np.array([np.nan if x is None else x for x in cols[k]], dtype=float) for k in RUN_METRICS}
     n = len(ok)
-    sim_s = [plan.case(c * plan.runs).n_steps * plan.case(c * plan.runs).control_period_s for c in range(len(plan.cells))]
     cells = []
     for c, case in enumerate(plan.cells):
         sel = cell == c
         cells.append({"cell": c, "name": case.name, "levels": plan.labels(c * plan.runs), "runs": int(sel.sum()),
                       "failed": int((~ok & sel).sum()),
                       "percentiles": {k: _percentiles(metric[k][sel & ok]) for k in RUN_METRICS}})
-    steps_total = sum(plan.case(c * plan.runs).n_steps for c in range(len(plan.cells))) * plan.runs
+    steps_total = sum(c.n_steps for c in plan.cells) * plan.runs
     out = {"experiment": plan.experiment, "description": description,
            "study": {"kind": plan.kind, "template_case": plan.template, "runs_per_cell": plan.runs, "seed": plan.seed,
                      "cells": len(plan.cells), "runs": n, "failed": int((~ok).sum()),
@@ -135,7 +135,7 @@ def summarize(plan: StudyPlan, table, timing: dict, description: str = "") -> di
            "template_config": to_dict(plan.cells[0]) if len(plan.cells) == 1 else None}
     if plan.kind == "montecarlo":
         out["montecarlo"] = {"runs": plan.runs, "seed": plan.seed, "case": plan.template, "threads": plan.threads,
-                             "template_case": plan.template, "sim_seconds_each": sim_s[0],
+                             "template_case": plan.template, "sim_seconds_each": plan.cells[0].n_steps * plan.cells[0].control_period_s,
                              "wall_seconds": timing["wall_seconds"], "env_steps_per_s": out["study"]["env_steps_per_s"],
                              "failed": int((~ok).sum()), "peak_rss_mb": peak_rss_mb(), "timings_s": timing}
         out["percentiles"] = {k: _percentiles(metric[k][ok]) for k in RUN_METRICS}
@@ -148,9 +148,7 @@ def summarize(plan: StudyPlan, table, timing: dict, description: str = "") -> di
 
 
 def _histogram(summary: dict, table, path: Path) -> Path:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt          # (afismc.plots has chosen the Agg backend)
 
     ok = np.array(table.column("ok").to_pylist(), dtype=bool)
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
@@ -170,7 +168,4 @@ def _histogram(summary: dict, table, path: Path) -> Path:
     fig.suptitle(f"{summary['experiment']}: {s['runs']} runs of {s['template_case']}"
                  + (f" ({s['failed']} diverged)" if s["failed"] else ""))
     fig.tight_layout()
-    with atomic(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-    return path
+    return save_png(fig, path, 110)

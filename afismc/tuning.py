@@ -36,7 +36,8 @@ import numpy as np
 from . import interrupts, metrics, references
 from .case import CaseConfig, assemble
 from .config import ConfigError, build, param, to_dict
-from .files import strict_json
+from .files import safe_name, strict_json
+from .plots import save_png
 from .plant import DivergenceError
 from .simulate import Run
 
@@ -199,7 +200,7 @@ def _optuna_search(case, trial_case, cfg, progress, journal_dir) -> dict:
         storage = optuna.storages.InMemoryStorage()
     else:
         journal_dir.mkdir(parents=True, exist_ok=True)
-        storage = JournalStorage(JournalFileBackend(str(journal_dir / f"{_stem(case.name)}.journal")))
+        storage = JournalStorage(JournalFileBackend(str(journal_dir / f"{safe_name(case.name)}.journal")))
     fp = _fingerprint(case, cfg)
     pruner = optuna.pruners.MedianPruner(n_startup_trials=5) if cfg.pruning else optuna.pruners.NopPruner()
     seed = _case_seed(cfg.seed, case.name)
@@ -275,14 +276,8 @@ def _best(study) -> float:
         return math.inf
 
 
-def _stem(name: str) -> str:
-    return "".join(ch if ch.isalnum() or ch in "+-_." else "_" for ch in name.replace("%", "pct"))
-
-
 def _history_png(result: dict, path: Path) -> Path:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt          # (afismc.plots has chosen the Agg backend)
 
     v = np.array(result["trace"], dtype=float)
     fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -295,9 +290,7 @@ def _history_png(result: dict, path: Path) -> Path:
     ax.set_title(f"{result['case']} ({result['sampler']}): optimisation history", fontsize=9)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_png(fig, path, 100)
 
 
 def tune_experiment(exp, cfg: TuningConfig, out_root: Path = Path("runs"), progress=None) -> dict:
@@ -315,7 +308,7 @@ def tune_experiment(exp, cfg: TuningConfig, out_root: Path = Path("runs"), progr
         r = tune_case(c, cfg, progress, journal_dir=path / "tuning")
         r.pop("study", None)
         r["trace"] = [v if math.isfinite(v) else None for v in r["trace"]]
-        r["history_png"] = str(_history_png(r, path / f"tuning-{_stem(c.name)}.png"))
+        r["history_png"] = str(_history_png(r, path / f"tuning-{safe_name(c.name)}.png"))
         results.append(r)
     out = {"experiment": exp.name, "tuning": to_dict(cfg), "results": results}
     strict_json(path / "tuning.json", out)

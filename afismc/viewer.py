@@ -62,7 +62,7 @@ def _case_files(folder: Path) -> dict[str, Path]:
     return {p.stem: p for p in sorted(folder.glob("*.mcap"))}
 
 
-def _experiment_records(folder: Path, files: dict[str, Path]) -> list:
+def _experiment_records(files: dict[str, Path]) -> list:
     records = []
     for name, path in files.items():
         if not path.exists():
@@ -117,9 +117,9 @@ def prepare(run: Path, cases: list[str] | None, workdir: Path) -> tuple[Path, st
             if single.exists():
                 check_rrd(single)
                 return single, str(single)
-            records = _experiment_records(run, files)
+            records = _experiment_records(files)
             return write_rrd(records[0], workdir / single.name), f"{mcap} (rebuilt from the record)"
-        records = _experiment_records(run, files)
+        records = _experiment_records(files)
         return (write_rrd_many(records, workdir / "cases.rrd", run.name),
                 f"{run}: {len(records)} cases side by side ({', '.join(files)})")
     raise ConfigError(f"{run}: expected a run folder, an .rrd or an .mcap file")

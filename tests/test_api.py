@@ -263,6 +263,21 @@ def test_config_reference_on_the_command_line():
     assert "boundary layer" in r.output
     r = CliRunner().invoke(main, ["list", "--params", "lqr"])
     assert r.exit_code == 2 and "allowed:" in r.output and "afismc" in r.output
+    r = CliRunner().invoke(main, ["list", "--params", "montecarlo"], terminal_width=200)
+    assert "``[montecarlo]`` table" in r.output          # brackets are text, not console markup
+
+
+def test_messages_keep_their_brackets(tmp_path):
+    """What the user is told is printed as written: TOML table names like [[cases]] are not
+    swallowed as console markup."""
+    from click.testing import CliRunner
+
+    from afismc.cli import main
+
+    bad = tmp_path / "nocases.toml"
+    bad.write_text('description = "no cases"\n')
+    r = CliRunner().invoke(main, ["run", str(bad)], terminal_width=200)
+    assert r.exit_code == 2 and "array of tables ([[cases]])" in r.output, r.output
 
 
 def test_no_public_function_takes_arbitrary_keywords():
