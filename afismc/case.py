@@ -230,13 +230,14 @@ def merge(base: dict, over: dict) -> dict:
     return out
 
 
-def case_from_dict(defaults: dict, raw: dict, where: str = "<case>") -> CaseConfig:
+def case_from_dict(defaults: dict, raw: dict, where: str = "<case>", check: bool = True) -> CaseConfig:
     """Merge a case table onto the defaults and validate it into a :class:`CaseConfig`.
 
     Controller parameters merge per controller (``afismc`` starts from the ``ismc`` table, so the
     two share their base gains); a case's ``reference`` replaces the default one when its
     ``kind`` differs.  Everything that needs the whole case (timing against the model's timestep,
-    a path against the workspace) is checked by building it.
+    a path against the workspace) is checked by building it, unless ``check`` is false (keys,
+    types and ranges are checked either way; a study builds one cell of each kind fully).
     """
     for key, value in (("defaults", defaults), ("case", raw)):
         if not isinstance(value, dict):
@@ -265,6 +266,8 @@ def case_from_dict(defaults: dict, raw: dict, where: str = "<case>") -> CaseConf
                 raise ConfigError(f"{where}: key 'thesis.{k}' = {v!r} must be a finite number")
         merged["thesis"] = {k: float(v) for k, v in thesis.items()}
     case = build(CaseConfig, merged, where=where)
+    if not check:
+        return case
     try:
         assemble(case)
     except ConfigError as exc:

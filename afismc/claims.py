@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +29,8 @@ import numpy as np
 from . import table as tbl
 from .case import initial_state, reference_arrays
 from .config import ConfigError, build, param, to_dict
+from .files import write_text
+from .plots import save_png
 from .plant import active_joints
 from .sweep import StudyPlan
 
@@ -72,7 +73,7 @@ def claims_from_dict(data: dict, plan: StudyPlan | None, where: str) -> ClaimsCo
 METRICS = ("rms_rad", "max_abs_error_rad", "chattering_nm_per_s", "saturation_fraction")
 
 
-def _same_run_key(case) -> str:
+def same_run_key(case) -> str:
     """What decides a run, but its name: cells with equal keys run the same case (a step's
     two starts, for one)."""
     n = len(active_joints(case.plant))
@@ -81,6 +82,22 @@ def _same_run_key(case) -> str:
     d = to_dict(dataclasses.replace(case, name="", start="on_reference"))
     state = [(np.asarray(x, dtype=float) + 0.0).tolist() for x in (q0, dq0)]       # + 0.0: -0.0 is 0.0
     return json.dumps([d, state], sort_keys=True)
+
+
+def judge(s: dict | None, b: dict | None, max_saturation: float, max_chattering_ratio: float) -> dict:
+    """One cell's verdict from the subject's and the baseline's metrics (``rms_rad``,
+    ``chattering_nm_per_s``, ``saturation_fraction``, ``ok``): ``fair`` (both ran and neither
+    saturates more than ``max_saturation``) and, where both ran, the ratios, ``win`` (subject RMS
+    <= baseline RMS) and ``calm`` (subject chattering <= ``max_chattering_ratio`` x baseline's)."""
+    valid = bool(s and b and s["ok"] and b["ok"] and None not in (s["rms_rad"], b["rms_rad"]))
+    out = {"fair": bool(valid and s["saturation_fraction"] <= max_saturation
+                        and b["saturation_fraction"] <= max_saturation)}
+    if valid:
+        out["rms_ratio"] = s["rms_rad"] / b["rms_rad"]
+        out["chattering_ratio"] = s["chattering_nm_per_s"] / max(b["chattering_nm_per_s"], 1e-300)
+        out["win"] = s["rms_rad"] <= b["rms_rad"]
+        out["calm"] = s["chattering_nm_per_s"] <= max_chattering_ratio * b["chattering_nm_per_s"]
+    return out
 
 
 def analyse(plan: StudyPlan, cfg: ClaimsConfig, out: Path) -> dict:
@@ -96,7 +113,7 @@ def analyse(plan: StudyPlan, cfg: ClaimsConfig, out: Path) -> dict:
         ctrl = t[cfg.axis][i]
         rows.setdefault(key, {})[ctrl] = {m: t[m][i] for m in METRICS} | {"ok": t["ok"][i]}
         if ctrl == cfg.subject:
-            same = _same_run_key(plan.case(t["run"][i]))
+            same = same_run_key(plan.case(t["run"][i]))
             rows[key]["_duplicate_of"] = seen.get(same)
             seen.setdefault(same, key)
     cells, counts = [], {"cells": 0, "duplicates": 0, "fair": 0, "wins": 0, "calm": 0,
@@ -110,15 +127,8 @@ def analyse(plan: StudyPlan, cfg: ClaimsConfig, out: Path) -> dict:
             counts["duplicates"] += 1
             cells.append(cell)
             continue
-        valid = s and b and s["ok"] and b["ok"] and None not in (s["rms_rad"], b["rms_rad"])
-        fair = bool(valid and s["saturation_fraction"] <= cfg.max_saturation
-                    and b["saturation_fraction"] <= cfg.max_saturation)
-        cell["fair"] = fair
-        if valid:
-            cell["rms_ratio"] = s["rms_rad"] / b["rms_rad"]
-            cell["chattering_ratio"] = s["chattering_nm_per_s"] / max(b["chattering_nm_per_s"], 1e-300)
-            cell["win"] = s["rms_rad"] <= b["rms_rad"]
-            cell["calm"] = s["chattering_nm_per_s"] <= cfg.max_chattering_ratio * b["chattering_nm_per_s"]
+        cell |= judge(s, b, cfg.max_saturation, cfg.max_chattering_ratio)
+        fair = cell["fair"]
         if fair:
             counts["fair"] += 1
             counts["wins"] += cell["win"]
@@ -130,22 +140,14 @@ def analyse(plan: StudyPlan, cfg: ClaimsConfig, out: Path) -> dict:
                     counts["ablation"][a]["subject_beats"] += s["rms_rad"] <= ab["rms_rad"]
         cells.append(cell)
     reading = {}
-    for c, levels in zip(plan.cells, plan.cell_levels):
-        label = dict(zip([a.name for a in plan.axes], levels)).get(cfg.axis)
-        name = plan.axes[[a.name for a in plan.axes].index(cfg.axis)].labels[label]
-        reading.setdefault(name, to_dict(c.controller_params))
+    for c, case in enumerate(plan.cells):
+        reading.setdefault(plan.labels(c * plan.runs)[cfg.axis], to_dict(case.controller_params))
     result = {"config": to_dict(cfg), "axes": {a.name: list(a.labels) for a in plan.axes}, "counts": counts,
               "reading": reading, "cells": cells}
-    _write(out / "claims.json", json.dumps(result, indent=2, allow_nan=False))
-    _write(out / "claims.md", markdown(result))
+    write_text(out / "claims.json", json.dumps(result, indent=2, allow_nan=False))
+    write_text(out / "claims.md", markdown(result))
     heatmaps(result, out / "claims.png")
     return result
-
-
-def _write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def _g(x, d=3):
@@ -185,9 +187,7 @@ def markdown(result: dict) -> str:
 
 def heatmaps(result: dict, path: Path) -> Path:
     """Two heat maps, log2 of the subject/baseline RMS ratio and chattering ratio; unfair cells grey."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt          # (afismc.plots has chosen the Agg backend)
 
     cfg = result["config"]
     axes = [a for a in result["axes"] if a != cfg["axis"]]
@@ -214,8 +214,4 @@ def heatmaps(result: dict, path: Path) -> Path:
         ax.set_title(title + " (blue: lower; grey: unfair or duplicate)", fontsize=9)
         fig.colorbar(im, ax=ax, shrink=0.6)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
-    fig.savefig(tmp, dpi=90)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return save_png(fig, path, 90)

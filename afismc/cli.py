@@ -17,6 +17,7 @@ from pathlib import Path
 
 import click
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
@@ -36,7 +37,7 @@ def _fmt(x, digits=4):
 
 
 def results_table(title: str, summary: dict) -> Table:
-    table = Table(title=title)
+    table = Table(title=escape(title))
     for col in ("case", "controller", "belief", "uncertainty", "RMS (rad)", "thesis RMS", "ratio",
                 "max |e| (rad)", "ITAE", "sat. frac", "status"):
         table.add_column(col, justify="right" if col[0].isupper() or col in ("ratio",) else "left")
@@ -45,7 +46,7 @@ def results_table(title: str, summary: dict) -> Table:
         th = (c["thesis"] or {}).get("rms_rad")
         rms = m.get("rms_rad")
         ratio = f"{rms / th:.3g}" if th and rms is not None else "-"
-        table.add_row(c["name"], c["controller"], c["belief"], c["uncertainty"], _fmt(rms), _fmt(th), ratio,
+        table.add_row(escape(c["name"]), c["controller"], c["belief"], c["uncertainty"], _fmt(rms), _fmt(th), ratio,
                       _fmt(m.get("max_abs_error_rad")), _fmt(m.get("itae_rad_s2")),
                       _fmt(m.get("saturation_fraction"), 3), "ok" if c["ok"] else "FAILED")
     return table
@@ -60,13 +61,13 @@ def guarded(fn):
             try:
                 return fn(*args, **kwargs)
             except (ConfigError, RecordError) as exc:
-                console.print(f"[red]error:[/red] {exc}")
+                console.print(f"[red]error:[/red] {escape(str(exc))}")
                 sys.exit(2)
             except OutputError as exc:
-                console.print(f"[red]error:[/red] {exc}")
+                console.print(f"[red]error:[/red] {escape(str(exc))}")
                 sys.exit(3)
             except interrupts.Interrupted as exc:
-                console.print(f"[yellow]{exc}[/yellow]: {getattr(exc, 'what', 'stopped')}")
+                console.print(f"[yellow]{escape(str(exc))}[/yellow]: {escape(getattr(exc, 'what', 'stopped'))}")
                 sys.exit(exc.exit_code)
     return wrapper
 
@@ -103,6 +104,16 @@ def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool, fr
             console.print(f"claims: {exp.claims.subject} RMS <= {exp.claims.baseline} in {c['wins']} of {c['fair']} "
                           f"fair cells, chattering within {exp.claims.max_chattering_ratio:g}x in {c['calm']}; "
                           f"wrote claims.json, claims.md, claims.png in {Path(out_root) / exp.name}")
+        if exp.readings is not None:
+            from .readings import analyse as analyse_readings
+
+            res = analyse_readings(exp.study, exp.readings, Path(out_root) / exp.name)
+            ch = res["choice"]
+            console.print(escape(f"readings: {len(res['readings'])} readings; the rule kept {ch['kept']} of "
+                                 f"{ch['candidates']} candidates and chose {ch['reading']!r}"
+                                 + (f" ({ch['design']['wins']} of {ch['design']['fair']} design-set wins)"
+                                    if ch["reading"] else "")
+                                 + f"; wrote readings.json, readings.md, readings.png in {Path(out_root) / exp.name}"))
         return
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeElapsedColumn(), console=console, transient=True) as bar:
@@ -125,12 +136,12 @@ def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool, fr
     console.print(results_table(f"{exp.name}: {exp.description}", summary))
     out = Path(out_root) / exp.name
     what = "data/plots" + ("" if no_logs else "/.mcap/.rrd")
-    console.print(f"wrote {out / 'summary.json'} and per-case {what} in {out}/")
+    console.print(escape(f"wrote {out / 'summary.json'} and per-case {what} in {out}/"))
     if not no_logs:
-        console.print(f"look at it: afismc view {out}")
+        console.print(escape(f"look at it: afismc view {out}"))
     failed = [r for r in results if not r.ok]
     for r in failed:
-        console.print(f"[red]case {r.case.name} failed:[/red] {r.error}")
+        console.print(f"[red]case {escape(r.case.name)} failed:[/red] {escape(r.error)}")
     sys.exit(1 if failed else 0)
 
 
@@ -178,7 +189,7 @@ def _study(exp, plan, out_root: Path, fresh: bool = False, runner=None) -> dict:
     console.print(f"{st['runs']} runs ({st['chunks_run']} of {st['chunks']} chunks run here, {st['chunks_resumed']} "
                   f"resumed) in {st['wall_seconds']:.1f} s wall ({st['env_steps_per_s']:.3g} steps/s, peak memory "
                   f"{st['peak_rss_mb']:.0f} MB)")
-    console.print("wrote " + ", ".join(summary["files"].values()))
+    console.print(escape("wrote " + ", ".join(summary["files"].values())))
     if st["failed"]:
         console.print(f"[yellow]{st['failed']} of {st['runs']} runs diverged[/yellow] (ok = false in the table, with "
                       "the time and the reason)")
@@ -253,8 +264,8 @@ def tune(experiment_file: Path, budget, out_root: Path):
         table.add_row(r["case"], _fmt(r["start_value"]), _fmt(r["best_value"]), str(r["best_index"]))
     console.print(table)
     for r in out["results"]:
-        console.print(f"# {r['case']} ({r['controller']})\n{toml_snippet(r)}")
-    console.print(f"wrote {out['file']}")
+        console.print(escape(f"# {r['case']} ({r['controller']})\n{toml_snippet(r)}"))
+    console.print(escape(f"wrote {out['file']}"))
 
 
 @main.command()
@@ -263,6 +274,7 @@ def tune(experiment_file: Path, budget, out_root: Path):
 @click.option("--quick", is_flag=True, help="small sizes, to check the benchmark itself (not a measurement)")
 @click.option("--against", default=None, metavar="COMMIT",
               help="also measure COMMIT's step and Monte Carlo beside this tree's, alternately")
+@guarded
 def bench(out_dir: Path, runs: int, quick: bool, against: str | None):
     """Measure fuzzy inference, the control step and a Monte Carlo; write bench/results.{json,md}."""
     from .bench import run_bench
@@ -287,7 +299,7 @@ def report(out_dir: Path):
 
     with console.status("running") as status:
         path = write_report(out_dir=out_dir, progress=lambda n: status.update(f"running {n}"))
-    console.print(f"wrote {path}")
+    console.print(escape(f"wrote {path}"))
 
 
 @main.command()
@@ -300,7 +312,7 @@ def rrd(mcap_file: Path, out_file: Path | None):
     from .logs.rerun_log import rrd_from_mcap
 
     path, what = rrd_from_mcap(mcap_file, out_file)
-    console.print(f"wrote {path} from {what}")
+    console.print(escape(f"wrote {path} from {what}"))
 
 
 @main.command()
@@ -327,7 +339,7 @@ def view(run: Path, cases: str | None, web: bool, port: int | None, print_only: 
     keep = print_only
     try:
         rrd, what = viewer.prepare(run, [c.strip() for c in cases.split(",")] if cases else None, work)
-        console.print(f"showing {what}")
+        console.print(escape(f"showing {what}"))
         if print_only:
             click.echo(shlex.join([rerun_executable(), str(rrd)]))
             return
@@ -364,30 +376,51 @@ def screenshot(rrd_file: Path, png_file: Path, time_s: float | None):
     """Render RRD_FILE in a headless Rerun viewer and save PNG_FILE (needs a Vulkan driver)."""
     from .logs.screenshot import screenshot as shoot
 
-    console.print(f"wrote {shoot(rrd_file, png_file, time_s)}")
+    console.print(escape(f"wrote {shoot(rrd_file, png_file, time_s)}"))
 
 
 def _config_classes() -> dict[str, type]:
     """The config tables a user can look up: every controller, and the case's parts."""
     from .case import CaseConfig
     from .controllers import REGISTRY
+    from .readings import ReadingsConfig
     from .references import REFERENCE_KINDS
     from .study import MonteCarloConfig
     from .tuning import TuningConfig
 
     return ({name: cls.Config for name, cls in sorted(REGISTRY.items())}
-            | {"case": CaseConfig, "montecarlo": MonteCarloConfig, "tuning": TuningConfig}
+            | {"case": CaseConfig, "montecarlo": MonteCarloConfig, "tuning": TuningConfig, "readings": ReadingsConfig}
             | {f"reference.{k}": v for k, v in REFERENCE_KINDS.items()})
 
 
 @main.command("list")
 @click.option("--params", "params", default=None, metavar="NAME",
               help="the keys of a config table: a controller (its controller_params), case, montecarlo, "
-                   "tuning or reference.<kind>")
-def list_cmd(params: str | None):
-    """List the shipped experiments and registered controllers, or one config table's keys."""
+                   "tuning, readings or reference.<kind>")
+@click.option("--readings", "show_readings", is_flag=True,
+              help="what the thesis leaves open: every reading axis, its levels and the passage allowing each")
+def list_cmd(params: str | None, show_readings: bool):
+    """List the shipped experiments and registered controllers, one config table's keys, or the readings."""
     from .config import describe
     from .controllers import REGISTRY
+
+    if show_readings:
+        from .readings import RULE, axes_table
+
+        table = Table(title="What the thesis leaves open (first level of each axis: the baseline; * no printed "
+                            "passage supports it)")
+        for col in ("axis", "scope", "level", "meaning", "passage"):
+            table.add_column(col, overflow="fold")
+        last = None
+        for row in axes_table():
+            first = row["axis"] != last
+            last = row["axis"]
+            table.add_row(escape(row["axis"] if first else ""), row["scope"] if first else "",
+                          escape(row["level"] + (" *" if row["departs"] else "")), escape(row["meaning"]),
+                          escape(row["passage"]))
+        console.print(table)
+        console.print(escape("The rule that picks the default reading: " + RULE))
+        return
 
     if params is not None:
         classes = _config_classes()
@@ -396,11 +429,11 @@ def list_cmd(params: str | None):
                           + ", ".join(classes))
             sys.exit(2)
         cls = classes[params]
-        table = Table(title=f"{params}: {(cls.__doc__ or '').strip().splitlines()[0]}")
+        table = Table(title=escape(f"{params}: {(cls.__doc__ or '').strip().splitlines()[0]}"))
         for col in ("key", "type", "default", "range", "doc"):
             table.add_column(col, overflow="fold")
         for row in describe(cls):
-            table.add_row(row["key"], row["type"], str(row["default"]), row["range"], row["doc"])
+            table.add_row(*(escape(str(row[k])) for k in ("key", "type", "default", "range", "doc")))
         console.print(table)
         return
     for p in sorted(Path("experiments").glob("*.toml")):

@@ -15,8 +15,9 @@ An experiment file (``experiments/<name>.toml``) is data only::
 
 Every key is checked against :class:`afismc.case.CaseConfig` and the controller's config;
 unknown keys, wrong types and out-of-range values are errors that name the file and the key.
-Optional tables: ``[montecarlo]`` or ``[sweep]`` (the file is a study: :mod:`afismc.sweep`) and
-``[tuning]`` (:class:`afismc.tuning.TuningConfig`).
+Optional tables: ``[montecarlo]`` or ``[sweep]`` (the file is a study: :mod:`afismc.sweep`), or
+``[readings]`` (a study of the thesis's open choices: :mod:`afismc.readings`), and ``[tuning]``
+(:class:`afismc.tuning.TuningConfig`).
 
 :func:`run_experiment` runs every case and writes ``runs/<name>/``: ``summary.json`` (the public
 contract, :func:`case_summary`), ``<case>.npz`` (every recorded signal), ``<case>.png``,
@@ -40,6 +41,7 @@ from .config import ConfigError, build, checked, table_of, to_dict
 from .files import FolderLock, atomic, check_names, safe_name, strict_json
 from .logs.mcap_log import McapSink
 from .logs.rerun_log import RerunSink
+from .readings import readings_from_dict, readings_plan
 from .results import RunResult
 from .simulate import run_case
 from .sweep import MonteCarloConfig, StudyPlan, montecarlo_plan, sweep_plan
@@ -58,6 +60,7 @@ class Experiment:
     tuning: Any = None                       # afismc.tuning.TuningConfig from a [tuning] table, or None
     study: StudyPlan | None = None           # the study of a [montecarlo] or [sweep] table, validated
     claims: Any = None                       # afismc.claims.ClaimsConfig of a [claims] table, or None
+    readings: Any = None                     # afismc.readings.ReadingsConfig of a [readings] table, or None
     raw_defaults: Any = None                 # the file's [defaults] and [[cases]] tables as read (a study
     raw_cases: tuple = ()                    # re-plans from them, e.g. with other --runs)
 
@@ -66,7 +69,7 @@ class Experiment:
         return montecarlo_plan(self.name, self.cases, self.raw_cases, mc, str(self.path))
 
 
-_TOP_KEYS = {"description", "defaults", "cases", "montecarlo", "sweep", "tuning", "claims"}
+_TOP_KEYS = {"description", "defaults", "cases", "montecarlo", "sweep", "tuning", "claims", "readings"}
 
 
 def load_experiment(path: str | Path) -> Experiment:
@@ -110,13 +113,18 @@ def experiment_from_data(data: dict, path: Path, text: str = "") -> Experiment:
     names = [c.name for c in cases]
     allowed = ", ".join(repr(n) for n in names)
     mc, study = None, None
-    if "montecarlo" in data and "sweep" in data:
-        raise ConfigError(f"{where}: a file is a Monte Carlo ([montecarlo]) or a sweep ([sweep]), not both")
+    if sum(k in data for k in ("montecarlo", "sweep", "readings")) > 1:
+        raise ConfigError(f"{where}: a file is a Monte Carlo ([montecarlo]), a sweep ([sweep]) or a map of readings "
+                          "([readings]), not two of them")
     if table_of(data, "montecarlo", where) is not None:
         mc = build(MonteCarloConfig, data["montecarlo"], where=where, prefix="montecarlo.")
         study = checked(f"{where}: [montecarlo]", montecarlo_plan, path.stem, cases, raw_cases, mc, where)
     if table_of(data, "sweep", where) is not None:
         study = checked(f"{where}: [sweep]", sweep_plan, path.stem, defaults, cases, raw_cases, data["sweep"], where)
+    readings = None
+    if table_of(data, "readings", where) is not None:
+        readings = readings_from_dict(data["readings"], where)
+        study = checked(f"{where}: [readings]", readings_plan, path.stem, readings, path.parent, where)
     claims = None
     if table_of(data, "claims", where) is not None:
         claims = claims_from_dict(data["claims"], study, where)
@@ -129,8 +137,8 @@ def experiment_from_data(data: dict, path: Path, text: str = "") -> Experiment:
     if study is None:                      # the cases run recorded: they must fit in memory
         for i, c in enumerate(cases):
             checked(f"{where}: cases[{i}]", check_record_size, c)
-    return Experiment(path.stem, path, description, tuple(cases), text, mc, tuning, study, claims, defaults,
-                      tuple(raw_cases))
+    return Experiment(path.stem, path, description, tuple(cases), text, mc, tuning, study, claims, readings,
+                      defaults, tuple(raw_cases))
 
 
 def case_summary(result: RunResult, status: str | None = None) -> dict:

@@ -108,10 +108,12 @@ def cartesian_metrics(p_m, p_des_m) -> dict:
 
 # --- the online accumulator (runs that keep no trajectories) ----------------------------------
 
-#: the metrics :func:`finish_sums` gives (everything but the step figures, which need the whole run)
+#: the metrics :func:`finish_sums` gives: every tracking and Cartesian metric and a step's figures
 ONLINE = ("rms_rad", "max_abs_error_rad", "iae_rad_s", "ise_rad2_s", "itae_rad_s2", "control_energy_nm2_s",
           "chattering_nm_per_s", "saturation_fraction", "rms_per_joint_rad", "max_abs_error_per_joint_rad",
-          "itae_per_joint_rad_s2", "eq41_as_printed_mean_m", "cartesian_rms_m")
+          "itae_per_joint_rad_s2", "eq41_as_printed_mean_m", "cartesian_rms_m", *STEP)
+#: the online metrics that are one value per joint (lists in a study's table)
+ONLINE_PER_JOINT = ("rms_per_joint_rad", "max_abs_error_per_joint_rad", "itae_per_joint_rad_s2", *STEP)
 
 
 class MetricSums(NamedTuple):
@@ -119,21 +121,37 @@ class MetricSums(NamedTuple):
 
     ``joint`` (5, n): sum e^2, max |e|, sum t |e|, sum |tau_k - tau_k-1|, tau of the last tick;
     ``total`` (7,): sum over joints of |e|, sum t |e|, sum tau^2, saturated samples,
-    sum |p - p_d|^2, ticks, sum |p - p_d| / 3.
+    sum |p - p_d|^2, ticks, sum |p - p_d| / 3;
+    ``step`` (9, n), a step's figures (:func:`step_metrics` online): q before the step (rad), the
+    step h (rad; 0: the joint does not step), the step time (s), the first t - t_step with
+    y >= 0.1 and with y >= 0.9 (s; NaN: not yet), the settling time so far (s), min y, max y,
+    and whether the last sample was outside the 2 % band (1/0); y = (q - q0) / h.
     """
     joint: np.ndarray
     total: np.ndarray
+    step: np.ndarray
 
 
-def new_sums(n_joints: int) -> MetricSums:
-    return MetricSums(np.zeros((5, n_joints)), np.zeros(7))
+def new_sums(n_joints: int, step: tuple | None = None) -> MetricSums:
+    """Empty sums; ``step`` = (q before the step rad (n,), q after it rad (n,), step time s) makes
+    the step figures of :data:`STEP` online too (without it they are None)."""
+    st = np.zeros((9, n_joints))
+    st[3:5] = np.nan
+    st[6], st[7] = np.inf, -np.inf
+    if step is not None:
+        q0, q1, t_step = step
+        st[0] = q0
+        h = np.asarray(q1, dtype=float) - np.asarray(q0, dtype=float)
+        st[1] = np.where(np.abs(h) < 1e-12, 0.0, h)
+        st[2] = t_step
+    return MetricSums(np.zeros((5, n_joints)), np.zeros(7), st)
 
 
 @numba.njit(cache=True, nogil=True)
 def accumulate(sums, t_s, q, q_des, tau, tip, tip_des, limit):
     """Add one tick at time ``t_s`` (s): joint angles q and q_des (rad, (n,)), commanded torque tau
     (N m, (n,)), tool point and its reference (m, (3,)), torque limits (N m, (n,))."""
-    J, T = sums.joint, sums.total
+    J, T, S = sums.joint, sums.total, sums.step
     n = q.shape[0]
     s_abs = 0.0
     for i in range(n):
@@ -150,6 +168,20 @@ def accumulate(sums, t_s, q, q_des, tau, tip, tip_des, limit):
         if T[5] > 0.0:
             J[3, i] += abs(tau[i] - J[4, i])
         J[4, i] = tau[i]
+        h = S[1, i]
+        if h != 0.0 and t_s >= S[2, i]:                 # a step's figures (step_metrics, online)
+            y = (q[i] - S[0, i]) / h
+            tt = t_s - S[2, i]
+            if np.isnan(S[3, i]) and y >= 0.1:
+                S[3, i] = tt
+            if np.isnan(S[4, i]) and y >= 0.9:
+                S[4, i] = tt
+            outside = abs(y - 1.0) > 0.02
+            if not outside and S[8, i] == 1.0:
+                S[5, i] = tt                             # the first sample after the last one outside
+            S[8, i] = 1.0 if outside else 0.0
+            S[6, i] = min(S[6, i], y)
+            S[7, i] = max(S[7, i], y)
     T[0] += s_abs
     T[1] += t_s * s_abs
     sq = 0.0
@@ -183,4 +215,21 @@ def finish_sums(sums: MetricSums, dt_s: float) -> dict:
         "itae_per_joint_rad_s2": (J[2] * dt_s).tolist(),
         "eq41_as_printed_mean_m": float(T[6] / ticks),
         "cartesian_rms_m": float(np.sqrt(T[4] / ticks / 3.0)),
-    }
+    } | _finish_step(sums.step)
+
+
+def _finish_step(S: np.ndarray) -> dict:
+    """The step figures from the step sums, as :func:`step_metrics` gives them (None where a
+    joint does not step, never reached 90 % or ends outside the band)."""
+    out = {k: [] for k in STEP}
+    for i in range(S.shape[1]):
+        if S[1, i] == 0.0 or not np.isfinite(S[6, i]):
+            for k in STEP:
+                out[k].append(None)
+            continue
+        rise = S[4, i] - S[3, i]
+        out["rise_time_s"].append(None if np.isnan(rise) else float(rise))
+        out["settling_time_s"].append(None if S[8, i] == 1.0 else float(S[5, i]))
+        out["overshoot_pct"].append(float(max(0.0, S[7, i] - 1.0) * 100))
+        out["undershoot_pct"].append(float(max(0.0, -S[6, i]) * 100))
+    return out

@@ -23,7 +23,7 @@ from typing import Literal
 
 import numpy as np
 
-from . import interrupts, metrics
+from . import interrupts, metrics, references
 from .case import Assembled, CaseConfig, assemble, check_record_size
 from .kernel import MODEL_FLAGS, CaseInputs, Recording, no_recording, run_ticks
 from .plant import DivergenceError
@@ -56,7 +56,9 @@ class Run:
                                  np.full((n_sig, N, n), np.nan))
         else:
             self.rec = no_recording(n, nb, n_sig)
-        self.sums = metrics.new_sums(n)
+        ref = a.case.reference
+        self.sums = metrics.new_sums(n, (a.q0_dq0[0], a.q_des_rad[-1], ref.step_time_s)
+                                     if isinstance(ref, references.StepRef) else None)
         self.k = 0                                  # ticks done
         plant.reset(*a.q0_dq0)
         self._law = ctrl.compiled()

@@ -26,6 +26,7 @@ single run of the template with that seed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import itertools
 import json
@@ -42,10 +43,9 @@ TABLE_FORMAT = 1
 
 
 @dataclass(frozen=True)
-class MonteCarloConfig:
-    """A Monte Carlo study (an experiment file's ``[montecarlo]`` table): one cell, many seeds."""
-    runs: int = param(1000, ge=1, le=1_000_000, doc="number of runs")
-    seed: int = param(0, ge=0, doc="study seed; run k gets run_seed(seed, k)")
+class StudyKeys:
+    """The keys a Monte Carlo and a sweep share (``runs`` is each one's own)."""
+    seed: int = param(0, ge=0, doc="study seed; run k (of every cell) gets run_seed(seed, k)")
     case: str = param("", doc="name of the template case; empty = the file's first case")
     threads: int = param(0, ge=0, doc="threads for the runs; 0 = every core")
     chunk_runs: int = param(0, ge=0, le=100_000, doc="runs per table chunk (the unit of resume); 0 = "
@@ -53,14 +53,15 @@ class MonteCarloConfig:
 
 
 @dataclass(frozen=True)
-class SweepConfig:
+class MonteCarloConfig(StudyKeys):
+    """A Monte Carlo study (an experiment file's ``[montecarlo]`` table): one cell, many seeds."""
+    runs: int = param(1000, ge=1, le=1_000_000, doc="number of runs")
+
+
+@dataclass(frozen=True)
+class SweepConfig(StudyKeys):
     """A sweep (an experiment file's ``[sweep]`` table, without its grid and axes): cells x seeds."""
     runs: int = param(1, ge=1, le=1_000_000, doc="seeds per cell")
-    seed: int = param(0, ge=0, doc="study seed; run k of every cell gets run_seed(seed, k)")
-    case: str = param("", doc="name of the template case; empty = the file's first case")
-    threads: int = param(0, ge=0, doc="threads for the runs; 0 = every core")
-    chunk_runs: int = param(0, ge=0, le=100_000, doc="runs per table chunk (the unit of resume); 0 = "
-                            "about 20 s of work each, derived from the run length")
 
 
 def run_seed(study_seed: int, k: int) -> int:
@@ -82,12 +83,16 @@ class StudyPlan:
     kind: str                                  # "montecarlo" or "sweep"
     template: str                              # the template case's name
     axes: tuple[Axis, ...]
-    cells: tuple[CaseConfig, ...]              # one per cell (seed: the template's)
-    cell_levels: tuple[tuple[int, ...], ...]   # each cell's level index on every axis
+    cells: tuple[CaseConfig, ...]              # one per cell, in the order of cell_levels (seed: the template's)
     runs: int                                  # seeds per cell
     seed: int
     threads: int
     chunk_runs: int
+
+    @functools.cached_property
+    def cell_levels(self) -> tuple[tuple[int, ...], ...]:
+        """Each cell's level index on every axis: the grid of the axes, the last axis fastest."""
+        return tuple(itertools.product(*(range(len(a.labels)) for a in self.axes)))
 
     @property
     def n_runs(self) -> int:
@@ -121,13 +126,11 @@ class StudyPlan:
         try:
             cells = tuple(case_from_dict({}, c, f"{where}: plan.cells[{i}]") for i, c in enumerate(data["cells"]))
             axes = tuple(Axis(name, tuple(labels)) for name, labels in data["axes"])
-            levels = tuple(itertools.product(*(range(len(a.labels)) for a in axes))) if axes else ((),)
-            plan = cls(experiment, data["kind"], data["template"], axes, cells,
-                       levels if len(levels) == len(cells) else tuple(() for _ in cells),
-                       int(data["runs"]), int(data["seed"]), 0, int(data["chunk_runs"]))
+            plan = cls(experiment, data["kind"], data["template"], axes, cells, int(data["runs"]), int(data["seed"]),
+                       0, int(data["chunk_runs"]))
         except (KeyError, TypeError, ValueError) as exc:
             raise ConfigError(f"{where}: key 'plan' is not a study plan ({type(exc).__name__}: {exc})") from None
-        if plan.fingerprint_data() != data:
+        if len(plan.cell_levels) != len(cells) or plan.fingerprint_data() != data:
             raise ConfigError(f"{where}: key 'plan' does not rebuild the same study (written by another version?)")
         return plan
 
@@ -154,7 +157,7 @@ def _template(exp_cases, raw_cases, name: str, where: str, table: str):
     return exp_cases[i], raw_cases[i]
 
 
-def _chunk_runs(given: int, template: CaseConfig, n_runs: int) -> int:
+def chunk_runs_for(given: int, template: CaseConfig, n_runs: int) -> int:
     """Runs per chunk: given, or about 20 s of work at 8 us a tick (this machine's speed)."""
     if given:
         return min(given, n_runs)
@@ -169,8 +172,8 @@ def montecarlo_plan(name: str, cases, raw_cases, mc: MonteCarloConfig, where: st
     if not (u.param_spread or u.disturbance_spread or u.noise_q_rad or u.noise_dq_rad_s):
         raise ConfigError(f"{where}: case {template.name!r} draws nothing: set uncertainty.param_spread, "
                           "disturbance_spread or encoder noise for a Monte Carlo study")
-    return StudyPlan(name, "montecarlo", template.name, (), (template,), ((),), mc.runs, mc.seed, mc.threads,
-                     _chunk_runs(mc.chunk_runs, template, mc.runs))
+    return StudyPlan(name, "montecarlo", template.name, (), (template,), mc.runs, mc.seed, mc.threads,
+                     chunk_runs_for(mc.chunk_runs, template, mc.runs))
 
 
 def _dotted(key: str, value: Any) -> dict:
@@ -221,14 +224,13 @@ def sweep_plan(name: str, defaults: dict, cases, raw_cases, data: dict, where: s
     for a in axes:
         if len(set(a.labels)) != len(a.labels):
             raise ConfigError(f"{where}: sweep axis {a.name!r} has two levels with the same label")
-    cells, levels = [], []
-    for combo in itertools.product(*[range(len(a.labels)) for a in axes]):
+    cells = []
+    for combo in itertools.product(*[range(len(a.labels)) for a in axes]):     # StudyPlan.cell_levels' order
         table = raw
         for a_i, j in enumerate(combo):
             table = merge(table, overrides[a_i][j])
         label = ", ".join(f"{a.name}={a.labels[j]}" for a, j in zip(axes, combo))
         table = dict(table, name=f"{template.name}[{label}]" if label else template.name)
         cells.append(case_from_dict(defaults, table, where=f"{where}: sweep cell [{label}]"))
-        levels.append(combo)
-    return StudyPlan(name, "sweep", template.name, tuple(axes), tuple(cells), tuple(levels), cfg.runs, cfg.seed,
-                     cfg.threads, _chunk_runs(cfg.chunk_runs, template, len(cells) * cfg.runs))
+    return StudyPlan(name, "sweep", template.name, tuple(axes), tuple(cells), cfg.runs, cfg.seed, cfg.threads,
+                     chunk_runs_for(cfg.chunk_runs, template, len(cells) * cfg.runs))

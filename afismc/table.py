@@ -11,7 +11,9 @@ table whose manifest matches.  Columns:
 one string column per sweep axis        the run's level (e.g. ``controller``, ``reference``)
 ``link_scales``                         list: the drawn factor on each link's mass and inertia
 ``disturbance_amplitude_nm``            list: the drawn d(t) amplitude per joint, N m
-every metric of :data:`afismc.metrics.ONLINE`   a number, or a list per joint (``*_per_joint_*``)
+every metric of :data:`afismc.metrics.ONLINE`   a number, or a list per joint (``*_per_joint_*`` and a
+                                        step's ``rise_time_s`` ... ``undershoot_pct``, null where a joint does
+                                        not step)
 ``ok``, ``failed_at_s``, ``error``      outcome: diverged runs have ok false, the time, the reason
 ======================================  ====================================================
 
@@ -25,7 +27,6 @@ Every file carries the study's config, fingerprint and versions in its schema me
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -33,12 +34,13 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .config import ConfigError
+from .files import atomic
 from .logs.runinfo import provenance
-from .metrics import ONLINE
+from .metrics import ONLINE, ONLINE_PER_JOINT
 from .results import BatchResult
 from .sweep import StudyPlan
 
-PER_JOINT = tuple(k for k in ONLINE if "per_joint" in k)
+PER_JOINT = ONLINE_PER_JOINT
 SCALARS = tuple(k for k in ONLINE if k not in PER_JOINT)
 
 
@@ -69,7 +71,8 @@ def chunk_table(plan: StudyPlan, runs: range, res: BatchResult) -> pa.Table:
     for k in SCALARS:
         cols[k] = [None if np.isnan(x) else float(x) for x in res.metrics[k]]
     for k in PER_JOINT:
-        cols[k] = [None if np.isnan(row).any() else list(map(float, row)) for row in res.metrics[k]]
+        cols[k] = [None if np.isnan(row).all() else [None if np.isnan(x) else float(x) for x in row]
+                   for row in res.metrics[k]]
     cols["ok"] = res.ok.tolist()
     cols["failed_at_s"] = [None if np.isnan(x) else float(x) for x in res.failed_at_s]
     cols["error"] = list(res.errors)
@@ -82,9 +85,8 @@ def chunk_path(table_dir: Path, j: int) -> Path:
 
 def write_chunk(table: pa.Table, path: Path) -> None:
     """Write a chunk's file whole or not at all (a temporary name, then a rename)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
+    with atomic(path) as tmp:
+        pq.write_table(table, tmp)
 
 
 def manifest(plan: StudyPlan) -> dict:

@@ -67,6 +67,8 @@ CONTROLLER_PARAMS = [(name, {}) for name in sorted(REGISTRY)] + [
     ("afismc", {"sliding_surface": "eq3.53", "phi_rule": "fixed", "fis2_sign": "project", "gain_filter": "none"}),
     ("afismc", {"fis2_sign": "thesis", "gain_filter": "none"}),
     ("afismc", {"gamma_nm": [400.0], "phi_rad_s": [0.01], "fis2_sign": "project"}),
+    ("afismc", {"fis2_targets": "swapped", "spread_kp": 0.25, "e_scale_rad": [0.3], "de_scale_rad_s": [1.0]}),
+    ("afismc", {"fis2_targets": "swapped", "fis2_sign": "project", "gain_filter": "none"}),
 ]
 
 
@@ -142,13 +144,37 @@ def test_compiled_tick_diverges_where_the_python_tick_does():
     assert np.array_equal(a.signals["q_rad"], b.signals["q_rad"])
 
 
-@pytest.mark.parametrize("case", [_cases()[i] for i in (2, 4, 7)], ids=lambda c: c.name)
+@pytest.mark.parametrize("case", [_cases()[i] for i in (2, 3, 4, 7)], ids=lambda c: c.name)
 def test_online_metrics_equal_the_array_definitions(case):
-    """A study's metrics (accumulated tick by tick) against tracking_metrics of the record."""
+    """A study's metrics (accumulated tick by tick) against tracking_metrics of the record, and a
+    step's figures against step_metrics of the record (exactly: the same samples, compared)."""
     res = run_case(case)
     online = run_batch([case]).metrics
     for key in metrics.ONLINE:
-        assert np.allclose(online[key][0], res.metrics[key], rtol=1e-12, atol=1e-300), key
+        if key in metrics.STEP and key not in res.metrics:      # not a step: no figures, online either
+            assert np.isnan(online[key][0]).all(), key
+            continue
+        want = np.array(res.metrics[key], dtype=float)
+        assert np.allclose(online[key][0], want, rtol=1e-12, atol=1e-300, equal_nan=True), key
+    assert ("rise_time_s" in res.metrics) == (case.reference.kind == "step")
+
+
+def test_online_step_figures_on_a_settling_and_an_unsettled_step():
+    """Each branch of the online step figures against step_metrics: a joint that settles, one that
+    never reaches 90 % and ends outside the band (None), one that does not step (None)."""
+    t = np.arange(400) * 0.01
+    y = np.stack([1 - np.exp(-t / 0.3) * np.cos(8 * t), 0.8 * (1 - np.exp(-t)), np.zeros_like(t)], -1)
+    q0, q1 = np.array([0.1, -0.2, 0.3]), np.array([0.2, 0.3, 0.3])
+    q = q0 + y * (q1 - q0)
+    want = metrics.step_metrics(t, q, q0, q1, 0.5)
+    sums = metrics.new_sums(3, (q0, q1, 0.5))
+    for k in range(len(t)):
+        metrics.accumulate(sums, t[k], q[k], q1, np.zeros(3), np.zeros(3), np.zeros(3), np.full(3, 50.0))
+    got = metrics.finish_sums(sums, 0.01)
+    for key in metrics.STEP:
+        assert got[key] == want[key], key
+    assert want["rise_time_s"][1] is None and want["settling_time_s"][1] is None and want["rise_time_s"][2] is None
+    assert want["settling_time_s"][0] > 0 and want["overshoot_pct"][0] > 0
 
 
 def test_inverse_mass_norm_equals_numpys_norm_of_the_inverse():

@@ -55,6 +55,10 @@ class AFISMCConfig(ISMCConfig):
     fis2_sign: Literal["project", "thesis", "magnitude"] = param(
         "magnitude", doc="the errors FIS-2 reads: project (e, de) with e = q - q_d; thesis (-e, -de), e = q_d - q "
                        "(§3.2.1 after eq. 3.51); magnitude (|e|, sign(e) de): |e| and whether it grows")
+    fis2_targets: Literal["as_named", "swapped"] = param(
+        "as_named", doc="which law gain each table schedules: as_named, Table 3.4 (K_p) the gain on de and "
+                        "Table 3.5 (K_i) the gain on e, as eq. 3.53 names them; swapped, Table 3.4 the gain on e "
+                        "and Table 3.5 the gain on de, as eq. 3.51 names the gain on e K_p")
 
 
 def afismc_params(config: AFISMCConfig, context) -> ISMCParams:
@@ -70,7 +74,8 @@ def afismc_params(config: AFISMCConfig, context) -> ISMCParams:
                        fis2_sign={"project": FIS2_PROJECT, "thesis": FIS2_THESIS,
                                   "magnitude": FIS2_MAGNITUDE}[config.fis2_sign],
                        gain_time_constant_s=(1.0 / np.sqrt(per_joint(config.ki_per_s2, context.n_joints, "ki_per_s2"))
-                                             if config.gain_filter == "loop" else None))
+                                             if config.gain_filter == "loop" else None),
+                       fis2_swapped=config.fis2_targets == "swapped")
 
 
 class AFISMC(ISMC):
@@ -99,6 +104,8 @@ class AFISMC(ISMC):
         else:
             fe, fde = p.fis2_sign * e, p.fis2_sign * de
         kp_out, ki_out = self.fis2(fe * p.e_gain, fde * p.de_gain)
+        if p.fis2_swapped:
+            kp_out, ki_out = ki_out, kp_out
         kp = scheduled_gain(p.kp0_per_s, c.spread_kp, kp_out, c.universe.lo, c.universe.hi)
         ki = scheduled_gain(p.ki0_per_s2, c.spread_ki, ki_out, c.universe.lo, c.universe.hi)
         if not p.gain_filtered:

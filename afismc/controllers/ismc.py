@@ -67,6 +67,7 @@ class ISMCParams(NamedTuple):
     universe_hi: float
     f1_max: float                  # FIS-1's output at the universe edge (normalises it to 1)
     fuzzy_gains: bool              # schedule Kp, Ki by FIS-2
+    fis2_swapped: bool             # Table 3.4 schedules Ki (the gain on e) and Table 3.5 Kp (eq. 3.51's names)
     switch_mode: int               # SWITCH_SAT, SWITCH_SIGN or SWITCH_FUZZY
     fis2_sign: float               # FIS-2 reads (sign e, sign de): +1 e = q - q_d, -1 e = q_d - q (the thesis's)
     integrated: bool               # s from the integrated surface (eq. 3.52) rather than eq. 3.53
@@ -101,7 +102,7 @@ _UNUSED_FIS1 = fuzzy.fis1()
 def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = None,
                 fis2: fuzzy.FuzzySystem | None = None, e_scale_rad=None, de_scale_rad_s=None,
                 spreads: tuple[float, float] = (0.0, 0.0), fis2_sign: float = 1.0,
-                gain_time_constant_s: np.ndarray | None = None) -> ISMCParams:
+                gain_time_constant_s: np.ndarray | None = None, fis2_swapped: bool = False) -> ISMCParams:
     """The law's parameters from ISMC's gains; with ``fis2`` (and its input scales and spreads)
     the gains are scheduled, with ``fis1`` the switching function is FIS-1 (AFISMC passes them).
 
@@ -133,7 +134,7 @@ def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = No
     return ISMCParams(per_joint(config.kp_per_s, n, "kp_per_s"), per_joint(config.ki_per_s2, n, "ki_per_s2"),
                       per_joint(config.gamma_nm, n, "gamma_nm"), s_gain, e_gain, de_gain, float(context.dt_s),
                       float(spreads[0]), float(spreads[1]), float(lo), float(hi), f1_max, fis2 is not None,
-                      switch_mode, float(fis2_sign), config.sliding_surface == "integrated",
+                      bool(fis2_swapped), switch_mode, float(fis2_sign), config.sliding_surface == "integrated",
                       config.phi_rule == "discrete_stability" and switch_mode != SWITCH_SIGN,
                       float(config.loop_gain_max), slope, phi, gain_time_constant_s is not None,
                       ones if gain_time_constant_s is None else context.dt_s / (gain_time_constant_s + context.dt_s),
@@ -235,8 +236,9 @@ def ismc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
                 fe, fde = fis2_inputs(e, de, p.fis2_sign)
                 fuzzy.eval_one(fe * p.e_gain[i], fde * p.de_gain[i], p.fis2_floats, p.fis2_ints,
                                mu0, mu1, cut, pts, fout, 0)
-                kp_raw = scheduled_gain(kp, p.spread_kp, fout[0, 0], lo, hi)
-                ki_raw = scheduled_gain(ki, p.spread_ki, fout[0, 1], lo, hi)
+                y_kp, y_ki = (fout[0, 1], fout[0, 0]) if p.fis2_swapped else (fout[0, 0], fout[0, 1])
+                kp_raw = scheduled_gain(kp, p.spread_kp, y_kp, lo, hi)
+                ki_raw = scheduled_gain(ki, p.spread_ki, y_ki, lo, hi)
                 if p.gain_filtered:                              # the schedule, slower than the loop
                     if first:
                         kp_f[r, i] = kp
