@@ -37,7 +37,7 @@ import mujoco
 import numpy as np
 
 from . import __version__, fuzzy
-from .config import ConfigError
+from .errors import ConfigError
 from .experiment import default_sinks, load_experiment
 from .files import write_text
 from .logs.runinfo import provenance
@@ -305,6 +305,24 @@ def machine() -> dict:
             **provenance()}
 
 
+def bench_peer(afismc_tick_us: float, duration_s: float = 0.5) -> dict:
+    """One AFISMC tick as a user would write it without afismc (:mod:`afismc.peer`) against the
+    compiled tick's time (``afismc_tick_us``, from :func:`bench_step`), on the ramp case; the two
+    give the same torques (checked here over the peer's run)."""
+    from .peer import peer_run
+
+    _, case = _ramp_case(duration_s)
+    ticks = case.n_steps
+    tau, per_tick_s = peer_run(case, ticks)
+    diff = float(np.abs(tau - run_case(case).signals["tau_cmd_nm"][:ticks]).max())
+    if diff > 1e-6:
+        raise AssertionError(f"the peer's torques differ from the compiled tick's by {diff:.3g} N m")
+    return {"peer_tick_us": per_tick_s * 1e6, "afismc_tick_us": afismc_tick_us,
+            "ratio": per_tick_s * 1e6 / afismc_tick_us, "ticks": ticks, "max_abs_torque_diff_nm": diff,
+            "peer": "a Python loop over mujoco.mj_step, scikit-fuzzy ControlSystemSimulation for FIS-1 and FIS-2 "
+                    "(per joint and tick), the analytic model in numpy (afismc/peer.py)"}
+
+
 def run_bench(out_dir: Path = Path("bench"), mc_runs: int = 1000, quick: bool = False, log=print,
               against: str | None = None, study_sizes: tuple[int, ...] = (1000, 20000)) -> dict:
     """Measure everything; with ``against`` (a commit) also that commit's step and Monte Carlo
@@ -315,11 +333,14 @@ def run_bench(out_dir: Path = Path("bench"), mc_runs: int = 1000, quick: bool = 
     fis = bench_fis(n_inputs=20 if quick else 200, repeats=2 if quick else 5)
     log("step: closed loop vs mj_step ...")
     step, profile = bench_step(duration_s=0.5 if quick else 10.0, repeats=1 if quick else 5)
+    log("peer: the tick a user would write without afismc ...")
+    peer = bench_peer(step["closed_loop_us"], 0.02 if quick else 0.5)
     log(f"montecarlo: {mc_runs if not quick else 8} runs ...")
     with tempfile.TemporaryDirectory() as tmp:
         mc = bench_montecarlo(8 if quick else mc_runs, Path(tmp))
     study, ray = bench_study((8, 16) if quick else study_sizes, 8 if quick else mc_runs, log)
-    results = {"fis": fis, "step": step, "montecarlo": mc, "study": study, "ray": ray, "machine": machine(),
+    results = {"fis": fis, "step": step, "peer": peer, "montecarlo": mc, "study": study, "ray": ray,
+               "machine": machine(),
                "quick": quick, "afismc": __version__}
     if against:
         results["against"] = bench_against(against, mc_runs, quick, log)
@@ -338,7 +359,8 @@ def run_bench(out_dir: Path = Path("bench"), mc_runs: int = 1000, quick: bool = 
                                    "met": mc["peak_rss_mb"] <= GOALS["montecarlo_peak_rss_mb_max"]},
         "study_peak_flat": {"goal": "largest study's peak <= 1.2 x the smallest's",
                             "met": study.get("peak_ratio_largest_to_smallest", 1.0) <= 1.2},
-        "ray_within_10_percent": {"goal": "Ray wall without start-up <= 1.1 x local", "met": ray["ray_over_local"] <= 1.1},
+        "ray_within_10_percent": {"goal": "Ray wall without start-up <= 1.1 x local",
+                                  "met": ray["ray_over_local"] <= 1.1},
     }
     write_text(out_dir / "results.json", json.dumps(results, indent=2))
     write_text(out_dir / "results.md", _markdown(results, profile))
@@ -372,8 +394,13 @@ def _markdown(r: dict, profile: str) -> str:
               f"- FIS-2 through `evaluate_into` (the controllers' call): {f['ours_evaluate_into_us']:.2f} us "
               f"({f['speedup_evaluate_into']:.0f}x); in a batch of 3000: {f['ours_batch_us_per_evaluation']:.3f} us "
               "per evaluation.",
-              f"- mj_step in C without Python's per-call cost (`mj_step(m, d, nstep)`): {s['mj_step_c_loop_us']:.2f} us; "
+              "- mj_step in C without Python's per-call cost (`mj_step(m, d, nstep)`): "
+              f"{s['mj_step_c_loop_us']:.2f} us; "
               f"the closed loop is {s['ratio_to_mj_step_c_loop']:.2f}x that.",
+              f"- The peer (what a user would write without afismc: {r['peer']['peer']}): "
+              f"{r['peer']['peer_tick_us']:.0f} us a tick against afismc's {r['peer']['afismc_tick_us']:.1f} us, "
+              f"{r['peer']['ratio']:.0f}x, the same torques to {r['peer']['max_abs_torque_diff_nm']:.1g} N m over "
+              f"{r['peer']['ticks']} ticks.",
               f"- Monte Carlo timings: {json.dumps(m['timings_s'])}",
               f"- Monte Carlo RMS error percentiles (rad): {json.dumps(m['rms_rad_percentiles'])}",
               *_study_lines(r),
@@ -401,11 +428,13 @@ def _study_lines(r: dict) -> list[str]:
     s, ray = r["study"], r["ray"]
     sizes = [v for k, v in s.items() if k.isdigit()]
     lines = ["", "Studies (`afismc montecarlo experiments/montecarlo.toml --runs N`, chunked, fresh processes):", "",
-             "| runs | wall (s) | runs/s | peak memory (MB) | chunk | CPU s per simulated s |", "|---|---|---|---|---|---|"]
+             "| runs | wall (s) | runs/s | peak memory (MB) | chunk | CPU s per simulated s |",
+             "|---|---|---|---|---|---|"]
     for v in sizes:
         lines.append(f"| {v['runs']} | {v['wall_seconds']:.1f} | {v['runs_per_s']:.1f} | {v['peak_rss_mb']:.0f} | "
                      f"{v['chunk_runs']} | {v['cpu_seconds_per_run_second']:.4f} |")
-    lines += ["", f"Ray ({ray['runs']} runs, a local instance on every core): {ray['ray_wall_seconds']:.1f} s, of which "
-              f"{ray['ray_startup_seconds']:.1f} s start-up; without it {ray['ray_over_local']:.2f} x the local engine's "
+    lines += ["", f"Ray ({ray['runs']} runs, a local instance on every core): {ray['ray_wall_seconds']:.1f} s, "
+              f"of which {ray['ray_startup_seconds']:.1f} s start-up; without it {ray['ray_over_local']:.2f} x the "
+              "local engine's "
               f"{ray['local_wall_seconds']:.1f} s; same results: {ray['same_percentiles']}."]
     return lines

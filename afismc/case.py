@@ -21,8 +21,9 @@ import numpy as np
 
 from . import kinematics, metrics, references, uncertainty
 from .beliefs import Puma560Belief, make_belief
-from .config import ConfigError, build, param
+from .config import build, param
 from .controllers import Context, Controller, controller_class, controller_config, make_controller
+from .errors import ConfigError
 from .plant import MODELS, Plant, PlantOptions, active_joints
 
 

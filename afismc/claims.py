@@ -28,10 +28,11 @@ import numpy as np
 
 from . import table as tbl
 from .case import initial_state, reference_arrays
-from .config import ConfigError, build, param, to_dict
+from .config import build, param, to_dict
+from .errors import ConfigError
 from .files import write_text
-from .plots import save_png
 from .plant import active_joints
+from .plots import save_png
 from .sweep import StudyPlan
 
 
@@ -103,6 +104,7 @@ def judge(s: dict | None, b: dict | None, max_saturation: float, max_chattering_
 def analyse(plan: StudyPlan, cfg: ClaimsConfig, out: Path) -> dict:
     """Read the study table in ``out``; write and return the claims (see the module docstring)."""
     t = tbl.read(out).to_pydict()
+    t |= {a.name: t[a.label_column] for a in plan.axes}          # each axis by name, as its labels
     other = [a.name for a in plan.axes if a.name != cfg.axis]
     rows: dict[tuple, dict] = {}
     seen: dict[str, tuple] = {}
@@ -121,7 +123,8 @@ def analyse(plan: StudyPlan, cfg: ClaimsConfig, out: Path) -> dict:
     for key, by in rows.items():
         dup = by.pop("_duplicate_of", None)
         s, b = by.get(cfg.subject), by.get(cfg.baseline)
-        cell = {"levels": dict(zip(other, key)), "by_controller": by, "duplicate_of": dict(zip(other, dup)) if dup else None}
+        cell = {"levels": dict(zip(other, key)), "by_controller": by,
+                "duplicate_of": dict(zip(other, dup)) if dup else None}
         counts["cells"] += 1
         if dup:
             counts["duplicates"] += 1
@@ -187,7 +190,7 @@ def markdown(result: dict) -> str:
 
 def heatmaps(result: dict, path: Path) -> Path:
     """Two heat maps, log2 of the subject/baseline RMS ratio and chattering ratio; unfair cells grey."""
-    import matplotlib.pyplot as plt          # (afismc.plots has chosen the Agg backend)
+    import matplotlib.pyplot as plt  # (afismc.plots has chosen the Agg backend)
 
     cfg = result["config"]
     axes = [a for a in result["axes"] if a != cfg["axis"]]

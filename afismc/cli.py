@@ -11,8 +11,12 @@ SIGTERM (what finished stays valid, the run cut off is marked so).
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import math
+import os
 import sys
+import time
 from pathlib import Path
 
 import click
@@ -22,10 +26,44 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from rich.table import Table
 
 from . import interrupts
-from .config import ConfigError
-from .files import OutputError, RecordError
+from .errors import ConfigError, OutputError, RecordError
 
 console = Console(width=None if sys.stdout.isatty() else 170)
+
+#: seconds between two plain progress lines when stdout is not a terminal
+PLAIN_EVERY_S = float(os.environ.get("AFISMC_PROGRESS_EVERY_S", "5"))
+
+
+@contextlib.contextmanager
+def progress_bar(unit: str, total: float = 1, description: str = ""):
+    """The one progress display of every long command; yields ``update(done, total=None,
+    description=None)``.  On a terminal: rich's bar.  Elsewhere (a CI log, nohup, a notebook's
+    ``!afismc``): a plain line to stderr every :data:`PLAIN_EVERY_S` seconds and at the end, with
+    done / total, the rate and the time left, so that no long command is silent."""
+    if console.is_terminal:
+        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                      TimeElapsedColumn(), TimeRemainingColumn(), console=console, transient=True) as bar:
+            task = bar.add_task(escape(description), total=total)
+
+            def update(done, total=None, description=None):
+                bar.update(task, completed=done, **({} if total is None else {"total": total}),
+                           **({} if description is None else {"description": escape(description)}))
+            yield update
+        return
+    st = {"t0": time.monotonic(), "last": -math.inf, "total": total, "what": description}
+
+    def update(done, total=None, description=None):
+        st["total"] = st["total"] if total is None else total
+        st["what"] = st["what"] if description is None else description
+        now = time.monotonic()
+        if now - st["last"] < PLAIN_EVERY_S and done < st["total"]:
+            return
+        st["last"] = now
+        rate = done / max(now - st["t0"], 1e-9)
+        left = f"{(st['total'] - done) / rate:.0f} s left" if rate > 0 else "time left unknown"
+        click.echo(f"{st['what']}: {done:.0f}/{st['total']:.0f} {unit} ({100 * done / max(st['total'], 1e-300):.0f} %),"
+                   f" {rate:.3g} {unit}/s, {left}", err=True)
+    yield update
 
 
 def _fmt(x, digits=4):
@@ -115,16 +153,12 @@ def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool, fr
                                     if ch["reading"] else "")
                                  + f"; wrote readings.json, readings.md, readings.png in {Path(out_root) / exp.name}"))
         return
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                  TimeElapsedColumn(), console=console, transient=True) as bar:
-        task = bar.add_task("", total=1)
-
+    with progress_bar("ticks") as update:
         def start(i, case):
-            bar.update(task, description=f"[{i + 1}/{len(exp.cases)}] {case.name}", completed=0,
-                       total=case.n_steps)
+            update(0, case.n_steps, f"[{i + 1}/{len(exp.cases)}] {case.name}")
 
         def progress(k, n):
-            bar.update(task, completed=k, total=n)
+            update(k, n)
 
         try:
             results, summary = run_experiment(exp, out_root, on_case_start=start, progress=progress,
@@ -151,6 +185,11 @@ def _runner(engine: str, address: str | None):
             console.print("[red]error:[/red] --address needs --engine ray")
             sys.exit(2)
         return None
+    try:
+        import ray  # noqa: F401  (only to tell a missing extra from any other failure)
+    except ImportError:
+        raise ConfigError("--engine ray needs Ray, an optional extra of afismc: pip install 'afismc[ray]' "
+                          "(or pip install ray); allowed without it: --engine local") from None
     from .ray_engine import RayRunner
 
     return RayRunner(address)
@@ -159,12 +198,10 @@ def _runner(engine: str, address: str | None):
 def _study(exp, plan, out_root: Path, fresh: bool = False, runner=None) -> dict:
     from .study import run_study
 
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                  TimeElapsedColumn(), TimeRemainingColumn(), console=console, transient=True) as bar:
-        task = bar.add_task(f"{exp.name}: {plan.n_runs} runs", total=1)
+    with progress_bar("runs", plan.n_runs, f"{exp.name}: {plan.n_runs} runs") as update:
         try:
             summary = run_study(plan, out_root, fresh=fresh, description=exp.description, runner=runner,
-                                progress=lambda k, n: bar.update(task, completed=k, total=n))
+                                progress=lambda k, n: update(k * plan.n_runs / max(n, 1)))
         except interrupts.Interrupted as exc:
             exc.what = ("the study's finished chunks are kept in its table; run the same command again to resume "
                         "(no summary.json was written)")
@@ -246,14 +283,12 @@ def tune(experiment_file: Path, budget, out_root: Path):
         build(TuningConfig, {k: v for k, v in to_dict(cfg).items() if k != "reference"} | {"budget": budget},
               where="command line", prefix="--")
         cfg = dataclasses.replace(cfg, budget=budget)
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                  TimeElapsedColumn(), console=console, transient=True) as bar:
-        task = bar.add_task("", total=cfg.budget * len(cfg.cases))
+    with progress_bar("trials", cfg.budget * len(cfg.cases), f"{exp.name}: tuning") as update:
         done = [0]
 
         def progress(name, i, n, best):
             done[0] += 1
-            bar.update(task, completed=done[0], description=f"{name}: {i}/{n}, best {best:.4g}")
+            update(done[0], description=f"{name}: {i}/{n}, best {best:.4g}")
 
         out = tune_experiment(exp, cfg, out_root, progress)
     table = Table(title=f"{exp.name}: {cfg.sampler} search, {cfg.budget} runs each, seed {cfg.seed}, "
@@ -297,8 +332,8 @@ def report(out_dir: Path):
     """Run the thesis's experiments and write reports/thesis.md with plots."""
     from .report import write_report
 
-    with console.status("running") as status:
-        path = write_report(out_dir=out_dir, progress=lambda n: status.update(f"running {n}"))
+    with progress_bar("sections", 1, "report") as update:
+        path = write_report(out_dir=out_dir, progress=lambda n: update(0, description=f"report: running {n}"))
     console.print(escape(f"wrote {path}"))
 
 
@@ -323,7 +358,8 @@ def rrd(mcap_file: Path, out_file: Path | None):
 @click.option("--web", is_flag=True, help="serve Rerun's web viewer on 127.0.0.1 instead of opening a window")
 @click.option("--port", type=click.IntRange(1, 65535), default=None,
               help="with --web: the page's port (default 9090 when free, else any free one)")
-@click.option("--print-only", is_flag=True, help="prepare the recording and print the viewer command instead of running it")
+@click.option("--print-only", is_flag=True,
+              help="prepare the recording and print the viewer command instead of running it")
 @guarded
 def view(run: Path, cases: str | None, web: bool, port: int | None, print_only: bool):
     """Show RUN (a runs/<name> folder, a study's folder, an .rrd or an .mcap) in Rerun's viewer:
@@ -407,8 +443,8 @@ def list_cmd(params: str | None, show_readings: bool):
     if show_readings:
         from .readings import RULE, axes_table
 
-        table = Table(title="What the thesis leaves open (first level of each axis: the baseline; * no printed "
-                            "passage supports it)")
+        table = Table(title="What the thesis leaves open (first level of each axis: the baseline; (default): what "
+                            "afismc does unless told; * no printed passage supports it)")
         for col in ("axis", "scope", "level", "meaning", "passage"):
             table.add_column(col, overflow="fold")
         last = None
@@ -416,7 +452,8 @@ def list_cmd(params: str | None, show_readings: bool):
             first = row["axis"] != last
             last = row["axis"]
             table.add_row(escape(row["axis"] if first else ""), row["scope"] if first else "",
-                          escape(row["level"] + (" *" if row["departs"] else "")), escape(row["meaning"]),
+                          escape(row["level"] + (" *" if row["departs"] else "") + (" (default)" if row["default"]
+                                                                                     else "")), escape(row["meaning"]),
                           escape(row["passage"]))
         console.print(table)
         console.print(escape("The rule that picks the default reading: " + RULE))

@@ -28,9 +28,7 @@ from typing import Any, Literal, Union, get_args, get_origin
 
 import numpy as np
 
-
-class ConfigError(ValueError):
-    """A configuration value that cannot be used; the message names where, which key and why."""
+from .errors import ConfigError
 
 
 def param(default: Any = dataclasses.MISSING, *, ge: float | None = None, gt: float | None = None,

@@ -37,7 +37,8 @@ from . import interrupts
 from . import plots as plotting
 from .case import CaseConfig, case_from_dict, check_record_size
 from .claims import claims_from_dict
-from .config import ConfigError, build, checked, table_of, to_dict
+from .config import build, checked, table_of, to_dict
+from .errors import ConfigError
 from .files import FolderLock, atomic, check_names, safe_name, strict_json
 from .logs.mcap_log import McapSink
 from .logs.rerun_log import RerunSink
@@ -124,7 +125,8 @@ def experiment_from_data(data: dict, path: Path, text: str = "") -> Experiment:
     readings = None
     if table_of(data, "readings", where) is not None:
         readings = readings_from_dict(data["readings"], where)
-        study = checked(f"{where}: [readings]", readings_plan, path.stem, readings, path.parent, where)
+        study = checked(f"{where}: [readings]", readings_plan, path.stem, readings, path.parent, where,
+                        load_experiment)
     claims = None
     if table_of(data, "claims", where) is not None:
         claims = claims_from_dict(data["claims"], study, where)

@@ -19,20 +19,12 @@ import math
 import os
 from pathlib import Path
 
-from .config import ConfigError
+from .errors import ConfigError, OutputError
 
 #: the longest case name (a file stem; file systems allow 255 bytes, with room for suffixes)
 NAME_MAX = 120
 
 
-class RecordError(ValueError):
-    """A file that is not a whole, valid afismc record (an MCAP or an .rrd); the message names the
-    file and why."""
-
-
-class OutputError(RuntimeError):
-    """An output file or folder that cannot be written (disk full, file-size limit, permissions);
-    the message names the path."""
 
 
 def safe_name(name: str) -> str:

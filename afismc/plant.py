@@ -43,7 +43,8 @@ from typing import Literal, NamedTuple
 import mujoco
 import numpy as np
 
-from .config import ConfigError, param, per_joint
+from .config import param, per_joint
+from .errors import ConfigError
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 #: physics steps per control tick at most (more is a run that never ends: 1e-9 s steps, say)
@@ -259,7 +260,8 @@ class Plant:
             self.model = lean(build_spec(options).compile())
         except ValueError as exc:                     # MuJoCo's compiler refuses the variant
             raise ConfigError(f"plant: MuJoCo cannot compile model {options.model} with these options "
-                              f"(mass_scale, inertia_scale, damping, frictionloss, armature, timestep_s): {exc}") from None
+                              "(mass_scale, inertia_scale, damping, frictionloss, armature, timestep_s): "
+                              f"{exc}") from None
         self.data = mujoco.MjData(self.model)
         if not self.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_AUTORESET:
             raise ConfigError(f"model {options.model}: MuJoCo's autoreset must be disabled in the MJCF")

@@ -34,16 +34,18 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from . import table as tbl
 from .case import case_from_dict, merge
 from .claims import judge, same_run_key
-from .config import ConfigError, build, param, to_dict
+from .config import build, param, to_dict
+from .errors import ConfigError
 from .files import write_text
-from .plots import save_png
 from .plant import active_joints
+from .plots import save_png
 from .sweep import Axis, StudyPlan, chunk_runs_for
 
 THESIS_41 = {"AFISM": 0.0001435, "AFISM+20%": 0.002188, "ISM": 0.002306, "ISM+20%": 0.004908}
@@ -132,7 +134,8 @@ AXES: tuple[ReadingAxis, ...] = (
     ReadingAxis("gain_filter", "afismc", "whether the scheduled gains are filtered", (
         Level("loop", "first order, the nominal loop's time constant 1/√Ki_base", {"afismc": {"gain_filter": "loop"}},
               "none: Fig. 3.7 feeds FIS-2's outputs to the gains", departs=True),
-        Level("none", "the raw schedule", {"afismc": {"gain_filter": "none"}}, "Fig. 3.7: FIS-2's outputs are the gains"),
+        Level("none", "the raw schedule", {"afismc": {"gain_filter": "none"}},
+              "Fig. 3.7: FIS-2's outputs are the gains"),
     )),
     ReadingAxis("ism_switching", "shared", "ISM's switching function (ISMC; AFISMC's is FIS-1)", (
         Level("sat", "sat(s/φ)", {}, "eqs. 3.56, 3.59, 3.60: Γ sat(S/φ)"),
@@ -177,13 +180,33 @@ AXES: tuple[ReadingAxis, ...] = (
         Level("at_rest", "at rest on the reference, everywhere", {"case": {"start": "at_rest_on_reference"}},
               "no initial state is given"),
     )),
-    ReadingAxis("base_gains", "shared", "the base gains K_p (1/s), K_i (1/s²), Γ (N m)", (
-        Level("40/400/20", "K_p 40, K_i 400, Γ 20 (the files': ω = 20 rad/s, ζ = 1)", {},
+    ReadingAxis("base_gains", "shared", "the base gains K_p (1/s) and K_i (1/s²) of both laws", (
+        Level("40/400", "K_p 40, K_i 400 (the files': ω = 20 rad/s, ζ = 1)", {},
               "§3.2.1: K_p, K_i \"(nxn) diagonal matrices which ensure the stability\"; no values", departs=True),
-        Level("20/100/20", "K_p 20, K_i 100, Γ 20 (ω = 10 rad/s)",
-              {"ismc": {"kp_per_s": [20.0], "ki_per_s2": [100.0], "gamma_nm": [20.0]}}, "no values", departs=True),
-        Level("30/100/15", "K_p 30, K_i 100, Γ 15", {"ismc": {"kp_per_s": [30.0], "ki_per_s2": [100.0],
-                                                            "gamma_nm": [15.0]}}, "no values", departs=True),
+        Level("20/100", "K_p 20, K_i 100 (ω = 10 rad/s)", {"ismc": {"kp_per_s": [20.0], "ki_per_s2": [100.0]}},
+              "no values", departs=True),
+        Level("30/100", "K_p 30, K_i 100 (ω = 10 rad/s, ζ = 1.5)", {"ismc": {"kp_per_s": [30.0], "ki_per_s2": [100.0]}},
+              "no values", departs=True),
+    )),
+    ReadingAxis("gamma", "shared", "the switching gain Γ (N m)", (
+        Level("20", "Γ = 20 N m (the files')", {}, "eq. 3.55: \"a positive constant gain Γ0\"; no value", departs=True),
+        Level("15", "Γ = 15 N m", {"ismc": {"gamma_nm": [15.0]}}, "no value", departs=True),
+    )),
+    ReadingAxis("belief", "setup", "the controllers' model of the arm", (
+        Level("as_file", "as each work's file says (corrected: Appendix 1 with its errata fixed)", {},
+              "Appendix 1 (printed with errors; REFERENCE §1)"),
+        Level("as_printed", "Appendix 1 exactly as printed", {"case": {"belief": "as_printed"}},
+              "Appendix 1: a11 ... b3 as printed"),
+    )),
+    ReadingAxis("t41_amplitude", "setup", "Table 4.1's reference amplitude (its sine: 0.5, 0.4, 0.3 rad)", (
+        Level("x1", "as experiments/table4_1.toml", {}, "Ch. 4: sine input, no amplitude given"),
+        *(Level(f"x{k:g}", f"x {k:g}", {"table4_1": {"reference": {"amplitude_rad": [0.5 * k, 0.4 * k, 0.3 * k]}}},
+                "Ch. 4: no amplitude given") for k in (0.5, 2.0, 4.0)),
+    )),
+    ReadingAxis("t41_frequency", "setup", "Table 4.1's reference frequency (its sine: 0.2, 0.25, 0.3 Hz)", (
+        Level("x1", "as experiments/table4_1.toml", {}, "Ch. 4: sine input, no frequency given"),
+        *(Level(f"x{k:g}", f"x {k:g}", {"table4_1": {"reference": {"frequency_hz": [0.2 * k, 0.25 * k, 0.3 * k]}}},
+                "Ch. 4: no frequency given") for k in (0.5, 2.0)),
     )),
 )
 AXIS = {a.name: a for a in AXES}
@@ -211,8 +234,12 @@ class ReadingsConfig:
                         "cells are the design set, where the rule is applied")
     table4_1: str = param("table4_1.toml", doc="a file with cases AFISM, AFISM+20%, ISM, ISM+20%: Table 4.1's rows")
     steps: str = param("step_compare.toml", doc="a file with cases AFISM and ISM whose reference is a step: Fig. 4.24")
+    work: tuple[str, ...] = param(("design", "table4_1", "steps"), doc="which of the three to run: design, "
+                                  "table4_1, steps (the rule needs the design set)")
     step_heights_rad: tuple[float, ...] = param((0.05, 0.1), gt=0.0, le=1.0, doc="Fig. 4.24's step heights, "
                                                 "each on all joints at once and on each joint alone, rad")
+    base: Any = param(None, doc="a table of levels every reading of this study starts from (axis = level key), "
+                                "e.g. the default reading's; none: the baseline")
     grid: tuple[str, ...] = param(("fis2_scales", "fis2_sign", "fis2_targets", "gain_filter"), empty_ok=True,
                                   doc="axes crossed with each other (every level; the others at the baseline)")
     one_at_a_time: tuple[str, ...] = param(tuple(a.name for a in AXES), empty_ok=True,
@@ -224,6 +251,19 @@ class ReadingsConfig:
 
 def readings_from_dict(data: dict, where: str) -> ReadingsConfig:
     cfg = build(ReadingsConfig, data, where=where, prefix="readings.")
+    for w in cfg.work:
+        if w not in ("design", "table4_1", "steps"):
+            raise ConfigError(f"{where}: key 'readings.work' names {w!r}; allowed: 'design', 'table4_1', 'steps'")
+    if cfg.base is not None and not (isinstance(cfg.base, dict) and all(isinstance(v, str) for v in cfg.base.values())):
+        raise ConfigError(f"{where}: key 'readings.base' must be a table of axis = level key (strings)")
+    for name, key in (cfg.base or {}).items():
+        if name not in AXIS:
+            raise ConfigError(f"{where}: key 'readings.base.{name}' is not a reading axis; allowed: "
+                              + ", ".join(repr(a) for a in AXIS))
+        try:
+            AXIS[name].level(key)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: key 'readings.base.{name}': {exc}") from None
     for key in ("grid", "one_at_a_time"):
         for name in getattr(cfg, key):
             if name not in AXIS:
@@ -242,7 +282,7 @@ def readings(cfg: ReadingsConfig) -> list[tuple[str, dict]]:
     out: dict[str, dict] = {}
 
     def add(choice: dict) -> None:
-        choice = {a: k for a, k in choice.items() if k != AXIS[a].levels[0].key}
+        choice = {a: k for a, k in {**(cfg.base or {}), **choice}.items() if k != AXIS[a].levels[0].key}
         out.setdefault(label(choice), choice)
     add({})
     for combo in itertools.product(*(AXIS[a].levels for a in cfg.grid)):
@@ -255,9 +295,10 @@ def readings(cfg: ReadingsConfig) -> list[tuple[str, dict]]:
     return list(out.items())
 
 
-def apply(choice: dict, case: dict, controller: str, plus20: bool) -> dict:
+def apply(choice: dict, case: dict, controller: str, work: "Work") -> dict:
     """A case table (``to_dict`` of a case) under a reading: every axis at the chosen level, or at its
-    first.  ``controller`` is "ISMC" or "AFISMC"; ``plus20`` marks the thesis's +20 % work."""
+    first.  ``controller`` is "ISMC" or "AFISMC"; a level's ``plus20`` overrides reach the work that
+    carries the thesis's +20 % only, its ``table4_1`` overrides Table 4.1's works only."""
     d = copy.deepcopy(case)
     for a in AXES:
         o = a.level(choice.get(a.name, a.levels[0].key)).overrides
@@ -265,7 +306,9 @@ def apply(choice: dict, case: dict, controller: str, plus20: bool) -> dict:
         if controller == "AFISMC":
             d["controller_params"] = merge(d["controller_params"], o.get("afismc", {}))
         d = merge(d, o.get("case", {}))
-        if plus20:
+        if work.kind == "table4_1":
+            d = merge(d, o.get("table4_1", {}))
+        if work.plus20:
             d = merge(d, o.get("plus20", {}))
     return d
 
@@ -280,11 +323,9 @@ class Work:
     plus20: bool = False
 
 
-def _named_cases(path: Path, names: tuple[str, ...], key: str, where: str) -> dict:
+def _named_cases(load, path: Path, names: tuple[str, ...], key: str, where: str) -> dict:
     """The cases ``names`` of the experiment file ``path`` (a ConfigError naming the key if one is missing)."""
-    from .experiment import load_experiment     # (experiment imports this module)
-
-    by = {c.name: c for c in load_experiment(path).cases}
+    by = {c.name: c for c in load(path).cases}
     for n in names:
         if n not in by:
             raise ConfigError(f"{where}: key 'readings.{key}' = {path.name!r} has no case {n!r}; it needs cases "
@@ -292,15 +333,28 @@ def _named_cases(path: Path, names: tuple[str, ...], key: str, where: str) -> di
     return {n: by[n] for n in names}
 
 
-def works(cfg: ReadingsConfig, base: Path, where: str) -> list[Work]:
-    """The design set's cells (each distinct run once), Table 4.1's two settings and Fig. 4.24's steps."""
-    from .experiment import load_experiment     # (experiment imports this module)
-
+def works(cfg: ReadingsConfig, base: Path, where: str, load) -> list[Work]:
+    """The design set's cells (each distinct run once), Table 4.1's two settings and Fig. 4.24's steps;
+    ``load`` reads an experiment file (:func:`afismc.experiment.load_experiment`, which imports this
+    module), the named files being beside ``base``."""
     out = []
-    design = load_experiment(base / cfg.design)
+    if "design" in cfg.work:
+        out += _design_works(load(base / cfg.design), cfg, where)
+    if "table4_1" in cfg.work:
+        t41 = {k: to_dict(c) for k, c in _named_cases(load, base / cfg.table4_1, tuple(THESIS_41), "table4_1",
+                                                        where).items()}
+        out.append(Work("Table 4.1", "table4_1", {"ISMC": t41["ISM"], "AFISMC": t41["AFISM"]}))
+        out.append(Work("Table 4.1 +20 %", "table4_1", {"ISMC": t41["ISM+20%"], "AFISMC": t41["AFISM+20%"]}, True))
+    if "steps" in cfg.work:
+        out += _step_works(load, cfg, base, where)
+    return out
+
+
+def _design_works(design, cfg: ReadingsConfig, where: str) -> list[Work]:
     plan, claims = design.study, design.claims
     if plan is None or claims is None:
         raise ConfigError(f"{where}: key 'readings.design' = {cfg.design!r} must be a sweep with a [claims] table")
+    out = []
     cells: dict[tuple, dict] = {}
     for c in range(len(plan.cells)):
         lab = plan.labels(c * plan.runs)
@@ -315,10 +369,12 @@ def works(cfg: ReadingsConfig, base: Path, where: str) -> list[Work]:
         seen.add(same)
         out.append(Work("design: " + ", ".join(v for _, v in key), "design",
                         {"ISMC": to_dict(by[claims.baseline]), "AFISMC": to_dict(by[claims.subject])}))
-    t41 = {k: to_dict(c) for k, c in _named_cases(base / cfg.table4_1, tuple(THESIS_41), "table4_1", where).items()}
-    out.append(Work("Table 4.1", "table4_1", {"ISMC": t41["ISM"], "AFISMC": t41["AFISM"]}))
-    out.append(Work("Table 4.1 +20 %", "table4_1", {"ISMC": t41["ISM+20%"], "AFISMC": t41["AFISM+20%"]}, True))
-    step_cases = _named_cases(base / cfg.steps, ("AFISM", "ISM"), "steps", where)
+    return out
+
+
+def _step_works(load, cfg: ReadingsConfig, base: Path, where: str) -> list[Work]:
+    out = []
+    step_cases = _named_cases(load, base / cfg.steps, ("AFISM", "ISM"), "steps", where)
     if any(c.reference.kind != "step" for c in step_cases.values()):
         raise ConfigError(f"{where}: key 'readings.steps' = {cfg.steps!r}: its cases' reference must be a step")
     n = len(active_joints(step_cases["ISM"].plant))
@@ -333,17 +389,17 @@ def works(cfg: ReadingsConfig, base: Path, where: str) -> list[Work]:
     return out
 
 
-def readings_plan(name: str, cfg: ReadingsConfig, base: Path, where: str) -> StudyPlan:
+def readings_plan(name: str, cfg: ReadingsConfig, base: Path, where: str, load) -> StudyPlan:
     """The study: reading x controller (ISMC, AFISMC) x work.  Each reading is built fully on the
     first work and on the +20 % work, each work fully under the baseline; the rest are checked by
     key, type and range (the same tables, combined)."""
-    ws = works(cfg, base, where)
+    ws = works(cfg, base, where, load)
     rs = readings(cfg)
     cells = []
     for r_i, (r_label, choice) in enumerate(rs):
         for ctrl in ("ISMC", "AFISMC"):
             for w_i, w in enumerate(ws):
-                d = apply(choice, w.cases[ctrl], ctrl, w.plus20)
+                d = apply(choice, w.cases[ctrl], ctrl, w)
                 d["name"] = f"{name}[reading={r_label}, controller={ctrl}, work={w.label}]"
                 cells.append(case_from_dict({}, d, where=f"{where}: reading {r_label!r}, {ctrl}, {w.label!r}",
                                             check=r_i == 0 or w_i == 0 or w.plus20))
@@ -392,7 +448,7 @@ def analyse(plan: StudyPlan, cfg: ReadingsConfig, out: Path) -> dict:
             {k: t[k][i] for k in COLUMNS}
     kinds = {w: ("design" if w.startswith("design: ") else "table4_1" if w.startswith("Table 4.1")
                  else "step") for w in plan.axes[2].labels}
-    choices = dict(readings_cfg_choices(plan))
+    choices = dict(plan_choices(plan))
     result = {"config": to_dict(cfg), "rule": RULE, "axes": axes_table(), "readings": []}
     for r_label in plan.axes[0].labels:
         runs = by.get(r_label, {})
@@ -402,11 +458,14 @@ def analyse(plan: StudyPlan, cfg: ReadingsConfig, out: Path) -> dict:
                   for w in runs if kinds[w] == "design"]
         fair = [c for c in design if c["fair"]]
         ratios = [c["rms_ratio"] for c in fair]
-        t41 = {}
+        t41, t41_chat, t41_sat = {}, {}, {}
         for w, row_a, row_i in (("Table 4.1", "AFISM", "ISM"), ("Table 4.1 +20 %", "AFISM+20%", "ISM+20%")):
             for row, ctrl in ((row_a, "AFISMC"), (row_i, "ISMC")):
                 m = runs.get(w, {}).get(ctrl)
-                t41[row] = m["rms_rad"] if m and m["ok"] else None
+                ok = bool(m and m["ok"])
+                t41[row] = m["rms_rad"] if ok else None
+                t41_chat[row] = m["chattering_nm_per_s"] if ok else None
+                t41_sat[row] = m["saturation_fraction"] if ok else None
         score = (max(abs(math.log2(t41[r] / THESIS_41[r])) for r in THESIS_41)
                  if all(t41[r] for r in THESIS_41) else None)
         steps = {}
@@ -423,7 +482,8 @@ def analyse(plan: StudyPlan, cfg: ReadingsConfig, out: Path) -> dict:
                        "calm": sum(c["calm"] for c in fair), "diverged": sum(c["diverged"] for c in design),
                        "afismc_unfair_alone": sum(c["afismc_unfair_alone"] for c in design),
                        "geomean_rms_ratio": _geo(ratios), "worst_rms_ratio": max(ratios) if ratios else None},
-            "table4_1": {"rms_rad": t41, "score": score},
+            "table4_1": {"rms_rad": t41, "chattering_nm_per_s": t41_chat, "saturation_fraction": t41_sat,
+                         "score": score},
             "fig4_24": steps,
             "fig4_24_holds": {w: v["holds"] for w, v in steps.items()}})
     result["choice"] = choose(result)
@@ -433,7 +493,7 @@ def analyse(plan: StudyPlan, cfg: ReadingsConfig, out: Path) -> dict:
     return result
 
 
-def readings_cfg_choices(plan: StudyPlan):
+def plan_choices(plan: StudyPlan):
     """(label, choice) of the plan's readings, read back from the labels."""
     for r_label in plan.axes[0].labels:
         if r_label in NAMED:
@@ -452,6 +512,8 @@ def _unfair_alone(runs: dict, max_saturation: float) -> bool:
 
 def choose(result: dict) -> dict:
     """The rule (:data:`RULE`) on the design set's figures: the default reading, and why."""
+    if not any(r["design"]["cells"] for r in result["readings"]):
+        return {"reading": None, "candidates": 0, "kept": 0, "why": "no design set in this study"}
     cand = [r for r in result["readings"] if r["scope"] in (["afismc"], ["baseline"])]
     kept = [r for r in cand if r["design"]["diverged"] == 0 and r["design"]["calm"] == r["design"]["fair"]
             and r["design"]["afismc_unfair_alone"] == 0]
@@ -465,10 +527,21 @@ def choose(result: dict) -> dict:
                                      r["design"]["geomean_rms_ratio"] or math.inf))[1:4]]}
 
 
+def is_default(axis: ReadingAxis, i: int) -> bool:
+    """Whether level i of ``axis`` is what the package does by default: for AFISMC's own axes, the
+    level whose keys equal AFISMC's config defaults; for the others, the first (each file's own)."""
+    from .controllers.afismc import AFISMCConfig
+
+    if axis.scope != "afismc":
+        return i == 0
+    defaults = to_dict(AFISMCConfig())
+    return all(defaults.get(k) == v for k, v in axis.levels[i].overrides.get("afismc", {}).items())
+
+
 def axes_table() -> list[dict]:
     """Every open choice and its levels with their passages (``afismc list --readings``)."""
     return [{"axis": a.name, "scope": a.scope, "question": a.question, "level": lv.key, "baseline": i == 0,
-             "meaning": lv.meaning, "passage": lv.passage, "departs": lv.departs}
+             "default": is_default(a, i), "meaning": lv.meaning, "passage": lv.passage, "departs": lv.departs}
             for a in AXES for i, lv in enumerate(a.levels)]
 
 
@@ -491,17 +564,25 @@ def markdown(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: the most readings the map draws (the best by design-set wins, or by Table 4.1 score without a design set)
+MAP_ROWS = 80
+
+
 def map_figure(result: dict, path: Path) -> Path:
     """The map: one row per reading; columns the design set's win share and calm share, the geo-mean
     RMS ratio, Table 4.1's score and Fig. 4.24's verdict on every step (green: the claim holds)."""
-    import matplotlib.pyplot as plt          # (afismc.plots has chosen the Agg backend)
+    import matplotlib.pyplot as plt  # (afismc.plots has chosen the Agg backend)
     from matplotlib.colors import ListedColormap
 
+    design = any(r["design"]["cells"] for r in result["readings"])
     rs = sorted(result["readings"], key=lambda r: (-(r["design"]["wins"] / max(r["design"]["fair"], 1)),
-                                                   r["reading"]))
+                                                   r["reading"]) if design else
+                (r["table4_1"]["score"] if r["table4_1"]["score"] is not None else math.inf, r["reading"]))
+    shown = rs[:MAP_ROWS]
+    rs = shown + [r for r in rs if r["reading"] in ("baseline", result["choice"].get("reading")) and r not in shown]
     steps = list(rs[0]["fig4_24_holds"]) if rs else []
     n = len(rs)
-    fig, axes = plt.subplots(1, 5, figsize=(17, 1.6 + 0.19 * n), sharey=True,
+    fig, axes = plt.subplots(1, 5, figsize=(20, 1.6 + 0.19 * n), sharey=True,
                              gridspec_kw={"width_ratios": [1, 1, 1, 1, max(2, len(steps) // 2)]})
     ylab = [("► " if r["reading"] == result["choice"]["reading"] else "") + r["reading"] for r in rs]
     cols = [("design wins / fair", [r["design"]["wins"] / max(r["design"]["fair"], 1) for r in rs], "RdYlGn", (0, 1)),
@@ -516,11 +597,20 @@ def map_figure(result: dict, path: Path) -> Path:
             ax.text(0, i, f"{x:.2f}", ha="center", va="center", fontsize=6)
         ax.set_title(title, fontsize=8)
         ax.set_xticks([])
-    held = np.array([[float(r["fig4_24_holds"].get(w, False)) for w in steps] for r in rs])
-    axes[4].imshow(held, aspect="auto", cmap=ListedColormap(["#d73027", "#1a9850"]), vmin=0, vmax=1)
-    axes[4].set_xticks(range(len(steps)), [w.replace("step ", "") for w in steps], rotation=60, ha="right", fontsize=6)
+    held = np.array([[float(r["fig4_24_holds"].get(w, False)) for w in steps] for r in rs]).reshape(n, len(steps))
+    if steps:
+        axes[4].imshow(held, aspect="auto", cmap=ListedColormap(["#d73027", "#1a9850"]), vmin=0, vmax=1)
+        axes[4].set_xticks(range(len(steps)), [w.replace("step ", "") for w in steps], rotation=60, ha="right",
+                           fontsize=6)
+    else:
+        axes[4].set_visible(False)
     axes[4].set_title("Fig. 4.24 claim holds (green)", fontsize=8)
     axes[0].set_yticks(range(n), ylab, fontsize=6)
-    fig.suptitle("The thesis's claims over readings of what it leaves open (► the rule's default)", fontsize=10)
-    fig.tight_layout()
-    return save_png(fig, path, 90)
+    more = len(result["readings"]) - n
+    fig.suptitle("The thesis's claims over readings of what it leaves open (► the rule's default)"
+                 + (f"; the best {MAP_ROWS} of {len(result['readings'])} by "
+                    + ("design-set wins" if design else "Table 4.1 score") + ", the baseline and the default"
+                    if more > 0 else ""), fontsize=10)
+    fig.subplots_adjust(left=0.3, right=0.99, top=1 - 0.6 / fig.get_figheight(), bottom=1.2 / fig.get_figheight(),
+                        wspace=0.08)
+    return save_png(fig, path, 80)

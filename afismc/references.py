@@ -19,7 +19,8 @@ from typing import Literal, Union
 import numpy as np
 
 from . import kinematics as kin
-from .config import ConfigError, param, per_joint
+from .config import param, per_joint
+from .errors import ConfigError
 
 
 @dataclass(frozen=True)

@@ -12,10 +12,9 @@ import numpy as np
 
 from . import plots
 from . import report_claims as rc
-from .experiment import experiment_from_data, load_experiment, run_experiment, safe_name
 from .config import to_dict
+from .experiment import experiment_from_data, load_experiment, run_experiment, safe_name
 from .files import write_text
-from .study import run_study
 from .simulate import run_batch
 from .tuning import toml_snippet, tune_experiment
 
@@ -48,13 +47,16 @@ def write_report(experiments_dir: Path = Path("experiments"), runs_dir: Path = P
     lines += table41_section(res["table4_1"], runs_dir, out_dir)
     if progress is not None:
         progress("table4_1_search")
-    run_study(load_experiment(experiments_dir / "table4_1_search.toml").study, runs_dir, fresh=True)
-    lines += rc.table41_section(runs_dir, {n: r.metrics["rms_rad"] for n, r in res["table4_1_thesis_setup"].items()})
+    lines += rc.table41_section(rc.run_readings(experiments_dir, runs_dir, "table4_1_search"),
+                                res["table4_1_thesis_setup"])
     lines += itae_section(res["itae"])
     lines += step_section(res["step_compare"], out_dir)
     lines += baselines_section(res["baselines"])
     if progress is not None:
         progress("claims")
+    if progress is not None:
+        progress("readings")
+    lines += rc.readings_section(rc.run_readings(experiments_dir, runs_dir), runs_dir, out_dir)
     claims = rc.run_claims(experiments_dir, runs_dir)
     design = rc.run_claims(experiments_dir, runs_dir, "design_set")
     lines += rc.claims_section(claims, design, runs_dir, out_dir)
@@ -90,10 +92,12 @@ def table41_section(t41: dict, runs_dir: Path, out_dir: Path) -> list[str]:
         for unc in ("", "+20%"):
             a, i = t41[f"AFISM{unc}{sfx}"], t41[f"ISM{unc}{sfx}"]
             ok = a.metrics["rms_rad"] < i.metrics["rms_rad"]
-            claims.append(f"- AFISM{unc} < ISM{unc}{sfx}: **{'reproduced' if ok else 'NOT reproduced'}** "
+            claims.append(f"- under the default reading, AFISM{unc} < ISM{unc}{sfx}: "
+                          f"**{'reproduced' if ok else 'NOT reproduced'}** "
                           f"({_g(a.metrics['rms_rad'])} vs {_g(i.metrics['rms_rad'])} rad)")
-    lines += ["", "Claims:", *claims,
-              "- every row at or below the thesis's figure: **"
+    lines += ["", "Claims (Table 4.1's setup: started on the reference, 1 ms, every link +20 % and the motors −20 %):",
+              *claims,
+              "- under every reading of the map, every row at or below the thesis's figure: **"
               + ("yes" if all(r.metrics["rms_rad"] <= r.case.thesis["rms_rad"] for r in t41.values()) else "no")
               + "**. On the exact (corrected) belief the nominal computed-torque part cancels the "
                 "plant to ~1e-15, so what remains is the zero-order hold and the uncertainty.", ""]
@@ -113,7 +117,9 @@ def itae_section(it: dict) -> list[str]:
 def step_section(st: dict, out_dir: Path) -> list[str]:
     """Fig. 4.24's claim on the step, per joint."""
     lines = ["## Fig. 4.24: step response, AFISMC vs ISMC", "",
-              "0.1 rad step on every joint at t = 0 from rest (a 0.5 rad step saturates both).", "",
+              "Under the default reading: a 0.1 rad step on every joint at once, at t = 0 from rest (a 0.5 rad step "
+              "saturates both). The thesis's Figs. 4.17–4.19 step one link at a time and Fig. 4.24 gives no height "
+              "or joint: the per-link steps and every reading are in the readings section.", "",
               "| metric | joint | AFISM | ISM | AFISM lower? |", "|---|---|---|---|---|"]
     a, i = st["AFISM"].metrics, st["ISM"].metrics
     verdict = True
@@ -124,9 +130,10 @@ def step_section(st: dict, out_dir: Path) -> list[str]:
             if key != "overshoot_pct":
                 verdict &= lower
             lines.append(f"| {label} | {j + 1} | {_g(a[key][j])} | {_g(i[key][j])} | {'yes' if lower else 'no'} |")
-    lines += ["", f"Claim (lower rise time, settling time and undershoot on every joint): "
-              f"**{'reproduced' if verdict else 'NOT reproduced'}**; `tests/test_thesis_tables.py` "
-              "marks it as a strict expected failure with these numbers.", ""]
+    lines += ["", f"Claim (lower rise time, settling time and undershoot on every joint), under the default reading "
+              f"on this step: **{'reproduced' if verdict else 'NOT reproduced'}**"
+              + ("" if verdict else "; `tests/test_thesis_tables.py` marks it as a strict expected failure with these "
+                 "numbers") + ".", ""]
     plots.step_figure(list(st.values()), out_dir / "step_compare.png", 0, "Fig. 4.24 on MuJoCo: joint 1")
     return lines + ["![step comparison](step_compare.png)", ""]
 
@@ -171,7 +178,8 @@ def puma_sections(t42: dict, cmp: dict) -> list[str]:
               "seeded, joint RMS on a different quintic move; `afismc tune`; next section). The quoted figures are "
               "Mohammed, Bendary & Elserafi (2016), as the thesis cites them: another simulation, other "
               "references and GA-tuned gains.", "",
-              "| rank | controller | ours: joint RMS (rad) | quoted (rad) | max abs e (rad) | ITAE | control energy (N²m²s) |",
+              "| rank | controller | ours: joint RMS (rad) | quoted (rad) | max abs e (rad) | ITAE | "
+              "control energy (N²m²s) |",
               "|---|---|---|---|---|---|---|"]
     for k, r in enumerate(ours, 1):
         m = r.metrics
@@ -181,7 +189,8 @@ def puma_sections(t42: dict, cmp: dict) -> list[str]:
     order_ours = [r.case.name for r in ours if r.case.name in quoted]
     order_quoted = sorted(quoted, key=quoted.get)
     lines += ["", f"Ranking of the PID family, ours: {' < '.join(order_ours)}; quoted: "
-              f"{' < '.join(order_quoted)} ({'the same order' if order_ours == order_quoted else 'a different order'}). "
+              f"{' < '.join(order_quoted)} "
+              f"({'the same order' if order_ours == order_quoted else 'a different order'}). "
               "ISMC and AFISMC, given the same tuning budget, are two orders of magnitude below the PID "
               "family here because they cancel the modelled dynamics; AFISMC ranks "
               f"{'above' if cmp['AFISMC'].metrics['rms_rad'] < cmp['ISMC'].metrics['rms_rad'] else 'below'} ISMC.", ""]
@@ -238,7 +247,8 @@ def tuning_section(path: Path) -> list[str]:
              f"({cfg.duration_s:g} s on the file's [tuning] reference, not the evaluated one), minimising the joint "
              "RMS error; trial 0 is the defaults. TPE: Optuna's multivariate TPE sampler, seeded per case; random: "
              "the first release's search, its draws exactly.", "",
-             "| controller | untuned (rad) | random search (rad) | TPE (rad) | TPE / random | the file's gains are TPE's |",
+             "| controller | untuned (rad) | random search (rad) | TPE (rad) | TPE / random | "
+             "the file's gains are TPE's |",
              "|---|---|---|---|---|---|"]
     wins = 0
     for name in cfg.cases:

@@ -10,23 +10,21 @@
 
 from __future__ import annotations
 
-import json
+import os
 import shutil
 from pathlib import Path
 
-import duckdb
 import numpy as np
 
 from . import claims as claims_mod
 from .beliefs import make_belief
 from .case import case_from_dict
 from .controllers import Context, make_controller
-from .controllers.afismc import READING_2019_LITERAL, READING_DEFAULT
+from .controllers.afismc import READING_2019_LITERAL, READING_BASELINE, READING_DEFAULT
 from .experiment import load_experiment
+from .readings import THESIS_41
 from .simulate import run_case
 from .study import run_study
-
-THESIS_41 = {"AFISM": 0.0001435, "AFISM+20%": 0.002188, "ISM": 0.002306, "ISM+20%": 0.004908}
 
 
 def _g(x, d=3):
@@ -34,10 +32,12 @@ def _g(x, d=3):
 
 
 def run_claims(experiments_dir: Path, runs_dir: Path, name: str = "claims") -> dict:
-    """The matrix with the default reading and with the 2019-literal one: {reading: claims}."""
+    """The matrix under the default reading, the readings map's baseline (the previous default) and
+    the 2019-literal reading: {reading: claims}."""
     exp = load_experiment(experiments_dir / f"{name}.toml")
     out = {}
     for reading, plan in (("default", exp.study),
+                          ("baseline", exp.study.with_controller_params(READING_BASELINE, f"{name}_baseline")),
                           ("2019-literal", exp.study.with_controller_params(READING_2019_LITERAL,
                                                                             f"{name}_2019_literal"))):
         run_study(plan, runs_dir, fresh=True, description=exp.description)
@@ -52,7 +52,7 @@ def _counts_line(c: dict, label: str) -> str:
 
 
 def claims_section(res: dict, design: dict, runs_dir: Path, out_dir: Path) -> list[str]:
-    d, lit = res["default"], res["2019-literal"]
+    d, base, lit = res["default"], res["baseline"], res["2019-literal"]
     cfg = d["config"]
     fair = [c for c in d["cells"] if c.get("fair")]
     rms = np.array([c["rms_ratio"] for c in fair])
@@ -62,6 +62,8 @@ def claims_section(res: dict, design: dict, runs_dir: Path, out_dir: Path) -> li
     shutil.copy(runs_dir / "claims" / "claims.md", out_dir / "claims.md")
     shutil.copy(runs_dir / "claims" / "claims.json", out_dir / "claims.json")
     abl = list(d["counts"]["ablation"])
+    c = d["counts"]
+    share = c["wins"] / max(c["fair"], 1)
     lines = ["## AFISMC beyond the thesis's setup: the claims matrix", "",
              "`experiments/claims.toml` (a sweep; `afismc run experiments/claims.toml`): 12 references (ramp, sine, "
              "step, quintic, straight line and circle through IK, each at two speeds), 2 starts (on the reference, "
@@ -70,35 +72,42 @@ def claims_section(res: dict, design: dict, runs_dir: Path, out_dir: Path) -> li
              "only and with FIS-2 only, SMC and CTC. One parameter set for all (Table 4.1's base gains), nothing "
              f"tuned per cell. A cell is fair when neither AFISMC nor ISMC saturates more than "
              f"{cfg['max_saturation']:.0%} of the time; a reference that starts at rest (step, quintic, line) gives "
-             "the same run from either start, counted once.", "",
+             "the same run from either start, counted once. It was run once per reading, after the rule had "
+             "chosen the default on the design set (previous section).", "",
              "| reading | fair cells | AFISMC RMS ≤ ISMC | AFISMC chattering ≤ 1.5 × ISMC | "
              + " | ".join(f"{a} RMS ≤ ISMC" for a in abl) + " |", "|---|---|---|---|" + "---|" * len(abl),
-             _counts_line(lit["counts"], "2019-literal (before)"), _counts_line(d["counts"], "default (now)"), "",
-             f"With the default reading AFISMC's chattering stays within {chat.max():.2f} × ISMC's in every fair "
-             f"cell (the goal: 1.5 ×; before, up to {max(c['chattering_ratio'] for c in lit['cells'] if c.get('fair')):.0f} ×). "
-             f"Its RMS is at or below ISMC's in **{d['counts']['wins']} of {d['counts']['fair']}** fair cells, short of "
-             f"the goal of 90 %; in {ties} cells the two are within 1 % of each other. The RMS ratio AFISMC / ISMC "
-             f"has a geometric mean of {np.exp(np.mean(np.log(rms))):.3f}, median {np.median(rms):.3f}, worst "
-             f"{rms.max():.3f}. **The goal is not met**; the ablation says where it falls short and why:", ""]
+             _counts_line(lit["counts"], "2019-literal"),
+             _counts_line(base["counts"], "baseline (the previous default)"),
+             _counts_line(c, "**default** (the rule's pick)"), "",
+             f"Under the default reading AFISMC's chattering stays within {chat.max():.2f} × ISMC's in "
+             f"{c['calm']} of {c['fair']} fair cells (the goal: 1.5 × in all). Its RMS is at or below ISMC's in "
+             f"**{c['wins']} of {c['fair']}** fair cells ({share:.0%}; the goal: 90 %, "
+             + ("**met**" if share >= 0.9 else "**not met**") + f"); in {ties} cells the two are within 1 % of each "
+             f"other. The RMS ratio AFISMC / ISMC has a geometric mean of {np.exp(np.mean(np.log(rms))):.3f}, median "
+             f"{np.median(rms):.3f}, worst {rms.max():.3f}. Under the baseline it won {base['counts']['wins']} of "
+             f"{base['counts']['fair']}, under the 2019-literal reading {lit['counts']['wins']} of "
+             f"{lit['counts']['fair']} while calm in only {lit['counts']['calm']}.", ""]
     f1, f2 = (d["counts"]["ablation"].get(a) for a in abl[:2])
-    lines += [f"- **FIS-1 earns its keep.** With FIS-1 alone (FIS-2 off) AFISMC is at or below ISMC in "
-              f"{f1['wins_vs_baseline']} of {d['counts']['fair']} fair cells. FIS-1 is a switching function 1.70 × "
-              "steeper than sat(s/φ) at s = 0, so inside the boundary layer it rejects model error and disturbance "
-              "harder; where nothing but the nominal dynamics acts (no uncertainty, or a transient from rest) it "
-              "ties with ISMC to within a fraction of a per cent.",
-              f"- **FIS-2 does not.** FIS-2 alone is at or below ISMC in {f2['wins_vs_baseline']} of "
-              f"{d['counts']['fair']} cells, and full AFISMC is at or below FIS-1-only AFISMC in "
-              f"{f1['subject_beats']}. Why the schedule cannot help an ISM: with s(0) = 0 the error from a start at "
-              "rest (or a step) follows the nominal loop e'' + Kp e' + Ki e = 0, whose ∫e² dt = ė(0)² / (2 Kp Ki). "
-              "Tables 3.4/3.5 trade Kp against Ki: where |e| is large they raise Kp to PB and drop Ki to Z (or the "
-              "reverse, in the other sign), so Kp·Ki falls to 0.75 of the base product (spread 0.5) and the "
-              "transient gets longer, in every reading of the tables that keeps the base gains at e = ė = 0.",
-              f"- The design was chosen on a development set, not on this matrix: `experiments/design_set.toml` "
-              f"(other references, speeds, uncertainties and duration): there the default reading gives "
-              f"{design['default']['counts']['wins']} of {design['default']['counts']['fair']} wins and "
-              f"{design['default']['counts']['calm']} of {design['default']['counts']['fair']} calm cells, the "
-              f"2019-literal one {design['2019-literal']['counts']['wins']} and "
-              f"{design['2019-literal']['counts']['calm']}.", "",
+    b1, b2 = (base["counts"]["ablation"].get(a) for a in abl[:2])
+    lines += [f"- **FIS-1** (FIS-2 off) is at or below ISMC in {f1['wins_vs_baseline']} of {c['fair']} fair cells: "
+              "a switching function 1.70 × steeper than sat(s/φ) at s = 0 rejects model error and disturbance "
+              "harder inside the boundary layer; where nothing but the nominal dynamics acts it ties with ISMC.",
+              f"- **FIS-2** (FIS-1 off) is at or below ISMC in {f2['wins_vs_baseline']} of {c['fair']} cells under the "
+              f"default reading (baseline: {b2['wins_vs_baseline']}), and full AFISMC is at or below FIS-1-only "
+              f"AFISMC in {f1['subject_beats']} (baseline: {b1['subject_beats']}). The previous report explained the "
+              "baseline's losses by ∫e² dt = ė(0)² / (2 Kp Ki) for the nominal loop e'' + Kp e' + Ki e = 0 and said "
+              "the schedule lengthens transients *in every reading*: that was wrong. The formula holds only for "
+              "e(0) = 0; a step of height h from rest gives ∫e² dt = (h²/2)(Kp/Ki + 1/Kp), which a schedule that "
+              "starts with Kp low and Ki high (Tables 3.4/3.5 at large e) shortens, and which reading of FIS-2's "
+              "inputs puts the errors in that part of the tables decides the sign of the effect (the readings "
+              "map).",
+              f"- The default was chosen on the design set only (`experiments/design_set.toml`: other references, "
+              f"speeds, uncertainties and duration), by the rule: there it wins "
+              f"{design['default']['counts']['wins']} of {design['default']['counts']['fair']} and is calm in "
+              f"{design['default']['counts']['calm']}; the baseline {design['baseline']['counts']['wins']} and "
+              f"{design['baseline']['counts']['calm']}, the 2019-literal reading "
+              f"{design['2019-literal']['counts']['wins']}"
+              f" and {design['2019-literal']['counts']['calm']}.", "",
               "![claims heat maps](claims_heatmaps.png)", "",
               "Every cell, every controller: [`reports/claims.md`](claims.md) (and `claims.json`).", ""]
     return lines
@@ -130,7 +139,8 @@ def mechanism_section() -> list[str]:
              "a time. Chattering is the total variation of τ per second (N·m/s), split into its nominal (eq. 3.51) "
              "and switching (eq. 3.55) parts; TV(Kp), TV(Ki) the scheduled gains' variation per second; "
              "'FIS-2 inputs clipped' the share of ticks at which |e| or |ė| is beyond the universe.", "",
-             "| law | RMS (rad) | chattering | nominal part | switching part | TV(Kp) (1/s²) | TV(Ki) (1/s³) | FIS-2 inputs clipped |",
+             "| law | RMS (rad) | chattering | nominal part | switching part | TV(Kp) (1/s²) | TV(Ki) (1/s³) | "
+             "FIS-2 inputs clipped |",
              "|---|---|---|---|---|---|---|---|"]
     for label, ctrl, params in MECHANISM_STEPS:
         r = run_case(case_from_dict({}, dict(MECHANISM_CELL, controller=ctrl, controller_params=params)))
@@ -212,55 +222,182 @@ def stability_section() -> list[str]:
             "comparison), and makes those loops monotone.", ""]
 
 
-def _score(vals: dict) -> float:
-    return max(abs(np.log2(vals[k] / THESIS_41[k])) for k in THESIS_41)
+def table41_section(search: dict, thesis_setup: dict) -> list[str]:
+    """Table 4.1 in magnitude: the search (a readings study on the four rows), its best setups, the
+    best one's sensitivity, and the committed best setup run on its own (``thesis_setup``: row name
+    -> RunResult) with every row's chattering."""
+    from .readings import AXIS
 
-
-def table41_search(runs_dir: Path) -> tuple[list, list[str]]:
-    """(setups sorted by score, axis names) from the search's table."""
-    t = f"'{runs_dir}/table4_1_search/table/*.parquet'"
-    axes = ["start", "belief", "amplitude", "frequency", "gains", "phi"]
-    cols = ", ".join(f'"{a}"' for a in axes)
-    q = (f"select {cols}, " + ", ".join(f"max(case when \"row\" = '{r}' then rms_rad end)" for r in THESIS_41)
-         + f", max(saturation_fraction) from {t} group by all")
-    setups = []
-    for row in duckdb.sql(q).fetchall():
-        vals = dict(zip(THESIS_41, row[len(axes):len(axes) + 4]))
-        setups.append({"setup": dict(zip(axes, row[:len(axes)])), "rms": vals, "score": _score(vals),
-                       "saturation": row[-1]})
-    setups.sort(key=lambda s: s["score"])
-    return setups, axes
-
-
-def table41_section(runs_dir: Path, thesis_setup: dict) -> list[str]:
-    setups, axes = table41_search(runs_dir)
+    grid = list(search["config"]["grid"])
+    base = search["config"]["base"] or {}
+    setups = [r for r in search["readings"] if r["table4_1"]["score"] is not None
+              and set(r["choice"]) - set(base) <= set(grid) and all(r["choice"].get(a) == k for a, k in base.items())]
+    setups.sort(key=lambda r: r["table4_1"]["score"])
     best = setups[0]
+    within = [r for r in setups if r["table4_1"]["score"] <= 1.0]
+
+    def level(r, a):
+        return r["choice"].get(a, AXIS[a].levels[0].key)
     lines = ["## Table 4.1 in magnitude: what setup would give the thesis's numbers?", "",
-             f"`experiments/table4_1_search.toml` runs the four rows under {len(setups)} setups: start (on the "
-             "reference, at rest), belief (corrected, as printed), reference amplitude and frequency (× 0.5, 1, 2 "
-             "of Table 4.1's sine), gains (ω = 5, 10, 20 rad/s, Kp = 2ω, Ki = ω²) and φ (0.05, 0.25, 1 rad/s); "
-             "Γ = 20 N·m, 10 s, the default reading. A setup's score is its worst row, max |log2(ours / thesis)|; "
-             "within 2× on every row is a score ≤ 1.", "",
-             "| rank | " + " | ".join(axes) + " | AFISM / thesis | AFISM+20% / thesis | ISM / thesis | ISM+20% / thesis | score |",
-             "|---|" + "---|" * (len(axes) + 5)]
-    for k, s in enumerate(setups[:8], 1):
-        lines.append(f"| {k} | " + " | ".join(s["setup"][a] for a in axes) + " | "
-                     + " | ".join(f"{s['rms'][r] / THESIS_41[r]:.2f}" for r in THESIS_41) + f" | {s['score']:.2f} |")
-    lines += ["", f"**No setup is within 2× on all four rows**; the closest (rank 1) is {2 ** best['score']:.1f}× off on "
-              "its worst row. It is committed as `experiments/table4_1_thesis_setup.toml`; run on its own it gives "
-              + ", ".join(f"{r} {_g(thesis_setup[r])} rad ({thesis_setup[r] / THESIS_41[r]:.2f}×)" for r in THESIS_41)
-              + ". What stands in the way is a ratio, not a scale: the thesis has AFISM 16 × below ISM without "
-              "uncertainty (0.062) but only 2.2 × with it (0.446). Here the two laws share the nominal dynamics, so "
-              "without model error they differ only by FIS-1's steeper switching and FIS-2's small gain changes; "
-              f"over all {len(setups)} setups AFISM / ISM without uncertainty ranges from "
-              f"{min(s['rms']['AFISM'] / s['rms']['ISM'] for s in setups):.3g} to "
-              f"{max(s['rms']['AFISM'] / s['rms']['ISM'] for s in setups):.3g}, and the setups that bring it near "
-              "0.062 put the +20 % rows far off.", "",
+             f"`experiments/table4_1_search.toml` (a readings study on Table 4.1's rows only) runs the four rows "
+             f"under {len(setups)} setups, every combination of " + ", ".join(f"`{a}` ({len(AXIS[a].levels)})"
+                                                                           for a in grid)
+             + " (levels: `afismc list --readings`), the rest as in `experiments/table4_1.toml` (Table 4.1's sine, "
+             "10 s, the default reading, φ = 0.25 rad/s). A setup's score is its worst row, max |log2(ours / "
+             "thesis)|; within 2× on every row is a score ≤ 1.", "",
+             f"**{len(within)} of {len(setups)} setups are within 2× on all four rows**"
+             + (f"; the best is {2 ** best['table4_1']['score']:.2f}× off on its worst row." if setups else "."), "",
+             "| rank | " + " | ".join(grid) + " | AFISM / thesis | AFISM+20% / thesis | ISM / thesis | "
+             "ISM+20% / thesis | score |", "|---|" + "---|" * (len(grid) + 5)]
+    for k, r in enumerate(setups[:10], 1):
+        t = r["table4_1"]["rms_rad"]
+        lines.append(f"| {k} | " + " | ".join(level(r, a) for a in grid) + " | "
+                     + " | ".join(f"{t[row] / THESIS_41[row]:.2f}" for row in THESIS_41)
+                     + f" | {r['table4_1']['score']:.2f} |")
+    ratio = [r["table4_1"]["rms_rad"]["AFISM"] / r["table4_1"]["rms_rad"]["ISM"] for r in setups]
+    lines += ["", f"The previous report said two laws that share their nominal dynamics cannot give AFISM 16× below "
+              f"ISM (the thesis's 0.062) as well as the +20 % rows: over these setups AFISM / ISM without "
+              f"uncertainty ranges from {min(ratio):.2g} to {max(ratio):.3g}, so that sentence was false; what it "
+              "takes is read off the best setups above.", "",
               "Sensitivity of the best setup: its score when one choice changes (the others kept):", "",
               "| choice | value | score |", "|---|---|---|"]
-    for a in axes:
-        for s in setups:
-            if all(s["setup"][b] == best["setup"][b] for b in axes if b != a):
-                mark = " (best)" if s is best else ""
-                lines.append(f"| {a} | {s['setup'][a]}{mark} | {s['score']:.2f} |")
+    for a in grid:
+        for r in setups:
+            if all(level(r, b) == level(best, b) for b in grid if b != a):
+                lines.append(f"| {a} | {level(r, a)}{' (best)' if r is best else ''} | {r['table4_1']['score']:.2f} |")
+    if thesis_setup:
+        lines += ["", "The best setup is committed as `experiments/table4_1_thesis_setup.toml` "
+                  "(`make experiment NAME=table4_1_thesis_setup`); run on its own:", "",
+                  "| row | ours (rad) | thesis (rad) | ours / thesis | chattering (N·m/s) | saturation |",
+                  "|---|---|---|---|---|---|"]
+        for row, res in thesis_setup.items():
+            m = res.metrics
+            lines.append(f"| {row} | {_g(m['rms_rad'])} | {THESIS_41[row]:g} | {m['rms_rad'] / THESIS_41[row]:.2f} | "
+                         f"{_g(m['chattering_nm_per_s'])} | {m['saturation_fraction']:.3f} |")
+        lines += ["", "Where this setup departs from or contradicts the thesis's own text:", ""]
+        lines += [f"- {n}" for n in _setup_notes(best, grid, thesis_setup)]
     return lines + [""]
+
+
+def _setup_notes(best: dict, grid: list[str], runs: dict) -> list[str]:
+    """Plain sentences on what the best Table 4.1 setup assumes that the thesis does not say, or denies."""
+    from .readings import AXIS
+
+    c = best["choice"]
+    chat = {row: r.metrics["chattering_nm_per_s"] for row, r in runs.items()}
+    notes = []
+    if c.get("ism_switching") == "sign":
+        notes.append(f"ISM switches by sign(s), as eq. 3.55 prints it, and chatters at {_g(chat['ISM'])} N·m/s "
+                     f"(+20 %: {_g(chat['ISM+20%'])}; AFISM {_g(chat['AFISM'])}), where the thesis calls ISMC "
+                     "\"chattering free\" (§1.1.1, §1.1.2): this setup contradicts that claim.")
+    if c.get("control_period", "1ms") != "1ms":
+        notes.append(f"The controllers run every {c['control_period'].replace('ms', ' ms')} with the physics at 1 ms: "
+                     "the thesis states no sample time (Ch. 4 names only Simulink), so this is a choice, not a "
+                     "finding.")
+    if c.get("plus_20") in ("a11", "a11+motor"):
+        notes.append("\"+20 %\" is read as Fig. 4.11's caption (a11 + 20 %, as joint-1 rotor inertia"
+                     + (", motors delivering 20 % less" if c["plus_20"] == "a11+motor" else "")
+                     + "), not every link's mass and inertia.")
+    for a in ("start", "belief", "t41_amplitude", "base_gains", "gamma"):
+        if a in c and a in grid:
+            notes.append(f"{AXIS[a].question[0].upper() + AXIS[a].question[1:]}: {AXIS[a].level(c[a]).meaning} "
+                         "(the thesis gives none).")
+    notes.append(f"{len(grid)} free choices were searched to fit four numbers: a setup that matches is a possible "
+                 "reading of the thesis, not evidence of the setup it used.")
+    return notes
+
+
+def run_readings(experiments_dir: Path, runs_dir: Path, name: str = "readings") -> dict:
+    """The readings map (a study), analysed.  A finished table of the same plan is reused (a study
+    resumes only into a table whose fingerprint matches, and its rows are the same bit for bit)."""
+    from .readings import analyse as analyse_readings
+
+    exp = load_experiment(experiments_dir / f"{name}.toml")
+    summary = run_study(exp.study, runs_dir, description=exp.description)
+    res = analyse_readings(exp.study, exp.readings, runs_dir / exp.name)       # (written there too)
+    st = summary["study"]
+    res["runs"] = st["runs"]
+    res["timing"] = (f"{st['wall_seconds']:.0f} s on this machine's {os.cpu_count()} cores"
+                     if st["chunks_run"] == st["chunks"] else "resumed from its finished table here")
+    return res
+
+
+def _fig(x, d=3):
+    return "never" if x is None else f"{x:.{d}g}"
+
+
+def readings_section(res: dict, runs_dir: Path, out_dir: Path) -> list[str]:
+    """The open choices, the rule, its pick, the map and each claim's verdict by reading."""
+    from .readings import AXES, RULE, axes_table
+
+    shutil.copy(runs_dir / "readings" / "readings.png", out_dir / "readings_map.png")
+    shutil.copy(runs_dir / "readings" / "readings.json", out_dir / "readings.json")
+    rs = {r["reading"]: r for r in res["readings"]}
+    ch = res["choice"]
+    pick = rs[ch["reading"]]
+    lines = ["## What the thesis leaves open: the claims as a map over readings", "",
+             "Every choice the thesis leaves unstated is an axis of named levels, each level with the passage that "
+             "allows it (`afismc list --readings`; `afismc/readings.py`). The first level of each axis is the "
+             "*baseline*, the reading the project shipped before this map (for the shared and setup axes: what each "
+             "experiment file says); * marks a level no printed passage supports.", "",
+             "| axis | scope | level | meaning | passage |", "|---|---|---|---|---|"]
+    last = None
+    for row in axes_table():
+        first = row["axis"] != last
+        last = row["axis"]
+        lines.append(f"| {row['axis'] if first else ''} | {row['scope'] if first else ''} | "
+                     f"{row['level']}{' *' if row['departs'] else ''}{' (baseline)' if row['baseline'] else ''}"
+                     f"{' (default)' if row['default'] else ''} | "
+                     f"{row['meaning']} | {row['passage']} |".replace("\\|", "|"))
+    n_axes = len(AXES)
+    lines += ["", f"`experiments/readings.toml` (`make experiment NAME=readings`, {res['runs']} runs, "
+              f"{res['timing']}) runs {len(res['readings'])} readings of these {n_axes} axes "
+              "(the baseline, the grid of FIS-2's scales × sign × targets × the gain filter, every other level of "
+              "every axis alone, and the 2019-literal reading), each with ISMC and AFISMC on the design set's "
+              "cells, Table 4.1's rows and Fig. 4.24's steps (0.05 and 0.1 rad, on all joints at once and on each "
+              "joint alone).", "",
+              "**The rule**, written into `experiments/readings.toml` and the README before the study was first "
+              f"run: {RULE}", "",
+              f"**The rule's pick, now the default:** `{ch['reading']}` ({ch['kept']} of {ch['candidates']} "
+              f"candidates passed its clauses): on the design set AFISMC wins {pick['design']['wins']} of "
+              f"{pick['design']['fair']} fair cells, calm in {pick['design']['calm']}, geometric-mean RMS ratio "
+              f"{_g(pick['design']['geomean_rms_ratio'])}; the baseline {rs['baseline']['design']['wins']} of "
+              f"{rs['baseline']['design']['fair']}. Next in the rule's order: "
+              + ", ".join(f"`{r}`" for r in ch["runner_up"]) + ".", "",
+              "![the readings map](readings_map.png)", "",
+              "The map: one row per reading (► the default), its design-set win and calm shares, the log2 of its "
+              "geometric-mean RMS ratio, its Table 4.1 score (worst |log2(ours / thesis)| over the four rows) and "
+              "where Fig. 4.24's claim holds. Every figure: [`reports/readings.json`](readings.json).", ""]
+    lines += ["### AFISMC against ISMC on the design set, by reading", "",
+              "| reading | wins / fair | calm | geo-mean RMS ratio | worst ratio |", "|---|---|---|---|---|"]
+    top = sorted(res["readings"], key=lambda r: (-r["design"]["wins"], r["reading"]))
+    for r in top[:8] + [rs["baseline"], rs["2019-literal"]]:
+        d = r["design"]
+        lines.append(f"| `{r['reading']}`{' (default)' if r is pick else ''} | {d['wins']} / {d['fair']} | "
+                     f"{d['calm']} | {_g(d['geomean_rms_ratio'])} | {_g(d['worst_rms_ratio'])} |")
+    steps = list(pick["fig4_24"])
+    hold_all = [r["reading"] for r in res["readings"] if r["fig4_24"] and all(r["fig4_24_holds"].values())]
+    lines += ["", "### Fig. 4.24 by reading", "",
+              "The claim: AFISMC's rise time (10–90 %) and settling time (2 %) are lower than ISMC's and its "
+              "undershoot is not higher, on every joint that steps. Under the default reading:", "",
+              "| step | joint | rise AFISMC / ISMC (s) | settling AFISMC / ISMC (s) | undershoot AFISMC / ISMC (%) | "
+              "overshoot AFISMC / ISMC (%) | holds |", "|---|---|---|---|---|---|---|"]
+    for w in steps:
+        for j, f in pick["fig4_24"][w]["joints"].items():
+            a, i = f["afismc"], f["ismc"]
+            lines.append(f"| {w} | {j} | {_fig(a['rise_time_s'])} / {_fig(i['rise_time_s'])} | "
+                         f"{_fig(a['settling_time_s'])} / {_fig(i['settling_time_s'])} | "
+                         f"{_fig(a['undershoot_pct'])} / {_fig(i['undershoot_pct'])} | "
+                         f"{_fig(a['overshoot_pct'])} / {_fig(i['overshoot_pct'])} | {'yes' if f['holds'] else 'no'} |")
+    n_pick = sum(pick["fig4_24_holds"].values())
+    lines += ["", f"Under the default reading the claim holds on {n_pick} of {len(steps)} steps. Readings under "
+              f"which it holds on every step: {len(hold_all)} of {len(res['readings'])}"
+              + (": " + ", ".join(f"`{r}`" for r in hold_all[:12]) + (" ..." if len(hold_all) > 12 else "")
+                 if hold_all else "") + ". Per step, the readings under which it holds:", "",
+              "| step | readings where the claim holds | of which candidates of the rule |", "|---|---|---|"]
+    for w in steps:
+        held = [r for r in res["readings"] if r["fig4_24_holds"].get(w)]
+        cand = [r for r in held if r["scope"] in (["afismc"], ["baseline"])]
+        lines.append(f"| {w} | {len(held)} | {len(cand)} |")
+    lines += [""]
+    return lines

@@ -18,8 +18,8 @@ import numpy as np
 
 from . import interrupts
 from . import table as tbl
-from .files import FolderLock, strict_json
 from .config import to_dict
+from .files import FolderLock, strict_json
 from .metrics import ALL_METRICS
 from .plots import save_png
 from .simulate import run_batch
@@ -50,25 +50,29 @@ def run_plan(plan: StudyPlan, out: Path, *, fresh: bool = False, progress=None, 
     """
     out = Path(out)
     table_dir = out / "table"
-    done = tbl.done_chunks(out, plan, fresh)
+    done, n_files = tbl.done_runs(out, plan, fresh)
     table_dir.mkdir(parents=True, exist_ok=True)
     strict_json(out / "study.json", tbl.manifest(plan))
-    chunks = [(j, r) for j, r in enumerate(plan.chunks()) if j not in done]
-    steps = [c.n_steps for c in plan.cells]                  # per cell
+    pending = [i for i in range(plan.n_runs) if i not in done]      # chunked as plan.chunks() when fresh
+    c = plan.chunk_runs
+    chunks = [(n_files + m, pending[a:a + c]) for m, a in enumerate(range(0, len(pending), c))]
+    runs_of = dict(chunks)
+    steps = [cell.n_steps for cell in plan.cells]            # per cell
     total = sum(steps) * plan.runs
-    finished = [sum(steps[i // plan.runs] for j in done for i in plan.chunks()[j])]
+    finished = [sum(steps[i // plan.runs] for i in done)]
     t0 = time.perf_counter()
 
     def on_chunk(j, res) -> None:
-        tbl.write_chunk(tbl.chunk_table(plan, plan.chunks()[j], res), tbl.chunk_path(table_dir, j))
-        finished[0] += sum(steps[i // plan.runs] for i in plan.chunks()[j])
+        tbl.write_chunk(tbl.chunk_table(plan, runs_of[j], res), tbl.chunk_path(table_dir, j))
+        finished[0] += sum(steps[i // plan.runs] for i in runs_of[j])
         if progress is not None:
             progress(finished[0], total)
 
     (runner or run_local)(plan, chunks, on_chunk, lambda k: progress and progress(finished[0] + k, total))
-    return {"wall_seconds": time.perf_counter() - t0, "chunks": len(plan.chunks()), "chunks_run": len(chunks),
-            "chunks_resumed": len(done), "chunk_runs": plan.chunk_runs, "engine": "local" if runner is None else
-            getattr(runner, "engine", "custom"), "engine_startup_s": getattr(runner, "startup_s", 0.0)}
+    return {"wall_seconds": time.perf_counter() - t0, "chunks": n_files + len(chunks), "chunks_run": len(chunks),
+            "chunks_resumed": n_files, "runs_resumed": len(done), "chunk_runs": plan.chunk_runs,
+            "engine": "local" if runner is None else getattr(runner, "engine", "custom"),
+            "engine_startup_s": getattr(runner, "startup_s", 0.0)}
 
 
 def run_local(plan: StudyPlan, chunks, on_chunk, tick=None) -> None:
@@ -90,9 +94,8 @@ def run_study(plan: StudyPlan, out_root: Path = Path("runs"), *, fresh: bool = F
         summary = summarize(plan, tbl.read(out), timing, description)
         files = {"summary": str(out / "summary.json"), "table": str(out / "table"),
                  "manifest": str(out / "study.json")}
-        if plan.kind == "montecarlo":
-            files["histogram"] = str(_histogram(summary, tbl.read(out, ["rms_rad", "max_abs_error_rad", "ok"]),
-                                                out / "histogram.png"))
+        files["histogram"] = str(_histogram(summary, tbl.read(out, ["cell", "rms_rad", "max_abs_error_rad", "ok"]),
+                                            out / "histogram.png"))
         summary["files"] = files
         strict_json(out / "summary.json", summary)
     return summary
@@ -135,7 +138,8 @@ def summarize(plan: StudyPlan, table, timing: dict, description: str = "") -> di
            "template_config": to_dict(plan.cells[0]) if len(plan.cells) == 1 else None}
     if plan.kind == "montecarlo":
         out["montecarlo"] = {"runs": plan.runs, "seed": plan.seed, "case": plan.template, "threads": plan.threads,
-                             "template_case": plan.template, "sim_seconds_each": plan.cells[0].n_steps * plan.cells[0].control_period_s,
+                             "template_case": plan.template,
+                             "sim_seconds_each": plan.cells[0].n_steps * plan.cells[0].control_period_s,
                              "wall_seconds": timing["wall_seconds"], "env_steps_per_s": out["study"]["env_steps_per_s"],
                              "failed": int((~ok).sum()), "peak_rss_mb": peak_rss_mb(), "timings_s": timing}
         out["percentiles"] = {k: _percentiles(metric[k][ok]) for k in RUN_METRICS}
@@ -148,24 +152,49 @@ def summarize(plan: StudyPlan, table, timing: dict, description: str = "") -> di
 
 
 def _histogram(summary: dict, table, path: Path) -> Path:
-    import matplotlib.pyplot as plt          # (afismc.plots has chosen the Agg backend)
+    """The RMS error's and max |e|'s distributions: one histogram of every run (a Monte Carlo, or a
+    sweep of more than 12 cells, whose per-cell percentiles are in summary.json), or one outline per
+    cell (a sweep of 2 to 12 cells), on log bins when the values span more than a decade."""
+    import matplotlib.pyplot as plt  # (afismc.plots has chosen the Agg backend)
 
     ok = np.array(table.column("ok").to_pylist(), dtype=bool)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    cell = np.array(table.column("cell").to_pylist())
+    cells = summary["cells"]
+    per_cell = 1 < len(cells) <= 12
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for ax, key, label in ((axes[0], "rms_rad", "joint RMS error (rad)"),
                            (axes[1], "max_abs_error_rad", "max |e| (rad)")):
-        v = np.array(table.column(key).to_pylist(), dtype=float)[ok]
-        ax.hist(v, bins=40, color="#4c72b0")
-        for p in (5, 50, 95):
-            if len(v):
-                x = np.percentile(v, p)
-                ax.axvline(x, color="k", ls="--" if p != 50 else "-", lw=0.8)
-                ax.text(x, ax.get_ylim()[1] * 0.95, f"p{p}", rotation=90, va="top", ha="right", fontsize=8)
+        v = np.array([np.nan if x is None else x for x in table.column(key).to_pylist()], dtype=float)
+        good = ok & np.isfinite(v)
+        lo, hi = (v[good].min(), v[good].max()) if good.any() else (0.0, 0.0)
+        log = lo > 0 and hi > 10 * lo
+        bins = np.geomspace(lo, hi, 41) if log else 40
+        if per_cell:
+            for c in cells:
+                name = ", ".join(f"{k}={v}" for k, v in c["levels"].items()) or c["name"]
+                ax.hist(v[good & (cell == c["cell"])], bins=bins, histtype="step", lw=1.2,
+                        label=name if len(name) <= 60 else name[:58] + "..")
+            ax.legend(fontsize=6)
+        else:
+            ax.hist(v[good], bins=bins, color="#4c72b0")
+            for p in (5, 50, 95):
+                if good.any():
+                    x = np.percentile(v[good], p)
+                    ax.axvline(x, color="k", ls="--" if p != 50 else "-", lw=0.8)
+                    ax.text(x, ax.get_ylim()[1] * 0.95, f"p{p}", rotation=90, va="top", ha="right", fontsize=8)
+        if log:
+            from matplotlib.ticker import NullFormatter
+
+            ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(NullFormatter())
+        else:
+            ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 3))
         ax.set_xlabel(label)
         ax.set_ylabel("runs")
-        ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 3))
     s = summary["study"]
-    fig.suptitle(f"{summary['experiment']}: {s['runs']} runs of {s['template_case']}"
-                 + (f" ({s['failed']} diverged)" if s["failed"] else ""))
+    what = (f"{s['runs']} runs of {s['template_case']}" if len(cells) == 1
+            else f"{s['runs']} runs in {len(cells)} cells"
+            + ("" if per_cell else " (all runs; per cell: summary.json)"))
+    fig.suptitle(f"{summary['experiment']}: {what}" + (f" ({s['failed']} diverged)" if s["failed"] else ""))
     fig.tight_layout()
     return save_png(fig, path, 110)

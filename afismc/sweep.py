@@ -36,7 +36,8 @@ from typing import Any
 import numpy as np
 
 from .case import CaseConfig, case_from_dict, merge
-from .config import ConfigError, build, param, to_dict
+from .config import build, param, to_dict
+from .errors import ConfigError
 
 #: bump when the study table's layout changes (a study of another format is not resumed)
 TABLE_FORMAT = 1
@@ -71,9 +72,23 @@ def run_seed(study_seed: int, k: int) -> int:
 
 @dataclass(frozen=True)
 class Axis:
-    """One dimension of a sweep: a column of the study table, one label per level."""
+    """One dimension of a sweep, one label per level; a grid axis (a dotted config key) also keeps
+    its levels' values, which the study table holds typed (:mod:`afismc.table`)."""
     name: str
     labels: tuple[str, ...]
+    values: tuple | None = None               # a grid axis' levels as given (numbers, strings, lists)
+
+    @property
+    def column(self) -> str:
+        """The table column of the axis' values: the name with dots as double underscores
+        (``uncertainty.param_delta`` -> ``uncertainty__param_delta``), which SQL takes unquoted."""
+        return self.name.replace(".", "__")
+
+    @property
+    def label_column(self) -> str:
+        """The column of the levels' labels: the value column itself for an axis of named levels,
+        ``<column>_label`` beside a grid axis' typed values."""
+        return self.column if self.values is None else self.column + "_label"
 
 
 @dataclass(frozen=True)
@@ -116,7 +131,9 @@ class StudyPlan:
     def fingerprint_data(self) -> dict:
         """Everything that decides the table's rows (compared before resuming)."""
         return {"format": TABLE_FORMAT, "kind": self.kind, "template": self.template,
-                "axes": [[a.name, list(a.labels)] for a in self.axes], "runs": self.runs, "seed": self.seed,
+                "axes": [[a.name, list(a.labels)] + ([] if a.values is None else [list(a.values)])
+                         for a in self.axes],
+                "runs": self.runs, "seed": self.seed,
                 "chunk_runs": self.chunk_runs, "cells": [to_dict(c) for c in self.cells]}
 
     @classmethod
@@ -125,7 +142,7 @@ class StudyPlan:
         threads are this machine's).  Its fingerprint equals the original's, or this refuses."""
         try:
             cells = tuple(case_from_dict({}, c, f"{where}: plan.cells[{i}]") for i, c in enumerate(data["cells"]))
-            axes = tuple(Axis(name, tuple(labels)) for name, labels in data["axes"])
+            axes = tuple(Axis(a[0], tuple(a[1]), tuple(a[2]) if len(a) > 2 else None) for a in data["axes"])
             plan = cls(experiment, data["kind"], data["template"], axes, cells, int(data["runs"]), int(data["seed"]),
                        0, int(data["chunk_runs"]))
         except (KeyError, TypeError, ValueError) as exc:
@@ -135,6 +152,11 @@ class StudyPlan:
         return plan
 
     def fingerprint(self) -> str:
+        """sha256 of :meth:`fingerprint_data` (computed once: a plan is frozen)."""
+        return self._fingerprint
+
+    @functools.cached_property
+    def _fingerprint(self) -> str:
         return hashlib.sha256(json.dumps(self.fingerprint_data(), sort_keys=True).encode()).hexdigest()
 
     def with_controller_params(self, overrides: dict[str, dict], experiment: str) -> "StudyPlan":
@@ -202,7 +224,7 @@ def sweep_plan(name: str, defaults: dict, cases, raw_cases, data: dict, where: s
         if not isinstance(values, list) or not values:
             raise ConfigError(f"{where}: key 'sweep.grid.{key}' must be a non-empty list of values")
         labels = tuple(_label(v) for v in values)
-        axes.append(Axis(key, labels))
+        axes.append(Axis(key, labels, tuple(values)))
         overrides.append([_dotted(key, v) for v in values])
     for i, ax in enumerate(axes_raw):
         w = f"sweep.axes[{i}]"

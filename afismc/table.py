@@ -8,7 +8,11 @@ table whose manifest matches.  Columns:
 
 ======================================  ====================================================
 ``run``, ``cell``, ``k``, ``seed``      run index, cell index, seed index in the cell, seed
-one string column per sweep axis        the run's level (e.g. ``controller``, ``reference``)
+a column per sweep axis                 the run's level: an axis of named levels (e.g. ``reference``) its
+                                        label; a grid axis (a dotted key) its value, typed (float64, int64,
+                                        bool, string, list of float64), named with dots as ``__``
+                                        (``uncertainty__param_delta``), and its label in ``<column>_label``;
+                                        ``study.json``'s ``columns`` says which is which
 ``link_scales``                         list: the drawn factor on each link's mass and inertia
 ``disturbance_amplitude_nm``            list: the drawn d(t) amplitude per joint, N m
 every metric of :data:`afismc.metrics.ONLINE`   a number, or a list per joint (``*_per_joint_*`` and a
@@ -17,8 +21,9 @@ every metric of :data:`afismc.metrics.ONLINE`   a number, or a list per joint (`
 ``ok``, ``failed_at_s``, ``error``      outcome: diverged runs have ok false, the time, the reason
 ======================================  ====================================================
 
-Every file carries the study's config, fingerprint and versions in its schema metadata
-(``afismc.study``).  Query it with DuckDB::
+Every file carries the study's fingerprint (of the whole plan, which ``study.json`` holds), its
+kind, template, seeds per cell, cell count and versions in its schema metadata (``afismc.study``).
+Query it with DuckDB::
 
     duckdb.sql("select controller, quantile_cont(rms_rad, 0.95) from 'runs/claims/table/*.parquet' "
                "group by controller")
@@ -27,14 +32,16 @@ Every file carries the study's config, fingerprint and versions in its schema me
 from __future__ import annotations
 
 import json
+import os
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .config import ConfigError
-from .files import atomic
+from .errors import ConfigError
+from .files import atomic, strict_json
 from .logs.runinfo import provenance
 from .metrics import ONLINE, ONLINE_PER_JOINT
 from .results import BatchResult
@@ -44,28 +51,72 @@ PER_JOINT = ONLINE_PER_JOINT
 SCALARS = tuple(k for k in ONLINE if k not in PER_JOINT)
 
 
+def axis_type(values) -> pa.DataType:
+    """The Arrow type of a grid axis' levels: bool, int64, float64 (numbers), string, a list of
+    float64 (lists of numbers); anything else is its JSON text (string)."""
+    def num(v):
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+    if all(isinstance(v, bool) for v in values):
+        return pa.bool_()
+    if all(isinstance(v, int) and not isinstance(v, bool) for v in values):
+        return pa.int64()
+    if all(num(v) for v in values):
+        return pa.float64()
+    if all(isinstance(v, str) for v in values):
+        return pa.string()
+    if all(isinstance(v, list) and all(num(x) for x in v) for v in values):
+        return pa.list_(pa.float64())
+    return pa.string()
+
+
+def _typed(value, tp: pa.DataType):
+    if tp == pa.float64():
+        return float(value)
+    if tp == pa.list_(pa.float64()):
+        return [float(x) for x in value]
+    if tp == pa.string() and not isinstance(value, str):
+        return json.dumps(value, sort_keys=True)
+    return value
+
+
+def axis_columns(plan: StudyPlan) -> dict:
+    """Which column is which, per axis (written to study.json): the values' column and type, the
+    labels' column."""
+    return {a.name: {"column": a.column, "type": str(pa.string() if a.values is None else axis_type(a.values)),
+                     "label_column": a.label_column} for a in plan.axes}
+
+
 def schema(plan: StudyPlan) -> pa.Schema:
     fields = [pa.field("run", pa.int64()), pa.field("cell", pa.int32()), pa.field("k", pa.int32()),
               pa.field("seed", pa.int64())]
-    fields += [pa.field(a.name, pa.string()) for a in plan.axes]
+    for a in plan.axes:
+        if a.values is None:
+            fields.append(pa.field(a.column, pa.string()))
+        else:
+            fields += [pa.field(a.column, axis_type(a.values)), pa.field(a.label_column, pa.string())]
     fields += [pa.field("link_scales", pa.list_(pa.float64())),
                pa.field("disturbance_amplitude_nm", pa.list_(pa.float64()))]
     fields += [pa.field(k, pa.float64()) for k in SCALARS]
     fields += [pa.field(k, pa.list_(pa.float64())) for k in PER_JOINT]
     fields += [pa.field("ok", pa.bool_()), pa.field("failed_at_s", pa.float64()), pa.field("error", pa.string())]
+    plan_data = plan.fingerprint_data()                  # the whole plan is in study.json; a chunk names it
     meta = {"afismc.study": json.dumps({"experiment": plan.experiment, "fingerprint": plan.fingerprint(),
-                                        "plan": plan.fingerprint_data(), "provenance": provenance()})}
+                                        "plan": {k: plan_data[k] for k in ("kind", "template", "runs", "seed")}
+                                        | {"cells": len(plan.cells)}, "provenance": provenance()})}
     return pa.schema(fields, metadata=meta)
 
 
 def chunk_table(plan: StudyPlan, runs: range, res: BatchResult) -> pa.Table:
     """The rows of one chunk's runs from their batch result."""
-    idx = np.arange(runs.start, runs.stop)
+    idx = np.asarray(list(runs), dtype=np.int64)
     cols = {"run": idx, "cell": idx // plan.runs, "k": idx % plan.runs,
             "seed": [c.seed for c in res.cases]}
-    labels = [plan.labels(i) for i in idx]
-    for a in plan.axes:
-        cols[a.name] = [lab[a.name] for lab in labels]
+    levels = [plan.cell_levels[i // plan.runs] for i in idx]
+    for n, a in enumerate(plan.axes):
+        cols[a.label_column] = [a.labels[lv[n]] for lv in levels]
+        if a.values is not None:
+            tp = axis_type(a.values)
+            cols[a.column] = [_typed(a.values[lv[n]], tp) for lv in levels]
     cols["link_scales"] = [list(map(float, x)) for x in res.link_scales]
     cols["disturbance_amplitude_nm"] = [list(map(float, x)) for x in res.disturbance_amplitude_nm]
     for k in SCALARS:
@@ -91,8 +142,8 @@ def write_chunk(table: pa.Table, path: Path) -> None:
 
 def manifest(plan: StudyPlan) -> dict:
     return {"experiment": plan.experiment, "fingerprint": plan.fingerprint(), "n_runs": plan.n_runs,
-            "chunk_runs": plan.chunk_runs, "n_chunks": len(plan.chunks()), "plan": plan.fingerprint_data(),
-            "provenance": provenance()}
+            "chunk_runs": plan.chunk_runs, "n_chunks": len(plan.chunks()), "columns": axis_columns(plan),
+            "plan": plan.fingerprint_data(), "provenance": provenance()}
 
 
 def _differences(old: dict, new: dict, path: str = "") -> list[str]:
@@ -109,11 +160,34 @@ def _differences(old: dict, new: dict, path: str = "") -> list[str]:
     return [] if old == new else [f"{path}: {old!r} -> {new!r}"]
 
 
-def done_chunks(out: Path, plan: StudyPlan, fresh: bool) -> set[int]:
-    """The chunks already in ``out``'s table that this plan may keep: none if ``fresh`` or new;
-    a table made by another plan is an error naming what differs (never silently replaced)."""
+#: what a user sets, before what follows from it (cells from the axes, chunking from the run count)
+_KEY_ORDER = ("runs", "seed", "axes", "template", "kind", "format", "cells", "chunk_runs")
+
+
+def _ordered(diffs: list[str]) -> list[str]:
+    def rank(d):
+        key = d.split(":", 1)[0].split(".", 1)[0].split("[", 1)[0]
+        return _KEY_ORDER.index(key) if key in _KEY_ORDER else len(_KEY_ORDER)
+    return sorted(diffs, key=rank)
+
+
+def chunk_fingerprint(path: Path) -> str | None:
+    """The plan fingerprint a chunk file carries in its schema metadata (None: not an afismc chunk)."""
+    try:
+        meta = pq.read_schema(path).metadata or {}
+        return json.loads(meta[b"afismc.study"])["fingerprint"]
+    except (OSError, KeyError, ValueError, pa.ArrowException):
+        return None
+
+
+def done_runs(out: Path, plan: StudyPlan, fresh: bool) -> tuple[set[int], int]:
+    """(the runs ``out``'s table already holds for this plan, the number of its chunk files): none if
+    ``fresh`` or new.  A table made by a plan whose every run is a run of this one (more seeds, more
+    levels) grows into it (:func:`grow`); any other table is an error naming what differs, the key the
+    user changed first (never silently replaced); so is a chunk file that is not this plan's."""
     path = out / "study.json"
     table_dir = out / "table"
+    _finish_grow(out, path)
     chunks = sorted(table_dir.glob("chunk-*.parquet")) if table_dir.exists() else []
     if not fresh and not path.exists() and chunks:
         raise ConfigError(f"{out}: holds a study table without its manifest (study.json); run with --fresh to "
@@ -121,14 +195,94 @@ def done_chunks(out: Path, plan: StudyPlan, fresh: bool) -> set[int]:
     if fresh or not path.exists():
         for f in chunks:
             f.unlink()
-        return set()
+        return set(), 0
     old = json.loads(path.read_text())
-    if old.get("fingerprint") != plan.fingerprint():
-        diffs = _differences(old.get("plan", {}), plan.fingerprint_data())
-        raise ConfigError(f"{out}: holds a study made by another config; it differs in {len(diffs)} place(s), "
-                          f"first {'; '.join(diffs[:3])}. Run with --fresh to replace it, or --out elsewhere")
-    n = len(plan.chunks())
-    return {j for j in range(n) if chunk_path(table_dir, j).exists()}
+    if old.get("fingerprint") != plan.fingerprint() and not grow(out, plan, old):
+        diffs = _ordered(_differences(old.get("plan", {}), plan.fingerprint_data()))
+        raise ConfigError(f"{out}: holds a study made by another config, which this one does not extend (more "
+                          f"seeds or more levels would grow it); it differs in {len(diffs)} place(s), first "
+                          f"{'; '.join(diffs[:3])}. Run with --fresh to replace it, or --out elsewhere")
+    fp, done = plan.fingerprint(), set()
+    files = sorted(table_dir.glob("chunk-*.parquet"))
+    for f in files:
+        runs = pq.read_table(f, columns=["run"]).column("run").to_pylist() if chunk_fingerprint(f) == fp else None
+        if runs is None or not runs or done & set(runs) or not all(0 <= i < plan.n_runs for i in runs):
+            raise ConfigError(f"{f}: not a chunk of this study (another study's, a stray copy, or damaged); allowed "
+                              f"in {table_dir}: the chunks of plan {fp[:12]}, each run once; remove it, or run with "
+                              "--fresh to start over")
+        done |= set(runs)
+    return done, (int(files[-1].stem.split("-")[1]) + 1) if files else 0
+
+
+def grow(out: Path, plan: StudyPlan, old: dict) -> bool:
+    """Grow a finished or partial table into ``plan`` when every run it holds is a run of ``plan``
+    (the same kind, template, study seed and cell configs; more seeds per cell or more cells): each
+    old chunk is rewritten as a chunk of the new plan, its rows renumbered (the same runs: run k of
+    a cell has the same seed and config), and the missing runs are left to run.  The new table is
+    built beside the old one and swapped in with its manifest, so an interrupted growth leaves the
+    old table or the new one, never a mix.  False: it cannot grow."""
+    was, now = old.get("plan", {}), plan.fingerprint_data()
+    if any(was.get(k) != now[k] for k in ("format", "kind", "template", "seed")) or "cells" not in was:
+        return False
+    where = {json.dumps(c, sort_keys=True): i for i, c in enumerate(now["cells"])}
+    old_runs = int(was["runs"])
+    files = sorted((out / "table").glob("chunk-*.parquet"))
+    if any(chunk_fingerprint(f) != old.get("fingerprint") for f in files):
+        return False
+    new_dir = out / ".table.grow"
+    shutil.rmtree(new_dir, ignore_errors=True)
+    new_dir.mkdir()
+    for f in files:
+        rows = pq.read_table(f)
+        runs = []
+        for run in rows.column("run").to_pylist():
+            cell, k = divmod(run, old_runs)
+            new_cell = where.get(json.dumps(was["cells"][cell], sort_keys=True))
+            if new_cell is None or k >= plan.runs:
+                shutil.rmtree(new_dir)
+                return False                                 # an old run the new plan does not have
+            runs.append(new_cell * plan.runs + k)
+        write_chunk(_renumbered(plan, runs, rows), new_dir / f.name)
+    (new_dir / "READY").write_text(plan.fingerprint())
+    write_manifest(out, plan)
+    _finish_grow(out, out / "study.json")
+    return True
+
+
+def _renumbered(plan: StudyPlan, runs: list[int], old: pa.Table) -> pa.Table:
+    """Old rows as the rows of ``runs`` of ``plan``: its run, cell, k and axis columns, its schema."""
+    sch = schema(plan)
+    idx = list(runs)
+    fresh = {"run": idx, "cell": [i // plan.runs for i in idx], "k": [i % plan.runs for i in idx]}
+    levels = [plan.cell_levels[i // plan.runs] for i in idx]
+    for n, a in enumerate(plan.axes):
+        fresh[a.label_column] = [a.labels[lv[n]] for lv in levels]
+        if a.values is not None:
+            tp = axis_type(a.values)
+            fresh[a.column] = [_typed(a.values[lv[n]], tp) for lv in levels]
+    return pa.table({f.name: fresh[f.name] if f.name in fresh else old.column(f.name) for f in sch}, schema=sch)
+
+
+def write_manifest(out: Path, plan: StudyPlan) -> None:
+    strict_json(out / "study.json", manifest(plan))
+
+
+def _finish_grow(out: Path, manifest_path: Path) -> None:
+    """Complete or undo a growth that was cut off (see :func:`grow`)."""
+    new_dir, old_dir, table_dir = out / ".table.grow", out / ".table.old", out / "table"
+    ready = new_dir / "READY"
+    if ready.exists() and manifest_path.exists() and \
+            json.loads(manifest_path.read_text()).get("fingerprint") == ready.read_text():
+        if table_dir.exists():
+            shutil.rmtree(old_dir, ignore_errors=True)
+            os.replace(table_dir, old_dir)
+        os.replace(new_dir, table_dir)
+    (table_dir / "READY").unlink(missing_ok=True)
+    shutil.rmtree(new_dir, ignore_errors=True)
+    if table_dir.exists():
+        shutil.rmtree(old_dir, ignore_errors=True)
+    elif old_dir.exists():
+        os.replace(old_dir, table_dir)
 
 
 def read(out: Path, columns: list[str] | None = None) -> pa.Table:
@@ -136,4 +290,6 @@ def read(out: Path, columns: list[str] | None = None) -> pa.Table:
     files = sorted((out / "table").glob("chunk-*.parquet"))
     if not files:
         raise FileNotFoundError(f"{out}: no study table (table/chunk-*.parquet)")
-    return pa.concat_tables([pq.read_table(f, columns=columns) for f in files])
+    table = pa.concat_tables([pq.read_table(f, columns=None if columns is None else sorted({"run", *columns}))
+                              for f in files]).sort_by("run")
+    return table if columns is None else table.select(columns)

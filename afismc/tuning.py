@@ -11,9 +11,10 @@ gains (trial 0).  Every tunable gain is searched independently:
 ``sampler = "tpe"`` (the default) searches with Optuna's TPE sampler, seeded; trials are kept in
 a journal file (``runs/<name>/tuning/<case>.journal``), so a stopped tuning resumes where it
 stopped (every finished trial kept; the trials after the stop come from a sampler seeded anew, so
-they may differ from an uninterrupted tuning's), and a larger budget continues it; ``workers`` > 1 runs trials in parallel threads, each with its own sampler seed (then the
-order of the trials, and so the result, depends on timing); ``pruning`` stops a trial early, at a
-quarter, half or three quarters of its run, when its error so far is worse than the median of the
+they may differ from an uninterrupted tuning's), and a larger budget continues it; ``workers`` > 1
+runs trials in parallel threads, each with its own sampler seed (then the order of the trials,
+and so the result, depends on timing); ``pruning`` stops a trial early, at a quarter, half or three
+quarters of its run, when its error so far is worse than the median of the
 trials before it.  ``sampler = "random"`` is the first release's random search (its draws exactly).
 A run that diverges or saturates more than ``max_saturation`` of its samples scores infinity.  The
 result is the best trial's controller parameters, to be written into the experiment file (with
@@ -35,10 +36,11 @@ import numpy as np
 
 from . import interrupts, metrics, references
 from .case import CaseConfig, assemble
-from .config import ConfigError, build, param, to_dict
+from .config import build, param, to_dict
+from .errors import ConfigError
 from .files import safe_name, strict_json
-from .plots import save_png
 from .plant import DivergenceError
+from .plots import save_png
 from .simulate import Run
 
 GAIN_PREFIXES = ("kp", "ki", "kd", "gamma")
@@ -277,7 +279,7 @@ def _best(study) -> float:
 
 
 def _history_png(result: dict, path: Path) -> Path:
-    import matplotlib.pyplot as plt          # (afismc.plots has chosen the Agg backend)
+    import matplotlib.pyplot as plt  # (afismc.plots has chosen the Agg backend)
 
     v = np.array(result["trace"], dtype=float)
     fig, ax = plt.subplots(figsize=(6, 3.5))

@@ -22,7 +22,8 @@ from typing import Literal
 
 import numpy as np
 
-from .config import ConfigError, param, per_joint
+from .config import param, per_joint
+from .errors import ConfigError
 from .plant import MODELS, PlantOptions
 
 

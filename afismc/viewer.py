@@ -16,10 +16,11 @@ does that by itself.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
-import signal
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -30,8 +31,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .case import assemble
-from .config import ConfigError
-from .files import RecordError, safe_name
+from .errors import ConfigError, RecordError
+from .files import safe_name
 from .logs.mcap_log import read_mcap, verify
 from .logs.rerun_log import check_rrd, record_from_mcap, record_from_result, write_rrd, write_rrd_many
 from .logs.screenshot import rerun_executable
@@ -83,7 +84,8 @@ def _study_records(folder: Path, runs: list[str] | None) -> list:
     for i in chosen:
         if not 0 <= i < n_runs:
             raise ConfigError(f"--cases: {folder} has runs 0..{n_runs - 1}; got {i}")
-        case = plan.case(i)
+        case = plan.case(i)                        # named "run i: <cell>#k": two cells' runs never look alike
+        case = dataclasses.replace(case, name=f"run {i}: {case.name}")
         records.append(record_from_result(run_case(case), assemble(case).plant, plan.experiment))
     return records
 

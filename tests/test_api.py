@@ -179,12 +179,14 @@ def test_the_experiment_module_is_only_the_file_format_and_its_outputs():
 def config_types() -> set[type]:
     """Every config dataclass reachable from a case, a study or a tuning table."""
     from afismc.case import CaseConfig
+    from afismc.claims import ClaimsConfig
     from afismc.controllers import REGISTRY
+    from afismc.readings import ReadingsConfig
     from afismc.references import REFERENCE_KINDS
     from afismc.study import MonteCarloConfig
     from afismc.tuning import TuningConfig
 
-    roots = [CaseConfig, MonteCarloConfig, TuningConfig, *REFERENCE_KINDS.values(),
+    roots = [CaseConfig, MonteCarloConfig, TuningConfig, ClaimsConfig, ReadingsConfig, *REFERENCE_KINDS.values(),
              *(c.Config for c in REGISTRY.values())]
     seen: set[type] = set()
     todo = list(roots)

@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
+from conftest import random_states
 
 from afismc.beliefs import Planar3AsPrinted, Planar3Corrected, make_belief
-from afismc.config import ConfigError
-from conftest import random_states
+from afismc.errors import ConfigError
 
 
 def mujoco_terms(plant, qs, dqs):

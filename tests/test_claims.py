@@ -100,10 +100,12 @@ def test_the_documented_default_reading_is_the_one_the_matrix_ran():
     reading = READING_DEFAULT["afismc"]
     assert set(reading) <= set(documented)
     for key, value in reading.items():
-        assert defaults[key] == value == documented[key], key
+        doc = tuple(float(x) for x in documented[key].split(",")) if isinstance(value, tuple) else documented[key]
+        assert defaults[key] == value == doc, key
     for key, value in READING_DEFAULT["ismc"].items():
         assert {f.name: f.default for f in dataclasses.fields(ISMCConfig)}[key] == value, key
-    assert {k: REPORTED["reading"]["AFISMC"][k] for k in reading} == reading
+    assert {k: REPORTED["reading"]["AFISMC"][k] for k in reading} == {
+        k: list(v) if isinstance(v, tuple) else v for k, v in reading.items()}
 
 
 def test_the_matrix_gives_what_the_report_says(matrix):

@@ -106,7 +106,7 @@ def test_afismc_gains_are_base_at_zero_error():
 
 
 def test_the_magnitude_reading_is_the_same_for_either_sign_of_the_error():
-    c = make_controller("afismc", {"gain_filter": "none"}, ctx())
+    c = make_controller("afismc", {"gain_filter": "none", "fis2_sign": "magnitude"}, ctx())
     rng = np.random.default_rng(4)
     e, de = rng.normal(0, 0.01, (1, 3)), rng.normal(0, 0.1, (1, 3))
     a, b = c.gains(e, de), c.gains(-e, -de)

@@ -5,7 +5,7 @@ import textwrap
 
 import pytest
 
-from afismc.config import ConfigError
+from afismc.errors import ConfigError
 from afismc.experiment import load_experiment, run_experiment
 
 
@@ -42,7 +42,8 @@ def test_loads_minimal(tmp_path):
     ("[cases.uncertainty]\nparam_delta = 'x'", r"'uncertainty.param_delta' = 'x' must be a number"),
     ("[cases.thesis]\nrms = 1.0", r"'thesis.rms' is not a metric; allowed: .*rms_rad"),
     ("control_period_s = 0.0015", r"control_period_s = 0.0015 is not an integer multiple"),
-    ("[cases.reference]\nkind = 'line'\nend_m = [0.9, 0.0]\nmove_time_s = 0.1", r"leaves the workspace: .*reachable radius"),
+    ("[cases.reference]\nkind = 'line'\nend_m = [0.9, 0.0]\nmove_time_s = 0.1",
+     r"leaves the workspace: .*reachable radius"),
 ])
 def test_bad_input_names_file_and_key(tmp_path, snippet, message):
     text = BASE + snippet + "\n"
@@ -54,7 +55,8 @@ def test_bad_input_names_file_and_key(tmp_path, snippet, message):
 
 def test_unknown_controller_in_file(tmp_path):
     path = write(tmp_path, BASE.replace('"ismc"', '"lqr"'))
-    with pytest.raises(ConfigError, match=r"x.toml.*unknown controller 'lqr'; known: afismc, ctc, fo_fuzzy_pid, fopid, fuzzy_pid, ismc, pid, smc"):
+    with pytest.raises(ConfigError, match=r"x.toml.*unknown controller 'lqr'; known: afismc, ctc, fo_fuzzy_pid, "
+                                          r"fopid, fuzzy_pid, ismc, pid, smc"):
         load_experiment(path)
 
 

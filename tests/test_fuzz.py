@@ -21,7 +21,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from afismc.config import ConfigError
+from afismc.errors import ConfigError
 from afismc.experiment import experiment_from_data, load_experiment
 from afismc.simulate import run_case
 
@@ -253,7 +253,8 @@ def test_the_documented_failures_are_refused_before_anything_runs(tmp_path):
             load_experiment(p)
         assert str(p) in str(info.value), extra
     clash = tmp_path / "clash.toml"
-    clash.write_text(base + '[[cases]]\nname = "A%"\ncontroller = "ismc"\n[[cases]]\nname = "Apct"\ncontroller = "ismc"\n')
+    clash.write_text(base + '[[cases]]\nname = "A%"\ncontroller = "ismc"\n'
+                     '[[cases]]\nname = "Apct"\ncontroller = "ismc"\n')
     with pytest.raises(ConfigError, match="give the same file name 'Apct'"):
         load_experiment(clash)
 

@@ -3,9 +3,9 @@
 import mujoco
 import numpy as np
 import pytest
+from conftest import random_states
 
 from afismc import kinematics as kin
-from conftest import random_states
 
 
 def site_xz(plant, q):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -12,17 +11,17 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from rrd_read import rrd_rows, rrd_values
 
-from afismc.config import to_dict
 from afismc.case import case_from_dict
+from afismc.config import to_dict
 from afismc.experiment import load_experiment
-from afismc.simulate import run_case
 from afismc.logs import pbwire
 from afismc.logs.mcap_log import McapSink, read_mcap
 from afismc.logs.rerun_log import RerunSink, record_from_result, rrd_from_mcap, write_rrd
 from afismc.logs.screenshot import rerun_executable
 from afismc.plant import Plant
-from rrd_read import rrd_rows, rrd_values
+from afismc.simulate import run_case
 
 ROOT = Path(__file__).resolve().parents[1]
 RERUN = rerun_executable()

@@ -3,6 +3,7 @@ controller's compiled law against its numpy form, the compiled tick against the 
 for bit), and the online metrics against the array definitions."""
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -199,3 +200,17 @@ def test_inverse_mass_norm_equals_numpys_norm_of_the_inverse():
     assert worst(A) <= 1e-4                                                   # not symmetric
     assert worst([np.diag([2.0, 0.5, 3.0]), np.eye(3), np.diag([4.0, 4.0, 1e-3])]) <= 1e-15
     assert worst(rng.normal(size=(50, 4, 4)) + 4 * np.eye(4)) <= 1e-12        # four joints: LAPACK
+
+
+def test_the_peer_gives_the_compiled_ticks_torques():
+    """The benchmark's peer (a Python loop over mj_step with scikit-fuzzy and the analytic model in
+    numpy, afismc/peer.py) and the compiled tick give the same torques, so the bench times one law."""
+    from afismc.experiment import load_experiment
+    from afismc.peer import peer_run
+
+    exp = load_experiment(Path(__file__).resolve().parent.parent / "experiments" / "ramp.toml")
+    case = dataclasses.replace(next(c for c in exp.cases if c.controller == "afismc"), duration_s=0.03)
+    tau, _ = peer_run(case, 25)
+    assert np.abs(tau - run_case(case).signals["tau_cmd_nm"][:25]).max() <= 1e-6
+    with pytest.raises(ValueError, match="default reading"):
+        peer_run(dataclasses.replace(case, controller="ismc"), 1)

@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from afismc.config import ConfigError
+from afismc.errors import ConfigError
 from afismc.plant import DivergenceError, Plant, PlantOptions
 
 

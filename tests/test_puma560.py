@@ -11,12 +11,12 @@ import pytest
 
 from afismc.beliefs import make_belief
 from afismc.beliefs.puma560 import Puma560Belief, Puma560Params, forward_tool
-from afismc.config import ConfigError
+from afismc.case import case_from_dict
 from afismc.controllers import REGISTRY, Context, make_controller
 from afismc.controllers.fopid import gl_apply, gl_weights
-from afismc.case import case_from_dict
-from afismc.simulate import run_case
+from afismc.errors import ConfigError
 from afismc.plant import Plant, PlantOptions
+from afismc.simulate import run_case
 
 WELDINGS = {
     "full": ((), ()),

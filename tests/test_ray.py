@@ -8,7 +8,6 @@ import signal
 import textwrap
 import threading
 import time
-from pathlib import Path
 
 import pytest
 

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from afismc.files import FolderLock, OutputError, RecordError
+from afismc.errors import OutputError, RecordError
+from afismc.files import FolderLock
 from afismc.logs.mcap_log import read_mcap, verify
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from afismc.case import case_from_dict
-from afismc.config import ConfigError
+from afismc.errors import ConfigError
 from afismc.simulate import run_case
 
 

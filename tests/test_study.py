@@ -4,19 +4,19 @@ import dataclasses
 import json
 import textwrap
 
+import duckdb
 import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 from click.testing import CliRunner
-
-import duckdb
 from test_readme import readme_duckdb_example
-import pyarrow.parquet as pq
 
 from afismc import study as mc
 from afismc import table as tbl
 from afismc.cli import main
-from afismc.config import ConfigError
 from afismc.controllers import controller_config
+from afismc.errors import ConfigError
 from afismc.experiment import load_experiment
 from afismc.simulate import run_batch, run_case
 from afismc.uncertainty import UncertaintyConfig
@@ -159,6 +159,20 @@ def test_cli_rejects_bad_options(tmp_path):
     assert r.exit_code == 2 and "--runs' = 0 is out of range" in r.output
 
 
+def test_the_ray_engine_without_ray_names_the_extra(tmp_path, monkeypatch):
+    """Ray is an optional extra: without it, --engine ray is refused (exit 2) naming afismc[ray],
+    before anything runs; the local engine needs no Ray."""
+    import sys
+    monkeypatch.setitem(sys.modules, "ray", None)            # `import ray` now raises ImportError
+    path = study_file(tmp_path)
+    r = CliRunner().invoke(main, ["montecarlo", str(path), "--runs", "2", "--engine", "ray", "--out",
+                                  str(tmp_path / "runs")], terminal_width=200)
+    assert r.exit_code == 2 and "pip install 'afismc[ray]'" in r.output, r.output
+    assert not (tmp_path / "runs" / "study" / "table").exists()
+    r = CliRunner().invoke(main, ["montecarlo", str(path), "--runs", "2", "--out", str(tmp_path / "runs")])
+    assert r.exit_code == 0, r.output
+
+
 def test_bench_quick_writes_the_contract(tmp_path):
     """The benchmark's own plumbing (sizes too small to measure anything)."""
     from afismc.bench import run_bench
@@ -166,7 +180,8 @@ def test_bench_quick_writes_the_contract(tmp_path):
     res = run_bench(tmp_path, quick=True, log=lambda *a: None)
     contract = {"fis": {"speedup", "max_abs_diff", "skfuzzy_us", "ours_us"},
                 "step": {"ratio_to_mj_step", "mj_step_us", "closed_loop_us", "with_logging_us"},
-                "montecarlo": {"runs", "sim_seconds_each", "wall_seconds", "env_steps_per_s", "peak_rss_mb"}}
+                "montecarlo": {"runs", "sim_seconds_each", "wall_seconds", "env_steps_per_s", "peak_rss_mb"},
+                "peer": {"peer_tick_us", "afismc_tick_us", "ratio"}}
     saved = json.loads((tmp_path / "results.json").read_text())
     for part, keys in contract.items():
         assert keys <= set(saved[part]), part
@@ -174,6 +189,7 @@ def test_bench_quick_writes_the_contract(tmp_path):
     assert saved["fis"]["max_abs_diff"] <= 1e-9
     assert "| FIS-2 speedup" in (tmp_path / "results.md").read_text()
     assert res["montecarlo"]["runs"] == 8
+    assert saved["peer"]["ratio"] > 1 and saved["peer"]["max_abs_torque_diff_nm"] <= 1e-6
 
 
 def test_report_section_pairs_the_draws(tmp_path):
@@ -276,9 +292,21 @@ def test_a_sweep_runs_into_one_table_that_duckdb_reads(tmp_path):
     out = tmp_path / "runs" / "sweep"
     table = tbl.read(out)
     assert table.num_rows == 16 and table.column("run").to_pylist() == list(range(16))
-    for col in ("controller", "uncertainty.param_delta", "reference", "seed", "link_scales", "rms_rad",
-                "chattering_nm_per_s", "rms_per_joint_rad", "ok", "failed_at_s"):
+    for col in ("controller", "controller_label", "uncertainty__param_delta", "uncertainty__param_delta_label",
+                "reference", "seed", "link_scales", "rms_rad", "chattering_nm_per_s", "rms_per_joint_rad", "ok",
+                "failed_at_s", "rise_time_s"):
         assert col in table.column_names, col
+    # a grid axis comes back typed, under a name SQL takes unquoted, its label beside it
+    assert table.schema.field("uncertainty__param_delta").type == pa.float64()
+    assert table.column("uncertainty__param_delta").to_pylist()[:8] == [0.0] * 4 + [0.2] * 4
+    assert table.column("uncertainty__param_delta_label").to_pylist()[:8] == ["0.0"] * 4 + ["0.2"] * 4
+    n = duckdb.sql(f"select count(*) from '{out}/table/*.parquet' where uncertainty__param_delta > 0.1").fetchall()
+    assert n == [(8,)]
+    columns = json.loads((out / "study.json").read_text())["columns"]
+    assert columns["uncertainty.param_delta"] == {"column": "uncertainty__param_delta", "type": "double",
+                                                  "label_column": "uncertainty__param_delta_label"}
+    assert columns["reference"] == {"column": "reference", "type": "string", "label_column": "reference"}
+    assert (out / "histogram.png").stat().st_size > 10_000
     meta = json.loads(pq.read_schema(sorted((out / "table").glob("*.parquet"))[0]).metadata[b"afismc.study"])
     assert meta["experiment"] == "sweep" and meta["plan"]["runs"] == 2 and "mujoco_version" in meta["provenance"]
     p95 = duckdb.sql(f"select controller, quantile_cont(rms_rad, 0.95) as p95 from '{out}/table/*.parquet' "
@@ -288,6 +316,10 @@ def test_a_sweep_runs_into_one_table_that_duckdb_reads(tmp_path):
     ns: dict = {}
     exec(compile(readme.replace("duckdb.sql(", "rows = duckdb.sql(", 1), "README.md", "exec"), ns)
     assert len(ns["rows"]) == 4 and all(r[2] > 0 and r[3] >= 0 for r in ns["rows"])     # 2 controllers x 2 references
+    typed = readme_duckdb_example("runs/mysweep/table").replace("runs/mysweep/table", f"{out}/table")
+    ns = {}
+    exec(compile(typed, "README.md", "exec"), ns)                   # the pandas example, as written
+    assert list(ns["df"]["delta"]) == [0.2, 0.2] and set(ns["df"]["controller"]) == {"ismc", "afismc"}
     # row 13 is the single run of its cell with its seed
     exp = load_experiment(path)
     single = run_case(exp.study.case(13))
@@ -341,7 +373,83 @@ def test_a_changed_config_refuses_to_resume(tmp_path):
     path = study_file(tmp_path, SWEEP, "sweep.toml")
     mc.run_study(load_experiment(path).study, tmp_path / "runs")
     changed = study_file(tmp_path, SWEEP.replace("duration_s = 0.2", "duration_s = 0.3"), "sweep.toml")
-    with pytest.raises(ConfigError, match=r"another config; it differs in .*duration_s: 0.2 -> 0.3.*--fresh"):
+    with pytest.raises(ConfigError, match=r"another config, which this one does not extend .*duration_s: 0.2 -> 0.3"
+                                          r".*--fresh"):
         mc.run_study(load_experiment(changed).study, tmp_path / "runs")
     again = mc.run_study(load_experiment(changed).study, tmp_path / "runs", fresh=True)
     assert again["study"]["chunks_resumed"] == 0
+    reseeded = study_file(tmp_path, SWEEP.replace("duration_s = 0.2", "duration_s = 0.3")
+                          .replace("seed = 3", "seed = 4"), "sweep.toml")
+    with pytest.raises(ConfigError, match=r"differs in \d+ place\(s\), first seed: 3 -> 4"):   # the key changed, first
+        mc.run_study(load_experiment(reseeded).study, tmp_path / "runs")
+
+
+@pytest.mark.parametrize("old, new", [("runs = 2", "runs = 5"),
+                                      ('"uncertainty.param_delta" = [0.0, 0.2]',
+                                       '"uncertainty.param_delta" = [0.0, 0.2, 0.4]')],
+                         ids=["more seeds", "more levels"])
+def test_a_study_grows_into_more_seeds_or_levels(tmp_path, old, new):
+    """More seeds or more levels add the missing runs; the grown table equals a fresh one of the
+    larger plan, every column bit for bit, and the runs it kept were not run again."""
+    small = load_experiment(study_file(tmp_path, SWEEP, "sweep.toml")).study
+    mc.run_study(small, tmp_path / "runs")
+    big = load_experiment(study_file(tmp_path, SWEEP.replace(old, new), "big.toml")).study
+    grown_plan = dataclasses.replace(big, experiment=small.experiment)
+    s = mc.run_study(grown_plan, tmp_path / "runs")
+    assert s["study"]["runs_resumed"] == small.n_runs and s["study"]["chunks_resumed"] == len(small.chunks())
+    mc.run_study(big, tmp_path / "fresh")
+    a, b = tbl.read(tmp_path / "runs" / "sweep"), tbl.read(tmp_path / "fresh" / "big")
+    assert a.schema.equals(b.schema, check_metadata=False) and a.num_rows == big.n_runs
+    for col in a.column_names:
+        assert a.column(col).to_pylist() == b.column(col).to_pylist(), col
+    assert not (tmp_path / "runs" / "sweep" / ".table.grow").exists()
+    # a stray chunk is refused by name, not counted
+    stray = tmp_path / "runs" / "sweep" / "table" / "chunk-000099.parquet"
+    stray.write_bytes((tmp_path / "fresh" / "big" / "table" / "chunk-000000.parquet").read_bytes())
+    with pytest.raises(ConfigError, match="chunk-000099.parquet: not a chunk of this study"):
+        mc.run_study(grown_plan, tmp_path / "runs")
+    # a growth cut off before or after its manifest is written is undone or completed on the next start
+    stray.unlink()
+    original = tbl.write_manifest
+    for after in (False, True):
+        bigger = dataclasses.replace(grown_plan, runs=grown_plan.runs + 1 + after)
+
+        def cut(out, plan, after=after):
+            if after:
+                original(out, plan)
+            raise KeyboardInterrupt
+        tbl.write_manifest = cut
+        try:
+            with pytest.raises(KeyboardInterrupt):
+                mc.run_study(bigger, tmp_path / "runs")
+        finally:
+            tbl.write_manifest = original
+        assert (tmp_path / "runs" / "sweep" / ".table.grow" / "READY").exists()
+        s = mc.run_study(bigger, tmp_path / "runs")
+        assert s["study"]["runs"] == bigger.n_runs and s["study"]["runs_resumed"] == grown_plan.n_runs
+        grown_plan = bigger
+    assert not (tmp_path / "runs" / "sweep" / ".table.grow").exists()
+
+
+def test_progress_lines_without_a_terminal(tmp_path):
+    """With stdout redirected (a CI log, nohup, a notebook) run, montecarlo and tune still report:
+    plain lines on stderr with done / total, the rate and the time left."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parent.parent
+    env = dict(os.environ, AFISMC_PROGRESS_EVERY_S="0")
+    path = study_file(tmp_path)
+    src = (root / "experiments" / "puma560_compare.toml").read_text()
+    (tmp_path / "cmp.toml").write_text(
+        src.replace('cases = ["PID", "FOPID", "Fuzzy-PID", "FO-Fuzzy-PID", "ISMC", "AFISMC"]', 'cases = ["PID"]')
+        .replace("duration_s = 3.0", "duration_s = 0.2"))
+    for args, unit in ((["montecarlo", str(path), "--runs", "3"], "runs"), (["run", str(path), "--no-logs"], "runs"),
+                       (["run", str(root / "experiments" / "ramp.toml"), "--no-logs", "--no-plots"], "ticks"),
+                       (["tune", str(tmp_path / "cmp.toml"), "--budget", "2"], "trials")):
+        r = subprocess.run([sys.executable, "-m", "afismc.cli", *args, "--out", str(tmp_path / "out")], env=env,
+                           capture_output=True, text=True, timeout=600, cwd=tmp_path)
+        assert r.returncode == 0, (args, r.stdout[-2000:], r.stderr[-2000:])
+        lines = [x for x in r.stderr.splitlines() if f" {unit}/s, " in x]
+        assert lines and ("left" in lines[-1]) and "(100 %)" in lines[-1], (args, r.stderr[-2000:])

@@ -10,14 +10,13 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from click.testing import CliRunner
+from rrd_read import rrd_rows, rrd_values
 
+from afismc import viewer
 from afismc.cli import main
-from afismc.config import ConfigError
-from afismc.files import RecordError
+from afismc.errors import ConfigError, RecordError
 from afismc.simulate import run_batch, run_case
 from afismc.sweep import StudyPlan
-from afismc import viewer
-from rrd_read import rrd_rows, rrd_values
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -119,14 +118,16 @@ def test_a_studys_runs_are_shown_as_the_table_has_them(study, tmp_path):
     manifest = json.loads((study / "study.json").read_text())
     plan = StudyPlan.from_data(manifest["plan"], manifest["experiment"])
     rows = rrd_rows(rrd)
+    def root_of(i, case):        # the viewer names run i "run i: <cell>#k"; entity paths keep [A-Za-z0-9_-]
+        return "/cases/" + "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in f"run {i}: {case.name}")
     for i in (1, 4):
         case = plan.case(i)
-        assert f"/cases/{case.name.replace('#', '_')}/world/link1" in rows
+        assert f"{root_of(i, case)}/world/link1" in rows
         batch = run_batch([case], record=True)    # plan.case(i) is the table's run i, bit for bit
         for m in ("rms_rad", "cartesian_rms_m", "chattering_nm_per_s"):
             assert batch.metrics[m][0] == table[m][row[i]], m
         res = run_case(case)                      # and the run the viewer records is that run
-        root = f"/cases/{case.name.replace('#', '_')}"
+        root = root_of(i, case)
         for j in range(3):
             np.testing.assert_array_equal(batch.signals["tau_cmd_nm"][0, :, j], res.signals["tau_cmd_nm"][:, j])
             np.testing.assert_array_equal(rrd_values(rrd, f"{root}/plots/tau/j{j + 1}/tau"),

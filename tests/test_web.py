@@ -20,11 +20,10 @@ import threading
 import time
 from pathlib import Path
 
+import cdp
 import numpy as np
 import pytest
 from matplotlib.image import imread
-
-import cdp
 
 ROOT = Path(__file__).resolve().parents[1]
 AFISMC = str(Path(sys.executable).with_name("afismc"))

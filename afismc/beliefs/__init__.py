@@ -21,7 +21,7 @@ from typing import Protocol
 
 import numpy as np
 
-from ..config import ConfigError
+from ..errors import ConfigError
 from ..plant import PlantOptions
 from .kernels import BeliefKernels
 from .planar3 import Planar3AsPrinted, Planar3Corrected, Planar3Params

@@ -7,7 +7,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from ..config import ConfigError, build
+from ..config import build
+from ..errors import ConfigError
 from .afismc import AFISMC, AFISMCConfig
 from .base import Context, Controller
 from .ctc import CTC, CTCConfig

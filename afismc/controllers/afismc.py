@@ -32,17 +32,18 @@ from typing import Literal
 import numpy as np
 
 from .. import fuzzy
-from ..config import ConfigError, param, per_joint
-from .ismc import (FIS2_MAGNITUDE, FIS2_PROJECT, FIS2_THESIS, ISMC, ISMCConfig, ISMCParams, ismc_params,
-                   scheduled_gain)
+from ..config import param, per_joint
+from ..errors import ConfigError
+from .ismc import FIS2_MAGNITUDE, FIS2_PROJECT, FIS2_THESIS, ISMC, ISMCConfig, ISMCParams, ismc_params, scheduled_gain
 
 
 @dataclass(frozen=True)
 class AFISMCConfig(ISMCConfig):
     """ISMC's gains plus the two fuzzy blocks' scales (FIS-1 shapes the switching, FIS-2
     schedules Kp and Ki); with both switched off AFISMC is ISMC exactly."""
-    e_scale_rad: tuple[float, ...] = param((0.01,), ge=1e-9, doc="|e| that maps to FIS-2's universe edge, rad")
-    de_scale_rad_s: tuple[float, ...] = param((0.1,), ge=1e-9, doc="|de| that maps to FIS-2's universe edge, rad/s")
+    e_scale_rad: tuple[float, ...] = param((0.1,), ge=1e-9, doc="|e| that maps to FIS-2's universe edge, rad "
+                                           "(the default reading: experiments/readings.toml's rule)")
+    de_scale_rad_s: tuple[float, ...] = param((1.0,), ge=1e-9, doc="|de| that maps to FIS-2's universe edge, rad/s")
     spread_kp: float = param(0.5, ge=0.0, lt=1.0, doc="Kp varies within Kp_base (1 +/- spread), 1 (a fraction)")
     spread_ki: float = param(0.5, ge=0.0, lt=1.0, doc="Ki varies within Ki_base (1 +/- spread), 1 (a fraction)")
     universe: fuzzy.Universe = param(fuzzy.Universe(), doc="the universe of both systems' inputs and outputs, "
@@ -53,7 +54,7 @@ class AFISMCConfig(ISMCConfig):
         "loop", doc="loop: the scheduled gains pass a first-order filter with the nominal loop's time "
                     "constant 1/sqrt(Ki_base) (a schedule slower than the loop it schedules); none: raw")
     fis2_sign: Literal["project", "thesis", "magnitude"] = param(
-        "magnitude", doc="the errors FIS-2 reads: project (e, de) with e = q - q_d; thesis (-e, -de), e = q_d - q "
+        "project", doc="the errors FIS-2 reads: project (e, de) with e = q - q_d; thesis (-e, -de), e = q_d - q "
                        "(§3.2.1 after eq. 3.51); magnitude (|e|, sign(e) de): |e| and whether it grows")
     fis2_targets: Literal["as_named", "swapped"] = param(
         "as_named", doc="which law gain each table schedules: as_named, Table 3.4 (K_p) the gain on de and "
@@ -128,16 +129,26 @@ class AFISMC(ISMC):
 
 #: The reading of the first release (named so that it stays reachable): the sliding variable by
 #: eq. 3.53 with each tick's scheduled gains, phi fixed, FIS-2 reading (e, de) in the project's
-#: sign, gains unfiltered.  It chatters whenever a run has a transient (the report measures why).
+#: sign with e at 0.01 rad and de at 0.1 rad/s at its universe's edge, gains unfiltered.  It
+#: chatters whenever a run has a transient (the report measures why).
 READING_2019_LITERAL = {
     "ismc": {"sliding_surface": "eq3.53", "phi_rule": "fixed"},
-    "afismc": {"sliding_surface": "eq3.53", "phi_rule": "fixed", "fis2_sign": "project", "gain_filter": "none"},
+    "afismc": {"sliding_surface": "eq3.53", "phi_rule": "fixed", "fis2_sign": "project", "gain_filter": "none",
+               "e_scale_rad": (0.01,), "de_scale_rad_s": (0.1,)},
 }
-#: The default reading: eq. 3.52's integrated surface, the per-tick stability rule for phi, FIS-2
-#: reading |e| and whether it grows, the scheduled gains filtered at the loop's time constant.
-READING_DEFAULT = {
+#: The readings map's baseline, the default of the release before it (experiments/readings.toml):
+#: eq. 3.52's integrated surface, the per-tick phi rule, FIS-2 reading |e| and whether it grows at
+#: 0.01 rad and 0.1 rad/s, the scheduled gains filtered at the loop's time constant.
+READING_BASELINE = {
     "ismc": {"sliding_surface": "integrated", "phi_rule": "discrete_stability"},
     "afismc": {"sliding_surface": "integrated", "phi_rule": "discrete_stability", "fis2_sign": "magnitude",
-               "gain_filter": "loop"},
+               "gain_filter": "loop", "e_scale_rad": (0.01,), "de_scale_rad_s": (0.1,)},
 }
-
+#: The default reading, picked by the rule stated in experiments/readings.toml (on the design set
+#: only): the baseline with FIS-2's inputs scaled to the motion (0.1 rad, 1 rad/s at the universe's
+#: edge) and read in the project's sign, (e, de) with e = q - q_d.
+READING_DEFAULT = {
+    "ismc": {"sliding_surface": "integrated", "phi_rule": "discrete_stability"},
+    "afismc": {"sliding_surface": "integrated", "phi_rule": "discrete_stability", "fis2_sign": "project",
+               "gain_filter": "loop", "e_scale_rad": (0.1,), "de_scale_rad_s": (1.0,)},
+}

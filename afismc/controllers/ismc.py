@@ -46,7 +46,8 @@ class ISMCConfig:
         "integrated", doc="integrated: s = de - de(0) + z with dz/dt = Kp de + Ki e at each tick's gains (the "
                       "integral term of eq. 3.52); eq3.53: the closed form, exact for constant gains only")
     phi_rule: Literal["discrete_stability", "fixed"] = param(
-        "discrete_stability", doc="discrete_stability: phi raised each tick to dt ||M0^-1|| Gamma u'(0) / loop_gain_max "
+        "discrete_stability", doc="discrete_stability: phi raised each tick to dt ||M0^-1|| Gamma u'(0) / "
+                                  "loop_gain_max "
                      "where that exceeds phi_rad_s; fixed: phi_rad_s")
     loop_gain_max: float = param(1.0, gt=0.0, lt=2.0, doc="the switching loop's largest discrete loop product "
                                  "the phi rule allows, 1 (the loop is stable below 2)")

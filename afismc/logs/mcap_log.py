@@ -52,7 +52,7 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from ..config import to_dict
-from ..files import OutputError, RecordError
+from ..errors import OutputError, RecordError
 from . import pbwire
 from .runinfo import provenance
 

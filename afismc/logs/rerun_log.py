@@ -29,8 +29,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ..errors import RecordError
 from ..files import atomic
-from ..files import RecordError
 from .mcap_log import read_mcap, verify
 
 TIMELINE = "sim_time"
