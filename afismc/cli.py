@@ -35,11 +35,12 @@ PLAIN_EVERY_S = float(os.environ.get("AFISMC_PROGRESS_EVERY_S", "5"))
 
 
 @contextlib.contextmanager
-def progress_bar(unit: str, total: float = 1, description: str = ""):
+def progress_bar(unit: str | None, total: float = 1, description: str = ""):
     """The one progress display of every long command; yields ``update(done, total=None,
     description=None)``.  On a terminal: rich's bar.  Elsewhere (a CI log, nohup, a notebook's
     ``!afismc``): a plain line to stderr every :data:`PLAIN_EVERY_S` seconds and at the end, with
-    done / total, the rate and the time left, so that no long command is silent."""
+    done / total, the rate and the time left (``unit`` None: the stage and the time since the start),
+    so that no long command is silent."""
     if console.is_terminal:
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                       TimeElapsedColumn(), TimeRemainingColumn(), console=console, transient=True) as bar:
@@ -59,6 +60,9 @@ def progress_bar(unit: str, total: float = 1, description: str = ""):
         if now - st["last"] < PLAIN_EVERY_S and done < st["total"]:
             return
         st["last"] = now
+        if unit is None:                       # stages without a count: what runs, and since when
+            click.echo(f"{st['what']} ({now - st['t0']:.0f} s)", err=True)
+            return
         rate = done / max(now - st["t0"], 1e-9)
         left = f"{(st['total'] - done) / rate:.0f} s left" if rate > 0 else "time left unknown"
         click.echo(f"{st['what']}: {done:.0f}/{st['total']:.0f} {unit} ({100 * done / max(st['total'], 1e-300):.0f} %),"
@@ -332,7 +336,7 @@ def report(out_dir: Path):
     """Run the thesis's experiments and write reports/thesis.md with plots."""
     from .report import write_report
 
-    with progress_bar("sections", 1, "report") as update:
+    with progress_bar(None, 1, "report") as update:
         path = write_report(out_dir=out_dir, progress=lambda n: update(0, description=f"report: running {n}"))
     console.print(escape(f"wrote {path}"))
 

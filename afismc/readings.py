@@ -395,6 +395,8 @@ def readings_plan(name: str, cfg: ReadingsConfig, base: Path, where: str, load) 
     key, type and range (the same tables, combined)."""
     ws = works(cfg, base, where, load)
     rs = readings(cfg)
+    # the design set's own study seed, so that its cells are its runs (encoder noise is drawn from it)
+    seed = load(base / cfg.design).study.seed if "design" in cfg.work else 0
     cells = []
     for r_i, (r_label, choice) in enumerate(rs):
         for ctrl in ("ISMC", "AFISMC"):
@@ -405,7 +407,8 @@ def readings_plan(name: str, cfg: ReadingsConfig, base: Path, where: str, load) 
                                             check=r_i == 0 or w_i == 0 or w.plus20))
     axes = (Axis("reading", tuple(r for r, _ in rs)), Axis("controller", ("ISMC", "AFISMC")),
             Axis("work", tuple(w.label for w in ws)))
-    return StudyPlan(name, "sweep", "readings", axes, tuple(cells), 1, 0, 0, chunk_runs_for(0, cells[0], len(cells)))
+    return StudyPlan(name, "sweep", "readings", axes, tuple(cells), 1, seed, 0,
+                     chunk_runs_for(0, cells[0], len(cells)))
 
 
 # --- the analysis ---------------------------------------------------------------------------------

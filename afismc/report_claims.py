@@ -177,24 +177,33 @@ NOISE_CELL = {"name": "noise", "duration_s": 4.0, "start": "on_reference",
 
 
 def noise_table() -> list[str]:
-    """How the tables' sign asymmetry turns encoder noise into a bias (the |e| reading does not)."""
+    """How the tables' sign asymmetry turns encoder noise into a bias, at the baseline's input scales
+    (0.01 rad, 0.1 rad/s, where the noise spans the tables), and what the default reading does."""
     base = run_case(case_from_dict({}, dict(NOISE_CELL, controller="ismc"))).metrics["rms_rad"]
-    rows = []
-    for label, params in (("(e, ė) in the project's sign, unfiltered", {"fis2_sign": "project", "gain_filter": "none"}),
-                          ("(e, ė) in the project's sign, filtered", {"fis2_sign": "project"}),
-                          ("(−e, −ė), the thesis's sign, unfiltered", {"fis2_sign": "thesis", "gain_filter": "none"}),
-                          ("(\\|e\\|, sign(e) ė), unfiltered", {"gain_filter": "none"}),
-                          ("(\\|e\\|, sign(e) ė), filtered: the default", {})):
+    narrow = {"e_scale_rad": [0.01], "de_scale_rad_s": [0.1]}
+    raw = narrow | {"gain_filter": "none"}
+    rows, ratio = [], {}
+    for key, label, params in (
+            ("project", "(e, ė) in the project's sign, unfiltered", raw | {"fis2_sign": "project"}),
+            ("project filtered", "(e, ė) in the project's sign, filtered", narrow | {"fis2_sign": "project"}),
+            ("thesis", "(−e, −ė), the thesis's sign, unfiltered", raw | {"fis2_sign": "thesis"}),
+            ("magnitude", "(\\|e\\|, sign(e) ė), unfiltered", raw | {"fis2_sign": "magnitude"}),
+            ("baseline", "(\\|e\\|, sign(e) ė), filtered: the baseline", narrow | {"fis2_sign": "magnitude"}),
+            ("default", "the default reading: (e, ė) at 0.1 rad, 1 rad/s, filtered", {})):
         r = run_case(case_from_dict({}, dict(NOISE_CELL, controller="afismc", controller_params=params)))
-        rows.append(f"| {label} | {_g(r.metrics['rms_rad'])} | {r.metrics['rms_rad'] / base:.2f} |")
+        ratio[key] = r.metrics["rms_rad"] / base
+        rows.append(f"| {label} | {_g(r.metrics['rms_rad'])} | {ratio[key]:.2f} |")
     return ["Encoder noise (1e-4 rad, 5e-3 rad/s; slow ramp on the reference, no other uncertainty, integrated "
-            f"surface): ISMC's RMS is {_g(base)} rad; AFISMC's, by what FIS-2 reads:", "",
+            f"surface): ISMC's RMS is {_g(base)} rad; AFISMC's, by what FIS-2 reads (the first five at the "
+            "baseline's input scales, 0.01 rad and 0.1 rad/s, which the noise spans):", "",
             "| FIS-2 reads | RMS (rad) | / ISMC |", "|---|---|---|", *rows, "",
             "Read in either sign and unfiltered, the printed tables give Kp(e, ė) ≠ Kp(−e, −ė), so the product "
-            "of a gain and zero-mean noise has a non-zero mean: a bias torque, and about five times the error "
-            "noise alone makes. Either remedy removes it: the |e| reading makes the schedule even in the "
-            "error's sign, and the filter averages the gains over the noise; the default reading has both "
-            "(the |e| reading also makes the schedule the same for either direction of motion).", ""]
+            "of a gain and zero-mean noise has a non-zero mean: a bias torque, "
+            f"{ratio['project']:.1f} × (project sign) and {ratio['thesis']:.1f} × (thesis sign) ISMC's error. "
+            f"The |e| reading alone leaves {ratio['magnitude']:.2f} ×, the filter alone "
+            f"{ratio['project filtered']:.2f} ×. "
+            f"The default reading, with its wider input scales (the noise stays near the tables' centre) and the "
+            f"filter, gives {ratio['default']:.2f} ×.", ""]
 
 
 def stability_section() -> list[str]:
@@ -239,13 +248,14 @@ def table41_section(search: dict, thesis_setup: dict) -> list[str]:
     def level(r, a):
         return r["choice"].get(a, AXIS[a].levels[0].key)
     lines = ["## Table 4.1 in magnitude: what setup would give the thesis's numbers?", "",
-             f"`experiments/table4_1_search.toml` (a readings study on Table 4.1's rows only) runs the four rows "
-             f"under {len(setups)} setups, every combination of " + ", ".join(f"`{a}` ({len(AXIS[a].levels)})"
+             "`experiments/table4_1_search.toml` (a readings study on Table 4.1's rows only) runs the four rows "
+             "under every combination of " + ", ".join(f"`{a}` ({len(AXIS[a].levels)})"
                                                                            for a in grid)
              + " (levels: `afismc list --readings`), the rest as in `experiments/table4_1.toml` (Table 4.1's sine, "
              "10 s, the default reading, φ = 0.25 rad/s). A setup's score is its worst row, max |log2(ours / "
              "thesis)|; within 2× on every row is a score ≤ 1.", "",
-             f"**{len(within)} of {len(setups)} setups are within 2× on all four rows**"
+             f"**{len(within)} of the {len(setups)} setups in which all four rows ran are within 2× on all four "
+             "rows**"
              + (f"; the best is {2 ** best['table4_1']['score']:.2f}× off on its worst row." if setups else "."), "",
              "| rank | " + " | ".join(grid) + " | AFISM / thesis | AFISM+20% / thesis | ISM / thesis | "
              "ISM+20% / thesis | score |", "|---|" + "---|" * (len(grid) + 5)]
@@ -318,7 +328,8 @@ def run_readings(experiments_dir: Path, runs_dir: Path, name: str = "readings") 
     st = summary["study"]
     res["runs"] = st["runs"]
     res["timing"] = (f"{st['wall_seconds']:.0f} s on this machine's {os.cpu_count()} cores"
-                     if st["chunks_run"] == st["chunks"] else "resumed from its finished table here")
+                     if st["chunks_run"] == st["chunks"] else "resumed here from its finished table; a fresh run "
+                     "takes about 3 minutes on 2 cores")
     return res
 
 
@@ -335,7 +346,7 @@ def readings_section(res: dict, runs_dir: Path, out_dir: Path) -> list[str]:
     rs = {r["reading"]: r for r in res["readings"]}
     ch = res["choice"]
     pick = rs[ch["reading"]]
-    lines = ["## What the thesis leaves open: the claims as a map over readings", "",
+    lines = ["", "## What the thesis leaves open: the claims as a map over readings", "",
              "Every choice the thesis leaves unstated is an axis of named levels, each level with the passage that "
              "allows it (`afismc list --readings`; `afismc/readings.py`). The first level of each axis is the "
              "*baseline*, the reading the project shipped before this map (for the shared and setup axes: what each "
@@ -345,10 +356,10 @@ def readings_section(res: dict, runs_dir: Path, out_dir: Path) -> list[str]:
     for row in axes_table():
         first = row["axis"] != last
         last = row["axis"]
-        lines.append(f"| {row['axis'] if first else ''} | {row['scope'] if first else ''} | "
-                     f"{row['level']}{' *' if row['departs'] else ''}{' (baseline)' if row['baseline'] else ''}"
-                     f"{' (default)' if row['default'] else ''} | "
-                     f"{row['meaning']} | {row['passage']} |".replace("\\|", "|"))
+        cell = {k: str(v).replace("|", "\\|") for k, v in row.items()}     # a | in the text is not a column
+        lines.append(f"| {cell['axis'] if first else ''} | {cell['scope'] if first else ''} | "
+                     f"{cell['level']}{' *' if row['departs'] else ''}{' (baseline)' if row['baseline'] else ''}"
+                     f"{' (default)' if row['default'] else ''} | {cell['meaning']} | {cell['passage']} |")
     n_axes = len(AXES)
     lines += ["", f"`experiments/readings.toml` (`make experiment NAME=readings`, {res['runs']} runs, "
               f"{res['timing']}) runs {len(res['readings'])} readings of these {n_axes} axes "

@@ -55,11 +55,10 @@ def test_afismc_chattering_within_1_5x_ismc_in_every_fair_cell(matrix):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "The claims matrix's RMS goal is not met: with the default reading AFISMC's RMS is at or below "
-    "ISMC's in 65 of 108 fair cells (60 %), not 90 %. FIS-1 alone wins 89 of 108; FIS-2 lengthens "
-    "the transients from rest and after steps (its tables trade Kp against Ki, so Kp*Ki, which sets "
-    "the transient's integral of e^2, falls at large errors). Numbers and cells: reports/thesis.md, "
-    "reports/claims.md."))
+    "The claims matrix's RMS goal is not met: under the default reading (the rule's pick on the design "
+    "set, experiments/readings.toml) AFISMC's RMS is at or below ISMC's in 91 of 107 fair cells (85 %), "
+    "not 90 %; the baseline reading won 65 of 108, the 2019-literal 81 of 108. FIS-1 alone wins 88; "
+    "FIS-2 alone 69. Numbers and cells: reports/thesis.md, reports/claims.md."))
 def test_afismc_rms_at_or_below_ismc_in_90_percent_of_fair_cells(matrix):
     c = matrix["counts"]
     assert c["wins"] >= 0.9 * c["fair"]

@@ -94,10 +94,12 @@ def test_the_default_reading_is_the_rules_pick():
     as_base = rd.apply({}, {"controller_params": {}}, "AFISMC", work)["controller_params"]
     for key, value in as_pick.items():
         assert defaults[key] == value, key
-    for key, value in READING_DEFAULT["afismc"].items():
-        assert as_pick[key] == (list(value) if isinstance(value, tuple) else value), key
-    for key, value in READING_BASELINE["afismc"].items():
-        assert as_base[key] == (list(value) if isinstance(value, tuple) else value), key
+    shared = set(READING_DEFAULT["ismc"])                  # phi_rule: a shared axis, as the files say
+    assert set(READING_DEFAULT["afismc"]) - shared <= set(as_pick)
+    for reading, got in ((READING_DEFAULT, as_pick), (READING_BASELINE, as_base)):
+        for key, value in reading["afismc"].items():
+            if key not in shared:
+                assert got[key] == (list(value) if isinstance(value, tuple) else value), key
     assert REPORTED["rule"] == rd.RULE
     text = (ROOT / "experiments" / "readings.toml").read_text()
     assert "THE RULE, fixed before this study was first run" in text
@@ -109,11 +111,13 @@ def default_runs():
     from afismc.case import case_from_dict
     from afismc.experiment import load_experiment
     from afismc.simulate import run_batch
+    from afismc.sweep import run_seed
 
     ws = rd.works(CFG, ROOT / "experiments", "experiments/readings.toml", load_experiment)
+    seed = run_seed(load_experiment(ROOT / "experiments" / CFG.design).study.seed, 0)     # the map's run k = 0
     choice = REPORTED["choice"]["choice"]
-    cases = [case_from_dict({}, rd.apply(choice, w.cases[c], c, w) | {"name": f"{w.label} {c}"}, check=False)
-             for w in ws for c in ("ISMC", "AFISMC")]
+    cases = [case_from_dict({}, rd.apply(choice, w.cases[c], c, w) | {"name": f"{w.label} {c}", "seed": seed},
+                            check=False) for w in ws for c in ("ISMC", "AFISMC")]
     res = run_batch(cases)
     out = {}
     for i, w in enumerate(ws):

@@ -69,11 +69,11 @@ def test_rows_at_or_below_thesis_rms(table4_1):
 
 @pytest.mark.xfail(strict=True, reason=(
     "Fig. 4.24's claim (AFISMC lower rise time, settling time and undershoot than ISMC) does not "
-    "reproduce on the MuJoCo plant.  0.1 rad step on every joint, shared base gains, default reading, "
-    "measured per joint 1/2/3: rise AFISM 0.221/0.286/0.290 s vs ISM 0.090/0.179/0.180 s; settling "
-    "0.426/0.459/0.462 s vs 0.374/0.268/0.277 s; undershoot (joint 1) 4.3 % vs 7.4 % (lower, as "
-    "claimed).  FIS-2 lowers Ki while |e| is large, which slows the rise; chattering is now "
-    "83 vs 96 N m/s (the 2019-literal reading chattered at 1.1e5)."))
+    "reproduce under the default reading on this step (0.1 rad on every joint at once, shared base "
+    "gains), measured per joint 1/2/3: rise AFISM 0.079/0.185/0.193 s vs ISM 0.090/0.179/0.180 s; "
+    "settling 0.418/0.273/0.296 s vs 0.374/0.268/0.277 s; undershoot (joint 1) 8.7 % vs 7.4 %. Under "
+    "every reading and on every step (per link too): tests/test_readings.py and the report's readings "
+    "section."))
 def test_fig_4_24_step_claim(step_compare):
     a, i = step_compare["AFISM"].metrics, step_compare["ISM"].metrics
     for j in range(3):
