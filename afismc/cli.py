@@ -22,8 +22,6 @@ from pathlib import Path
 import click
 from rich.console import Console
 from rich.markup import escape
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-from rich.table import Table
 
 from . import interrupts
 from .errors import ConfigError, OutputError, RecordError
@@ -42,6 +40,8 @@ def progress_bar(unit: str | None, total: float = 1, description: str = ""):
     done / total, the rate and the time left (``unit`` None: the stage and the time since the start),
     so that no long command is silent."""
     if console.is_terminal:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                       TimeElapsedColumn(), TimeRemainingColumn(), console=console, transient=True) as bar:
             task = bar.add_task(escape(description), total=total)
@@ -70,6 +70,13 @@ def progress_bar(unit: str | None, total: float = 1, description: str = ""):
     yield update
 
 
+def _table(title: str):
+    """A rich table (imported when one is printed: ``afismc --help`` needs none)."""
+    from rich.table import Table
+
+    return Table(title=title)
+
+
 def _fmt(x, digits=4):
     if x is None:
         return "-"
@@ -78,8 +85,8 @@ def _fmt(x, digits=4):
     return str(x)
 
 
-def results_table(title: str, summary: dict) -> Table:
-    table = Table(title=escape(title))
+def results_table(title: str, summary: dict):
+    table = _table(escape(title))
     for col in ("case", "controller", "belief", "uncertainty", "RMS (rad)", "thesis RMS", "ratio",
                 "max |e| (rad)", "ITAE", "sat. frac", "status"):
         table.add_column(col, justify="right" if col[0].isupper() or col in ("ratio",) else "left")
@@ -211,7 +218,7 @@ def _study(exp, plan, out_root: Path, fresh: bool = False, runner=None) -> dict:
                         "(no summary.json was written)")
             raise
     st = summary["study"]
-    table = Table(title=f"{exp.name}: {st['runs']} runs of {st['template_case']} in {st['cells']} cell(s), "
+    table = _table(f"{exp.name}: {st['runs']} runs of {st['template_case']} in {st['cells']} cell(s), "
                         f"seed {st['seed']} ({st['failed']} diverged)")
     table.add_column("cell", justify="left")
     table.add_column("metric", justify="left")
@@ -295,7 +302,7 @@ def tune(experiment_file: Path, budget, out_root: Path):
             update(done[0], description=f"{name}: {i}/{n}, best {best:.4g}")
 
         out = tune_experiment(exp, cfg, out_root, progress)
-    table = Table(title=f"{exp.name}: {cfg.sampler} search, {cfg.budget} runs each, seed {cfg.seed}, "
+    table = _table(f"{exp.name}: {cfg.sampler} search, {cfg.budget} runs each, seed {cfg.seed}, "
                         f"{cfg.objective} on the tuning reference")
     for col in ("case", "start", "best", "best run"):
         table.add_column(col)
@@ -447,7 +454,7 @@ def list_cmd(params: str | None, show_readings: bool):
     if show_readings:
         from .readings import RULE, axes_table
 
-        table = Table(title="What the thesis leaves open (first level of each axis: the baseline; (default): what "
+        table = _table("What the thesis leaves open (first level of each axis: the baseline; (default): what "
                             "afismc does unless told; * no printed passage supports it)")
         for col in ("axis", "scope", "level", "meaning", "passage"):
             table.add_column(col, overflow="fold")
@@ -470,7 +477,7 @@ def list_cmd(params: str | None, show_readings: bool):
                           + ", ".join(classes))
             sys.exit(2)
         cls = classes[params]
-        table = Table(title=escape(f"{params}: {(cls.__doc__ or '').strip().splitlines()[0]}"))
+        table = _table(escape(f"{params}: {(cls.__doc__ or '').strip().splitlines()[0]}"))
         for col in ("key", "type", "default", "range", "doc"):
             table.add_column(col, overflow="fold")
         for row in describe(cls):

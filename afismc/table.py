@@ -106,17 +106,23 @@ def schema(plan: StudyPlan) -> pa.Schema:
     return pa.schema(fields, metadata=meta)
 
 
-def chunk_table(plan: StudyPlan, runs: range, res: BatchResult) -> pa.Table:
-    """The rows of one chunk's runs from their batch result."""
+def run_columns(plan: StudyPlan, runs) -> dict:
+    """The columns that say which runs these are: ``run``, ``cell``, ``k`` and every axis' (its
+    labels, and a grid axis' typed values)."""
     idx = np.asarray(list(runs), dtype=np.int64)
-    cols = {"run": idx, "cell": idx // plan.runs, "k": idx % plan.runs,
-            "seed": [c.seed for c in res.cases]}
+    cols = {"run": idx, "cell": idx // plan.runs, "k": idx % plan.runs}
     levels = [plan.cell_levels[i // plan.runs] for i in idx]
     for n, a in enumerate(plan.axes):
         cols[a.label_column] = [a.labels[lv[n]] for lv in levels]
         if a.values is not None:
             tp = axis_type(a.values)
             cols[a.column] = [_typed(a.values[lv[n]], tp) for lv in levels]
+    return cols
+
+
+def chunk_table(plan: StudyPlan, runs, res: BatchResult) -> pa.Table:
+    """The rows of one chunk's runs from their batch result."""
+    cols = run_columns(plan, runs) | {"seed": [c.seed for c in res.cases]}
     cols["link_scales"] = [list(map(float, x)) for x in res.link_scales]
     cols["disturbance_amplitude_nm"] = [list(map(float, x)) for x in res.disturbance_amplitude_nm]
     for k in SCALARS:
@@ -252,14 +258,7 @@ def grow(out: Path, plan: StudyPlan, old: dict) -> bool:
 def _renumbered(plan: StudyPlan, runs: list[int], old: pa.Table) -> pa.Table:
     """Old rows as the rows of ``runs`` of ``plan``: its run, cell, k and axis columns, its schema."""
     sch = schema(plan)
-    idx = list(runs)
-    fresh = {"run": idx, "cell": [i // plan.runs for i in idx], "k": [i % plan.runs for i in idx]}
-    levels = [plan.cell_levels[i // plan.runs] for i in idx]
-    for n, a in enumerate(plan.axes):
-        fresh[a.label_column] = [a.labels[lv[n]] for lv in levels]
-        if a.values is not None:
-            tp = axis_type(a.values)
-            fresh[a.column] = [_typed(a.values[lv[n]], tp) for lv in levels]
+    fresh = run_columns(plan, runs)
     return pa.table({f.name: fresh[f.name] if f.name in fresh else old.column(f.name) for f in sch}, schema=sch)
 
 
