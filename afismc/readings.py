@@ -249,8 +249,16 @@ class ReadingsConfig:
     max_chattering_ratio: float = param(1.5, gt=0.0, doc="calm: AFISMC's chattering <= this x ISMC's, 1")
 
 
+#: the most readings a grid may cross (checked from the axes' sizes before anything is built)
+MAX_GRID = 20_000
+
+
 def readings_from_dict(data: dict, where: str) -> ReadingsConfig:
     cfg = build(ReadingsConfig, data, where=where, prefix="readings.")
+    size = math.prod(len(AXIS[a].levels) for a in cfg.grid if a in AXIS)
+    if size > MAX_GRID:
+        raise ConfigError(f"{where}: key 'readings.grid' crosses {size:,} readings; allowed: at most {MAX_GRID:,} "
+                          "(cross fewer axes, and try the others one at a time)")
     for w in cfg.work:
         if w not in ("design", "table4_1", "steps"):
             raise ConfigError(f"{where}: key 'readings.work' names {w!r}; allowed: 'design', 'table4_1', 'steps'")

@@ -216,6 +216,11 @@ def test_a_readings_axis_that_does_not_exist_is_refused(tmp_path):
                                         'name = "x"\ncontroller = "ismc"\n')
     with pytest.raises(ConfigError, match="nope.toml"):
         load_experiment(tmp_path / "bad2.toml")
+    every = ", ".join(f'"{a.name}"' for a in rd.AXES)
+    (tmp_path / "huge.toml").write_text(f'[readings]\ngrid = [{every}]\n[[cases]]\nname = "x"\ncontroller = "ismc"\n')
+    with pytest.raises(ConfigError, match=r"huge.toml.*'readings.grid' crosses [\d,]+ readings; "
+                                          r"allowed: at most 20,000"):
+        load_experiment(tmp_path / "huge.toml")
 
 
 def test_the_swapped_targets_exchange_the_two_tables():
