@@ -29,6 +29,7 @@ design set's figures only.
 from __future__ import annotations
 
 import copy
+import functools
 import itertools
 import json
 import math
@@ -401,6 +402,7 @@ def readings_plan(name: str, cfg: ReadingsConfig, base: Path, where: str, load) 
     """The study: reading x controller (ISMC, AFISMC) x work.  Each reading is built fully on the
     first work and on the +20 % work, each work fully under the baseline; the rest are checked by
     key, type and range (the same tables, combined)."""
+    load = functools.lru_cache(maxsize=None)(load)          # each named file read once
     ws = works(cfg, base, where, load)
     rs = readings(cfg)
     # the design set's own study seed, so that its cells are its runs (encoder noise is drawn from it)
