@@ -461,7 +461,7 @@ def analyse(plan: StudyPlan, cfg: ReadingsConfig, out: Path) -> dict:
             {k: t[k][i] for k in COLUMNS}
     kinds = {w: ("design" if w.startswith("design: ") else "table4_1" if w.startswith("Table 4.1")
                  else "step") for w in plan.axes[2].labels}
-    choices = dict(plan_choices(plan))
+    choices = dict(readings(cfg))                  # what built the plan's reading axis
     result = {"config": to_dict(cfg), "rule": RULE, "axes": axes_table(), "readings": []}
     for r_label in plan.axes[0].labels:
         runs = by.get(r_label, {})
@@ -504,17 +504,6 @@ def analyse(plan: StudyPlan, cfg: ReadingsConfig, out: Path) -> dict:
     write_text(out / "readings.md", markdown(result))
     map_figure(result, out / "readings.png")
     return result
-
-
-def plan_choices(plan: StudyPlan):
-    """(label, choice) of the plan's readings, read back from the labels."""
-    for r_label in plan.axes[0].labels:
-        if r_label in NAMED:
-            yield r_label, {a: k for a, k in NAMED[r_label].items() if k != AXIS[a].levels[0].key}
-        elif r_label == "baseline":
-            yield r_label, {}
-        else:
-            yield r_label, dict(part.split("=", 1) for part in r_label.split("; "))
 
 
 def _unfair_alone(runs: dict, max_saturation: float) -> bool:
