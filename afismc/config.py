@@ -28,7 +28,7 @@ from typing import Any, Literal, Union, get_args, get_origin
 
 import numpy as np
 
-from .errors import ConfigError
+from afismc.errors import ConfigError
 
 
 def param(default: Any = dataclasses.MISSING, *, ge: float | None = None, gt: float | None = None,

@@ -13,11 +13,11 @@ An experiment file (``experiments/<name>.toml``) is data only::
     name = "ISM"
     controller = "ismc"
 
-Every key is checked against :class:`afismc.case.CaseConfig` and the controller's config;
+Every key is checked against :class:`afismc.sim.case.CaseConfig` and the controller's config;
 unknown keys, wrong types and out-of-range values are errors that name the file and the key.
-Optional tables: ``[montecarlo]`` or ``[sweep]`` (the file is a study: :mod:`afismc.sweep`), or
-``[readings]`` (a study of the thesis's open choices: :mod:`afismc.readings`), and ``[tuning]``
-(:class:`afismc.tuning.TuningConfig`).
+Optional tables: ``[montecarlo]`` or ``[sweep]`` (the file is a study: :mod:`afismc.studies.sweep`), or
+``[readings]`` (a study of the thesis's open choices: :mod:`afismc.studies.readings`), and ``[tuning]``
+(:class:`afismc.studies.tuning.TuningConfig`).
 
 :func:`run_experiment` runs every case and writes ``runs/<name>/``: ``summary.json`` (the public
 contract, :func:`case_summary`), ``<case>.npz`` (every recorded signal), ``<case>.png``,
@@ -33,20 +33,20 @@ from typing import Any
 
 import numpy as np
 
-from . import interrupts
-from . import plots as plotting
-from .case import CaseConfig, case_from_dict, check_record_size
-from .claims import claims_from_dict
-from .config import build, checked, table_of, to_dict
-from .errors import ConfigError
-from .files import FolderLock, atomic, check_names, safe_name, strict_json
-from .logs.mcap_log import McapSink
-from .logs.rerun_log import RerunSink
-from .readings import readings_from_dict, readings_plan
-from .results import RunResult
-from .simulate import run_case
-from .sweep import MonteCarloConfig, StudyPlan, montecarlo_plan, sweep_plan
-from .tuning import tuning_from_dict
+from afismc import interrupts
+from afismc import plots as plotting
+from afismc.config import build, checked, table_of, to_dict
+from afismc.errors import ConfigError
+from afismc.files import FolderLock, atomic, check_names, safe_name, strict_json
+from afismc.logs.mcap_log import McapSink
+from afismc.logs.rerun_log import RerunSink
+from afismc.sim.case import CaseConfig, case_from_dict, check_record_size
+from afismc.sim.results import RunResult
+from afismc.sim.simulate import run_case
+from afismc.studies.claims import claims_from_dict
+from afismc.studies.readings import readings_from_dict, readings_plan
+from afismc.studies.sweep import MonteCarloConfig, StudyPlan, montecarlo_plan, sweep_plan
+from afismc.studies.tuning import tuning_from_dict
 
 
 @dataclass(frozen=True)
@@ -58,10 +58,10 @@ class Experiment:
     cases: tuple[CaseConfig, ...]
     source_text: str                         # the file as read (attached to every MCAP)
     montecarlo: MonteCarloConfig | None = None
-    tuning: Any = None                       # afismc.tuning.TuningConfig from a [tuning] table, or None
+    tuning: Any = None                       # afismc.studies.tuning.TuningConfig from a [tuning] table, or None
     study: StudyPlan | None = None           # the study of a [montecarlo] or [sweep] table, validated
-    claims: Any = None                       # afismc.claims.ClaimsConfig of a [claims] table, or None
-    readings: Any = None                     # afismc.readings.ReadingsConfig of a [readings] table, or None
+    claims: Any = None                       # afismc.studies.claims.ClaimsConfig of a [claims] table, or None
+    readings: Any = None                     # afismc.studies.readings.ReadingsConfig of a [readings] table, or None
     raw_defaults: Any = None                 # the file's [defaults] and [[cases]] tables as read (a study
     raw_cases: tuple = ()                    # re-plans from them, e.g. with other --runs)
 

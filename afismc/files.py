@@ -19,7 +19,7 @@ import math
 import os
 from pathlib import Path
 
-from .errors import ConfigError, OutputError
+from afismc.errors import ConfigError, OutputError
 
 #: the longest case name (a file stem; file systems allow 255 bytes, with room for suffixes)
 NAME_MAX = 120

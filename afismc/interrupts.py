@@ -24,7 +24,7 @@ class Interrupted(BaseException):
     def __init__(self, signum: int):
         self.signum = int(signum)
         self.signal_name = signal.Signals(self.signum).name
-        #: the result of the run cut off, as far as it got (set by afismc.simulate.run_case)
+        #: the result of the run cut off, as far as it got (set by afismc.sim.simulate.run_case)
         self.partial = None
         super().__init__(f"interrupted by {self.signal_name}")
 

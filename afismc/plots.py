@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .files import atomic  # noqa: E402
+from afismc.files import atomic  # noqa: E402
 
 
 def case_figure(result, path: Path) -> Path:

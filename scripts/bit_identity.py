@@ -56,7 +56,11 @@ def export(commit: str, dest: Path) -> str:
 def run_side(tree: Path, names: list[str], out: Path) -> dict[str, float]:
     """Run each experiment of ``tree`` with ``tree``'s afismc; returns wall seconds per experiment."""
     env = dict(os.environ, PYTHONPATH=str(tree), MPLBACKEND="Agg")
-    code = "import sys; from afismc.cli import main; sys.argv[0] = 'afismc'; main()"
+    # the command line's module by the tree's own layout (afismc/cli.py before the package was
+    # grouped, afismc/apps/cli.py after): a name the tree lacks would be found by the editable
+    # install's finder in the working tree, and the old side would run new code
+    cli = "afismc.apps.cli" if (tree / "afismc" / "apps" / "cli.py").exists() else "afismc.cli"
+    code = f"import sys; from {cli} import main; sys.argv[0] = 'afismc'; main()"
     walls = {}
     for name in names:
         t0 = time.perf_counter()

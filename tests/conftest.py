@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from afismc.plant import Plant, PlantOptions
+from afismc.sim.plant import Plant, PlantOptions
 
 
 @pytest.fixture

@@ -91,11 +91,38 @@ def test_no_import_cycles():
     assert find_cycles(import_graph()) == []
 
 
-def test_nothing_below_the_experiment_layer_imports_it():
+#: the package's layers, bottom up, by module prefix: a module imports only from its own layer or
+#: the ones below (the data flow of the README: robots -> controllers -> sim -> logs -> studies ->
+#: experiment -> apps; config, errors, files, interrupts and plots serve everyone)
+LAYERS = (("afismc.config", "afismc.errors", "afismc.files", "afismc.interrupts", "afismc.plots"),
+          ("afismc.robots",), ("afismc.controllers",), ("afismc.sim",), ("afismc.logs",), ("afismc.studies",),
+          ("afismc.experiment",), ("afismc.apps",))
+
+
+def layer_of(module: str) -> int:
+    if module == "afismc":              # the package's own __init__: its version, nothing else
+        return 0
+    for i, prefixes in enumerate(LAYERS):
+        if any(module == p or module.startswith(p + ".") for p in prefixes):
+            return i
+    raise AssertionError(f"{module} is in no layer of LAYERS: put it in a package (or add its prefix)")
+
+
+def test_the_layer_check_catches_an_upward_import():
+    assert layer_of("afismc.sim.plant") > layer_of("afismc.robots.planar3")
+    assert layer_of("afismc.apps.cli") == len(LAYERS) - 1
+
+
+def test_every_module_imports_only_its_layer_or_below():
     graph = import_graph()
-    top = {"afismc.experiment", "afismc.cli", "afismc.report", "afismc.report_claims", "afismc.bench"}
-    offenders = sorted(m for m, deps in graph.items() if m not in top and deps & {"afismc.experiment"})
+    offenders = sorted(f"{m} imports {d}" for m, deps in graph.items() if m != "afismc"
+                       for d in deps if layer_of(d) > layer_of(m))
     assert offenders == []
+
+
+def test_the_package_is_one_level_deep():
+    deep = [m for m in MODULES if m.count(".") > 2]
+    assert deep == []
 
 
 #: private names the package may touch on objects it does not own, and why
@@ -178,13 +205,13 @@ def test_the_experiment_module_is_only_the_file_format_and_its_outputs():
 
 def config_types() -> set[type]:
     """Every config dataclass reachable from a case, a study or a tuning table."""
-    from afismc.case import CaseConfig
-    from afismc.claims import ClaimsConfig
     from afismc.controllers import REGISTRY
-    from afismc.readings import ReadingsConfig
-    from afismc.references import REFERENCE_KINDS
-    from afismc.study import MonteCarloConfig
-    from afismc.tuning import TuningConfig
+    from afismc.sim.case import CaseConfig
+    from afismc.sim.references import REFERENCE_KINDS
+    from afismc.studies.claims import ClaimsConfig
+    from afismc.studies.readings import ReadingsConfig
+    from afismc.studies.study import MonteCarloConfig
+    from afismc.studies.tuning import TuningConfig
 
     roots = [CaseConfig, MonteCarloConfig, TuningConfig, ClaimsConfig, ReadingsConfig, *REFERENCE_KINDS.values(),
              *(c.Config for c in REGISTRY.values())]
@@ -227,8 +254,8 @@ def test_every_config_field_has_a_doc_and_a_unit():
 
 
 def test_every_config_and_result_type_and_controller_is_documented():
-    from afismc import results
     from afismc.controllers import REGISTRY
+    from afismc.sim import results
 
     types = list(config_types()) + [results.RunResult, results.BatchResult] + list(REGISTRY.values())
     undocumented = []
@@ -248,7 +275,7 @@ def test_controller_signals_have_units_in_order():
 
 
 def test_the_recording_is_the_measured_signals():
-    from afismc import kernel, signals
+    from afismc.sim import kernel, signals
 
     assert kernel.Recording._fields[:-1] == tuple(s.name for s in signals.MEASURED)
 
@@ -256,7 +283,7 @@ def test_the_recording_is_the_measured_signals():
 def test_config_reference_on_the_command_line():
     from click.testing import CliRunner
 
-    from afismc.cli import main
+    from afismc.apps.cli import main
 
     r = CliRunner().invoke(main, ["list", "--params", "afismc"])
     assert r.exit_code == 0, r.output
@@ -274,7 +301,7 @@ def test_messages_keep_their_brackets(tmp_path):
     swallowed as console markup."""
     from click.testing import CliRunner
 
-    from afismc.cli import main
+    from afismc.apps.cli import main
 
     bad = tmp_path / "nocases.toml"
     bad.write_text('description = "no cases"\n')

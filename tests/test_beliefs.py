@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from conftest import random_states
 
-from afismc.beliefs import Planar3AsPrinted, Planar3Corrected, make_belief
 from afismc.errors import ConfigError
+from afismc.robots import Planar3AsPrinted, Planar3Corrected, make_belief
 
 
 def mujoco_terms(plant, qs, dqs):

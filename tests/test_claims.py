@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from afismc.claims import analyse
 from afismc.controllers.afismc import READING_2019_LITERAL, READING_DEFAULT, AFISMCConfig
 from afismc.controllers.ismc import ISMCConfig
 from afismc.experiment import load_experiment
-from afismc.study import run_study
+from afismc.studies.claims import analyse
+from afismc.studies.study import run_study
 
 ROOT = Path(__file__).resolve().parent.parent
 REPORTED = json.loads((ROOT / "reports" / "claims.json").read_text())
@@ -82,7 +82,7 @@ def test_the_2019_literal_reading_chatters_and_the_default_does_not(matrix):
     ismc = next(i for i, c in enumerate(exp.study.cells)
                 if c.controller == "ismc" and c.reference == exp.study.cells[cell].reference
                 and c.start == exp.study.cells[cell].start and c.uncertainty == exp.study.cells[cell].uncertainty)
-    from afismc.simulate import run_case
+    from afismc.sim.simulate import run_case
     literal = dataclasses.replace(exp.study.cells[cell], controller_params=dataclasses.replace(
         exp.study.cells[cell].controller_params, **READING_2019_LITERAL["afismc"]))
     base = run_case(exp.study.cells[ismc]).metrics["chattering_nm_per_s"]

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from afismc.beliefs import Planar3Corrected, make_belief
 from afismc.controllers import REGISTRY, Context, make_controller
 from afismc.controllers.afismc import AFISMCConfig
-from afismc.plant import Plant, PlantOptions
+from afismc.robots import Planar3Corrected, make_belief
+from afismc.sim.plant import Plant, PlantOptions
 
 LIMIT = np.array([50.0, 50.0, 50.0])
 

@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 
 from afismc.errors import ConfigError
 from afismc.experiment import experiment_from_data, load_experiment
-from afismc.simulate import run_case
+from afismc.sim.simulate import run_case
 
 ROOT = Path(__file__).resolve().parent.parent
 REGRESSIONS = Path(__file__).resolve().parent / "fuzz_regressions"

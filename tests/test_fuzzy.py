@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from skfuzzy import control as ctrl
 
-from afismc import fuzzy
+from afismc.controllers import fuzzy
 
 # Tables 3.4 and 3.5 typed again from the thesis, rows de = NB..PB, columns e = NB..PB.
 TABLE_3_4 = """

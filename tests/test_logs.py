@@ -13,15 +13,15 @@ import numpy as np
 import pytest
 from rrd_read import rrd_rows, rrd_values
 
-from afismc.case import case_from_dict
 from afismc.config import to_dict
 from afismc.experiment import load_experiment
 from afismc.logs import pbwire
 from afismc.logs.mcap_log import McapSink, read_mcap
 from afismc.logs.rerun_log import RerunSink, record_from_result, rrd_from_mcap, write_rrd
 from afismc.logs.screenshot import rerun_executable
-from afismc.plant import Plant
-from afismc.simulate import run_case
+from afismc.sim.case import case_from_dict
+from afismc.sim.plant import Plant
+from afismc.sim.simulate import run_case
 
 ROOT = Path(__file__).resolve().parents[1]
 RERUN = rerun_executable()
@@ -76,7 +76,7 @@ def test_mcap_attachments_are_the_model_that_ran(logged):
     assert run.attachments["ramp_uncertain.toml"].decode() == exp.source_text
     m = mujoco.MjModel.from_xml_string(run.attachments["plant.xml"].decode())
     # the plant that ran had its masses drawn: rebuild it from the same case
-    from afismc import uncertainty
+    from afismc.sim import uncertainty
     rng = np.random.default_rng(case.seed)
     ran = Plant(uncertainty.perturbed_plant(case.plant, case.uncertainty, rng), case.control_period_s).model
     for attr in ("nq", "nv", "nu", "nbody", "ngeom", "njnt"):
@@ -122,7 +122,7 @@ import dataclasses, os, signal, sys
 from pathlib import Path
 sys.path[:0] = [{root!r}, {root!r} + "/tests"]
 from tests.test_logs import _case
-from afismc.simulate import run_case
+from afismc.sim.simulate import run_case
 from afismc.logs.mcap_log import McapSink
 
 class KilledAt(McapSink):
@@ -229,7 +229,7 @@ def test_rerun_opens_the_mcap_and_decodes_the_channels(logged, tmp_path):
 def test_cli_rrd_and_view(logged, tmp_path):
     from click.testing import CliRunner
 
-    from afismc.cli import main
+    from afismc.apps.cli import main
     _, _, _, out = logged
     r = CliRunner().invoke(main, ["rrd", str(out / "run.mcap"), "-o", str(tmp_path / "cli.rrd")])
     assert r.exit_code == 0, r.output

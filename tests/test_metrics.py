@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from afismc import metrics
+from afismc.sim import metrics
 
 
 def test_step_metrics_on_known_first_order_response():
@@ -36,7 +36,7 @@ def test_step_figures_equal_python_controls_step_info():
     import control
 
     from afismc.experiment import load_experiment
-    from afismc.simulate import run_case
+    from afismc.sim.simulate import run_case
 
     exp = load_experiment(Path(__file__).resolve().parent.parent / "experiments" / "step_compare.toml")
     compared = 0

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from afismc import fuzzy, metrics
-from afismc.beliefs import make_belief
-from afismc.case import case_from_dict
-from afismc.controllers import REGISTRY, Context, make_controller
-from afismc.simulate import run_batch, run_case
+from afismc.controllers import REGISTRY, Context, fuzzy, make_controller
+from afismc.robots import make_belief
+from afismc.sim import metrics
+from afismc.sim.case import case_from_dict
+from afismc.sim.simulate import run_batch, run_case
 
 LIMIT = np.full(3, 50.0)
 
@@ -185,7 +185,7 @@ def test_inverse_mass_norm_equals_numpys_norm_of_the_inverse():
     condition numbers up to ~1e6 the closed form keeps five digits (a cubic's roots lose digits as
     they cluster), which is more than a stability rule with a margin of 1 needs."""
     from afismc.controllers.ismc import inverse_mass_norm
-    from afismc.plant import PlantOptions
+    from afismc.sim.plant import PlantOptions
     rng = np.random.default_rng(5)
 
     def worst(mats):
@@ -204,9 +204,9 @@ def test_inverse_mass_norm_equals_numpys_norm_of_the_inverse():
 
 def test_the_peer_gives_the_compiled_ticks_torques():
     """The benchmark's peer (a Python loop over mj_step with scikit-fuzzy and the analytic model in
-    numpy, afismc/peer.py) and the compiled tick give the same torques, so the bench times one law."""
+    numpy, afismc/apps/peer.py) and the compiled tick give the same torques, so the bench times one law."""
+    from afismc.apps.peer import peer_run
     from afismc.experiment import load_experiment
-    from afismc.peer import peer_run
 
     exp = load_experiment(Path(__file__).resolve().parent.parent / "experiments" / "ramp.toml")
     case = dataclasses.replace(next(c for c in exp.cases if c.controller == "afismc"), duration_s=0.03)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from afismc.errors import ConfigError
-from afismc.plant import DivergenceError, Plant, PlantOptions
+from afismc.sim.plant import DivergenceError, Plant, PlantOptions
 
 
 def test_model_file_is_as_specified(plant):

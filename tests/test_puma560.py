@@ -9,14 +9,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from afismc.beliefs import make_belief
-from afismc.beliefs.puma560 import Puma560Belief, Puma560Params, forward_tool
-from afismc.case import case_from_dict
 from afismc.controllers import REGISTRY, Context, make_controller
 from afismc.controllers.fopid import gl_apply, gl_weights
 from afismc.errors import ConfigError
-from afismc.plant import Plant, PlantOptions
-from afismc.simulate import run_case
+from afismc.robots import make_belief
+from afismc.robots.puma560 import Puma560Belief, Puma560Params, forward_tool
+from afismc.sim.case import case_from_dict
+from afismc.sim.plant import Plant, PlantOptions
+from afismc.sim.simulate import run_case
 
 WELDINGS = {
     "full": ((), ()),
@@ -196,7 +196,7 @@ def test_fopid_with_integer_orders_is_a_pid_of_backward_differences():
 
 def test_tuning_improves_on_the_start_with_a_small_budget(tmp_path):
     from afismc.experiment import load_experiment
-    from afismc.tuning import candidates, tune_experiment
+    from afismc.studies.tuning import candidates, tune_experiment
 
     exp = load_experiment(Path(__file__).resolve().parent.parent / "experiments" / "puma560_compare.toml")
     for sampler in ("tpe", "random"):
@@ -237,7 +237,7 @@ def test_puma_run_is_logged_and_drawn(tmp_path):
 
 def test_a_stopped_tuning_resumes_from_its_journal(tmp_path):
     from afismc.experiment import load_experiment
-    from afismc.tuning import tune_experiment
+    from afismc.studies.tuning import tune_experiment
 
     exp = load_experiment(Path(__file__).resolve().parent.parent / "experiments" / "puma560_compare.toml")
     cfg = dataclasses.replace(exp.tuning, budget=4, duration_s=0.3, cases=("ISMC",))
@@ -253,7 +253,7 @@ def test_a_stopped_tuning_resumes_from_its_journal(tmp_path):
 def test_tune_cli(tmp_path):
     from click.testing import CliRunner
 
-    from afismc.cli import main
+    from afismc.apps.cli import main
 
     src = (Path(__file__).resolve().parent.parent / "experiments" / "puma560_compare.toml").read_text()
     path = tmp_path / "cmp.toml"

@@ -11,9 +11,9 @@ import time
 
 import pytest
 
-from afismc import table as tbl
 from afismc.experiment import load_experiment
-from afismc.study import run_study
+from afismc.studies import table as tbl
+from afismc.studies.study import run_study
 
 ray = pytest.importorskip("ray")
 
@@ -53,7 +53,7 @@ def cluster():
 
 
 def test_a_killed_worker_leaves_the_table_complete_and_equal_to_the_local_one(cluster, tmp_path):
-    from afismc.ray_engine import RayRunner
+    from afismc.studies.ray_engine import RayRunner
 
     path = tmp_path / "raysweep.toml"
     path.write_text(textwrap.dedent(SWEEP))

@@ -1,4 +1,4 @@
-"""The thesis's open choices as data (afismc/readings.py), the rule that picks the default, and
+"""The thesis's open choices as data (afismc/studies/readings.py), the rule that picks the default, and
 every verdict the report draws from the readings map held to what this code measures now.
 
 The map itself (experiments/readings.toml, 8,000+ runs) runs in `make report`; here: the axes and
@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from afismc import readings as rd
 from afismc.config import to_dict
 from afismc.controllers.afismc import READING_BASELINE, READING_DEFAULT, AFISMCConfig
+from afismc.studies import readings as rd
 
 ROOT = Path(__file__).resolve().parent.parent
 REPORTED = json.loads((ROOT / "reports" / "readings.json").read_text())
@@ -52,7 +52,7 @@ def test_every_open_choice_is_an_axis_with_passages():
 def test_afismc_list_readings_prints_every_axis_and_the_rule():
     from click.testing import CliRunner
 
-    from afismc.cli import main
+    from afismc.apps.cli import main
 
     r = CliRunner().invoke(main, ["list", "--readings"], terminal_width=250)
     assert r.exit_code == 0, r.output
@@ -108,10 +108,10 @@ def test_the_default_reading_is_the_rules_pick():
 @pytest.fixture(scope="module")
 def default_runs():
     """The design set and Fig. 4.24's steps under the default reading, as the map ran them."""
-    from afismc.case import case_from_dict
     from afismc.experiment import load_experiment
-    from afismc.simulate import run_batch
-    from afismc.sweep import run_seed
+    from afismc.sim.case import case_from_dict
+    from afismc.sim.simulate import run_batch
+    from afismc.studies.sweep import run_seed
 
     ws = rd.works(CFG, ROOT / "experiments", "experiments/readings.toml", load_experiment)
     seed = run_seed(load_experiment(ROOT / "experiments" / CFG.design).study.seed, 0)     # the map's run k = 0
@@ -133,7 +133,7 @@ def _scalar(x):
 
 
 def test_the_design_set_under_the_default_gives_the_reported_counts(default_runs):
-    from afismc.claims import judge
+    from afismc.studies.claims import judge
 
     d = BY_READING[REPORTED["choice"]["reading"]]["design"]
     cells = [judge({k: _scalar(v) if not isinstance(v, list) else v for k, v in r["AFISMC"].items()},
@@ -184,7 +184,7 @@ def test_a_small_readings_study_from_the_users_folder(tmp_path):
     (tmp_path / "mine.toml").write_text(
         '[readings]\nwork = ["table4_1", "steps"]\nstep_heights_rad = [0.05]\ngrid = ["fis2_sign"]\n'
         'one_at_a_time = ["plus_20"]\n[[cases]]\nname = "x"\ncontroller = "ismc"\n')
-    r = subprocess.run([sys.executable, "-m", "afismc.cli", "run", "mine.toml", "--out", "out"], cwd=tmp_path,
+    r = subprocess.run([sys.executable, "-m", "afismc.apps.cli", "run", "mine.toml", "--out", "out"], cwd=tmp_path,
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr
     res = json.loads((tmp_path / "out" / "mine" / "readings.json").read_text())
@@ -226,8 +226,8 @@ def test_a_readings_axis_that_does_not_exist_is_refused(tmp_path):
 def test_the_swapped_targets_exchange_the_two_tables():
     """fis2_targets = swapped: Table 3.4's output schedules the gain on e (Ki's slot) and Table 3.5's
     the gain on de, with the gains unfiltered so the schedule shows directly."""
-    from afismc.beliefs import make_belief
     from afismc.controllers import Context, make_controller
+    from afismc.robots import make_belief
 
     ctx = Context(make_belief("planar3", "corrected"), 3, 0.001, np.full(3, 50.0))
     rng = np.random.default_rng(3)

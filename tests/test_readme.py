@@ -38,7 +38,7 @@ def readme_duckdb_example(which: str = "runs/claims/table") -> str:
 
 def test_readme_commands_exist_with_their_options():
     """Every `afismc <command> --option` the README shows is a command the CLI has, with that option."""
-    from afismc.cli import main
+    from afismc.apps.cli import main
     text = (ROOT / "README.md").read_text()
     shown = re.findall(r"^afismc (\w[\w-]*)([^#\n]*)", text, re.M)
     assert len(shown) >= 8

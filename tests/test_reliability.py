@@ -42,7 +42,7 @@ controller = "smc"
 
 def afismc(*args, cwd=ROOT, preexec=None, **kw):
     """The command line in a fresh process (what a user runs)."""
-    return subprocess.Popen([sys.executable, "-m", "afismc.cli", *map(str, args)], cwd=cwd, stdout=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-m", "afismc.apps.cli", *map(str, args)], cwd=cwd, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, preexec_fn=preexec, **kw)
 
 
@@ -169,9 +169,9 @@ def test_an_unwritable_output_folder_is_refused_before_the_work(tmp_path):
 
 @pytest.fixture(scope="module")
 def record(tmp_path_factory):
-    from afismc.case import case_from_dict
     from afismc.logs.mcap_log import McapSink
-    from afismc.simulate import run_case
+    from afismc.sim.case import case_from_dict
+    from afismc.sim.simulate import run_case
 
     out = tmp_path_factory.mktemp("record")
     run_case(case_from_dict({}, {"name": "r", "controller": "ismc", "duration_s": 1.5}),

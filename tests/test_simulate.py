@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from afismc.case import case_from_dict
 from afismc.errors import ConfigError
-from afismc.simulate import run_case
+from afismc.sim.case import case_from_dict
+from afismc.sim.simulate import run_case
 
 
 def test_run_is_bit_identical_with_noise(tmp_path):

@@ -12,14 +12,14 @@ import pytest
 from click.testing import CliRunner
 from test_readme import readme_duckdb_example
 
-from afismc import study as mc
-from afismc import table as tbl
-from afismc.cli import main
+from afismc.apps.cli import main
 from afismc.controllers import controller_config
 from afismc.errors import ConfigError
 from afismc.experiment import load_experiment
-from afismc.simulate import run_batch, run_case
-from afismc.uncertainty import UncertaintyConfig
+from afismc.sim.simulate import run_batch, run_case
+from afismc.sim.uncertainty import UncertaintyConfig
+from afismc.studies import study as mc
+from afismc.studies import table as tbl
 
 STUDY = """
 description = "a small study"
@@ -175,7 +175,7 @@ def test_the_ray_engine_without_ray_names_the_extra(tmp_path, monkeypatch):
 
 def test_bench_quick_writes_the_contract(tmp_path):
     """The benchmark's own plumbing (sizes too small to measure anything)."""
-    from afismc.bench import run_bench
+    from afismc.apps.bench import run_bench
 
     res = run_bench(tmp_path, quick=True, log=lambda *a: None)
     contract = {"fis": {"speedup", "max_abs_diff", "skfuzzy_us", "ours_us"},
@@ -195,7 +195,7 @@ def test_bench_quick_writes_the_contract(tmp_path):
 def test_report_section_pairs_the_draws(tmp_path):
     from pathlib import Path
 
-    from afismc.report import montecarlo_section
+    from afismc.apps.report import montecarlo_section
 
     exp = load_experiment(Path(__file__).resolve().parent.parent / "experiments" / "montecarlo.toml")
     exp = dataclasses.replace(exp, cases=tuple(dataclasses.replace(c, duration_s=0.5) for c in exp.cases))
@@ -307,7 +307,7 @@ def test_a_sweep_runs_into_one_table_that_duckdb_reads(tmp_path):
                                                   "label_column": "uncertainty__param_delta_label"}
     assert columns["reference"] == {"column": "reference", "type": "string", "label_column": "reference"}
     assert (out / "histogram.png").stat().st_size > 10_000
-    meta = json.loads(pq.read_schema(sorted((out / "table").glob("*.parquet"))[0]).metadata[b"afismc.study"])
+    meta = json.loads(pq.read_schema(sorted((out / "table").glob("*.parquet"))[0]).metadata[b"afismc.studies.study"])
     assert meta["experiment"] == "sweep" and meta["plan"]["runs"] == 2 and "mujoco_version" in meta["provenance"]
     p95 = duckdb.sql(f"select controller, quantile_cont(rms_rad, 0.95) as p95 from '{out}/table/*.parquet' "
                      "group by controller order by controller").fetchall()
@@ -332,7 +332,7 @@ _KILL = r"""
 import os, signal, sys
 sys.path.insert(0, {root!r})
 from pathlib import Path
-from afismc import study, table
+from afismc.studies import study, table
 from afismc.experiment import load_experiment
 written = table.write_chunk
 def write_then_maybe_die(t, path):
@@ -448,7 +448,7 @@ def test_progress_lines_without_a_terminal(tmp_path):
     for args, unit in ((["montecarlo", str(path), "--runs", "3"], "runs"), (["run", str(path), "--no-logs"], "runs"),
                        (["run", str(root / "experiments" / "ramp.toml"), "--no-logs", "--no-plots"], "ticks"),
                        (["tune", str(tmp_path / "cmp.toml"), "--budget", "2"], "trials")):
-        r = subprocess.run([sys.executable, "-m", "afismc.cli", *args, "--out", str(tmp_path / "out")], env=env,
+        r = subprocess.run([sys.executable, "-m", "afismc.apps.cli", *args, "--out", str(tmp_path / "out")], env=env,
                            capture_output=True, text=True, timeout=600, cwd=tmp_path)
         assert r.returncode == 0, (args, r.stdout[-2000:], r.stderr[-2000:])
         lines = [x for x in r.stderr.splitlines() if f" {unit}/s, " in x]

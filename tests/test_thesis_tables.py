@@ -83,7 +83,7 @@ def test_fig_4_24_step_claim(step_compare):
 
 
 def test_plus_20_percent_rows_use_the_one_stated_combination(table4_1):
-    from afismc.uncertainty import THESIS_20_PERCENT, UncertaintyConfig
+    from afismc.sim.uncertainty import THESIS_20_PERCENT, UncertaintyConfig
     for name, res in table4_1.items():
         expected = THESIS_20_PERCENT if "+20%" in name else UncertaintyConfig()
         assert res.case.uncertainty == expected, name

@@ -12,11 +12,11 @@ import pytest
 from click.testing import CliRunner
 from rrd_read import rrd_rows, rrd_values
 
-from afismc import viewer
-from afismc.cli import main
+from afismc.apps import viewer
+from afismc.apps.cli import main
 from afismc.errors import ConfigError, RecordError
-from afismc.simulate import run_batch, run_case
-from afismc.sweep import StudyPlan
+from afismc.sim.simulate import run_batch, run_case
+from afismc.studies.sweep import StudyPlan
 
 ROOT = Path(__file__).resolve().parents[1]
 

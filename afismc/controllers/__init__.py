@@ -7,16 +7,16 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from ..config import build
-from ..errors import ConfigError
-from .afismc import AFISMC, AFISMCConfig
-from .base import Context, Controller
-from .ctc import CTC, CTCConfig
-from .fopid import FOPID, FOPIDConfig
-from .fuzzy_pid import FOFuzzyPID, FOFuzzyPIDConfig, FuzzyPID, FuzzyPIDConfig
-from .ismc import ISMC, ISMCConfig
-from .pid import PID, PIDConfig
-from .smc import SMC, SMCConfig
+from afismc.config import build
+from afismc.controllers.afismc import AFISMC, AFISMCConfig
+from afismc.controllers.base import Context, Controller
+from afismc.controllers.ctc import CTC, CTCConfig
+from afismc.controllers.fopid import FOPID, FOPIDConfig
+from afismc.controllers.fuzzy_pid import FOFuzzyPID, FOFuzzyPIDConfig, FuzzyPID, FuzzyPIDConfig
+from afismc.controllers.ismc import ISMC, ISMCConfig
+from afismc.controllers.pid import PID, PIDConfig
+from afismc.controllers.smc import SMC, SMCConfig
+from afismc.errors import ConfigError
 
 REGISTRY: dict[str, type[Controller]] = {c.name: c for c in (PID, CTC, SMC, ISMC, AFISMC, FOPID, FuzzyPID,
                                                              FOFuzzyPID)}

@@ -31,10 +31,19 @@ from typing import Literal
 
 import numpy as np
 
-from .. import fuzzy
-from ..config import param, per_joint
-from ..errors import ConfigError
-from .ismc import FIS2_MAGNITUDE, FIS2_PROJECT, FIS2_THESIS, ISMC, ISMCConfig, ISMCParams, ismc_params, scheduled_gain
+from afismc.config import param, per_joint
+from afismc.controllers import fuzzy
+from afismc.controllers.ismc import (
+    FIS2_MAGNITUDE,
+    FIS2_PROJECT,
+    FIS2_THESIS,
+    ISMC,
+    ISMCConfig,
+    ISMCParams,
+    ismc_params,
+    scheduled_gain,
+)
+from afismc.errors import ConfigError
 
 
 @dataclass(frozen=True)

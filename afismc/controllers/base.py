@@ -20,7 +20,7 @@ the belief's M(q), N(q, dq) = c + g and g(q) at the measured state (filled when
 :attr:`Controller.MODEL` asks for them), ``params`` the NamedTuple that the controller's pure
 ``params(config, context)`` returns, ``state`` a NamedTuple of (B, ...) arrays and ``out``
 (1 + n_signals, B, n): ``out[0]`` the torque before saturation, ``out[1:]`` the signals.  The
-compiled tick (:mod:`afismc.kernel`) and :meth:`Controller.__call__` both call it;
+compiled tick (:mod:`afismc.sim.kernel`) and :meth:`Controller.__call__` both call it;
 :meth:`Controller.law_numpy` is the same law in numpy, term by term, the oracle the tests hold it to.
 
 A controller is built from its frozen ``Config`` dataclass and a :class:`Context` (what the
@@ -35,7 +35,7 @@ from typing import Any, ClassVar, Literal, NamedTuple
 import numba
 import numpy as np
 
-from ..beliefs import Belief
+from afismc.robots import Belief
 
 
 @dataclass(frozen=True)

@@ -13,8 +13,8 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from ..config import param, per_joint
-from .base import Controller, mass_times
+from afismc.config import param, per_joint
+from afismc.controllers.base import Controller, mass_times
 
 
 @dataclass(frozen=True)

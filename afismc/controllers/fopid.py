@@ -21,10 +21,10 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from .. import fuzzy
-from ..config import param, per_joint
-from .base import Controller
-from .pid import GainSchedule, no_schedule, scheduled_gains
+from afismc.config import param, per_joint
+from afismc.controllers import fuzzy
+from afismc.controllers.base import Controller
+from afismc.controllers.pid import GainSchedule, no_schedule, scheduled_gains
 
 
 def gl_weights(order: float, n: int) -> np.ndarray:

@@ -17,11 +17,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .. import fuzzy
-from ..config import param, per_joint
-from .fopid import FOPID, FOPIDConfig, fopid_params
-from .ismc import scheduled_gain
-from .pid import PID, GainSchedule, PIDConfig, pid_params
+from afismc.config import param, per_joint
+from afismc.controllers import fuzzy
+from afismc.controllers.fopid import FOPID, FOPIDConfig, fopid_params
+from afismc.controllers.ismc import scheduled_gain
+from afismc.controllers.pid import PID, GainSchedule, PIDConfig, pid_params
 
 
 @dataclass(frozen=True)

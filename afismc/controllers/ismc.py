@@ -26,9 +26,9 @@ from typing import Literal, NamedTuple
 import numba
 import numpy as np
 
-from .. import fuzzy
-from ..config import param, per_joint
-from .base import Controller, sat
+from afismc.config import param, per_joint
+from afismc.controllers import fuzzy
+from afismc.controllers.base import Controller, sat
 
 #: switching functions of the compiled law
 SWITCH_SAT, SWITCH_SIGN, SWITCH_FUZZY = 0, 1, 2

@@ -14,10 +14,10 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from .. import fuzzy
-from ..config import param, per_joint
-from .base import Controller
-from .ismc import scheduled_gain
+from afismc.config import param, per_joint
+from afismc.controllers import fuzzy
+from afismc.controllers.base import Controller
+from afismc.controllers.ismc import scheduled_gain
 
 
 @dataclass(frozen=True)

@@ -12,8 +12,8 @@ from typing import Literal, NamedTuple
 import numba
 import numpy as np
 
-from ..config import param, per_joint
-from .base import Controller, mass_times, sat
+from afismc.config import param, per_joint
+from afismc.controllers.base import Controller, mass_times, sat
 
 
 @dataclass(frozen=True)

@@ -51,10 +51,10 @@ from mcap.reader import NonSeekingReader, make_reader
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from ..config import to_dict
-from ..errors import OutputError, RecordError
-from . import pbwire
-from .runinfo import provenance
+from afismc.config import to_dict
+from afismc.errors import OutputError, RecordError
+from afismc.logs import pbwire
+from afismc.logs.runinfo import provenance
 
 REFERENCE_FIELDS = ("q_des_rad", "dq_des_rad_s", "ddq_des_rad_s2", "tip_des_m")
 CONTROL_FIELDS = ("e_rad", "de_rad_s", "tau_cmd_nm", "tau_applied_nm", "disturbance_nm", "tip_m")
@@ -162,7 +162,7 @@ def encode_block(layout: McapLayout, k0: int, k1: int, signals: dict[str, np.nda
 
 
 class McapSink:
-    """Writes ``<out_dir>/<case>.mcap`` during a run (an :class:`afismc.sinks.Sink`), through
+    """Writes ``<out_dir>/<case>.mcap`` during a run (an :class:`afismc.sim.sinks.Sink`), through
     foxglove-sdk's MCAP writer.
 
     Args:

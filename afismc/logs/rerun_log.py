@@ -29,9 +29,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from ..errors import RecordError
-from ..files import atomic
-from .mcap_log import read_mcap, verify
+from afismc.errors import RecordError
+from afismc.files import atomic
+from afismc.logs.mcap_log import read_mcap, verify
 
 TIMELINE = "sim_time"
 

@@ -21,11 +21,10 @@ from typing import Protocol
 
 import numpy as np
 
-from ..errors import ConfigError
-from ..plant import PlantOptions
-from .kernels import BeliefKernels
-from .planar3 import Planar3AsPrinted, Planar3Corrected, Planar3Params
-from .puma560 import Puma560Belief, Puma560Params
+from afismc.errors import ConfigError
+from afismc.robots.beliefs import BeliefKernels
+from afismc.robots.planar3 import Planar3AsPrinted, Planar3Corrected, Planar3Params
+from afismc.robots.puma560 import Puma560Belief, Puma560Params
 
 
 class Belief(Protocol):
@@ -50,10 +49,17 @@ BELIEFS = {
 }
 
 
+class _ModelOnly:
+    """A model name standing for plant options with nothing welded."""
+
+    def __init__(self, model: str):
+        self.model, self.weld, self.weld_rad = model, (), ()
+
+
 def make_belief(plant, name: str) -> Belief:
-    """The belief ``name`` about a plant (its :class:`~afismc.plant.PlantOptions`, or a model name
+    """The belief ``name`` about a plant (its :class:`~afismc.sim.plant.PlantOptions`, or a model name
     for a model without variants that matter); an unknown pair lists the known ones."""
-    opts = plant if isinstance(plant, PlantOptions) else PlantOptions(model=plant)
+    opts = _ModelOnly(plant) if isinstance(plant, str) else plant
     try:
         make = BELIEFS[(opts.model, name)]
     except KeyError:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .kernels import BeliefKernels
+from afismc.robots.beliefs import BeliefKernels
 
 HALF_PI = np.pi / 2
 

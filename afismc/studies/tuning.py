@@ -34,14 +34,15 @@ from typing import Any, Literal
 
 import numpy as np
 
-from . import interrupts, metrics, references
-from .case import CaseConfig, assemble
-from .config import build, param, to_dict
-from .errors import ConfigError
-from .files import safe_name, strict_json
-from .plant import DivergenceError
-from .plots import save_png
-from .simulate import Run
+from afismc import interrupts
+from afismc.config import build, param, to_dict
+from afismc.errors import ConfigError
+from afismc.files import safe_name, strict_json
+from afismc.plots import save_png
+from afismc.sim import metrics, references
+from afismc.sim.case import CaseConfig, assemble
+from afismc.sim.plant import DivergenceError
+from afismc.sim.simulate import Run
 
 GAIN_PREFIXES = ("kp", "ki", "kd", "gamma")
 ORDER_FIELDS = ("lambda_order", "mu_order")
@@ -55,7 +56,7 @@ class TuningConfig:
     seed: int = param(0, ge=0, doc="seed of the search")
     duration_s: float = param(3.0, gt=0.0, le=600.0, doc="length of each tuning run, s")
     spread: float = param(10.0, gt=1.0, doc="gains drawn within [start / spread, start x spread], 1")
-    objective: str = param("rms_rad", doc="the metric minimised (a key of afismc.metrics.ALL_METRICS)")
+    objective: str = param("rms_rad", doc="the metric minimised (a key of afismc.sim.metrics.ALL_METRICS)")
     max_saturation: float = param(0.05, ge=0.0, le=1.0,
                                   doc="runs saturating more than this fraction of samples score inf, 1")
     reference: Any = param(None, doc="the tuning reference (a reference table with its kind), required")

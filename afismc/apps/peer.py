@@ -6,7 +6,7 @@ analytic model (Appendix 1, corrected; c from the Christoffel symbols) in plain 
 of the default reading written out: FIS-2 schedules Kp and Ki (eq. 3.51), filtered at the loop's
 time constant; the integrated surface (eq. 3.52); phi raised by the discrete stability rule; FIS-1
 as the switching function (eq. 3.55).  Nothing of afismc's compiled code is used; the fuzzy sets
-come from :func:`afismc.fuzzy.to_skfuzzy`, the reference, gains and scales from the case, so that
+come from :func:`afismc.controllers.fuzzy.to_skfuzzy`, the reference, gains and scales from the case, so that
 its torques can be checked against the compiled tick's (to 1e-6 N m, tested).
 """
 
@@ -17,10 +17,10 @@ import time
 import mujoco
 import numpy as np
 
-from . import fuzzy
-from .case import CaseConfig, initial_state, reference_arrays
-from .config import per_joint
-from .plant import MODELS_DIR
+from afismc.config import per_joint
+from afismc.controllers import fuzzy
+from afismc.sim.case import CaseConfig, initial_state, reference_arrays
+from afismc.sim.plant import MODELS_DIR
 
 
 def _model(q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

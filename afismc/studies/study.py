@@ -1,8 +1,8 @@
 """Running a study (a Monte Carlo or a sweep) chunk by chunk into its table, and summarising it.
 
-A study's plan (:mod:`afismc.sweep`) is cut into chunks of runs; each chunk runs through
-:func:`afismc.simulate.run_batch` (the one compiled tick, one run per core at a time, metrics
-accumulated online) and is written as one Parquet file of the table (:mod:`afismc.table`) before
+A study's plan (:mod:`afismc.studies.sweep`) is cut into chunks of runs; each chunk runs through
+:func:`afismc.sim.simulate.run_batch` (the one compiled tick, one run per core at a time, metrics
+accumulated online) and is written as one Parquet file of the table (:mod:`afismc.studies.table`) before
 the next starts, so memory stays flat in the run count and a killed study resumes after its last
 finished chunk with nothing lost (the same command again; ``--fresh`` starts over).  The summary
 (``summary.json``) and the histogram are computed from the table.
@@ -16,16 +16,16 @@ from pathlib import Path
 
 import numpy as np
 
-from . import interrupts
-from . import table as tbl
-from .config import to_dict
-from .files import FolderLock, strict_json
-from .metrics import ALL_METRICS
-from .plots import save_png
-from .simulate import run_batch
-from .sweep import MonteCarloConfig, StudyPlan, SweepConfig, montecarlo_plan, run_seed, sweep_plan
+from afismc import interrupts
+from afismc.config import to_dict
+from afismc.files import FolderLock, strict_json
+from afismc.plots import save_png
+from afismc.sim.metrics import ALL_METRICS
+from afismc.sim.simulate import run_batch
+from afismc.studies import table as tbl
+from afismc.studies.sweep import MonteCarloConfig, StudyPlan, SweepConfig, montecarlo_plan, run_seed, sweep_plan
 
-#: per-run metrics of a study's summary (names and meanings of :mod:`afismc.metrics`)
+#: per-run metrics of a study's summary (names and meanings of :mod:`afismc.sim.metrics`)
 RUN_METRICS = {k: ALL_METRICS[k] for k in ("rms_rad", "max_abs_error_rad", "iae_rad_s", "itae_rad_s2",
                                             "control_energy_nm2_s", "saturation_fraction", "cartesian_rms_m",
                                             "ise_rad2_s", "chattering_nm_per_s")}

@@ -35,9 +35,9 @@ from typing import Any
 
 import numpy as np
 
-from .case import CaseConfig, case_from_dict, merge
-from .config import build, param, to_dict
-from .errors import ConfigError
+from afismc.config import build, param, to_dict
+from afismc.errors import ConfigError
+from afismc.sim.case import CaseConfig, case_from_dict, merge
 
 #: bump when the study table's layout changes (a study of another format is not resumed)
 TABLE_FORMAT = 1
@@ -73,7 +73,7 @@ def run_seed(study_seed: int, k: int) -> int:
 @dataclass(frozen=True)
 class Axis:
     """One dimension of a sweep, one label per level; a grid axis (a dotted config key) also keeps
-    its levels' values, which the study table holds typed (:mod:`afismc.table`)."""
+    its levels' values, which the study table holds typed (:mod:`afismc.studies.table`)."""
     name: str
     labels: tuple[str, ...]
     values: tuple | None = None               # a grid axis' levels as given (numbers, strings, lists)

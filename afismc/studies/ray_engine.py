@@ -1,5 +1,5 @@
 """Studies on a Ray cluster: each chunk of runs is one Ray task (one CPU, one thread), retried when
-its worker dies; the driver writes the table as chunks come back (:func:`afismc.study.run_plan`).
+its worker dies; the driver writes the table as chunks come back (:func:`afismc.studies.study.run_plan`).
 
 Every run of a chunk is the same compiled tick on its own draws, so a chunk's rows do not depend
 on where it ran: the table equals the local engine's bit for bit (tested on a two-node cluster
@@ -18,8 +18,8 @@ import os
 
 import ray
 
-from .simulate import run_batch
-from .sweep import StudyPlan
+from afismc.sim.simulate import run_batch
+from afismc.studies.sweep import StudyPlan
 
 
 @ray.remote(num_cpus=0)
@@ -53,7 +53,7 @@ def _run_chunk(plan: StudyPlan, runs: list[int], progress, pid_log: str | None =
 
 
 class RayRunner:
-    """The Ray engine for :func:`afismc.study.run_plan` (``runner=RayRunner(address)``).
+    """The Ray engine for :func:`afismc.studies.study.run_plan` (``runner=RayRunner(address)``).
 
     Args:
         address: a running cluster's address; None starts a local Ray instance (and stops it after).

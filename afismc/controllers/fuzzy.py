@@ -35,8 +35,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .config import param
-from .errors import ConfigError
+from afismc.config import param
+from afismc.errors import ConfigError
 
 FIS1_INPUT_SETS = ("NB", "NM", "NS", "Z", "PS", "PM", "PB")
 FIS1_OUTPUT_SETS = ("LL", "LM", "LS", "Z", "SR", "MR", "LR")

@@ -19,7 +19,7 @@ named readings of :data:`NAMED`, each x {ISMC, AFISMC} x the work:
   joint alone (the cases AFISM and ISM of a file whose reference is a step).
 
 :func:`analyse` reads the study's table and gives per reading: the design set's fair cells,
-wins and calm cells (:func:`afismc.claims.judge`), the geometric-mean and worst RMS ratio, the
+wins and calm cells (:func:`afismc.studies.claims.judge`), the geometric-mean and worst RMS ratio, the
 Table 4.1 score (worst |log2(ours / thesis)| over the four rows) and Fig. 4.24's verdict per step
 and joint (AFISMC's rise time and settling time below ISMC's and its undershoot not above).
 :func:`choose` applies the rule (:data:`RULE`), stated before the study was first run, to the
@@ -39,15 +39,15 @@ from typing import Any
 
 import numpy as np
 
-from . import table as tbl
-from .case import case_from_dict, merge
-from .claims import judge, same_run_key
-from .config import build, param, to_dict
-from .errors import ConfigError
-from .files import write_text
-from .plant import active_joints
-from .plots import save_png
-from .sweep import Axis, StudyPlan, chunk_runs_for
+from afismc.config import build, param, to_dict
+from afismc.errors import ConfigError
+from afismc.files import write_text
+from afismc.plots import save_png
+from afismc.sim.case import case_from_dict, merge
+from afismc.sim.plant import active_joints
+from afismc.studies import table as tbl
+from afismc.studies.claims import judge, same_run_key
+from afismc.studies.sweep import Axis, StudyPlan, chunk_runs_for
 
 THESIS_41 = {"AFISM": 0.0001435, "AFISM+20%": 0.002188, "ISM": 0.002306, "ISM+20%": 0.004908}
 
@@ -532,7 +532,7 @@ def choose(result: dict) -> dict:
 def is_default(axis: ReadingAxis, i: int) -> bool:
     """Whether level i of ``axis`` is what the package does by default: for AFISMC's own axes, the
     level whose keys equal AFISMC's config defaults; for the others, the first (each file's own)."""
-    from .controllers.afismc import AFISMCConfig
+    from afismc.controllers.afismc import AFISMCConfig
 
     if axis.scope != "afismc":
         return i == 0

@@ -16,15 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-from . import claims as claims_mod
-from .beliefs import make_belief
-from .case import case_from_dict
-from .controllers import Context, make_controller
-from .controllers.afismc import READING_2019_LITERAL, READING_BASELINE, READING_DEFAULT
-from .experiment import load_experiment
-from .readings import THESIS_41
-from .simulate import run_case
-from .study import run_study
+from afismc.controllers import Context, make_controller
+from afismc.controllers.afismc import READING_2019_LITERAL, READING_BASELINE, READING_DEFAULT
+from afismc.experiment import load_experiment
+from afismc.robots import make_belief
+from afismc.sim.case import case_from_dict
+from afismc.sim.simulate import run_case
+from afismc.studies import claims as claims_mod
+from afismc.studies.readings import THESIS_41
+from afismc.studies.study import run_study
 
 
 def _g(x, d=3):
@@ -235,7 +235,7 @@ def table41_section(search: dict, thesis_setup: dict) -> list[str]:
     """Table 4.1 in magnitude: the search (a readings study on the four rows), its best setups, the
     best one's sensitivity, and the committed best setup run on its own (``thesis_setup``: row name
     -> RunResult) with every row's chattering."""
-    from .readings import AXIS
+    from afismc.studies.readings import AXIS
 
     grid = list(search["config"]["grid"])
     base = search["config"]["base"] or {}
@@ -291,7 +291,7 @@ def table41_section(search: dict, thesis_setup: dict) -> list[str]:
 
 def _setup_notes(best: dict, grid: list[str], runs: dict) -> list[str]:
     """Plain sentences on what the best Table 4.1 setup assumes that the thesis does not say, or denies."""
-    from .readings import AXIS
+    from afismc.studies.readings import AXIS
 
     c = best["choice"]
     chat = {row: r.metrics["chattering_nm_per_s"] for row, r in runs.items()}
@@ -320,7 +320,7 @@ def _setup_notes(best: dict, grid: list[str], runs: dict) -> list[str]:
 def run_readings(experiments_dir: Path, runs_dir: Path, name: str = "readings") -> dict:
     """The readings map (a study), analysed.  A finished table of the same plan is reused (a study
     resumes only into a table whose fingerprint matches, and its rows are the same bit for bit)."""
-    from .readings import analyse as analyse_readings
+    from afismc.studies.readings import analyse as analyse_readings
 
     exp = load_experiment(experiments_dir / f"{name}.toml")
     summary = run_study(exp.study, runs_dir, description=exp.description)
@@ -339,7 +339,7 @@ def _fig(x, d=3):
 
 def readings_section(res: dict, runs_dir: Path, out_dir: Path) -> list[str]:
     """The open choices, the rule, its pick, the map and each claim's verdict by reading."""
-    from .readings import AXES, RULE, axes_table
+    from afismc.studies.readings import AXES, RULE, axes_table
 
     shutil.copy(runs_dir / "readings" / "readings.png", out_dir / "readings_map.png")
     shutil.copy(runs_dir / "readings" / "readings.json", out_dir / "readings.json")
@@ -348,7 +348,7 @@ def readings_section(res: dict, runs_dir: Path, out_dir: Path) -> list[str]:
     pick = rs[ch["reading"]]
     lines = ["", "## What the thesis leaves open: the claims as a map over readings", "",
              "Every choice the thesis leaves unstated is an axis of named levels, each level with the passage that "
-             "allows it (`afismc list --readings`; `afismc/readings.py`). The first level of each axis is the "
+             "allows it (`afismc list --readings`; `afismc/studies/readings.py`). The first level of each axis is the "
              "*baseline*, the reading the project shipped before this map (for the shared and setup axes: what each "
              "experiment file says); * marks a level no printed passage supports.", "",
              "| axis | scope | level | meaning | passage |", "|---|---|---|---|---|"]

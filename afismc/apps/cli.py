@@ -23,8 +23,8 @@ import click
 from rich.console import Console
 from rich.markup import escape
 
-from . import interrupts
-from .errors import ConfigError, OutputError, RecordError
+from afismc import interrupts
+from afismc.errors import ConfigError, OutputError, RecordError
 
 console = Console(width=None if sys.stdout.isatty() else 170)
 
@@ -140,13 +140,13 @@ def main():
 def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool, fresh: bool, engine: str,
         address: str | None):
     """Run every case of EXPERIMENT_FILE and print the results table (a study: run it)."""
-    from .experiment import load_experiment, run_experiment
+    from afismc.experiment import load_experiment, run_experiment
 
     exp = load_experiment(experiment_file)
     if exp.study is not None:             # a Monte Carlo or a sweep: the file's cases are its templates
         _study(exp, exp.study, out_root, fresh, _runner(engine, address))
         if exp.claims is not None:
-            from .claims import analyse
+            from afismc.studies.claims import analyse
 
             res = analyse(exp.study, exp.claims, Path(out_root) / exp.name)
             c = res["counts"]
@@ -154,7 +154,7 @@ def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool, fr
                           f"fair cells, chattering within {exp.claims.max_chattering_ratio:g}x in {c['calm']}; "
                           f"wrote claims.json, claims.md, claims.png in {Path(out_root) / exp.name}")
         if exp.readings is not None:
-            from .readings import analyse as analyse_readings
+            from afismc.studies.readings import analyse as analyse_readings
 
             res = analyse_readings(exp.study, exp.readings, Path(out_root) / exp.name)
             ch = res["choice"]
@@ -201,13 +201,13 @@ def _runner(engine: str, address: str | None):
     except ImportError:
         raise ConfigError("--engine ray needs Ray, an optional extra of afismc: pip install 'afismc[ray]' "
                           "(or pip install ray); allowed without it: --engine local") from None
-    from .ray_engine import RayRunner
+    from afismc.studies.ray_engine import RayRunner
 
     return RayRunner(address)
 
 
 def _study(exp, plan, out_root: Path, fresh: bool = False, runner=None) -> dict:
-    from .study import run_study
+    from afismc.studies.study import run_study
 
     with progress_bar("runs", plan.n_runs, f"{exp.name}: {plan.n_runs} runs") as update:
         try:
@@ -261,9 +261,9 @@ def _study(exp, plan, out_root: Path, fresh: bool = False, runner=None) -> dict:
 def montecarlo(experiment_file: Path, runs, seed, case_name, threads, out_root: Path, fresh: bool, engine: str,
                address: str | None):
     """Monte Carlo over the uncertainty of one case of EXPERIMENT_FILE (its draws, per run)."""
-    from .config import build, to_dict
-    from .experiment import load_experiment
-    from .sweep import MonteCarloConfig
+    from afismc.config import build, to_dict
+    from afismc.experiment import load_experiment
+    from afismc.studies.sweep import MonteCarloConfig
 
     exp = load_experiment(experiment_file)
     mc = exp.montecarlo or MonteCarloConfig()
@@ -282,9 +282,9 @@ def tune(experiment_file: Path, budget, out_root: Path):
     """Tune the cases named in EXPERIMENT_FILE's [tuning] table (Optuna TPE, same budget each; resumes)."""
     import dataclasses
 
-    from .config import build, to_dict
-    from .experiment import load_experiment
-    from .tuning import TuningConfig, toml_snippet, tune_experiment
+    from afismc.config import build, to_dict
+    from afismc.experiment import load_experiment
+    from afismc.studies.tuning import TuningConfig, toml_snippet, tune_experiment
 
     exp = load_experiment(experiment_file)
     if exp.tuning is None:
@@ -323,7 +323,7 @@ def tune(experiment_file: Path, budget, out_root: Path):
 @guarded
 def bench(out_dir: Path, runs: int, quick: bool, against: str | None):
     """Measure fuzzy inference, the control step and a Monte Carlo; write bench/results.{json,md}."""
-    from .bench import run_bench
+    from afismc.apps.bench import run_bench
 
     results = run_bench(out_dir, mc_runs=runs, quick=quick, log=console.print, against=against)
     f, s, m = results["fis"], results["step"], results["montecarlo"]
@@ -341,7 +341,7 @@ def bench(out_dir: Path, runs: int, quick: bool, against: str | None):
 @guarded
 def report(out_dir: Path):
     """Run the thesis's experiments and write reports/thesis.md with plots."""
-    from .report import write_report
+    from afismc.apps.report import write_report
 
     with progress_bar(None, 1, "report") as update:
         path = write_report(out_dir=out_dir, progress=lambda n: update(0, description=f"report: running {n}"))
@@ -355,7 +355,7 @@ def report(out_dir: Path):
 @guarded
 def rrd(mcap_file: Path, out_file: Path | None):
     """Rebuild a case's Rerun recording from its MCAP alone."""
-    from .logs.rerun_log import rrd_from_mcap
+    from afismc.logs.rerun_log import rrd_from_mcap
 
     path, what = rrd_from_mcap(mcap_file, out_file)
     console.print(escape(f"wrote {path} from {what}"))
@@ -379,8 +379,8 @@ def view(run: Path, cases: str | None, web: bool, port: int | None, print_only: 
     import tempfile
     import time
 
-    from . import viewer
-    from .logs.screenshot import rerun_executable
+    from afismc.apps import viewer
+    from afismc.logs.screenshot import rerun_executable
 
     work = Path(tempfile.mkdtemp(prefix="afismc-view-"))
     keep = print_only
@@ -421,19 +421,19 @@ def view(run: Path, cases: str | None, web: bool, port: int | None, print_only: 
 @guarded
 def screenshot(rrd_file: Path, png_file: Path, time_s: float | None):
     """Render RRD_FILE in a headless Rerun viewer and save PNG_FILE (needs a Vulkan driver)."""
-    from .logs.screenshot import screenshot as shoot
+    from afismc.logs.screenshot import screenshot as shoot
 
     console.print(escape(f"wrote {shoot(rrd_file, png_file, time_s)}"))
 
 
 def _config_classes() -> dict[str, type]:
     """The config tables a user can look up: every controller, and the case's parts."""
-    from .case import CaseConfig
-    from .controllers import REGISTRY
-    from .readings import ReadingsConfig
-    from .references import REFERENCE_KINDS
-    from .study import MonteCarloConfig
-    from .tuning import TuningConfig
+    from afismc.controllers import REGISTRY
+    from afismc.sim.case import CaseConfig
+    from afismc.sim.references import REFERENCE_KINDS
+    from afismc.studies.readings import ReadingsConfig
+    from afismc.studies.study import MonteCarloConfig
+    from afismc.studies.tuning import TuningConfig
 
     return ({name: cls.Config for name, cls in sorted(REGISTRY.items())}
             | {"case": CaseConfig, "montecarlo": MonteCarloConfig, "tuning": TuningConfig, "readings": ReadingsConfig}
@@ -448,11 +448,11 @@ def _config_classes() -> dict[str, type]:
               help="what the thesis leaves open: every reading axis, its levels and the passage allowing each")
 def list_cmd(params: str | None, show_readings: bool):
     """List the shipped experiments and registered controllers, one config table's keys, or the readings."""
-    from .config import describe
-    from .controllers import REGISTRY
+    from afismc.config import describe
+    from afismc.controllers import REGISTRY
 
     if show_readings:
-        from .readings import RULE, axes_table
+        from afismc.studies.readings import RULE, axes_table
 
         table = _table("What the thesis leaves open (first level of each axis: the baseline; (default): what "
                             "afismc does unless told; * no printed passage supports it)")

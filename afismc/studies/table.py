@@ -1,7 +1,7 @@
 """A study's table: one Parquet row per run, written chunk by chunk, read back whole or by query.
 
 ``runs/<study>/table/chunk-NNNNNN.parquet`` holds the runs of one chunk of the plan
-(:meth:`afismc.sweep.StudyPlan.chunks`); each file is written to a temporary name and renamed
+(:meth:`afismc.studies.sweep.StudyPlan.chunks`); each file is written to a temporary name and renamed
 into place when complete, so a file that exists is whole.  ``runs/<study>/study.json`` (the
 manifest) names the plan's fingerprint, chunking and versions; a study is resumed only into a
 table whose manifest matches.  Columns:
@@ -15,14 +15,14 @@ a column per sweep axis                 the run's level: an axis of named levels
                                         ``study.json``'s ``columns`` says which is which
 ``link_scales``                         list: the drawn factor on each link's mass and inertia
 ``disturbance_amplitude_nm``            list: the drawn d(t) amplitude per joint, N m
-every metric of :data:`afismc.metrics.ONLINE`   a number, or a list per joint (``*_per_joint_*`` and a
+every metric of :data:`afismc.sim.metrics.ONLINE`   a number, or a list per joint (``*_per_joint_*`` and a
                                         step's ``rise_time_s`` ... ``undershoot_pct``, null where a joint does
                                         not step)
 ``ok``, ``failed_at_s``, ``error``      outcome: diverged runs have ok false, the time, the reason
 ======================================  ====================================================
 
 Every file carries the study's fingerprint (of the whole plan, which ``study.json`` holds), its
-kind, template, seeds per cell, cell count and versions in its schema metadata (``afismc.study``).
+kind, template, seeds per cell, cell count and versions in its schema metadata (``afismc.studies.study``).
 Query it with DuckDB::
 
     duckdb.sql("select controller, quantile_cont(rms_rad, 0.95) from 'runs/claims/table/*.parquet' "
@@ -40,12 +40,12 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .errors import ConfigError
-from .files import atomic, strict_json
-from .logs.runinfo import provenance
-from .metrics import ONLINE, ONLINE_PER_JOINT
-from .results import BatchResult
-from .sweep import StudyPlan
+from afismc.errors import ConfigError
+from afismc.files import atomic, strict_json
+from afismc.logs.runinfo import provenance
+from afismc.sim.metrics import ONLINE, ONLINE_PER_JOINT
+from afismc.sim.results import BatchResult
+from afismc.studies.sweep import StudyPlan
 
 PER_JOINT = ONLINE_PER_JOINT
 SCALARS = tuple(k for k in ONLINE if k not in PER_JOINT)
@@ -100,7 +100,7 @@ def schema(plan: StudyPlan) -> pa.Schema:
     fields += [pa.field(k, pa.list_(pa.float64())) for k in PER_JOINT]
     fields += [pa.field("ok", pa.bool_()), pa.field("failed_at_s", pa.float64()), pa.field("error", pa.string())]
     plan_data = plan.fingerprint_data()                  # the whole plan is in study.json; a chunk names it
-    meta = {"afismc.study": json.dumps({"experiment": plan.experiment, "fingerprint": plan.fingerprint(),
+    meta = {"afismc.studies.study": json.dumps({"experiment": plan.experiment, "fingerprint": plan.fingerprint(),
                                         "plan": {k: plan_data[k] for k in ("kind", "template", "runs", "seed")}
                                         | {"cells": len(plan.cells)}, "provenance": provenance()})}
     return pa.schema(fields, metadata=meta)
@@ -181,7 +181,7 @@ def chunk_fingerprint(path: Path) -> str | None:
     """The plan fingerprint a chunk file carries in its schema metadata (None: not an afismc chunk)."""
     try:
         meta = pq.read_schema(path).metadata or {}
-        return json.loads(meta[b"afismc.study"])["fingerprint"]
+        return json.loads(meta[b"afismc.studies.study"])["fingerprint"]
     except (OSError, KeyError, ValueError, pa.ArrowException):
         return None
 

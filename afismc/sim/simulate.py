@@ -1,8 +1,8 @@
 """Running cases: one run with its record and logs (:func:`run_case`), many runs (:func:`run_batch`).
 
-Both go through one tick, :func:`afismc.kernel.run_ticks`: a run is an assembled case
-(:func:`afismc.case.assemble`) plus the arrays the tick reads and writes (:class:`Run`).  A
-single run records every signal of :mod:`afismc.signals` and hands it to its sinks block by
+Both go through one tick, :func:`afismc.sim.kernel.run_ticks`: a run is an assembled case
+(:func:`afismc.sim.case.assemble`) plus the arrays the tick reads and writes (:class:`Run`).  A
+single run records every signal of :mod:`afismc.sim.signals` and hands it to its sinks block by
 block; a run of a batch records nothing unless asked and keeps only its online metric sums, so a
 batch's memory does not grow with the run length.  Run k of a batch is ``run_case`` of the same
 case: the same tick on the same draws.
@@ -23,14 +23,15 @@ from typing import Literal
 
 import numpy as np
 
-from . import interrupts, metrics, references
-from .case import Assembled, CaseConfig, assemble, check_record_size
-from .kernel import MODEL_FLAGS, CaseInputs, Recording, no_recording, run_ticks
-from .plant import DivergenceError
-from .results import BatchResult, RunResult, compute_metrics
-from .signals import CONTROLLER_PREFIX, DERIVED, MEASURED
-from .signals import units as signals_units
-from .sinks import Sink, SinkWriter
+from afismc import interrupts
+from afismc.sim import metrics, references
+from afismc.sim.case import Assembled, CaseConfig, assemble, check_record_size
+from afismc.sim.kernel import MODEL_FLAGS, CaseInputs, Recording, no_recording, run_ticks
+from afismc.sim.plant import DivergenceError
+from afismc.sim.results import BatchResult, RunResult, compute_metrics
+from afismc.sim.signals import CONTROLLER_PREFIX, DERIVED, MEASURED
+from afismc.sim.signals import units as signals_units
+from afismc.sim.sinks import Sink, SinkWriter
 
 Engine = Literal["compiled", "python"]
 
@@ -96,7 +97,7 @@ class Run:
                 self._python_ticks(k_end)
 
     def _python_ticks(self, k_end: int) -> None:
-        """The tick in Python, step by step as :func:`afismc.kernel.run_ticks` does it (the oracle)."""
+        """The tick in Python, step by step as :func:`afismc.sim.kernel.run_ticks` does it (the oracle)."""
         a, inp, rec = self.a, self.inputs, self.rec
         plant, ctrl = a.plant, a.controller
         n = plant.n_joints
@@ -127,7 +128,7 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None, flus
     """Run one case to the end (or to a divergence, recorded in ``result.error``), recording it.
 
     ``progress(k, n)`` is called every ``flush_every`` ticks; sinks receive the recorded rows in
-    blocks of ``flush_every`` ticks, on a background thread (:class:`afismc.sinks.SinkWriter`).
+    blocks of ``flush_every`` ticks, on a background thread (:class:`afismc.sim.sinks.SinkWriter`).
     """
     wall0 = time.perf_counter()
     check_record_size(case)

@@ -26,14 +26,14 @@ from pathlib import Path
 
 import numpy as np
 
-from . import table as tbl
-from .case import initial_state, reference_arrays
-from .config import build, param, to_dict
-from .errors import ConfigError
-from .files import write_text
-from .plant import active_joints
-from .plots import save_png
-from .sweep import StudyPlan
+from afismc.config import build, param, to_dict
+from afismc.errors import ConfigError
+from afismc.files import write_text
+from afismc.plots import save_png
+from afismc.sim.case import initial_state, reference_arrays
+from afismc.sim.plant import active_joints
+from afismc.studies import table as tbl
+from afismc.studies.sweep import StudyPlan
 
 
 @dataclass(frozen=True)

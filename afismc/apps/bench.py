@@ -36,18 +36,19 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from . import __version__, fuzzy
-from .errors import ConfigError
-from .experiment import default_sinks, load_experiment
-from .files import write_text
-from .logs.runinfo import provenance
-from .plant import Plant
-from .simulate import run_case
+from afismc import __version__
+from afismc.controllers import fuzzy
+from afismc.errors import ConfigError
+from afismc.experiment import default_sinks, load_experiment
+from afismc.files import write_text
+from afismc.logs.runinfo import provenance
+from afismc.sim.plant import Plant
+from afismc.sim.simulate import run_case
 
 GOALS = {"fis_speedup_min": 500.0, "fis_max_abs_diff": 1e-9, "ratio_to_mj_step_max": 4.0,
          "ratio_with_logging_max": 5.0, "montecarlo_wall_seconds_max": 60.0, "montecarlo_peak_rss_mb_max": 2048.0}
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _median_time(fn, repeats: int) -> float:
@@ -172,7 +173,7 @@ def bench_step(duration_s: float = 10.0, repeats: int = 5) -> tuple[dict, str]:
 
 def bench_montecarlo(runs: int, out_root: Path, tree: Path = ROOT, extra: tuple = ()) -> dict:
     """``afismc montecarlo experiments/montecarlo.toml`` of source tree ``tree`` in a fresh process."""
-    cmd = [sys.executable, "-m", "afismc.cli", "montecarlo", str(tree / "experiments" / "montecarlo.toml"),
+    cmd = [sys.executable, "-m", "afismc.apps.cli", "montecarlo", str(tree / "experiments" / "montecarlo.toml"),
            "--runs", str(runs), "--out", str(out_root), *extra]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tree, env=_env(tree))
@@ -230,7 +231,7 @@ def _env(tree: Path) -> dict:
 
 # both trees measured with MuJoCo's profiling timer off (afismc switches it off since it found that
 # it costs 40 % of a step; an older tree does not, and its ratio would then compare unlike steps)
-_STEP_SCRIPT = ("import json, sys, mujoco; mujoco.mj_resetCallbacks(); from afismc.bench import bench_step; "
+_STEP_SCRIPT = ("import json, sys, mujoco; mujoco.mj_resetCallbacks(); from afismc.apps.bench import bench_step; "
                 "r, _ = bench_step(duration_s=float(sys.argv[1]), repeats=int(sys.argv[2])); print(json.dumps(r))")
 
 
@@ -306,10 +307,10 @@ def machine() -> dict:
 
 
 def bench_peer(afismc_tick_us: float, duration_s: float = 0.5) -> dict:
-    """One AFISMC tick as a user would write it without afismc (:mod:`afismc.peer`) against the
+    """One AFISMC tick as a user would write it without afismc (:mod:`afismc.apps.peer`) against the
     compiled tick's time (``afismc_tick_us``, from :func:`bench_step`), on the ramp case; the two
     give the same torques (checked here over the peer's run)."""
-    from .peer import peer_run
+    from afismc.apps.peer import peer_run
 
     _, case = _ramp_case(duration_s)
     ticks = case.n_steps
@@ -320,7 +321,7 @@ def bench_peer(afismc_tick_us: float, duration_s: float = 0.5) -> dict:
     return {"peer_tick_us": per_tick_s * 1e6, "afismc_tick_us": afismc_tick_us,
             "ratio": per_tick_s * 1e6 / afismc_tick_us, "ticks": ticks, "max_abs_torque_diff_nm": diff,
             "peer": "a Python loop over mujoco.mj_step, scikit-fuzzy ControlSystemSimulation for FIS-1 and FIS-2 "
-                    "(per joint and tick), the analytic model in numpy (afismc/peer.py)"}
+                    "(per joint and tick), the analytic model in numpy (afismc/apps/peer.py)"}
 
 
 def run_bench(out_dir: Path = Path("bench"), mc_runs: int = 1000, quick: bool = False, log=print,

@@ -30,14 +30,14 @@ import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 
-from .case import assemble
-from .errors import ConfigError, RecordError
-from .files import safe_name
-from .logs.mcap_log import read_mcap, verify
-from .logs.rerun_log import check_rrd, record_from_mcap, record_from_result, write_rrd, write_rrd_many
-from .logs.screenshot import rerun_executable
-from .simulate import run_case
-from .sweep import StudyPlan
+from afismc.errors import ConfigError, RecordError
+from afismc.files import safe_name
+from afismc.logs.mcap_log import read_mcap, verify
+from afismc.logs.rerun_log import check_rrd, record_from_mcap, record_from_result, write_rrd, write_rrd_many
+from afismc.logs.screenshot import rerun_executable
+from afismc.sim.case import assemble
+from afismc.sim.simulate import run_case
+from afismc.studies.sweep import StudyPlan
 
 STUDY_VIEW_DEFAULT = 4      # a study's runs shown when --cases is not given: 0..3
 WEB_PORT = 9090             # Rerun's own defaults, when free: the page, and the recording's gRPC proxy

@@ -43,10 +43,10 @@ from typing import Literal, NamedTuple
 import mujoco
 import numpy as np
 
-from .config import param, per_joint
-from .errors import ConfigError
+from afismc.config import param, per_joint
+from afismc.errors import ConfigError
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 #: physics steps per control tick at most (more is a run that never ends: 1e-9 s steps, say)
 MAX_SUBSTEPS = 10_000
 

@@ -1,6 +1,6 @@
 """What runs give back: :class:`RunResult` (one run) and :class:`BatchResult` (many), one vocabulary.
 
-Both name signals as :mod:`afismc.signals` does and metrics as :mod:`afismc.metrics` does: a
+Both name signals as :mod:`afismc.sim.signals` does and metrics as :mod:`afismc.sim.metrics` does: a
 recorded run's ``signals[name]`` is (N, ...), a batch's (B, N, ...); a run's ``metrics[name]`` is a
 number (or a per-joint list), a batch's an array with the runs along the first axis.
 """
@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import metrics, references
+from afismc.sim import metrics, references
 
 
 @dataclass
@@ -23,7 +23,7 @@ class RunResult:
     case: object                             # the CaseConfig
     plant_info: dict                         # Plant.describe() of the plant that ran
     t_s: np.ndarray
-    signals: dict[str, np.ndarray]           # name -> (n_ticks, ...); see afismc.signals
+    signals: dict[str, np.ndarray]           # name -> (n_ticks, ...); see afismc.sim.signals
     metrics: dict = field(default_factory=dict)
     error: str | None = None                 # why the run failed (divergence), or None
     wall_s: float = 0.0
@@ -44,7 +44,7 @@ class BatchResult:
     cases: list                              # CaseConfig of each run
     link_scales: np.ndarray                  # (B, n_links) factor on each link's mass and inertia
     disturbance_amplitude_nm: np.ndarray     # (B, n) drawn amplitude of d(t) per joint, N m
-    metrics: dict[str, np.ndarray]           # afismc.metrics.ONLINE name -> (B,) or (B, n)
+    metrics: dict[str, np.ndarray]           # afismc.sim.metrics.ONLINE name -> (B,) or (B, n)
     ok: np.ndarray                           # (B,) bool
     failed_at_s: np.ndarray                  # (B,) time of the divergence, s (nan if none)
     errors: list                             # (B,) why each run failed, or None

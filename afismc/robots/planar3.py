@@ -1,6 +1,6 @@
 """What a controller believes about the planar 3-link arm: the thesis's analytic model.
 
-Two beliefs, one interface (:class:`afismc.beliefs.Belief`), vectorised over leading axes: every
+Two beliefs, one interface (:class:`afismc.robots.Belief`), vectorised over leading axes: every
 method takes ``q`` (rad) and ``dq`` (rad/s) of shape (..., 3).
 
 * :class:`Planar3Corrected`: Appendix 1's Lagrangian model with its errata fixed, parametrised by
@@ -23,8 +23,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from ..config import param
-from .kernels import BeliefKernels
+from afismc.config import param
+from afismc.robots.beliefs import BeliefKernels
 
 
 @dataclass(frozen=True)

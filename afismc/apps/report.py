@@ -10,13 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import plots
-from . import report_claims as rc
-from .config import to_dict
-from .experiment import experiment_from_data, load_experiment, run_experiment, safe_name
-from .files import write_text
-from .simulate import run_batch
-from .tuning import toml_snippet, tune_experiment
+from afismc import plots
+from afismc.apps import report_claims as rc
+from afismc.config import to_dict
+from afismc.experiment import experiment_from_data, load_experiment, run_experiment, safe_name
+from afismc.files import write_text
+from afismc.sim.simulate import run_batch
+from afismc.studies.tuning import toml_snippet, tune_experiment
 
 EXPERIMENTS = ("table4_1", "table4_1_thesis_setup", "itae", "step_compare", "baselines", "puma560",
                "puma560_compare")

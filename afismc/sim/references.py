@@ -18,9 +18,9 @@ from typing import Literal, Union
 
 import numpy as np
 
-from . import kinematics as kin
-from .config import param, per_joint
-from .errors import ConfigError
+from afismc.config import param, per_joint
+from afismc.errors import ConfigError
+from afismc.robots import planar3_kinematics as kin
 
 
 @dataclass(frozen=True)

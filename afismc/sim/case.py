@@ -6,7 +6,7 @@ A :class:`CaseConfig` says everything that makes a run (it is what gets logged).
   and inertias, encoder noise, disturbance amplitudes; the input gain is fixed by the config),
   in a fixed order, so that run k of a study and ``afismc run`` of the same case draw the same;
 * :func:`assemble` builds the plant (with the drawn links), the belief, the controller and the
-  reference arrays: an :class:`Assembled` case, ready for :mod:`afismc.simulate`;
+  reference arrays: an :class:`Assembled` case, ready for :mod:`afismc.sim.simulate`;
 * :func:`case_from_dict` validates plain data (an experiment file's merged tables) into a config.
 """
 
@@ -19,12 +19,13 @@ from typing import Any, Literal
 
 import numpy as np
 
-from . import kinematics, metrics, references, uncertainty
-from .beliefs import Puma560Belief, make_belief
-from .config import build, param
-from .controllers import Context, Controller, controller_class, controller_config, make_controller
-from .errors import ConfigError
-from .plant import MODELS, Plant, PlantOptions, active_joints
+from afismc.config import build, param
+from afismc.controllers import Context, Controller, controller_class, controller_config, make_controller
+from afismc.errors import ConfigError
+from afismc.robots import Puma560Belief, make_belief
+from afismc.robots import planar3_kinematics as kinematics
+from afismc.sim import metrics, references, uncertainty
+from afismc.sim.plant import MODELS, Plant, PlantOptions, active_joints
 
 
 @dataclass(frozen=True)
@@ -117,7 +118,7 @@ RECORD_LIMIT_BYTES = 2 * 1024**3
 
 
 def record_bytes(case: CaseConfig, n_signals: int = 8) -> int:
-    """Bytes a recorded run of ``case`` allocates (every signal of afismc.signals, float64)."""
+    """Bytes a recorded run of ``case`` allocates (every signal of afismc.sim.signals, float64)."""
     n = len(active_joints(case.plant))
     nb = len(MODELS[case.plant.model]["links"]) + 1
     per_tick = 8 * (n * (8 + n_signals) + 6 + nb * 7)

@@ -7,7 +7,7 @@
     the commanded torque, and an external torque d(t) (constant or sine) acts at the joints, its
     amplitudes drawn per run when ``disturbance_spread`` > 0;
 (c) encoder noise: Gaussian, on the measured angles (rad) and velocities (rad/s).
-Joint friction (viscous, Coulomb) is a plant option (:class:`afismc.plant.PlantOptions`).
+Joint friction (viscous, Coulomb) is a plant option (:class:`afismc.sim.plant.PlantOptions`).
 
 The thesis's "+20 %" rows use ``THESIS_20_PERCENT``: masses and inertias of all links x 1.2
 (Fig. 4.11: a11 with 20 % uncertainty) and motors that deliver 20 % less than commanded
@@ -22,9 +22,9 @@ from typing import Literal
 
 import numpy as np
 
-from .config import param, per_joint
-from .errors import ConfigError
-from .plant import MODELS, PlantOptions
+from afismc.config import param, per_joint
+from afismc.errors import ConfigError
+from afismc.sim.plant import MODELS, PlantOptions
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 :func:`run_ticks` advances one simulation by ticks k0..k1 in one compiled call (numba, the GIL
 released), calling MuJoCo's C ``mj_kinematics`` and ``mj_step`` on the plant's own
-``MjModel``/``MjData`` (:class:`afismc.plant.PlantView`).  One tick k:
+``MjModel``/``MjData`` (:class:`afismc.sim.plant.PlantView`).  One tick k:
 
 1. measure: q, dq of the plant's joints (recorded), plus the drawn encoder noise (what the
    controller sees);
@@ -11,12 +11,12 @@ released), calling MuJoCo's C ``mj_kinematics`` and ``mj_step`` on the plant's o
 4. saturate to the motor limits, actuate: the motors deliver ``input_gain`` x the command; the
    external disturbance d(t_k) acts at the joints;
 5. record (when recording): the state, torques, tool point, body poses and the controller's
-   signals; accumulate the online metrics (:func:`afismc.metrics.accumulate`);
+   signals; accumulate the online metrics (:func:`afismc.sim.metrics.accumulate`);
 6. step: ``n_substeps`` physics steps; a MuJoCo warning or a joint faster than the plant's bound
-   ends the call early so that :meth:`afismc.plant.Plant.check` can diagnose it.
+   ends the call early so that :meth:`afismc.sim.plant.Plant.check` can diagnose it.
 
 Every run (a single case, each run of a study) goes through this function; the Python loop in
-:mod:`afismc.simulate` is the oracle the tests hold it to, bit for bit.
+:mod:`afismc.sim.simulate` is the oracle the tests hold it to, bit for bit.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ import mujoco
 import numba
 import numpy as np
 
-from .metrics import accumulate
+from afismc.sim.metrics import accumulate
 
 
 def _library() -> ctypes.CDLL:
@@ -42,7 +42,7 @@ def _library() -> ctypes.CDLL:
             return ctypes.CDLL(path)
         except OSError:
             continue
-    raise ImportError(f"afismc.kernel: MuJoCo's shared library is not next to the mujoco package "
+    raise ImportError(f"afismc.sim.kernel: MuJoCo's shared library is not next to the mujoco package "
                       f"({here}; looked for libmujoco.so*, libmujoco*.dylib)")
 
 
