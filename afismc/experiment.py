@@ -40,7 +40,7 @@ from afismc.errors import ConfigError
 from afismc.files import FolderLock, atomic, check_names, safe_name, strict_json
 from afismc.logs.mcap_log import McapSink
 from afismc.logs.rerun_log import RerunSink
-from afismc.sim.case import CaseConfig, case_from_dict, check_record_size
+from afismc.sim.case import CaseConfig, case_from_dict, check_record_size, with_files_resolved
 from afismc.sim.results import RunResult
 from afismc.sim.simulate import run_case
 from afismc.studies.claims import claims_from_dict
@@ -104,10 +104,11 @@ def experiment_from_data(data: dict, path: Path, text: str = "") -> Experiment:
     description = data.get("description", "")
     if not isinstance(description, str):
         raise ConfigError(f"{where}: key 'description' must be a string")
-    defaults = table_of(data, "defaults", where) or {}
+    defaults = with_files_resolved(table_of(data, "defaults", where) or {}, path.parent, f"{where}: defaults")
     raw_cases = data.get("cases")
     if not isinstance(raw_cases, list) or not raw_cases or not all(isinstance(r, dict) for r in raw_cases):
         raise ConfigError(f"{where}: key 'cases' must be a non-empty array of tables ([[cases]])")
+    raw_cases = [with_files_resolved(r, path.parent, f"{where}: cases[{i}]") for i, r in enumerate(raw_cases)]
     check_names([r["name"] if isinstance(r.get("name"), str) else "?" for r in raw_cases], where)
     cases = [checked(f"{where}: cases[{i}]", case_from_dict, defaults, raw, f"{where}: cases[{i}]")
              for i, raw in enumerate(raw_cases)]

@@ -12,9 +12,19 @@ import numpy as np  # noqa: E402
 
 from afismc.files import atomic  # noqa: E402
 
+#: the controller signals the figures draw in their own rows; every other ``ctrl_<name>`` a law
+#: records (a user's law's, say) gets a row of its own, named after it
+DRAWN_SIGNALS = ("ctrl_tau_nominal", "ctrl_tau_switching", "ctrl_s", "ctrl_kp", "ctrl_ki")
+
+
+def other_signals(sig: dict) -> list[str]:
+    """The controller signals of ``sig`` (``ctrl_<name>``) outside :data:`DRAWN_SIGNALS`, sorted."""
+    return sorted(k for k in sig if k.startswith("ctrl_") and k not in DRAWN_SIGNALS)
+
 
 def case_figure(result, path: Path) -> Path:
-    """theta_d and theta per joint, e, tau (with nominal and switching parts), s, scheduled gains."""
+    """theta_d and theta per joint, e, tau (with nominal and switching parts), s, scheduled gains,
+    and a row for each other signal the law records."""
     sig, t = result.signals, result.t_s
     n = sig["q_rad"].shape[1]
     rows = [("q", "angle (rad)"), ("e", "error e = q - q_d (rad)"), ("tau", "torque (N m)")]
@@ -22,6 +32,7 @@ def case_figure(result, path: Path) -> Path:
         rows.append(("s", "sliding variable s (rad/s)"))
     if "ctrl_kp" in sig:
         rows.append(("gains", "scheduled gains"))
+    rows += [(k, k[5:]) for k in other_signals(sig)]
     fig, axes = plt.subplots(len(rows), n, figsize=(4.2 * n, 2.3 * len(rows)), sharex=True, squeeze=False)
     for j in range(n):
         for r, (key, label) in enumerate(rows):
@@ -44,6 +55,8 @@ def case_figure(result, path: Path) -> Path:
                 ax2 = ax.twinx()
                 ax2.plot(t, sig["ctrl_ki"][:, j], "C1", lw=1, label="Ki (1/s^2)")
                 ax2.set_ylabel("Ki (1/s^2)", color="C1")
+            elif key.startswith("ctrl_"):
+                ax.plot(t, sig[key][:, j], lw=1)
             if j == 0:
                 ax.set_ylabel(label)
             if r == 0:

@@ -121,5 +121,5 @@ def test_as_printed_mass_matrix_error_size(states):
 
 
 def test_unknown_belief_lists_known():
-    with pytest.raises(ConfigError, match="known: 'corrected', 'as_printed'"):
+    with pytest.raises(ConfigError, match="allowed: 'mujoco', 'corrected', 'as_printed'"):
         make_belief("planar3", "exact")

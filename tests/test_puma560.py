@@ -118,8 +118,8 @@ def test_welding_errors(weld, weld_rad, message):
 
 
 def test_belief_model_pairs_are_checked():
-    with pytest.raises(ConfigError, match=r"unknown belief 'corrected' for model 'puma560'; known: 'nominal', "
-                                          r"'no_friction', 'rigid'"):
+    with pytest.raises(ConfigError, match=r"key 'belief' = 'corrected' is not allowed for model 'puma560'; "
+                                          r"allowed: 'mujoco', 'nominal', 'no_friction', 'rigid'"):
         make_belief(PlantOptions(model="puma560"), "corrected")
 
 
@@ -213,10 +213,11 @@ def test_tuning_improves_on_the_start_with_a_small_budget(tmp_path):
                                                       .read_text())["results"][0]["trace"]
     # the draws are seeded: the same candidates twice, other candidates for another seed
     params = exp.cases[0].controller_params
-    a = candidates(params, 5, 10.0, np.random.default_rng(1))
-    b = candidates(params, 5, 10.0, np.random.default_rng(1))
+    ctrl = exp.cases[0].controller
+    a = candidates(ctrl, params, 5, 10.0, np.random.default_rng(1))
+    b = candidates(ctrl, params, 5, 10.0, np.random.default_rng(1))
     assert a == b and a[0] == params and len(set(a)) == 5
-    fo = candidates(exp.cases[1].controller_params, 20, 10.0, np.random.default_rng(0))
+    fo = candidates(exp.cases[1].controller, exp.cases[1].controller_params, 20, 10.0, np.random.default_rng(0))
     assert all(0.5 <= c.lambda_order <= 1.5 for c in fo[1:])
 
 

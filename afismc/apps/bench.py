@@ -171,9 +171,65 @@ def bench_step(duration_s: float = 10.0, repeats: int = 5) -> tuple[dict, str]:
     }, buf.getvalue()
 
 
+#: the robots ``make bench`` times: name -> (plant table, belief, q0_rad of the sine reference)
+ROBOT_CASES = {
+    "planar3": ({"model": "planar3"}, "corrected", [0.0, 0.3, -0.3]),
+    "puma560_wrist_welded": ({"model": "puma560", "weld": ["j4", "j5", "j6"], "weld_rad": [0.0, 0.0, 0.0]},
+                             "nominal", [0.0, -0.7854, 1.5708]),
+    "puma560_joints_1_3_welded": ({"model": "puma560", "weld": ["j1", "j2", "j3"],
+                                   "weld_rad": [0.0, -0.7853981633974483, 1.5707963267948966]},
+                                  "nominal", [0.0, 0.0, 0.0]),
+    "puma560": ({"model": "puma560"}, "nominal", [0.0, -0.7854, 1.5708, 0.0, 0.0, 0.0]),
+    "ur5e": ({"mjcf": str(ROOT / "models" / "ur5e" / "ur5e.xml"), "tool_site": "tool"}, "mujoco",
+             [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]),
+}
+
+
+def _robot_case(plant: dict, belief: str, q0: list, duration_s: float):
+    from afismc.sim.case import case_from_dict
+
+    return case_from_dict({}, {"name": "bench", "controller": "afismc", "belief": belief, "plant": plant,
+                               "duration_s": duration_s,
+                               "reference": {"kind": "sine", "q0_rad": q0, "amplitude_rad": [0.2],
+                                             "frequency_hz": [0.25]}}, "bench")
+
+
+def bench_robots(duration_s: float = 5.0, repeats: int = 5, log=print) -> dict:
+    """For every robot of :data:`ROBOT_CASES`, the closed-loop AFISMC tick (no logging) and the bare
+    ``mj_step`` of the same model, called from Python as in :func:`bench_step`, in this process,
+    interleaved; the PUMA arms also with ``belief = "mujoco"`` (the thesis's runs keep the analytic
+    Newton-Euler belief)."""
+    out = {}
+    rows = [(name, plant, belief, q0) for name, (plant, belief, q0) in ROBOT_CASES.items()]
+    rows += [(f"{name}_belief_mujoco", plant, "mujoco", q0) for name, (plant, belief, q0) in ROBOT_CASES.items()
+             if name.startswith("puma560")]
+    for name, plant_table, belief, q0 in rows:
+        log(f"robots: {name} ({belief}) ...")
+        case = _robot_case(plant_table, belief, q0, duration_s)
+        plant = Plant(case.plant, case.control_period_s)
+        m, d = plant.model, plant.data
+        n_bare, q0a = 5000, np.asarray(q0, dtype=float)
+
+        def bare():
+            plant.reset(q0a, np.zeros_like(q0a))
+            for _ in range(n_bare):
+                mujoco.mj_step(m, d)
+
+        run_case(dataclasses.replace(case, duration_s=0.1))          # compile
+        bare_t, loop_t = [], []
+        for _ in range(repeats):
+            bare_t.append(_median_time(bare, 1) / n_bare)
+            loop_t.append(_median_time(lambda: run_case(case), 1) / case.n_steps)
+        mj_us, loop_us = float(np.median(bare_t)) * 1e6, float(np.median(loop_t)) * 1e6
+        out[name] = {"closed_loop_us": loop_us, "mj_step_us": mj_us, "ratio_to_mj_step": loop_us / mj_us,
+                     "belief": belief, "joints": plant.n_joints, "timestep_s": float(m.opt.timestep),
+                     "integrator": mujoco.mjtIntegrator(m.opt.integrator).name}
+    return out
+
+
 def bench_montecarlo(runs: int, out_root: Path, tree: Path = ROOT, extra: tuple = ()) -> dict:
     """``afismc montecarlo experiments/montecarlo.toml`` of source tree ``tree`` in a fresh process."""
-    cmd = [sys.executable, "-m", "afismc.apps.cli", "montecarlo", str(tree / "experiments" / "montecarlo.toml"),
+    cmd = [sys.executable, "-m", _module(tree, "cli"), "montecarlo", str(tree / "experiments" / "montecarlo.toml"),
            "--runs", str(runs), "--out", str(out_root), *extra]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tree, env=_env(tree))
@@ -231,13 +287,22 @@ def _env(tree: Path) -> dict:
 
 # both trees measured with MuJoCo's profiling timer off (afismc switches it off since it found that
 # it costs 40 % of a step; an older tree does not, and its ratio would then compare unlike steps)
-_STEP_SCRIPT = ("import json, sys, mujoco; mujoco.mj_resetCallbacks(); from afismc.apps.bench import bench_step; "
+def _module(tree: Path, name: str) -> str:
+    """``name``'s module in ``tree``'s own layout (afismc/apps/ after the package was grouped, the
+    top of afismc/ before): a name the tree lacks would be found in this tree by the editable install."""
+    return f"afismc.apps.{name}" if (tree / "afismc" / "apps" / f"{name}.py").exists() else f"afismc.{name}"
+
+
+# both trees measured with MuJoCo's profiling timer off (afismc switches it off since it found that
+# it costs 40 % of a step; an older tree does not, and its ratio would then compare unlike steps)
+_STEP_SCRIPT = ("import json, sys, mujoco; mujoco.mj_resetCallbacks(); from {module} import bench_step; "
                 "r, _ = bench_step(duration_s=float(sys.argv[1]), repeats=int(sys.argv[2])); print(json.dumps(r))")
 
 
 def bench_step_in(tree: Path, duration_s: float, repeats: int) -> dict:
     """:func:`bench_step` of source tree ``tree``, in a fresh process (so both trees start alike)."""
-    proc = subprocess.run([sys.executable, "-c", _STEP_SCRIPT, str(duration_s), str(repeats)], cwd=tree,
+    script = _STEP_SCRIPT.format(module=_module(tree, "bench"))
+    proc = subprocess.run([sys.executable, "-c", script, str(duration_s), str(repeats)], cwd=tree,
                           env=_env(tree), capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"bench_step in {tree} failed:\n{proc.stderr[-3000:]}")
@@ -334,13 +399,14 @@ def run_bench(out_dir: Path = Path("bench"), mc_runs: int = 1000, quick: bool = 
     fis = bench_fis(n_inputs=20 if quick else 200, repeats=2 if quick else 5)
     log("step: closed loop vs mj_step ...")
     step, profile = bench_step(duration_s=0.5 if quick else 10.0, repeats=1 if quick else 5)
+    robots = bench_robots(duration_s=0.5 if quick else 5.0, repeats=1 if quick else 5, log=log)
     log("peer: the tick a user would write without afismc ...")
     peer = bench_peer(step["closed_loop_us"], 0.02 if quick else 0.5)
     log(f"montecarlo: {mc_runs if not quick else 8} runs ...")
     with tempfile.TemporaryDirectory() as tmp:
         mc = bench_montecarlo(8 if quick else mc_runs, Path(tmp))
     study, ray = bench_study((8, 16) if quick else study_sizes, 8 if quick else mc_runs, log)
-    results = {"fis": fis, "step": step, "peer": peer, "montecarlo": mc, "study": study, "ray": ray,
+    results = {"fis": fis, "step": step, "robots": robots, "peer": peer, "montecarlo": mc, "study": study, "ray": ray,
                "machine": machine(),
                "quick": quick, "afismc": __version__}
     if against:

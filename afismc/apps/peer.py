@@ -19,8 +19,8 @@ import numpy as np
 
 from afismc.config import per_joint
 from afismc.controllers import fuzzy
+from afismc.robots import MODELS_DIR
 from afismc.sim.case import CaseConfig, initial_state, reference_arrays
-from afismc.sim.plant import MODELS_DIR
 
 
 def _model(q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

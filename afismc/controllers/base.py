@@ -71,6 +71,15 @@ class Controller:
     MODEL: ClassVar[Literal["full", "gravity", "none"]] = "none"
     #: the compiled law (see the module docstring)
     law: ClassVar[Any]
+    #: what ``afismc tune`` searches, by config field: "gain" (log-uniform within start / spread ..
+    #: start x spread, per joint when the start has a value per joint), "order" (uniform 0.5 .. 1.5)
+    #: or (low, high, "log" | "linear"); declared by the law, never guessed from a name
+    TUNABLE: ClassVar[dict[str, Any]] = {}
+
+    @classmethod
+    def is_compiled(cls) -> bool:
+        """Whether the law is a numba function the compiled tick can call (else: the Python tick)."""
+        return hasattr(cls.law, "py_func")
 
     def __init__(self, config, context: Context):
         if not isinstance(config, self.Config):

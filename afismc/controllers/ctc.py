@@ -53,6 +53,7 @@ class CTC(Controller):
     SIGNAL_UNITS = {"tau_nominal": "N m"}
     MODEL = "full"
     law = staticmethod(ctc_law)
+    TUNABLE = {"kp_per_s2": "gain", "kd_per_s": "gain"}
 
     @staticmethod
     def params(config, context):

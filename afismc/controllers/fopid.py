@@ -132,6 +132,8 @@ class FOPID(Controller):
     SIGNAL_UNITS = {"tau_nominal": "N m", "kp": "N m/rad", "ki": "N m/(rad s^lambda)"}
     MODEL = "gravity"
     law = staticmethod(fopid_law)
+    TUNABLE = {"kp_nm_per_rad": "gain", "ki_nm_per_rad_s": "gain", "kd_nm_s_per_rad": "gain",
+               "lambda_order": "order", "mu_order": "order"}
 
     @staticmethod
     def params(config, context):

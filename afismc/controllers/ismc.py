@@ -359,3 +359,4 @@ class ISMC(Controller):
         return np.clip(tau0 + tau1, -self.torque_limit_nm, self.torque_limit_nm)            # (3.60)
 
     law = staticmethod(ismc_law)
+    TUNABLE = {"kp_per_s": "gain", "ki_per_s2": "gain", "gamma_nm": "gain"}

@@ -114,6 +114,7 @@ class PID(Controller):
     SIGNAL_UNITS = {"tau_nominal": "N m"}
     MODEL = "gravity"
     law = staticmethod(pid_law)
+    TUNABLE = {"kp_nm_per_rad": "gain", "ki_nm_per_rad_s": "gain", "kd_nm_s_per_rad": "gain"}
 
     @staticmethod
     def params(config, context):

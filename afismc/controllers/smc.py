@@ -65,6 +65,7 @@ class SMC(Controller):
     SIGNAL_UNITS = {"s": "rad/s", "tau_nominal": "N m", "tau_switching": "N m"}
     MODEL = "full"
     law = staticmethod(smc_law)
+    TUNABLE = {"lambda_per_s": "gain", "gain_nm": "gain"}
 
     @staticmethod
     def params(config, context):

@@ -32,6 +32,7 @@ import numpy as np
 from afismc.errors import RecordError
 from afismc.files import atomic
 from afismc.logs.mcap_log import read_mcap, verify
+from afismc.plots import other_signals
 
 TIMELINE = "sim_time"
 
@@ -126,6 +127,7 @@ def blueprint(record: RunRecord):
         plots.append(rrb.TimeSeriesView(origin="/plots/s", name="sliding variable s (rad/s)"))
     if "ctrl_kp" in sig:
         plots.append(rrb.TimeSeriesView(origin="/plots/gains", name="scheduled gains kp (1/s), ki (1/s^2)"))
+    plots += [rrb.TimeSeriesView(origin=f"/plots/signals/{k[5:]}", name=k[5:]) for k in other_signals(sig)]
     trail = rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.infinite(),
                                  end=rrb.TimeRangeBoundary.cursor_relative())
     # camera: looking at the tool path from -y (the planar arm's plane is x-z), back by the reach
@@ -189,6 +191,8 @@ def _log_run(rr, rec, record: RunRecord, root: str = "", label: str = "", colour
         for g in ("kp", "ki"):
             if f"ctrl_{g}" in sig:
                 _series(rr, rec, f"{plots}/gains/{jn}/{g}", t, sig[f"ctrl_{g}"][:, j], f"{tag}{g} {jn}")
+        for k in other_signals(sig):
+            _series(rr, rec, f"{plots}/signals/{k[5:]}/{jn}", t, sig[k][:, j], f"{tag}{k[5:]} {jn}", c)
 
 
 def _write(path: Path, recording_id: str, title: str, bp, log) -> Path:

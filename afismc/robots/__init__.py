@@ -1,4 +1,4 @@
-"""Model beliefs: the analytic model a controller computes torques from.
+"""The robots: one record per arm (:class:`Robot`), and the beliefs a controller computes from.
 
 A belief is never the plant.  Every belief offers, vectorised over leading axes (shape (..., n)):
 
@@ -12,61 +12,69 @@ A belief is never the plant.  Every belief offers, vectorised over leading axes 
 * ``kernels()``                        the compiled functions behind the two, for compiled callers
   (:class:`BeliefKernels`)
 
-Registered beliefs, by (model, name): see :data:`BELIEFS`.
+Registered robots (:data:`ROBOTS`): ``planar3`` and ``puma560``, each one module of this package
+plus its MJCF in ``models/``; any other arm comes from its MJCF (``plant.mjcf``).  Every robot has
+the belief ``"mujoco"`` (a second MuJoCo model, :mod:`afismc.robots.mujoco_belief`); the registered
+ones add their analytic models, the oracles.
 """
 
 from __future__ import annotations
 
-from typing import Protocol
-
-import numpy as np
-
 from afismc.errors import ConfigError
-from afismc.robots.beliefs import BeliefKernels
+from afismc.robots import planar3, puma560
+from afismc.robots.beliefs import Belief, BeliefKernels
+from afismc.robots.mujoco_belief import MujocoBelief, MujocoBeliefOptions
 from afismc.robots.planar3 import Planar3AsPrinted, Planar3Corrected, Planar3Params
 from afismc.robots.puma560 import Puma560Belief, Puma560Params
+from afismc.robots.robot import MODELS_DIR, Robot, build_spec, robot_from_mjcf
+
+#: the registered robots, by name (``plant.model``)
+ROBOTS: dict[str, Robot] = {r.name: r for r in (planar3.ROBOT, puma560.ROBOT)}
+
+#: every belief name any robot may have ("mujoco" is every robot's)
+BELIEF_NAMES = ("mujoco",) + tuple(sorted({n for r in ROBOTS.values() for n in r.beliefs}))
 
 
-class Belief(Protocol):
-    name: str
-    n_joints: int
-
-    def mass_matrix(self, q: np.ndarray) -> np.ndarray: ...
-    def coriolis(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray: ...
-    def gravity(self, q: np.ndarray) -> np.ndarray: ...
-    def bias(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray: ...
-    def terms_into(self, q: np.ndarray, dq: np.ndarray, M: np.ndarray, N: np.ndarray) -> None: ...
-    def gravity_into(self, q: np.ndarray, g: np.ndarray) -> None: ...
-    def kernels(self) -> BeliefKernels: ...
-
-
-BELIEFS = {
-    ("planar3", "corrected"): lambda opts: Planar3Corrected(),
-    ("planar3", "as_printed"): lambda opts: Planar3AsPrinted(),
-    ("puma560", "nominal"): lambda opts: Puma560Belief("nominal", opts.weld, opts.weld_rad),
-    ("puma560", "no_friction"): lambda opts: Puma560Belief("no_friction", opts.weld, opts.weld_rad),
-    ("puma560", "rigid"): lambda opts: Puma560Belief("rigid", opts.weld, opts.weld_rad),
-}
-
-
-class _ModelOnly:
-    """A model name standing for plant options with nothing welded."""
-
-    def __init__(self, model: str):
-        self.model, self.weld, self.weld_rad = model, (), ()
-
-
-def make_belief(plant, name: str) -> Belief:
-    """The belief ``name`` about a plant (its :class:`~afismc.sim.plant.PlantOptions`, or a model name
-    for a model without variants that matter); an unknown pair lists the known ones."""
-    opts = _ModelOnly(plant) if isinstance(plant, str) else plant
+def robot_of(plant) -> Robot:
+    """The robot of plant options (``mjcf`` read from its file, else ``model`` registered), or of
+    a registered robot's name."""
+    if isinstance(plant, str):
+        name, mjcf, site = plant, None, None
+    else:
+        name, mjcf, site = plant.model, plant.mjcf, plant.tool_site
+    if mjcf is not None:
+        return robot_from_mjcf(mjcf, site)
     try:
-        make = BELIEFS[(opts.model, name)]
+        robot = ROBOTS[name]
     except KeyError:
-        known = ", ".join(f"{n!r}" for (m, n) in BELIEFS if m == opts.model) or "none"
-        raise ConfigError(f"unknown belief {name!r} for model {opts.model!r}; known: {known}") from None
-    return make(opts)
+        raise ConfigError(f"plant.model = {name!r} is not a registered robot; allowed: "
+                          + ", ".join(repr(n) for n in ROBOTS) + " (or plant.mjcf = your arm's MJCF)") from None
+    if site is not None and site != robot.site:
+        raise ConfigError(f"plant.tool_site = {site!r}: robot {name} has its tool site {robot.site!r}; "
+                          "plant.tool_site is for an arm read from plant.mjcf")
+    return robot
 
 
-__all__ = ["Belief", "BeliefKernels", "BELIEFS", "make_belief", "Planar3Corrected", "Planar3AsPrinted", "Planar3Params",
-           "Puma560Belief", "Puma560Params"]
+def make_belief(plant, name: str, options: MujocoBeliefOptions | None = None) -> Belief:
+    """The belief ``name`` about a plant (its :class:`~afismc.sim.plant.PlantOptions`, or a
+    registered robot's name): one of the robot's analytic beliefs, or ``"mujoco"`` built with
+    ``options``; an unknown name lists the robot's."""
+    robot = robot_of(plant)
+    weld, weld_rad = ((), ()) if isinstance(plant, str) else (plant.weld, plant.weld_rad)
+    if name == "mujoco":
+        return MujocoBelief(robot, weld, weld_rad, options or MujocoBeliefOptions())
+    if options is not None and options != MujocoBeliefOptions():
+        raise ConfigError(f"belief_model is set but belief = {name!r}; belief_model makes the belief 'mujoco' "
+                          "wrong on purpose (set belief = 'mujoco', or remove belief_model)")
+    try:
+        make = robot.beliefs[name]
+    except KeyError:
+        known = ", ".join(repr(n) for n in ("mujoco", *robot.beliefs))
+        raise ConfigError(f"key 'belief' = {name!r} is not allowed for model {robot.name!r}; allowed: "
+                          f"{known}") from None
+    return make(weld, weld_rad)
+
+
+__all__ = ["Belief", "BeliefKernels", "BELIEF_NAMES", "MODELS_DIR", "MujocoBelief", "MujocoBeliefOptions", "ROBOTS",
+           "Robot", "build_spec", "make_belief", "robot_from_mjcf", "robot_of", "Planar3Corrected", "Planar3AsPrinted",
+           "Planar3Params", "Puma560Belief", "Puma560Params"]

@@ -24,7 +24,9 @@ import numba
 import numpy as np
 
 from afismc.config import param
+from afismc.robots import planar3_kinematics
 from afismc.robots.beliefs import BeliefKernels
+from afismc.robots.robot import MODELS_DIR, Robot
 
 
 @dataclass(frozen=True)
@@ -300,3 +302,22 @@ def _as_printed_gravity(unused_f, unused_i, q, g):
     zero = np.zeros(3)
     for r in range(q.shape[0]):
         _as_printed_row(q[r], zero, M, bv, g[r])
+
+
+def _tool_position(weld: tuple[str, ...], weld_rad: tuple[float, ...]):
+    """The closed-form tool point (eqs. 3.11-3.12; thesis (X, Y) is world (x, z)), q (N, 3) -> (N, 3) m."""
+    if weld:
+        return None                          # the closed form is for the whole arm; MuJoCo's otherwise
+
+    def tool(q):
+        pose = planar3_kinematics.forward(q)
+        return np.stack([pose[:, 0], np.zeros(len(q)), pose[:, 1]], axis=-1)
+    return tool
+
+
+#: the planar 3-link arm of the thesis (Table 3.2, models/planar3.xml)
+ROBOT = Robot(name="planar3", mjcf_path=MODELS_DIR / "planar3.xml", joints=("j1", "j2", "j3"),
+              actuators=("m1", "m2", "m3"), links=("link1", "link2", "link3"), site="tip",
+              beliefs={"corrected": lambda weld, weld_rad: Planar3Corrected(),
+                       "as_printed": lambda weld, weld_rad: Planar3AsPrinted()},
+              tool_position=_tool_position, default_belief="corrected")

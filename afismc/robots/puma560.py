@@ -24,6 +24,7 @@ import numba
 import numpy as np
 
 from afismc.robots.beliefs import BeliefKernels
+from afismc.robots.robot import MODELS_DIR, Robot
 
 HALF_PI = np.pi / 2
 
@@ -333,3 +334,12 @@ def _gravity_packed(pf, active, q, g):
     links = pf[:60].reshape((6, 10))
     zero = np.zeros((q.shape[0], n))
     _rne_batch(links, active, pf[60:66], q, zero, zero, pf[66 + 2 * n], g)
+
+
+#: the PUMA 560 of Corke and Armstrong (REFERENCE §8, models/puma560.xml)
+ROBOT = Robot(name="puma560", mjcf_path=MODELS_DIR / "puma560.xml", joints=tuple(f"j{i}" for i in range(1, 7)),
+              actuators=tuple(f"m{i}" for i in range(1, 7)), links=tuple(f"link{i}" for i in range(1, 7)),
+              site="tool", beliefs={name: (lambda weld, weld_rad, name=name: Puma560Belief(name, weld, weld_rad))
+                                    for name in ("nominal", "no_friction", "rigid")},
+              tool_position=lambda weld, weld_rad: Puma560Belief("rigid", weld, weld_rad).tool_position,
+              default_belief="nominal")

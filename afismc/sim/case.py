@@ -13,8 +13,10 @@ A :class:`CaseConfig` says everything that makes a run (it is what gets logged).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import functools
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -22,10 +24,10 @@ import numpy as np
 from afismc.config import build, param
 from afismc.controllers import Context, Controller, controller_class, controller_config, make_controller
 from afismc.errors import ConfigError
-from afismc.robots import Puma560Belief, make_belief
-from afismc.robots import planar3_kinematics as kinematics
+from afismc.robots import MujocoBeliefOptions, make_belief, robot_of
+from afismc.robots.kinematics import SiteKinematics
 from afismc.sim import metrics, references, uncertainty
-from afismc.sim.plant import MODELS, Plant, PlantOptions, active_joints
+from afismc.sim.plant import Plant, PlantOptions, active_joints
 
 
 @dataclass(frozen=True)
@@ -34,9 +36,11 @@ class CaseConfig:
     name: str = param(doc="the case's name (its files are named after it)")
     controller: str = param(doc="a registered controller (afismc list)")
     controller_params: Any = param(None, doc="the controller's frozen config (its Config dataclass)")
-    belief: Literal["corrected", "as_printed", "nominal", "no_friction", "rigid"] = param(
-        "corrected", doc="the controller's model: planar3 corrected | as_printed; puma560 nominal | "
-                         "no_friction | rigid")
+    belief: str = param("corrected", doc="the controller's model: mujoco (any arm: a second MuJoCo model, see "
+                                         "belief_model); planar3 corrected | as_printed; puma560 nominal | "
+                                         "no_friction | rigid")
+    belief_model: MujocoBeliefOptions = param(MujocoBeliefOptions(), doc="how belief = 'mujoco' differs from the "
+                                              "plant's MJCF (its own file, link scales, friction, armature)")
     plant: PlantOptions = param(PlantOptions(), doc="the true plant (model, integration, variants)")
     reference: Any = param(references.RampRef(), doc="the reference trajectory (a table with its kind)")
     uncertainty: uncertainty.UncertaintyConfig = param(uncertainty.UncertaintyConfig(),
@@ -73,7 +77,7 @@ def draw(case: CaseConfig, n_joints: int) -> Draws:
     (``disturbance_spread``).  A quantity that is not random draws nothing."""
     u = case.uncertainty
     rng = np.random.default_rng(case.seed)
-    n_links = len(MODELS[case.plant.model]["links"])
+    n_links = len(robot_of(case.plant).links)
     scales = uncertainty.link_scales(u, n_links, rng)
     nq, ndq = uncertainty.measurement_noise(u, case.n_steps, n_joints, rng)
     amp = uncertainty.disturbance_amplitude_nm(u, n_joints, rng)
@@ -120,7 +124,7 @@ RECORD_LIMIT_BYTES = 2 * 1024**3
 def record_bytes(case: CaseConfig, n_signals: int = 8) -> int:
     """Bytes a recorded run of ``case`` allocates (every signal of afismc.sim.signals, float64)."""
     n = len(active_joints(case.plant))
-    nb = len(MODELS[case.plant.model]["links"]) + 1
+    nb = len(robot_of(case.plant).links) + 1
     per_tick = 8 * (n * (8 + n_signals) + 6 + nb * 7)
     return case.n_steps * per_tick
 
@@ -148,7 +152,7 @@ def assemble(case: CaseConfig, controller: Controller | None = None) -> Assemble
         controller = controller_for(case, plant)
     controller.reset(1)
     t = np.arange(case.n_steps) * plant.control_period_s
-    q_des, dq_des, ddq_des = reference_arrays(case.reference, case.n_steps, plant.control_period_s, n)
+    q_des, dq_des, ddq_des = reference_arrays(case.reference, case.n_steps, plant.control_period_s, n, case.plant)
     return Assembled(case, plant, controller, t, q_des, dq_des, ddq_des,
                      tip_reference(case.plant, case.reference, case.n_steps, plant.control_period_s, n),
                      draws, disturbance_wave(case.uncertainty, case.n_steps, plant.control_period_s))
@@ -156,18 +160,18 @@ def assemble(case: CaseConfig, controller: Controller | None = None) -> Assemble
 
 def controller_for(case: CaseConfig, plant: Plant) -> Controller:
     """The case's controller with its belief, for ``plant``'s joints, tick and limits."""
-    belief = make_belief(case.plant, case.belief)
+    belief = make_belief(case.plant, case.belief, case.belief_model)
     ctx = Context(belief, plant.n_joints, plant.control_period_s, plant.torque_limit_nm)
     return make_controller(case.controller, case.controller_params, ctx)
 
 
 @functools.lru_cache(maxsize=64)
-def reference_arrays(reference, n_steps: int, dt_s: float, n_joints: int):
-    """(q_d, dq_d, ddq_d), each (N, n), of a reference on the tick grid (cached: a study's runs
-    share them; the arrays are read-only)."""
+def reference_arrays(reference, n_steps: int, dt_s: float, n_joints: int, plant: PlantOptions | None = None):
+    """(q_d, dq_d, ddq_d), each (N, n), of a reference on the tick grid, for ``plant``'s arm
+    (cached: a study's runs share them; the arrays are read-only)."""
     t = np.arange(n_steps) * dt_s
     with np.errstate(all="ignore"):
-        arrays = references.sample(reference, t, n_joints)
+        arrays = references.sample(reference, t, n_joints, plant)
     names = ("q_d", "dq_d", "ddq_d")
     for name, a in zip(names, arrays):
         if not np.isfinite(a).all():
@@ -183,7 +187,7 @@ def reference_arrays(reference, n_steps: int, dt_s: float, n_joints: int):
 @functools.lru_cache(maxsize=64)
 def tip_reference(plant: PlantOptions, reference, n_steps: int, dt_s: float, n_joints: int) -> np.ndarray:
     """The tool point of q_d at every tick (world m, (N, 3)), read-only and cached."""
-    tip = tip_function(plant)(reference_arrays(reference, n_steps, dt_s, n_joints)[0])
+    tip = tip_function(plant)(reference_arrays(reference, n_steps, dt_s, n_joints, plant)[0])
     tip.flags.writeable = False
     return tip
 
@@ -207,19 +211,49 @@ def initial_state(case: CaseConfig, q_des: np.ndarray, dq_des: np.ndarray):
 
 
 def tip_function(plant: PlantOptions):
-    """The model's forward kinematics (independent of MuJoCo): q (rad, (N, n)) -> tool point
-    (world m, (N, 3))."""
-    if plant.model == "planar3":
-        def planar(q):
-            pose = kinematics.forward(q)
-            return np.stack([pose[:, 0], np.zeros(len(q)), pose[:, 1]], axis=-1)
-        return planar
-    if plant.model == "puma560":
-        return Puma560Belief("rigid", plant.weld, plant.weld_rad).tool_position
-    raise ConfigError(f"no kinematics for model {plant.model!r}")
+    """The arm's forward kinematics: q (rad, (N, n)) -> tool point (world m, (N, 3)): its closed
+    form where the robot has one (independent of MuJoCo), else its own MuJoCo kinematics; an arm
+    without a tool site has no tool point (NaN)."""
+    robot = robot_of(plant)
+    closed = robot.tool_position(plant.weld, plant.weld_rad) if robot.tool_position is not None else None
+    if closed is not None:
+        return closed
+    if robot.site is None:
+        return lambda q: np.full((len(q), 3), np.nan)
+    return SiteKinematics(robot, plant.weld, plant.weld_rad).forward
 
 
 # --- from plain data ------------------------------------------------------------------------------
+
+#: the keys of a case that name a file: (table, key)
+FILE_KEYS = (("plant", "mjcf"), ("belief_model", "mjcf"))
+
+
+def with_files_resolved(table: dict, base: Path, where: str) -> dict:
+    """``table`` (a case or the defaults) with its file keys (:data:`FILE_KEYS`, and a law named
+    as ``file.py:Class``) made absolute paths, relative ones taken from ``base`` (the experiment
+    file's folder); a copy.  Naming a
+    registered ``plant.model`` beside ``plant.mjcf`` is refused (one of them says which arm)."""
+    out = dict(table)
+    law = out.get("controller")
+    if isinstance(law, str) and ".py:" in law:          # a law in a file: laws.py:Class
+        file, _, cls = law.rpartition(":")
+        file_path = Path(file).expanduser()
+        out["controller"] = f"{(file_path if file_path.is_absolute() else base / file_path).resolve()}:{cls}"
+    for outer, key in FILE_KEYS:
+        sub = out.get(outer)
+        if not isinstance(sub, dict) or key not in sub:
+            continue
+        value = sub[key]
+        if not isinstance(value, str) or not value:
+            raise ConfigError(f"{where}: key '{outer}.{key}' = {value!r} must be the path of an MJCF file (a string)")
+        if outer == "plant" and "model" in sub:
+            raise ConfigError(f"{where}: keys 'plant.model' and 'plant.mjcf' both name the arm; allowed: one of them")
+        file = Path(value).expanduser()
+        out[outer] = dict(sub, **{key: str((file if file.is_absolute() else base / file).resolve())})
+    return out
+
+
 
 def merge(base: dict, over: dict) -> dict:
     """``over`` merged onto ``base`` (tables key by key, anything else replaced), as new dicts."""
@@ -268,6 +302,11 @@ def case_from_dict(defaults: dict, raw: dict, where: str = "<case>", check: bool
                 raise ConfigError(f"{where}: key 'thesis.{k}' = {v!r} must be a finite number")
         merged["thesis"] = {k: float(v) for k, v in thesis.items()}
     case = build(CaseConfig, merged, where=where)
+    if "belief" not in merged:                  # the arm's own default: its analytic model, or MuJoCo's
+        try:
+            case = dataclasses.replace(case, belief=robot_of(case.plant).default_belief)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
     if not check:
         return case
     try:

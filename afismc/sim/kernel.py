@@ -21,35 +21,14 @@ Every run (a single case, each run of a study) goes through this function; the P
 
 from __future__ import annotations
 
-import ctypes
-import glob
-import os
 from typing import NamedTuple
 
-import mujoco
 import numba
 import numpy as np
 
+from afismc.robots.mjc import mj_kinematics as _mj_kinematics
+from afismc.robots.mjc import mj_step as _mj_step
 from afismc.sim.metrics import accumulate
-
-
-def _library() -> ctypes.CDLL:
-    here = os.path.dirname(mujoco.__file__)
-    paths = sorted(glob.glob(os.path.join(here, "libmujoco.so*"))) + sorted(
-        glob.glob(os.path.join(here, "libmujoco*.dylib")))
-    for path in paths:
-        try:
-            return ctypes.CDLL(path)
-        except OSError:
-            continue
-    raise ImportError(f"afismc.sim.kernel: MuJoCo's shared library is not next to the mujoco package "
-                      f"({here}; looked for libmujoco.so*, libmujoco*.dylib)")
-
-
-_LIB = _library()
-_PROTO = ctypes.CFUNCTYPE(None, ctypes.c_size_t, ctypes.c_size_t)
-_mj_step = _PROTO(ctypes.cast(_LIB.mj_step, ctypes.c_void_p).value)
-_mj_kinematics = _PROTO(ctypes.cast(_LIB.mj_kinematics, ctypes.c_void_p).value)
 
 #: which belief terms a law reads (Controller.MODEL) as the tick's flag
 MODEL_FLAGS = {"none": 0, "gravity": 1, "full": 2}
@@ -143,7 +122,7 @@ def run_ticks(k0, k1, pv, warning_count, inp, rec, sums, law, params, state, out
                 rec.tau_applied_nm[k, i] = applied
         _mj_kinematics(pv.model_address, pv.data_address)    # 5. record the poses of this state
         for j in range(3):
-            tip[j] = pv.site_xpos[pv.site, j]
+            tip[j] = pv.site_xpos[pv.site, j] if pv.site >= 0 else np.nan   # no tool site: no tool point
         if record:
             for j in range(3):
                 rec.tip_m[k, j] = tip[j]

@@ -12,7 +12,7 @@ index   MJCF joint   actuator   units
 ======  ===========  =========  ==========================================
 
 (for ``planar3``; ``puma560`` has j1..j6 / m1..m6, minus the welded ones; every model lists
-its joints in its MJCF and in :data:`MODELS`).
+its joints in its MJCF and in its :class:`~afismc.robots.Robot` record).
 
 Welding (``PlantOptions.weld``): each named joint is removed with ``MjSpec`` and its body fixed at
 the given angle (the body's frame turned about the joint axis), and the joint's actuator removed;
@@ -35,18 +35,16 @@ may touch, resolved once) and hands back to :meth:`Plant.check` (the divergence 
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Literal, NamedTuple
 
 import mujoco
 import numpy as np
 
-from afismc.config import param, per_joint
+from afismc.config import param
 from afismc.errors import ConfigError
+from afismc.robots import build_spec, robot_of
 
-MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 #: physics steps per control tick at most (more is a run that never ends: 1e-9 s steps, say)
 MAX_SUBSTEPS = 10_000
 
@@ -56,25 +54,6 @@ MAX_SUBSTEPS = 10_000
 # its profiler timers, so it resets them to MuJoCo's defaults (none), through MuJoCo's public
 # ``mj_resetCallbacks``.  Physics is unchanged (tested bit for bit); only ``MjData.timer`` stays 0.
 mujoco.mj_resetCallbacks()
-
-#: model name -> (MJCF file, joint names, actuator names, link body names, tool site)
-MODELS: dict[str, dict] = {
-    "planar3": {
-        "file": "planar3.xml",
-        "joints": ("j1", "j2", "j3"),
-        "actuators": ("m1", "m2", "m3"),
-        "links": ("link1", "link2", "link3"),
-        "site": "tip",
-    },
-    "puma560": {
-        "file": "puma560.xml",
-        "joints": ("j1", "j2", "j3", "j4", "j5", "j6"),
-        "actuators": ("m1", "m2", "m3", "m4", "m5", "m6"),
-        "links": ("link1", "link2", "link3", "link4", "link5", "link6"),
-        "site": "tool",
-    },
-}
-
 
 def _as_index(idx: np.ndarray):
     """``idx`` as a slice when it is a contiguous rising range (indexing then gives views)."""
@@ -99,7 +78,12 @@ class PlantOptions:
     Per-joint and per-link tuples take one value (applied to all) or one per joint/link.
     """
 
-    model: Literal["planar3", "puma560"] = param("planar3", doc="the MJCF in models/ (planar3.xml, puma560.xml)")
+    model: str = param("planar3", doc="a registered robot (planar3, puma560: afismc list --robots); "
+                                      "ignored for an arm read from plant.mjcf")
+    mjcf: str | None = param(None, doc="your arm's MJCF, a path relative to the experiment file (its hinge "
+                                       "or slide joints, one motor each); None: the registered plant.model")
+    tool_site: str | None = param(None, doc="the MJCF site that is the arm's tool point (plant.mjcf only); "
+                                            "None: no tool point (Cartesian references and metrics need one)")
     timestep_s: float | None = param(None, gt=0.0, le=0.1,
                                      doc="physics step in s; None keeps the MJCF's value")
     integrator: Literal["RK4", "Euler", "implicit", "implicitfast", "file"] = param(
@@ -117,88 +101,8 @@ class PlantOptions:
     weld_rad: tuple[float, ...] = param((), empty_ok=True, doc="the angle of each welded joint, rad")
 
 
-_INTEGRATORS = {
-    "RK4": mujoco.mjtIntegrator.mjINT_RK4,
-    "Euler": mujoco.mjtIntegrator.mjINT_EULER,
-    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
-    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
-}
-
 _BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
                  mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADCTRL)
-
-
-@functools.lru_cache(maxsize=None)
-def _parsed(file: str) -> mujoco.MjSpec:
-    """The MJCF file parsed, never edited (:func:`build_spec` edits copies)."""
-    return mujoco.MjSpec.from_file(str(MODELS_DIR / file))
-
-
-def build_spec(options: PlantOptions) -> mujoco.MjSpec:
-    """The model's MjSpec with ``options``' variants applied (no XML text is edited)."""
-    info = MODELS[options.model]
-    spec = _parsed(info["file"]).copy()          # parsed once per process (a copy is 25x cheaper)
-    links, joints = info["links"], info["joints"]
-    mass = per_joint(options.mass_scale, len(links), "plant.mass_scale")
-    inertia = per_joint(options.inertia_scale, len(links), "plant.inertia_scale")
-    for name, km, ki in zip(links, mass, inertia):
-        body = spec.body(name)
-        body.mass = body.mass * km
-        body.inertia = np.asarray(body.inertia) * ki
-        if np.isfinite(body.fullinertia[0]):     # unset fullinertia is [nan, 0, 0, 0, 0, 0]
-            body.fullinertia = np.asarray(body.fullinertia) * ki
-    for key in ("damping_nm_s_per_rad", "frictionloss_nm", "armature_kg_m2"):
-        value = getattr(options, key)
-        if value is None:
-            continue
-        values = per_joint(value, len(joints), f"plant.{key}")
-        for name, v in zip(joints, values):
-            joint = spec.joint(name)
-            if key == "damping_nm_s_per_rad":
-                joint.damping = [float(v), 0.0, 0.0]  # MuJoCo 4: [linear, higher-order terms]
-            elif key == "frictionloss_nm":
-                joint.frictionloss = float(v)
-            else:
-                joint.armature = float(v)
-    _weld(spec, options, info)
-    if options.timestep_s is not None:
-        spec.option.timestep = options.timestep_s
-    if options.integrator != "file":
-        spec.option.integrator = _INTEGRATORS[options.integrator]
-    return spec
-
-
-def _weld(spec: mujoco.MjSpec, options: PlantOptions, info: dict) -> None:
-    """Remove the welded joints (and their actuators); fix their bodies at the weld angles."""
-    if len(options.weld) != len(options.weld_rad):
-        raise ConfigError(f"plant.weld names {len(options.weld)} joints but plant.weld_rad has "
-                          f"{len(options.weld_rad)} angles; give one angle per welded joint")
-    if len(set(options.weld)) != len(options.weld):
-        raise ConfigError(f"plant.weld names a joint twice: {list(options.weld)}")
-    joints = info["joints"]
-    if len(set(options.weld)) >= len(joints):
-        raise ConfigError(f"plant.weld welds every joint of {options.model} ({', '.join(joints)}); allowed: at "
-                          "most all but one")
-    for name, angle in zip(options.weld, options.weld_rad):
-        if name not in joints:
-            raise ConfigError(f"plant.weld: model {options.model} has no joint {name!r}; allowed: "
-                              + ", ".join(joints))
-        joint = spec.joint(name)
-        lo, hi = (float(x) for x in joint.range)
-        if lo < hi and not lo <= angle <= hi:
-            raise ConfigError(f"plant.weld_rad: {name} = {angle} rad is outside its range [{lo}, {hi}] rad")
-        if np.any(np.asarray(joint.pos) != 0.0):
-            raise ConfigError(f"plant.weld: joint {name} is not at its body's origin; cannot weld it")
-        body = joint.parent
-        axis = np.asarray(joint.axis, dtype=float)
-        axis = axis / np.linalg.norm(axis)
-        turn = np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis])
-        q = np.empty(4)
-        mujoco.mju_mulQuat(q, np.asarray(body.quat, dtype=float), turn)
-        body.quat = q
-        act = info["actuators"][joints.index(name)]
-        spec.delete(spec.actuator(act))
-        spec.delete(joint)
 
 
 def lean(model: mujoco.MjModel) -> mujoco.MjModel:
@@ -243,7 +147,7 @@ class PlantView(NamedTuple):
 
 def active_joints(options: PlantOptions) -> tuple[str, ...]:
     """The joints that remain after welding, in the model's order."""
-    return tuple(j for j in MODELS[options.model]["joints"] if j not in options.weld)
+    return tuple(j for j in robot_of(options).joints if j not in options.weld)
 
 
 class Plant:
@@ -256,15 +160,18 @@ class Plant:
 
     def __init__(self, options: PlantOptions, control_period_s: float):
         self.options = options
+        self.robot = robot = robot_of(options)
+        spec = build_spec(robot, options)            # bad options are refused here, naming the key
         try:
-            self.model = lean(build_spec(options).compile())
+            self.model = lean(spec.compile())
         except ValueError as exc:                     # MuJoCo's compiler refuses the variant
-            raise ConfigError(f"plant: MuJoCo cannot compile model {options.model} with these options "
+            raise ConfigError(f"plant: MuJoCo cannot compile model {robot.name} with these options "
                               "(mass_scale, inertia_scale, damping, frictionloss, armature, timestep_s): "
                               f"{exc}") from None
         self.data = mujoco.MjData(self.model)
         if not self.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_AUTORESET:
-            raise ConfigError(f"model {options.model}: MuJoCo's autoreset must be disabled in the MJCF")
+            raise ConfigError(f"{robot.mjcf_path}: MuJoCo's autoreset must be disabled in the MJCF "
+                              "(<option><flag autoreset=\"disable\"/></option>): afismc never resets a diverging run")
         self.timestep_s = float(self.model.opt.timestep)
         ratio = control_period_s / self.timestep_s
         if not ratio <= MAX_SUBSTEPS:
@@ -277,20 +184,20 @@ class Plant:
                 f"timestep_s = {self.timestep_s!r} (ratio {ratio:.6g})")
         self.n_substeps = n_sub
         self.control_period_s = n_sub * self.timestep_s
-        info = MODELS[options.model]
         self.joint_names: tuple[str, ...] = active_joints(options)
-        self.link_names: tuple[str, ...] = info["links"]
+        self.link_names: tuple[str, ...] = robot.links
         m = self.model
         jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in self.joint_names]
         self._qadr = np.array([m.jnt_qposadr[j] for j in jid])
         self._dadr = np.array([m.jnt_dofadr[j] for j in jid])
-        aid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, info["actuators"][info["joints"].index(j)])
+        aid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, robot.actuators[robot.joints.index(j)])
                for j in self.joint_names]
         if min(jid + aid) < 0:
-            raise ConfigError(f"model {options.model}: a joint or actuator named in MODELS is missing")
+            raise ConfigError(f"model {robot.name}: a joint or actuator of its Robot record is missing from "
+                              f"{robot.mjcf_path}")
         self._aid = np.array(aid)
         #: the tool site's id in the compiled model
-        self.site_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, info["site"])
+        self.site_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.site) if robot.site else -1
         self.link_body_ids = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)
                                        for n in self.link_names])
         self.n_joints = len(jid)
@@ -450,6 +357,8 @@ class Plant:
         if self._fresh == "":
             mujoco.mj_kinematics(self.model, self.data)
             self._fresh = "kinematics"
+        if self.site_id < 0:
+            return np.full(3, np.nan)            # an arm without a tool site has no tool point
         return self._site_xpos[self.site_id]
 
     def body_poses(self) -> tuple[np.ndarray, np.ndarray]:
@@ -484,12 +393,12 @@ class Plant:
     def mjcf(self) -> str:
         """The model as MJCF text, exactly as it runs (variants applied; rebuilt from the options,
         so a plant keeps no spec in memory)."""
-        return build_spec(self.options).to_xml()
+        return build_spec(self.robot, self.options).to_xml()
 
     def describe(self) -> dict:
         """Derived facts about this plant, for logs and summaries."""
         return {
-            "model": self.options.model,
+            "model": self.robot.name,
             "timestep_s": self.timestep_s,
             "n_substeps": self.n_substeps,
             "control_period_s": self.control_period_s,

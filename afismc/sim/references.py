@@ -2,10 +2,18 @@
 
 Joint-space kinds (``ramp``, ``sine``, ``step``, ``quintic``) act on the joints listed in
 ``joints`` (1-based; default all); the other joints hold ``q0_rad``.  Cartesian kinds (``line``,
-``circle``) move the planar arm's tool point at a constant orientation ``phi_rad`` through the
-inverse kinematics (eqs. 3.17-3.22): dq_d = J^-1 dp, ddq_d = J^-1 (ddp - dJ dq_d).  A Cartesian
-path that leaves the workspace, or passes within ``min_abs_det`` of a singularity, is rejected
-when the reference is built, before any simulation starts.
+``circle``) move an arm's tool point:
+
+* given in two coordinates, (X, Y) in the planar arm's plane, at a constant orientation
+  ``phi_rad``, through the planar arm's closed-form inverse kinematics (eqs. 3.17-3.22):
+  dq_d = J^-1 dp, ddq_d = J^-1 (ddp - dJ dq_d); for the unwelded planar arm only;
+* given in three (world x, y, z, m; a circle's plane by its ``normal``), on any arm with a tool
+  site, through the arm's own MuJoCo kinematics (:class:`afismc.robots.kinematics.SiteKinematics`,
+  damped least squares point after point, warm-started from ``q0_rad``), with dq_d and ddq_d the
+  second-order differences of q_d on the tick grid.
+
+A path the arm cannot follow (out of its workspace or reach, near a singularity of the planar
+arm, two coordinates for another arm) is refused naming the arm, before any simulation starts.
 
 Per-joint tuples take one value (for all joints) or one per joint.  Units: rad, rad/s, rad/s^2,
 m, s, Hz.
@@ -20,7 +28,9 @@ import numpy as np
 
 from afismc.config import param, per_joint
 from afismc.errors import ConfigError
+from afismc.robots import ROBOTS, robot_of
 from afismc.robots import planar3_kinematics as kin
+from afismc.robots.kinematics import SiteKinematics
 
 
 @dataclass(frozen=True)
@@ -66,27 +76,33 @@ class QuinticRef:
 
 @dataclass(frozen=True)
 class LineRef:
-    """Tool point on a straight line, rest-to-rest with a quintic time law (planar arm)."""
+    """Tool point on a straight line, rest-to-rest with a quintic time law."""
     kind: Literal["line"] = "line"
-    start_m: tuple[float, float] = param((0.35, 0.1), doc="start (X, Y) of the tool point in the arm's plane, m")
-    end_m: tuple[float, float] = param((0.2, 0.3), doc="end (X, Y), m")
-    phi_rad: float = param(0.0, doc="tool orientation q1 + q2 + q3 along the path, rad")
+    start_m: tuple[float, ...] = param((0.35, 0.1), doc="start of the tool point, m: (X, Y) in the planar arm's "
+                                                        "plane, or world (x, y, z) for any arm with a tool site")
+    end_m: tuple[float, ...] = param((0.2, 0.3), doc="end, m, as many coordinates as start_m")
+    phi_rad: float = param(0.0, doc="tool orientation q1 + q2 + q3 along a planar path, rad")
     move_time_s: float = param(3.0, gt=0.0, doc="duration of the move (quintic time law), s")
-    elbow: Literal["up", "down"] = param("up", doc="inverse-kinematics branch")
-    min_abs_det: float = param(1e-3, gt=0.0, doc="smallest |det J| allowed along the path, m^2 (J in m/rad)")
+    elbow: Literal["up", "down"] = param("up", doc="inverse-kinematics branch of a planar path")
+    min_abs_det: float = param(1e-3, gt=0.0, doc="smallest |det J| allowed along a planar path, m^2 (J in m/rad)")
+    q0_rad: tuple[float, ...] = param((0.0,), doc="where a 3D path's inverse kinematics starts, rad per joint")
 
 
 @dataclass(frozen=True)
 class CircleRef:
-    """Tool point on a circle at constant angular speed (planar arm)."""
+    """Tool point on a circle at constant angular speed."""
     kind: Literal["circle"] = "circle"
-    center_m: tuple[float, float] = param((0.3, 0.1), doc="centre (X, Y) in the arm's plane, m")
+    center_m: tuple[float, ...] = param((0.3, 0.1), doc="centre, m: (X, Y) in the planar arm's plane, or world "
+                                                        "(x, y, z) for any arm with a tool site")
+    normal: tuple[float, float, float] = param((0.0, 0.0, 1.0), doc="normal of a 3D circle's plane (world, any "
+                                               "length, 1); angle 0 is world x projected on the plane (or y)")
     radius_m: float = param(0.08, gt=0.0, doc="radius, m")
     period_s: float = param(4.0, gt=0.0, doc="time of one revolution, s")
     start_angle_rad: float = param(0.0, doc="angle of the tool point on the circle at t = 0, rad")
-    phi_rad: float = param(0.0, doc="tool orientation q1 + q2 + q3 along the path, rad")
-    elbow: Literal["up", "down"] = param("up", doc="inverse-kinematics branch")
-    min_abs_det: float = param(1e-3, gt=0.0, doc="smallest |det J| allowed along the path, m^2 (J in m/rad)")
+    phi_rad: float = param(0.0, doc="tool orientation q1 + q2 + q3 along a planar path, rad")
+    elbow: Literal["up", "down"] = param("up", doc="inverse-kinematics branch of a planar path")
+    min_abs_det: float = param(1e-3, gt=0.0, doc="smallest |det J| allowed along a planar path, m^2 (J in m/rad)")
+    q0_rad: tuple[float, ...] = param((0.0,), doc="where a 3D path's inverse kinematics starts, rad per joint")
 
 
 ReferenceConfig = Union[RampRef, SineRef, StepRef, QuinticRef, LineRef, CircleRef]
@@ -114,13 +130,12 @@ def _quintic(s: np.ndarray):
             60 * s - 180 * s**2 + 120 * s**3)
 
 
-def sample(cfg: ReferenceConfig, t_s: np.ndarray, n_joints: int):
-    """(q_d rad, dq_d rad/s, ddq_d rad/s^2), each of shape (len(t_s), n_joints)."""
+def sample(cfg: ReferenceConfig, t_s: np.ndarray, n_joints: int, plant=None):
+    """(q_d rad, dq_d rad/s, ddq_d rad/s^2), each of shape (len(t_s), n_joints).  A Cartesian
+    kind needs ``plant`` (the plant's options: whose kinematics, welded how)."""
     t = np.asarray(t_s, dtype=float)[:, None]
     if isinstance(cfg, (LineRef, CircleRef)):
-        if n_joints != 3:
-            raise ConfigError(f"reference.kind = {cfg.kind!r} is for the planar 3-link arm only")
-        return _cartesian(cfg, t[:, 0])
+        return _cartesian(cfg, t[:, 0], n_joints, plant)
     n = n_joints
     q0 = per_joint(cfg.q0_rad, n, "reference.q0_rad")
     move = _moving(cfg, n)
@@ -147,7 +162,27 @@ def sample(cfg: ReferenceConfig, t_s: np.ndarray, n_joints: int):
     raise TypeError(f"unknown reference config {cfg!r}")
 
 
-def _cartesian(cfg, t: np.ndarray):
+def _cartesian(cfg, t: np.ndarray, n_joints: int, plant):
+    robot = robot_of(plant if plant is not None else "planar3")
+    point = cfg.start_m if isinstance(cfg, LineRef) else cfg.center_m
+    key = "start_m" if isinstance(cfg, LineRef) else "center_m"
+    if isinstance(cfg, LineRef) and len(cfg.end_m) != len(cfg.start_m):
+        raise ConfigError(f"reference ({cfg.kind}): end_m has {len(cfg.end_m)} coordinates, start_m "
+                          f"{len(cfg.start_m)}; allowed: both (X, Y) or both (x, y, z)")
+    if len(point) == 3:
+        return _site_path(cfg, t, n_joints, plant, robot)
+    if len(point) != 2:
+        raise ConfigError(f"reference ({cfg.kind}): {key} has {len(point)} coordinates; allowed: 2 (the planar arm's "
+                          "X, Y) or 3 (world x, y, z, m)")
+    welded = plant is not None and bool(plant.weld)
+    if robot is not ROBOTS["planar3"] or welded:
+        raise ConfigError(f"reference ({cfg.kind}): {key} = {list(point)} is a point in the planar 3-link arm's "
+                          f"plane, but the arm is {robot.name}" + (" with welded joints" if welded else "")
+                          + f"; give it world (x, y, z) in m ({key} = [x, y, z]), followed through {robot.name}'s "
+                            "own kinematics")
+    if cfg.q0_rad != (0.0,):
+        raise ConfigError(f"reference ({cfg.kind}): q0_rad starts a 3D path's inverse kinematics; a planar path "
+                          "(two coordinates) has its closed form (elbow) instead")
     if isinstance(cfg, LineRef):
         a, b = np.asarray(cfg.start_m), np.asarray(cfg.end_m)
         p, dp, ddp = _quintic(t / cfg.move_time_s)
@@ -182,3 +217,38 @@ def _cartesian(cfg, t: np.ndarray):
     Jd = kin.jacobian_dot(q, dq)
     ddq = np.linalg.solve(J, (ddpose - np.einsum("tij,tj->ti", Jd, dq))[..., None])[..., 0]
     return q, dq, ddq
+
+
+def _path_points(cfg, t: np.ndarray) -> np.ndarray:
+    """The 3D path's points (N, 3), world m."""
+    if isinstance(cfg, LineRef):
+        a, b = np.asarray(cfg.start_m, dtype=float), np.asarray(cfg.end_m, dtype=float)
+        return a + (b - a) * _quintic(t / cfg.move_time_s)[0][:, None]
+    nrm = np.asarray(cfg.normal, dtype=float)
+    if not np.linalg.norm(nrm) > 0:
+        raise ConfigError(f"reference (circle): normal = {list(cfg.normal)} has no direction; allowed: a non-zero "
+                          "vector")
+    nrm = nrm / np.linalg.norm(nrm)
+    axis = np.eye(3)[0] if abs(nrm[0]) < 0.9 else np.eye(3)[1]
+    u = axis - (axis @ nrm) * nrm
+    u = u / np.linalg.norm(u)
+    v = np.cross(nrm, u)
+    ang = cfg.start_angle_rad + 2 * np.pi / cfg.period_s * t
+    return np.asarray(cfg.center_m, dtype=float) + cfg.radius_m * (np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v)
+
+
+def _site_path(cfg, t: np.ndarray, n_joints: int, plant, robot):
+    """A 3D path through the arm's own kinematics: q_d by inverse kinematics at every tick,
+    dq_d and ddq_d its second-order differences (np.gradient) on the tick grid."""
+    if cfg.phi_rad != 0.0 or cfg.elbow != "up":
+        raise ConfigError(f"reference ({cfg.kind}): phi_rad and elbow are for a planar path (two coordinates); a 3D "
+                          "path sets the tool point only")
+    weld, weld_rad = (plant.weld, plant.weld_rad) if plant is not None else ((), ())
+    kin3 = SiteKinematics(robot, weld, weld_rad)
+    q0 = per_joint(cfg.q0_rad, n_joints, "reference.q0_rad")
+    q = kin3.inverse(_path_points(cfg, t), q0, t)
+    if len(t) < 3:
+        return q, np.zeros_like(q), np.zeros_like(q)
+    dt = float(t[1] - t[0])
+    dq = np.gradient(q, dt, axis=0, edge_order=2)
+    return q, dq, np.gradient(dq, dt, axis=0, edge_order=2)

@@ -62,7 +62,7 @@ class Run:
                                      if isinstance(ref, references.StepRef) else None)
         self.k = 0                                  # ticks done
         plant.reset(*a.q0_dq0)
-        self._law = ctrl.compiled()
+        self._law = ctrl.compiled() if ctrl.is_compiled() else None     # a numpy law: the Python tick
         self._view = plant.kernel_view()
         self._kernels = ctrl.ctx.belief.kernels()
 
@@ -83,7 +83,7 @@ class Run:
         """Ticks up to ``k_end``; raises :class:`DivergenceError` (``self.k`` ticks are recorded)."""
         plant = self.a.plant
         while self.k < k_end:
-            if engine == "compiled":
+            if engine == "compiled" and self._law is not None:
                 b, law = self._kernels, self._law
                 done, check = run_ticks(self.k, k_end, self._view, plant.warning_count, self.inputs, self.rec,
                                         self.sums, law.law, law.params, law.state, law.out,
@@ -235,7 +235,7 @@ def run_batch(cases: list[CaseConfig], *, threads: int = 0, record: bool = False
 
 def _batch_run(case: CaseConfig, controllers: dict, record: bool, engine: Engine, block: int, tick) -> dict:
     """One run of a batch: its draws, metrics (online sums, or the record's), outcome."""
-    key = (case.controller, case.controller_params, case.plant, case.belief, case.control_period_s)
+    key = (case.controller, case.controller_params, case.plant, case.belief, case.belief_model, case.control_period_s)
     a = assemble(case, controllers.get(key))
     controllers.setdefault(key, a.controller)
     run = Run(a, record)

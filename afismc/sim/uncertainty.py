@@ -24,7 +24,8 @@ import numpy as np
 
 from afismc.config import param, per_joint
 from afismc.errors import ConfigError
-from afismc.sim.plant import MODELS, PlantOptions
+from afismc.robots import robot_of
+from afismc.sim.plant import PlantOptions
 
 
 @dataclass(frozen=True)
@@ -84,7 +85,7 @@ def link_scales(unc: UncertaintyConfig, n_links: int, rng: np.random.Generator) 
 def scaled_plant(options: PlantOptions, scales: np.ndarray) -> PlantOptions:
     """``options`` with each link's mass and inertia multiplied by ``scales`` (n_links,), on top
     of the options' own scales."""
-    n = len(MODELS[options.model]["links"])
+    n = len(robot_of(options).links)
     mass = per_joint(options.mass_scale, n, "plant.mass_scale") * scales
     inertia = per_joint(options.inertia_scale, n, "plant.inertia_scale") * scales
     return dataclasses.replace(options, mass_scale=tuple(mass), inertia_scale=tuple(inertia))
@@ -92,7 +93,7 @@ def scaled_plant(options: PlantOptions, scales: np.ndarray) -> PlantOptions:
 
 def perturbed_plant(options: PlantOptions, unc: UncertaintyConfig, rng: np.random.Generator) -> PlantOptions:
     """``options`` with the parameter uncertainty drawn from ``rng`` applied on top of its own scales."""
-    return scaled_plant(options, link_scales(unc, len(MODELS[options.model]["links"]), rng))
+    return scaled_plant(options, link_scales(unc, len(robot_of(options).links), rng))
 
 
 def disturbance_amplitude_nm(unc: UncertaintyConfig, n: int, rng: np.random.Generator | None = None) -> np.ndarray:

@@ -4,9 +4,11 @@ The procedure, the same for all: a fixed budget of runs on a *tuning* reference 
 the evaluation one), minimising one metric (by default the joint RMS error), from the case's own
 gains (trial 0).  Every tunable gain is searched independently:
 
-* gains (``kp*``, ``ki*``, ``kd*``, ``gamma*``): log-uniform within [start / spread, start x spread]
-  (``spread`` = 10 by default), one value shared by all joints (the start's first element);
-* fractional orders (``lambda_order``, ``mu_order``): uniform within [0.5, 1.5].
+* what a law declares tunable (its ``TUNABLE``, :class:`afismc.controllers.base.Controller`), and
+  nothing else, never guessed from a name: a ``"gain"`` log-uniform within [start / spread,
+  start x spread] (``spread`` = 10 by default), one value shared by all joints when the start
+  has one value, one per joint when it has one per joint; an ``"order"`` uniform within
+  [0.5, 1.5]; an explicit ``(low, high, "log" | "linear")`` within its range.
 
 ``sampler = "tpe"`` (the default) searches with Optuna's TPE sampler, seeded; trials are kept in
 a journal file (``runs/<name>/tuning/<case>.journal``), so a stopped tuning resumes where it
@@ -30,12 +32,14 @@ import math
 import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
 from afismc import interrupts
 from afismc.config import build, param, to_dict
+from afismc.controllers import controller_class
+from afismc.controllers.user import LawParams
 from afismc.errors import ConfigError
 from afismc.files import safe_name, strict_json
 from afismc.plots import save_png
@@ -44,8 +48,14 @@ from afismc.sim.case import CaseConfig, assemble
 from afismc.sim.plant import DivergenceError
 from afismc.sim.simulate import Run
 
-GAIN_PREFIXES = ("kp", "ki", "kd", "gamma")
-ORDER_FIELDS = ("lambda_order", "mu_order")
+
+class Dim(NamedTuple):
+    """One searched number: ``key`` (Optuna's name: the field, or ``field[i]`` for joint i), the
+    field, the joint (None: shared by all) and its range (low, high, log) from the law's TUNABLE."""
+    key: str
+    field: str
+    joint: int | None
+    how: Any
 
 
 @dataclass(frozen=True)
@@ -82,34 +92,85 @@ def tuning_from_dict(data: dict, where: str) -> TuningConfig:
     return dataclasses.replace(cfg, reference=ref_cfg)
 
 
-def _tunable(params) -> dict[str, str]:
-    """Field name -> 'gain' or 'order' for the tunable fields of a controller config."""
-    out = {}
-    for f in dataclasses.fields(params):
-        if f.name in ORDER_FIELDS:
-            out[f.name] = "order"
-        elif f.name.startswith(GAIN_PREFIXES) and isinstance(getattr(params, f.name), tuple):
-            out[f.name] = "gain"
-    return out
+def _get(params, name: str):
+    return dict(params.values)[name] if isinstance(params, LawParams) else getattr(params, name)
 
 
-def candidates(params, budget: int, spread: float, rng: np.random.Generator) -> list:
+def _replace(params, changes: dict):
+    if isinstance(params, LawParams):
+        return dataclasses.replace(params, values=tuple((k, changes.get(k, v)) for k, v in params.values))
+    return dataclasses.replace(params, **changes)
+
+
+def search_space(controller: str, params) -> list[Dim]:
+    """The numbers a tuning of ``controller`` from ``params`` searches (see the module docstring)."""
+    declared = controller_class(controller).TUNABLE
+    names = ([k for k, _ in params.values] if isinstance(params, LawParams)
+             else [f.name for f in dataclasses.fields(params)])
+    dims = []
+    for name in names:
+        if name not in declared:
+            continue
+        start = _get(params, name)
+        if isinstance(start, tuple) and len(start) > 1:
+            dims += [Dim(f"{name}[{i}]", name, i, declared[name]) for i in range(len(start))]
+        else:
+            dims.append(Dim(name, name, None, declared[name]))
+    return dims
+
+
+def _start(params, d: Dim) -> float:
+    v = _get(params, d.field)
+    return float(v[d.joint if d.joint is not None else 0]) if isinstance(v, tuple) else float(v)
+
+
+def with_values(params, dims: list[Dim], values: dict):
+    """``params`` with the searched numbers ``values`` (Dim key -> value) put in their fields."""
+    changes: dict = {}
+    for d in dims:
+        if d.key not in values:
+            continue
+        v = float(values[d.key])
+        start = _get(params, d.field)
+        if not isinstance(start, tuple):
+            changes[d.field] = v
+        elif d.joint is None:
+            changes[d.field] = (v,)
+        else:
+            row = list(changes.get(d.field, start))
+            row[d.joint] = v
+            changes[d.field] = tuple(row)
+    return _replace(params, changes)
+
+
+def _range(d: Dim, start: float, spread: float) -> tuple[float, float, bool] | None:
+    """(low, high, log) of a searched number, or None for a gain whose start is not positive."""
+    if d.how == "order":
+        return 0.5, 1.5, False
+    if d.how == "gain":
+        return (start / spread, start * spread, True) if start > 0.0 else None
+    lo, hi, scale = d.how
+    return float(lo), float(hi), scale == "log"
+
+
+def candidates(controller: str, params, budget: int, spread: float, rng: np.random.Generator) -> list:
     """The budget's controller configs: the start, then random draws (see the module docstring)."""
-    fields = _tunable(params)
+    dims = search_space(controller, params)
     out = [params]
     for _ in range(budget - 1):
-        changes = {}
-        for name, kind in fields.items():
-            start = getattr(params, name)
-            if kind == "order":
-                changes[name] = float(rng.uniform(0.5, 1.5))
+        values = {}
+        for d in dims:
+            start = _start(params, d)
+            r = _range(d, start, spread)
+            if r is None:
+                continue
+            if d.how == "gain":                 # the first release's draw: start x exp(U(-ln s, ln s))
+                values[d.key] = float(start * math.exp(rng.uniform(-math.log(spread), math.log(spread))))
+            elif r[2]:
+                values[d.key] = float(math.exp(rng.uniform(math.log(r[0]), math.log(r[1]))))
             else:
-                base = float(start[0])
-                if base <= 0.0:
-                    changes[name] = start
-                    continue
-                changes[name] = (float(base * math.exp(rng.uniform(-math.log(spread), math.log(spread)))),)
-        out.append(dataclasses.replace(params, **changes))
+                values[d.key] = float(rng.uniform(r[0], r[1]))
+        out.append(with_values(params, dims, values))
     return out
 
 
@@ -141,13 +202,18 @@ def _value(m: dict, objective: str, max_saturation: float) -> float:
     return v if math.isfinite(v) else math.inf
 
 
-def _tuned(params) -> dict:
-    return {k: v for k, v in to_dict(params).items() if k in _tunable(params)}
+def _tuned(controller: str, params) -> dict:
+    fields = {d.field for d in search_space(controller, params)}
+    values = dict(params.values) if isinstance(params, LawParams) else to_dict(params)
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in values.items() if k in fields}
 
 
 def tune_case(case: CaseConfig, cfg: TuningConfig, progress=None, journal_dir: Path | None = None) -> dict:
     """Tune one case (see the module docstring); returns the best parameters and the trace."""
     trial_case = dataclasses.replace(case, reference=cfg.reference, duration_s=cfg.duration_s, thesis=None)
+    if not search_space(case.controller, case.controller_params):
+        raise ConfigError(f"tuning {case.name}: controller {case.controller} declares nothing tunable (its TUNABLE "
+                          "names no parameter of its controller_params); nothing to search")
     if cfg.sampler == "random":
         return _random_search(case, trial_case, cfg, progress)
     return _optuna_search(case, trial_case, cfg, progress, journal_dir)
@@ -158,13 +224,13 @@ def _result(case, cfg, trace, best_value, best_params, extra=None) -> dict:
         raise ConfigError(f"tuning {case.name}: every one of the {cfg.budget} candidates diverged or saturated")
     return {"case": case.name, "controller": case.controller, "objective": cfg.objective, "sampler": cfg.sampler,
             "start_value": trace[0], "best_value": best_value, "best_index": trace.index(best_value),
-            "tuned": _tuned(best_params), "trace": trace} | (extra or {})
+            "tuned": _tuned(case.controller, best_params), "trace": trace} | (extra or {})
 
 
 def _random_search(case, trial_case, cfg, progress) -> dict:
     rng = np.random.default_rng([cfg.seed, sum(map(ord, case.name))])        # the first release's draws
     best, trace = (math.inf, None), []
-    for i, params in enumerate(candidates(case.controller_params, cfg.budget, cfg.spread, rng)):
+    for i, params in enumerate(candidates(case.controller, case.controller_params, cfg.budget, cfg.spread, rng)):
         interrupts.check()
         value, _ = score(dataclasses.replace(trial_case, controller_params=params), cfg.objective, cfg.max_saturation)
         trace.append(value)
@@ -175,17 +241,15 @@ def _random_search(case, trial_case, cfg, progress) -> dict:
     return _result(case, cfg, trace, best[0], best[1])
 
 
-def _suggest(trial, params) -> Any:
-    """The trial's controller config: every tunable field drawn from its range (module docstring)."""
-    changes = {}
-    for name, kind in _tunable(params).items():
-        start = getattr(params, name)
-        if kind == "order":
-            changes[name] = trial.suggest_float(name, 0.5, 1.5)
-        elif float(start[0]) > 0.0:
-            changes[name] = (trial.suggest_float(name, float(start[0]) / trial.study.user_attrs["spread"],
-                                                 float(start[0]) * trial.study.user_attrs["spread"], log=True),)
-    return dataclasses.replace(params, **changes)
+def _suggest(trial, controller: str, params) -> Any:
+    """The trial's controller config: every tunable number drawn from its range (module docstring)."""
+    dims = search_space(controller, params)
+    values = {}
+    for d in dims:
+        r = _range(d, _start(params, d), trial.study.user_attrs["spread"])
+        if r is not None:
+            values[d.key] = trial.suggest_float(d.key, r[0], r[1], log=r[2])
+    return with_values(params, dims, values)
 
 
 def _fingerprint(case: CaseConfig, cfg: TuningConfig) -> str:
@@ -215,12 +279,13 @@ def _optuna_search(case, trial_case, cfg, progress, journal_dir) -> dict:
     if not study.trials:
         study.set_user_attr("fingerprint", fp)
         study.set_user_attr("spread", cfg.spread)
-        study.enqueue_trial({k: v[0] if isinstance(v, list) else v for k, v in _tuned(case.controller_params).items()})
+        dims = search_space(case.controller, case.controller_params)
+        study.enqueue_trial({d.key: _start(case.controller_params, d) for d in dims})
     done = threading.Lock()
 
     def objective(trial) -> float:
         interrupts.check()
-        params = _suggest(trial, case.controller_params)
+        params = _suggest(trial, case.controller, case.controller_params)
 
         def report(fraction, value):
             trial.report(value if math.isfinite(value) else 1e300, int(fraction * 4))
@@ -252,9 +317,8 @@ def _optuna_search(case, trial_case, cfg, progress, journal_dir) -> dict:
     if not complete:
         return _result(case, cfg, trace, math.inf, None)
     best = min(complete, key=lambda t: (t.value, t.number))
-    params = case.controller_params if best.number == 0 else dataclasses.replace(
-        case.controller_params, **{k: ((v,) if isinstance(getattr(case.controller_params, k), tuple) else v)
-                                    for k, v in best.params.items()})
+    params = case.controller_params if best.number == 0 else with_values(
+        case.controller_params, search_space(case.controller, case.controller_params), best.params)
     extra = {"pruned": sum(t.state == optuna.trial.TrialState.PRUNED for t in trials), "study": study}
     return _result(case, cfg, trace, best.value, params, extra)
 
