@@ -40,7 +40,7 @@ from afismc.errors import ConfigError
 from afismc.files import FolderLock, atomic, check_names, safe_name, strict_json
 from afismc.logs.mcap_log import McapSink
 from afismc.logs.rerun_log import RerunSink
-from afismc.sim.case import CaseConfig, case_from_dict, check_record_size, with_files_resolved
+from afismc.sim.case import CaseConfig, case_from_dict, check_record_size, sweep_files_resolved, with_files_resolved
 from afismc.sim.results import RunResult
 from afismc.sim.simulate import run_case
 from afismc.studies.claims import claims_from_dict
@@ -112,8 +112,7 @@ def experiment_from_data(data: dict, path: Path, text: str = "") -> Experiment:
     check_names([r["name"] if isinstance(r.get("name"), str) else "?" for r in raw_cases], where)
     cases = [checked(f"{where}: cases[{i}]", case_from_dict, defaults, raw, f"{where}: cases[{i}]")
              for i, raw in enumerate(raw_cases)]
-    names = [c.name for c in cases]
-    allowed = ", ".join(repr(n) for n in names)
+    allowed = ", ".join(repr(c.name) for c in cases)
     mc, study = None, None
     if sum(k in data for k in ("montecarlo", "sweep", "readings")) > 1:
         raise ConfigError(f"{where}: a file is a Monte Carlo ([montecarlo]), a sweep ([sweep]) or a map of readings "
@@ -122,7 +121,8 @@ def experiment_from_data(data: dict, path: Path, text: str = "") -> Experiment:
         mc = build(MonteCarloConfig, data["montecarlo"], where=where, prefix="montecarlo.")
         study = checked(f"{where}: [montecarlo]", montecarlo_plan, path.stem, cases, raw_cases, mc, where)
     if table_of(data, "sweep", where) is not None:
-        study = checked(f"{where}: [sweep]", sweep_plan, path.stem, defaults, cases, raw_cases, data["sweep"], where)
+        sweep = sweep_files_resolved(data["sweep"], path.parent, where)
+        study = checked(f"{where}: [sweep]", sweep_plan, path.stem, defaults, cases, raw_cases, sweep, where)
     readings = None
     if table_of(data, "readings", where) is not None:
         readings = readings_from_dict(data["readings"], where)
@@ -135,7 +135,7 @@ def experiment_from_data(data: dict, path: Path, text: str = "") -> Experiment:
     if table_of(data, "tuning", where) is not None:
         tuning = tuning_from_dict(data["tuning"], where)
         for name in tuning.cases:
-            if name not in names:
+            if name not in {c.name for c in cases}:
                 raise ConfigError(f"{where}: key 'tuning.cases' names {name!r}, not a case; allowed: {allowed}")
     if study is None:                      # the cases run recorded: they must fit in memory
         for i, c in enumerate(cases):

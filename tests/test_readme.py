@@ -47,3 +47,34 @@ def test_readme_commands_exist_with_their_options():
         options = {o for p in main.commands[name].params for o in p.opts}
         for opt in re.findall(r"(?<!\S)(--[\w-]+)", rest):
             assert opt in options, f"afismc {name} {opt}"
+
+
+def _own_files(section: str) -> dict[str, str]:
+    text = (ROOT / "README.md").read_text()
+    body = text[text.index(f"## {section}"):]
+    body = body[:body.index("\n## ", 3)]
+    return {b.splitlines()[0].strip("<!-#> ").strip(): b for _, b in re.findall(r"```(xml|toml|python)\n(.*?)```",
+                                                                               body, re.S)}
+
+
+def test_readme_your_own_arm_and_law_run_as_written(tmp_path):
+    """The README's "Your own arm" and "Your own law": each file under 30 lines, run through the CLI
+    from a folder of the user's own."""
+    import json
+    import subprocess
+    import sys
+
+    files = _own_files("Your own arm") | _own_files("Your own law")
+    assert set(files) == {"arm2.xml", "arm2.toml", "laws.py", "mylaw.toml"}
+    for name, body in files.items():
+        assert len(body.splitlines()) < 30, name
+        (tmp_path / name).write_text(body)
+    for exp in ("arm2", "mylaw"):
+        r = subprocess.run([sys.executable, "-m", "afismc.apps.cli", "run", f"{exp}.toml", "--no-plots"],
+                           cwd=tmp_path, capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr[-3000:]
+        cases = json.loads((tmp_path / "runs" / exp / "summary.json").read_text())["cases"]
+        assert all(c["ok"] for c in cases), exp
+    rms = {c["name"]: c["metrics"]["rms_rad"]
+           for c in json.loads((tmp_path / "runs" / "arm2" / "summary.json").read_text())["cases"]}
+    assert rms["afismc"] < 1e-5 < rms["afismc, model 30 % light"]

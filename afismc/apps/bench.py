@@ -46,7 +46,8 @@ from afismc.sim.plant import Plant
 from afismc.sim.simulate import run_case
 
 GOALS = {"fis_speedup_min": 500.0, "fis_max_abs_diff": 1e-9, "ratio_to_mj_step_max": 4.0,
-         "ratio_with_logging_max": 5.0, "montecarlo_wall_seconds_max": 60.0, "montecarlo_peak_rss_mb_max": 2048.0}
+         "ratio_with_logging_max": 5.0, "robot_ratio_max": 1.5,
+         "montecarlo_wall_seconds_max": 60.0, "montecarlo_peak_rss_mb_max": 2048.0}
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -426,6 +427,10 @@ def run_bench(out_dir: Path = Path("bench"), mc_runs: int = 1000, quick: bool = 
                                    "met": mc["peak_rss_mb"] <= GOALS["montecarlo_peak_rss_mb_max"]},
         "study_peak_flat": {"goal": "largest study's peak <= 1.2 x the smallest's",
                             "met": study.get("peak_ratio_largest_to_smallest", 1.0) <= 1.2},
+        "robots_ratio_to_mj_step": {"goal": f"every robot's closed-loop AFISMC tick <= {GOALS['robot_ratio_max']:g} x "
+                                            "its mj_step",
+                                    "met": all(v["ratio_to_mj_step"] <= GOALS["robot_ratio_max"]
+                                               for v in robots.values())},
         "ray_within_10_percent": {"goal": "Ray wall without start-up <= 1.1 x local",
                                   "met": ray["ray_over_local"] <= 1.1},
     }
@@ -454,9 +459,16 @@ def _markdown(r: dict, profile: str) -> str:
             ("Monte Carlo peak memory", f"{m['peak_rss_mb']:.0f} MB", g["montecarlo_peak_rss_mb"]),
             ("study peak memory, largest / smallest",
              f"{r['study'].get('peak_ratio_largest_to_smallest', float('nan')):.2f}", g["study_peak_flat"]),
-            ("Ray wall without start-up / local", f"{r['ray']['ray_over_local']:.2f}", g["ray_within_10_percent"])]
+            ("Ray wall without start-up / local", f"{r['ray']['ray_over_local']:.2f}", g["ray_within_10_percent"]),
+            ("worst robot tick / its mj_step", f"{max(v['ratio_to_mj_step'] for v in r['robots'].values()):.2f}",
+             g["robots_ratio_to_mj_step"])]
     for name, val, goal in rows:
         lines.append(f"| {name} | {val} | {goal['goal']} | {'yes' if goal['met'] else '**no**'} |")
+    lines += ["", "Per robot, the closed-loop AFISMC tick (no logging) against the bare `mj_step` of the same model, "
+              "in the same process:", "", "| robot | belief | joints | closed loop (us) | mj_step (us) | ratio |",
+              "|---|---|---|---|---|---|"]
+    lines += [f"| {k} | {v['belief']} | {v['joints']} | {v['closed_loop_us']:.2f} | {v['mj_step_us']:.2f} | "
+              f"{v['ratio_to_mj_step']:.2f} |" for k, v in r["robots"].items()]
     lines += ["", "Other figures:", "",
               f"- FIS-2 through `evaluate_into` (the controllers' call): {f['ours_evaluate_into_us']:.2f} us "
               f"({f['speedup_evaluate_into']:.0f}x); in a batch of 3000: {f['ours_batch_us_per_evaluation']:.3f} us "

@@ -266,6 +266,20 @@ def merge(base: dict, over: dict) -> dict:
     return out
 
 
+def sweep_files_resolved(sweep, base: Path, where: str):
+    """A ``[sweep]`` table with each level's file keys resolved as :func:`with_files_resolved` does
+    (anything not shaped like axes of levels is left for the sweep's own checks to refuse)."""
+    if not isinstance(sweep, dict) or not isinstance(sweep.get("axes"), list):
+        return sweep
+    axes = []
+    for i, axis in enumerate(sweep["axes"]):
+        if isinstance(axis, dict) and isinstance(axis.get("levels"), list):
+            axis = dict(axis, levels=[with_files_resolved(lv, base, f"{where}: sweep.axes[{i}].levels[{j}]")
+                                      if isinstance(lv, dict) else lv for j, lv in enumerate(axis["levels"])])
+        axes.append(axis)
+    return dict(sweep, axes=axes)
+
+
 def case_from_dict(defaults: dict, raw: dict, where: str = "<case>", check: bool = True) -> CaseConfig:
     """Merge a case table onto the defaults and validate it into a :class:`CaseConfig`.
 

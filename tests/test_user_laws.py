@@ -1,0 +1,197 @@
+"""Bring your own law: a numpy class in the user's own folder, run through the CLI (a run, a sweep
+with claims, tuning), a module and an entry point, the declared tunables, and the refusals."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from afismc.controllers import controller_class, controller_config, make_controller
+from afismc.controllers.base import Context
+from afismc.controllers.user import NotCompiledWarning
+from afismc.errors import ConfigError
+from afismc.robots import make_belief
+from afismc.studies.tuning import search_space
+
+LAW = '''
+import numpy as np
+
+
+class PDGravity:
+    """tau = g0(q) - Kp e - Kd de."""
+    PARAMS = {"kp_nm_per_rad": 300.0, "kd_nm_s_per_rad": [20.0]}
+    TUNABLE = {"kp_nm_per_rad": "gain", "kd_nm_s_per_rad": (1.0, 100.0, "log")}
+    SIGNALS = {"gravity_nm": "N m"}
+
+    def __init__(self, params, context):
+        self.kp, self.kd, self.belief = params["kp_nm_per_rad"], params["kd_nm_s_per_rad"], context.belief
+
+    def reset(self, batch):
+        self.signals = {}
+
+    def __call__(self, q, dq, q_d, dq_d, ddq_d):
+        g = self.belief.gravity(q)
+        self.signals["gravity_nm"] = g
+        return g - self.kp * (q - q_d) - self.kd * (dq - dq_d)
+'''
+
+EXPERIMENT = '''description = "my law against ISMC"
+[defaults]
+duration_s = 0.5
+[defaults.reference]
+kind = "sine"
+amplitude_rad = [0.2]
+[[cases]]
+name = "mine"
+controller = "laws.py:PDGravity"
+controller_params = {kp_nm_per_rad = 400.0}
+[[cases]]
+name = "ismc"
+controller = "ismc"
+[tuning]
+cases = ["mine"]
+budget = 5
+duration_s = 0.3
+sampler = "random"
+reference = {kind = "step", height_rad = [0.1]}
+'''
+
+SWEEP = '''description = "my law in a sweep, with claims"
+[defaults]
+duration_s = 0.3
+[[cases]]
+name = "base"
+controller = "ismc"
+[[sweep.axes]]
+name = "controller"
+[[sweep.axes.levels]]
+label = "ISMC"
+controller = "ismc"
+[[sweep.axes.levels]]
+label = "MINE"
+controller = "laws.py:PDGravity"
+[[sweep.axes]]
+name = "reference"
+[[sweep.axes.levels]]
+label = "ramp"
+reference = {kind = "ramp", rate_rad_s = [0.1]}
+[[sweep.axes.levels]]
+label = "sine"
+reference = {kind = "sine", amplitude_rad = [0.1]}
+[claims]
+axis = "controller"
+subject = "MINE"
+baseline = "ISMC"
+'''
+
+
+def _cli(folder: Path, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "afismc.apps.cli", *args], cwd=folder, capture_output=True,
+                          text=True, timeout=600)
+
+
+@pytest.fixture()
+def folder(tmp_path) -> Path:
+    (tmp_path / "laws.py").write_text(LAW)
+    (tmp_path / "mine.toml").write_text(EXPERIMENT)
+    (tmp_path / "sweep.toml").write_text(SWEEP)
+    return tmp_path
+
+
+def test_a_numpy_law_runs_and_tunes_through_the_cli(folder):
+    r = _cli(folder, "run", "mine.toml", "--out", "runs")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "a numpy law, not compiled" in r.stderr
+    summary = json.loads((folder / "runs" / "mine" / "summary.json").read_text())
+    mine = next(c for c in summary["cases"] if c["name"] == "mine")
+    assert mine["ok"] and 0 < mine["metrics"]["rms_rad"] < 0.05
+    data = np.load(folder / "runs" / "mine" / "mine.npz")
+    q = data["q_rad"]
+    np.testing.assert_allclose(data["ctrl_gravity_nm"], make_belief("planar3", "corrected").gravity(q), atol=1e-6)
+    assert (folder / "runs" / "mine" / "mine.png").stat().st_size > 10_000
+    t = _cli(folder, "tune", "mine.toml", "--out", "runs")
+    assert t.returncode == 0, t.stderr[-3000:]
+    tuned = json.loads((folder / "runs" / "mine" / "tuning.json").read_text())["results"][0]
+    assert set(tuned["tuned"]) == {"kp_nm_per_rad", "kd_nm_s_per_rad"}
+    assert len(set(tuned["trace"])) > 1                     # the trials differ: something was tuned
+
+
+def test_a_numpy_law_runs_in_a_sweep_with_claims(folder):
+    r = _cli(folder, "run", "sweep.toml", "--out", "runs")
+    assert r.returncode == 0, r.stderr[-3000:]
+    claims = json.loads((folder / "runs" / "sweep" / "claims.json").read_text())
+    assert claims["config"]["subject"] == "MINE" and claims["counts"]["cells"] == 2
+    assert claims["counts"]["fair"] == 2 and claims["counts"]["wins"] == 0      # PD + gravity loses to ISMC
+
+
+def test_a_law_from_a_module_and_from_an_entry_point(tmp_path, monkeypatch):
+    (tmp_path / "mylaws.py").write_text(LAW)
+    dist = tmp_path / "mylaws-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: mylaws\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text("[afismc.controllers]\npdg = mylaws:PDGravity\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    by_module = controller_class("mylaws:PDGravity")
+    by_entry = controller_class("pdg")
+    assert by_module.user_class.__name__ == by_entry.user_class.__name__ == "PDGravity"
+    ctx = Context(make_belief("planar3", "corrected"), 3, 0.001, np.full(3, 50.0))
+    with pytest.warns(NotCompiledWarning):
+        law = make_controller("pdg", {"kp_nm_per_rad": 10.0}, ctx)
+    z = np.zeros((1, 3))
+    q = np.array([[0.1, 0.0, 0.0]])
+    tau = law(q, z, z, z, z)
+    np.testing.assert_allclose(tau, make_belief("planar3", "corrected").gravity(q) - 10.0 * q)
+
+
+@pytest.mark.parametrize("law, params, message", [
+    (LAW, {"kp": 1.0}, "unknown key 'controller_params.kp' for .*; allowed keys here: kd_nm_s_per_rad, kp_nm_per_rad"),
+    (LAW, {"kp_nm_per_rad": "high"}, "controller_params.kp_nm_per_rad' = 'high'; allowed: a finite number"),
+    (LAW.replace('"gain"', '"huge"'), {}, r"TUNABLE\['kp_nm_per_rad'\] = 'huge'; allowed: 'gain', 'order'"),
+    (LAW.replace("class PDGravity", "class Other"), {}, "has no class 'PDGravity'; its classes: Other"),
+    (LAW + "\nraise RuntimeError('broken')\n", {}, "fails when imported: RuntimeError: broken"),
+])
+def test_a_bad_law_is_refused_naming_it(tmp_path, law, params, message):
+    path = tmp_path / f"law{abs(hash(message)) % 10**6}.py"
+    path.write_text(law)
+    with pytest.raises(ConfigError, match=message):
+        controller_config(f"{path}:PDGravity", params)
+
+
+def test_a_wrong_torque_shape_is_an_error_naming_the_law(tmp_path):
+    path = tmp_path / "bad.py"
+    path.write_text(LAW.replace("return g - self.kp", "return (g - self.kp")
+                    .replace("(dq - dq_d)\n", "(dq - dq_d))[:, :2]\n"))
+    ctx = Context(make_belief("planar3", "corrected"), 3, 0.001, np.full(3, 50.0))
+    with pytest.warns(NotCompiledWarning):
+        law = make_controller(f"{path}:PDGravity", {}, ctx)
+    z = np.zeros((1, 3))
+    with pytest.raises(ValueError, match=r"returned torques of shape \(1, 2\); allowed: \(1, 3\)"):
+        law(z, z, z, z, z)
+
+
+def test_tuning_searches_what_a_law_declares_per_joint_and_lambda():
+    smc = controller_config("smc", {"lambda_per_s": [10.0, 20.0, 30.0]})
+    keys = [d.key for d in search_space("smc", smc)]
+    assert keys == ["lambda_per_s[0]", "lambda_per_s[1]", "lambda_per_s[2]", "gain_nm"]
+    assert [d.key for d in search_space("ismc", controller_config("ismc", {}))] == ["kp_per_s", "ki_per_s2",
+                                                                                   "gamma_nm"]
+
+
+def test_a_law_that_declares_nothing_tunable_is_not_tuned(tmp_path):
+    from afismc.sim.case import case_from_dict
+    from afismc.sim.references import StepRef
+    from afismc.studies.tuning import TuningConfig, tune_case
+
+    path = tmp_path / "fixed.py"
+    path.write_text(textwrap.dedent(LAW).replace('TUNABLE = {"kp_nm_per_rad": "gain", "kd_nm_s_per_rad": (1.0, 100.0, '
+                                                 '"log")}', "TUNABLE = {}"))
+    with pytest.warns(NotCompiledWarning):
+        case = case_from_dict({}, {"name": "fixed", "controller": f"{path}:PDGravity", "duration_s": 0.1})
+    with pytest.raises(ConfigError, match="declares nothing tunable"):
+        tune_case(case, TuningConfig(cases=("fixed",), budget=3, reference=StepRef(), sampler="random"))
