@@ -98,6 +98,9 @@ def load_experiment(path: str | Path) -> Experiment:
 def experiment_from_data(data: dict, path: Path, text: str = "") -> Experiment:
     """An experiment from a parsed file's tables (``path`` names it in every error)."""
     where = str(path)
+    if not path.stem or path.stem.startswith(".") or safe_name(path.stem) != path.stem:
+        raise ConfigError(f"{where}: the file's name {path.stem!r} names the output folder runs/<name>; allowed: "
+                          "letters, digits, '+', '-', '_' and '.', not starting with '.'")
     unknown = sorted(set(data) - _TOP_KEYS)
     if unknown:
         raise ConfigError(f"{where}: unknown key '{unknown[0]}'; allowed keys here: {', '.join(sorted(_TOP_KEYS))}")
@@ -237,13 +240,6 @@ def _write_summary(exp: Experiment, out: Path, results, statuses, plots: bool, i
     if plots and results:
         cmp = plotting.compare_figure(results, out / "compare.png", f"{exp.name}: tracking error")
         summary["files"] = {"compare_plot": str(cmp)}
-    strict_json(out / "summary.json", summary, default=_json_default)
+    strict_json(out / "summary.json", summary)
     return summary
 
-
-def _json_default(x):
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    raise TypeError(f"not JSON serialisable: {type(x).__name__}")

@@ -17,6 +17,7 @@ import contextlib
 import json
 import math
 import os
+import secrets
 from pathlib import Path
 
 from afismc.errors import ConfigError, OutputError
@@ -51,13 +52,40 @@ def check_names(names, where: str) -> None:
         stems[stem] = name
 
 
+def exclusive_temp(path: Path) -> Path:
+    """A new, empty temporary file beside ``path``, its name unique to this process and call
+    (``.<name>.<pid>.<random>.partial``), created with ``O_EXCL | O_NOFOLLOW``: a file or link
+    planted under a temporary name is never written through."""
+    path = Path(path)
+    for _ in range(100):
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.partial")
+        try:
+            os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY | os.O_NOFOLLOW, 0o644))
+            return tmp
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise OutputError(f"{path}: cannot write beside it: {exc.strerror or exc}") from exc
+    raise OutputError(f"{path}: cannot find a free temporary name beside it")
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 @contextlib.contextmanager
 def atomic(path: Path):
-    """Yield a temporary path beside ``path``; rename it to ``path`` if the block succeeds."""
+    """Yield a new temporary path beside ``path`` (:func:`exclusive_temp`); when the block
+    succeeds, flush it to disk and rename it to ``path``; on failure remove it."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    tmp = exclusive_temp(path)
     try:
         yield tmp
+        _fsync(tmp)
         os.replace(tmp, path)
     except OSError as exc:
         _unlink(tmp)
@@ -89,7 +117,14 @@ def _finite(obj, path: str, bad: list):
     return obj
 
 
-def strict_json(path: Path, data, default=None) -> Path:
+def _numpy(x):
+    """numpy scalars and arrays as JSON values (json's ``default``)."""
+    if hasattr(x, "tolist") and hasattr(x, "dtype"):
+        return x.tolist()
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
+
+
+def strict_json(path: Path, data, default=_numpy) -> Path:
     """Write ``data`` as strict JSON (non-finite numbers -> null, listed under "non_finite")."""
     plain = json.loads(json.dumps(data, default=default))          # numpy scalars and arrays resolved
     bad: list[str] = []
@@ -112,47 +147,50 @@ def check_writable(folder: Path) -> None:
 
 
 class FolderLock:
-    """``<folder>/.afismc.lock`` holding this process's pid while a run writes into ``folder``."""
+    """``<folder>/.afismc.lock``, held with ``flock`` while a run writes into ``folder``.
+
+    The kernel holds the lock (``fcntl.flock``, exclusive, non-blocking), so it cannot race and
+    dies with its process: no stale lock to guess about, no pid to trust.  The file carries the
+    holder's pid only for the refusal's message.  ``fcntl`` directly rather than ``filelock``,
+    whose Unix lock truncates the file on every attempt and so erases the holder's pid.
+    """
 
     def __init__(self, folder: Path):
         self.path = Path(folder) / ".afismc.lock"
         self.held = False
+        self._fd: int | None = None
 
     def __enter__(self) -> "FolderLock":
-        check_writable(self.path.parent)
-        for _ in range(2):
-            try:
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            except FileExistsError:
-                pid = self._holder()
-                if pid is not None and _alive(pid):
-                    raise OutputError(f"{self.path.parent}: another run (pid {pid}) is writing here; wait for it, "
-                                      "or write elsewhere with --out") from None
-                _unlink(self.path)                     # a dead holder's lock
-                continue
-            with os.fdopen(fd, "w") as f:
-                f.write(str(os.getpid()))
-            self.held = True
-            return self
-        raise OutputError(f"{self.path}: cannot take the folder's lock")
+        import fcntl
 
-    def _holder(self) -> int | None:
-        try:
-            return int(self.path.read_text().strip() or "0") or None
-        except (OSError, ValueError):
-            return None
+        check_writable(self.path.parent)
+        for _ in range(10):
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+            except OSError as exc:
+                raise OutputError(f"{self.path}: cannot open the folder's lock: {exc.strerror or exc}") from exc
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                pid = os.read(fd, 32).decode("ascii", "replace").strip()
+                os.close(fd)
+                raise OutputError(f"{self.path.parent}: another run (pid {pid or 'unknown'}) is writing here; wait "
+                                  "for it, or write elsewhere with --out") from None
+            try:
+                same = os.fstat(fd).st_ino == os.stat(self.path, follow_symlinks=False).st_ino
+            except FileNotFoundError:
+                same = False
+            if not same:                     # the holder removed the file as we opened it: take the new one
+                os.close(fd)
+                continue
+            os.ftruncate(fd, 0)
+            os.write(fd, str(os.getpid()).encode())
+            self._fd, self.held = fd, True
+            return self
+        raise OutputError(f"{self.path}: cannot take the folder's lock (it keeps being replaced)")
 
     def __exit__(self, *exc) -> None:
-        if self.held and self._holder() == os.getpid():
-            _unlink(self.path)
-        self.held = False
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+        if self._fd is not None:
+            _unlink(self.path)              # removed while held: a competitor then opens a new file
+            os.close(self._fd)
+        self._fd, self.held = None, False

@@ -130,6 +130,8 @@ ALLOWED_PRIVATE = {
     "_address": "MuJoCo's bindings give a struct's C pointer only as `_address` (plant.kernel_view)",
     "_fields": "NamedTuple's public field list", "_replace": "NamedTuple's public API",
     "_asdict": "NamedTuple's public API",
+    "_trial_id": "Optuna's FrozenTrial gives the id its storage's public set_trial_state_values takes only as "
+                 "_trial_id (tuning fails the trials a kill left RUNNING)",
 }
 
 

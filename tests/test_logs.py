@@ -144,7 +144,7 @@ def test_sigkilled_writer_loses_nothing_it_was_handed(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == -9, proc.stderr[-2000:]
     assert not path.exists()                              # nothing under the final name claims a whole run
-    path = path.with_name(f".{path.name}.partial")        # what was written is here
+    [path] = tmp_path.glob(f".{path.name}.*.partial")    # what was written is here (a name of its own)
     with pytest.raises(Exception):
         read_mcap(path)                                   # the indexed reader needs the footer
     run = read_mcap(path, streaming=True)

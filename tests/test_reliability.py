@@ -57,8 +57,11 @@ def _interrupt(tmp_path, sig, after_s: float, duration: float):
     exp = tmp_path / "long.toml"
     exp.write_text(textwrap.dedent(LONG.format(duration=duration)))
     p = afismc("run", exp, "--out", tmp_path / "runs", "--no-plots")
-    partial = tmp_path / "runs" / "long" / ".long.mcap.partial"
-    wait_for(partial)                       # the long case has opened its logs; next: compile, then run
+    folder = tmp_path / "runs" / "long"
+    t0 = time.monotonic()                   # the long case has opened its logs; next: compile, then run
+    while not list(folder.glob(".long.mcap.*.partial")):
+        assert time.monotonic() - t0 < 120, "the long case never opened its log"
+        time.sleep(0.02)
     time.sleep(after_s)
     p.send_signal(sig)
     out, _ = p.communicate(timeout=120)
@@ -145,10 +148,51 @@ def test_two_runs_into_one_folder_the_second_refuses(tmp_path):
 
 
 def test_a_dead_runs_lock_is_taken_over(tmp_path):
-    (tmp_path / ".afismc.lock").write_text("999999999")     # no such process
+    (tmp_path / ".afismc.lock").write_text(str(os.getppid()))   # a live pid, but no lock held: not a holder
     with FolderLock(tmp_path) as lock:
         assert lock.held and (tmp_path / ".afismc.lock").read_text() == str(os.getpid())
+        with pytest.raises(OutputError, match=f"another run \\(pid {os.getpid()}\\) is writing here"):
+            FolderLock(tmp_path).__enter__()
     assert not (tmp_path / ".afismc.lock").exists()
+
+
+_RACE = """
+import os, sys, time
+from afismc.files import FolderLock
+from afismc.errors import OutputError
+start = float(sys.argv[2])
+while time.time() < start:
+    pass
+try:
+    with FolderLock(sys.argv[1]):
+        with open(os.path.join(sys.argv[1], "holders"), "a") as f:
+            f.write(f"+{os.getpid()}\\n")
+        time.sleep(0.2)
+        with open(os.path.join(sys.argv[1], "holders"), "a") as f:
+            f.write(f"-{os.getpid()}\\n")
+except OutputError:
+    pass
+"""
+
+
+def test_the_folder_lock_has_one_holder_among_racers(tmp_path):
+    """Six processes take the lock at one instant, six times, with a dead run's lock file there on
+    every other round: never two holders at once (the old pid-file lock had two in 2-5 of 40)."""
+    for trial in range(6):
+        folder = tmp_path / f"t{trial}"
+        folder.mkdir()
+        if trial % 2:
+            (folder / ".afismc.lock").write_text("999999999")
+        start = time.time() + 1.5
+        procs = [subprocess.Popen([sys.executable, "-c", _RACE, str(folder), repr(start)]) for _ in range(6)]
+        for p in procs:
+            p.wait(timeout=60)
+        events = (folder / "holders").read_text().split()
+        depth = 0
+        for e in events:
+            depth += 1 if e.startswith("+") else -1
+            assert depth <= 1, events
+        assert events.count(events[0]) == 1 and len(events) >= 2
 
 
 def test_an_unwritable_output_folder_is_refused_before_the_work(tmp_path):
@@ -233,3 +277,140 @@ def test_the_output_error_names_the_file(tmp_path):
     with pytest.raises(OutputError, match=str(target)):
         with atomic(target) as tmp:
             tmp.write_text("{}")
+
+
+def test_a_planted_temporary_link_is_never_written_through(tmp_path, monkeypatch):
+    """Temporary names are unique per process and call, and created with O_EXCL | O_NOFOLLOW: a
+    link planted under the old fixed name, or under the very name drawn, is not followed."""
+    import afismc.files as files
+
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    out = tmp_path / "runs" / "ramp"
+    out.mkdir(parents=True)
+    for name in ("case.mcap", "summary.json", "ramp.npz"):          # the old fixed names
+        (out / f".{name}.partial").symlink_to(victim)
+    monkeypatch.setattr(files.secrets, "token_hex", lambda n: "beef")
+    (tmp_path / f".x.json.{os.getpid()}.beef.partial").symlink_to(victim)
+    with pytest.raises(OutputError, match="cannot find a free temporary name"):
+        files.write_text(tmp_path / "x.json", "overwrite?")
+    monkeypatch.undo()
+    files.write_text(tmp_path / "y.json", "fine")
+    assert victim.read_text() == "precious" and (tmp_path / "y.json").read_text() == "fine"
+
+
+def test_atomic_flushes_the_file_before_renaming_it(tmp_path, monkeypatch):
+    import afismc.files as files
+
+    calls = []
+    real = os.fsync
+    monkeypatch.setattr(files.os, "fsync", lambda fd: (calls.append(os.readlink(f"/proc/self/fd/{fd}")), real(fd)))
+    files.write_text(tmp_path / "a.txt", "x")
+    assert len(calls) == 1 and calls[0].endswith(".partial")
+
+
+@pytest.mark.parametrize("stem", ["..", ".hidden", "a b"])
+def test_an_experiment_name_that_is_not_a_plain_file_name_is_refused(tmp_path, stem):
+    from afismc.errors import ConfigError
+    from afismc.experiment import load_experiment
+
+    path = tmp_path / f"{stem}.toml"
+    path.write_text('[[cases]]\nname = "a"\ncontroller = "ctc"\n')
+    with pytest.raises(ConfigError, match="names the output folder runs/<name>; allowed: letters"):
+        load_experiment(path)
+
+
+@pytest.mark.parametrize("element", ['<include file="/etc/passwd"/>',
+                                     '<asset><mesh name="m" file="/etc/hostname"/></asset>',
+                                     '<compiler meshdir="/etc"/>'])
+def test_a_records_mjcf_that_names_files_is_not_compiled(record, tmp_path, element):
+    from afismc.logs.rerun_log import self_contained
+
+    xml = read_mcap(record).attachments["plant.xml"].decode()
+    crafted = xml.replace("<worldbody>", element + "<worldbody>", 1)
+    assert self_contained(xml, "r") == xml
+    with pytest.raises(RecordError, match=r"names a file \(<(include|mesh file|compiler meshdir)"):
+        self_contained(crafted, "r.mcap")
+
+
+TUNE = """
+description = "a tuning to interrupt"
+[defaults]
+duration_s = 1.0
+[[cases]]
+name = "pid"
+controller = "pid"
+[tuning]
+cases = ["pid"]
+budget = {budget}
+duration_s = {duration}
+reference = {{kind = "step", height_rad = [0.1]}}
+"""
+
+
+def _journal_states(path: Path) -> dict:
+    import optuna
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    study = optuna.load_study(study_name="pid", storage=JournalStorage(JournalFileBackend(str(path))))
+    states: dict = {}
+    for t in study.get_trials(deepcopy=False):
+        states[t.state.name] = states.get(t.state.name, 0) + 1
+    return states
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_an_interrupted_tuning_exits_with_the_signal_and_writes_nothing_tuned(tmp_path, sig, code):
+    """The interrupt raised in Optuna's worker thread reaches the main thread: the exit says so, no
+    tuning.json presents the start as tuned, the cut trial is failed (not RUNNING) and a resumed
+    tuning finishes its budget with the start's value finite."""
+    exp = tmp_path / "tune.toml"
+    exp.write_text(TUNE.format(budget=6, duration=3.0))
+    p = afismc("tune", exp, "--out", tmp_path / "runs")
+    journal = tmp_path / "runs" / "tune" / "tuning" / "pid.journal"
+    wait_for(journal)
+    time.sleep(1.5)
+    p.send_signal(sig)
+    out, _ = p.communicate(timeout=180)
+    assert p.returncode == code, out
+    assert "Traceback" not in out and not (tmp_path / "runs" / "tune" / "tuning.json").exists()
+    assert "RUNNING" not in _journal_states(journal)
+    again = afismc("tune", exp, "--out", tmp_path / "runs")
+    out, _ = again.communicate(timeout=600)
+    assert again.returncode == 0, out
+    result = json.loads((tmp_path / "runs" / "tune" / "tuning.json").read_text())["results"][0]
+    assert len(result["trace"]) == 6 and result["start_value"] is not None and result["trace"][0] is not None
+
+
+def test_a_torn_journal_is_repaired_and_a_garbage_one_refused(tmp_path):
+    exp = tmp_path / "tune.toml"
+    exp.write_text(TUNE.format(budget=3, duration=0.2))
+    first = afismc("tune", exp, "--out", tmp_path / "runs")
+    out, _ = first.communicate(timeout=300)
+    assert first.returncode == 0, out
+    journal = tmp_path / "runs" / "tune" / "tuning" / "pid.journal"
+    whole = journal.read_bytes()
+    journal.write_bytes(whole + b'{"op_code": 4, "worker_id": "x", "tri')           # what a kill leaves
+    (tmp_path / "tune.toml").write_text(TUNE.format(budget=4, duration=0.2))
+    grown = afismc("tune", exp, "--out", tmp_path / "runs")
+    out, _ = grown.communicate(timeout=300)
+    assert grown.returncode == 0 and "its last record was cut off" in out, out
+    journal.write_bytes(b"garbage\n" + whole)
+    bad = afismc("tune", exp, "--out", tmp_path / "runs")
+    out, _ = bad.communicate(timeout=300)
+    assert bad.returncode == 2 and f"{journal}: the tuning journal is damaged at line 1" in out, out
+
+
+def test_an_exception_in_a_trial_is_not_swallowed(monkeypatch):
+    from afismc.sim.case import case_from_dict
+    from afismc.sim.references import StepRef
+    from afismc.studies import tuning
+
+    def broken(*a, **k):
+        raise ZeroDivisionError("in the objective")
+
+    monkeypatch.setattr(tuning, "score", broken)
+    case = case_from_dict({}, {"name": "pid", "controller": "pid", "duration_s": 0.1})
+    with pytest.raises(ZeroDivisionError, match="in the objective"):
+        tuning.tune_case(case, tuning.TuningConfig(cases=("pid",), budget=3, reference=StepRef(), duration_s=0.1))

@@ -453,3 +453,74 @@ def test_progress_lines_without_a_terminal(tmp_path):
         assert r.returncode == 0, (args, r.stdout[-2000:], r.stderr[-2000:])
         lines = [x for x in r.stderr.splitlines() if f" {unit}/s, " in x]
         assert lines and ("left" in lines[-1]) and "(100 %)" in lines[-1], (args, r.stderr[-2000:])
+
+
+@pytest.fixture()
+def small_study(tmp_path):
+    path = study_file(tmp_path)
+    out = tmp_path / "runs"
+    r = CliRunner().invoke(main, ["montecarlo", str(path), "--runs", "4", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    return out / "study"
+
+
+def test_every_bit_flip_in_a_chunks_pages_is_refused_or_harmless(small_study, tmp_path):
+    """Page checksums: a flipped bit in a chunk is refused naming the file, or leaves the rows as
+    they were (a bit of padding or of an unread statistic); never a different metric."""
+    import random
+
+    chunk = sorted((small_study / "table").glob("chunk-*.parquet"))[0]
+    good = tbl.read_chunk(chunk)
+    data = chunk.read_bytes()
+    rng = random.Random(2)
+    refused = 0
+    for trial in range(80):
+        bad = bytearray(data)
+        bad[rng.randrange(4, len(bad) - 8)] ^= 1 << rng.randrange(8)     # not the magic bytes
+        copy = tmp_path / f"flip{trial}.parquet"
+        copy.write_bytes(bytes(bad))
+        try:
+            rows = tbl.read_chunk(copy)
+        except ConfigError as exc:
+            assert str(copy) in str(exc) and "damaged study chunk" in str(exc)
+            refused += 1
+            continue
+        assert rows.equals(good), f"flip {trial} changed the rows unnoticed"
+    assert refused > 40
+
+
+@pytest.mark.parametrize("content", [b"", b"PAR1", b"\xff\xfe garbage"])
+def test_a_cut_or_empty_chunk_is_an_error_naming_it(small_study, content):
+    chunk = sorted((small_study / "table").glob("chunk-*.parquet"))[0]
+    chunk.write_bytes(content)
+    with pytest.raises(ConfigError, match=str(chunk)):
+        tbl.read(small_study)
+
+
+@pytest.mark.parametrize("content", [b"", b'{"fingerprint": "ab', b"\xff\xfe", b"[]"])
+def test_a_damaged_manifest_is_an_error_naming_it(small_study, content):
+    (small_study / "study.json").write_bytes(content)
+    with pytest.raises(ConfigError, match=str(small_study / "study.json")):
+        tbl.read(small_study)
+
+
+def test_a_chunk_of_another_study_is_refused_on_read(small_study, tmp_path):
+    other = tmp_path / "other"
+    other.mkdir()
+    path = study_file(other, STUDY.replace("seed = 4", "seed = 5"))
+    r = CliRunner().invoke(main, ["montecarlo", str(path), "--runs", "4", "--out", str(other / "runs")])
+    assert r.exit_code == 0, r.output
+    foreign = sorted((other / "runs" / "study" / "table").glob("chunk-*.parquet"))[0]
+    (small_study / "table" / "chunk-000099.parquet").write_bytes(foreign.read_bytes())
+    with pytest.raises(ConfigError, match="chunk-000099.parquet: not a chunk of the study"):
+        tbl.read(small_study)
+
+
+def test_view_refuses_an_edited_manifest_before_it_simulates(small_study):
+    from afismc.apps.viewer import prepare
+
+    man = json.loads((small_study / "study.json").read_text())
+    man["plan"]["cells"][0]["duration_s"] = 0.9                    # one edited value
+    (small_study / "study.json").write_text(json.dumps(man))
+    with pytest.raises(ConfigError, match="its plan does not give its fingerprint"):
+        prepare(small_study, ["0"], small_study / "view")

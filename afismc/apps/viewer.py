@@ -37,6 +37,7 @@ from afismc.logs.rerun_log import check_rrd, record_from_mcap, record_from_resul
 from afismc.logs.screenshot import rerun_executable
 from afismc.sim.case import assemble
 from afismc.sim.simulate import run_case
+from afismc.studies import table as tbl
 from afismc.studies.sweep import StudyPlan
 
 STUDY_VIEW_DEFAULT = 4      # a study's runs shown when --cases is not given: 0..3
@@ -68,13 +69,20 @@ def _experiment_records(files: dict[str, Path]) -> list:
     for name, path in files.items():
         if not path.exists():
             raise RecordError(f"{path}: missing (the run wrote no logs: run it without --no-logs)")
-        records.append(record_from_mcap(read_mcap(path, streaming=verify(path) == "cut off")))
+        records.append(record_from_mcap(read_mcap(path, streaming=verify(path) == "cut off"), str(path)))
     return records
 
 
 def _study_records(folder: Path, runs: list[str] | None) -> list:
-    manifest = json.loads((folder / "study.json").read_text())
+    """Runs of a study simulated again, once its manifest is checked against its own fingerprint
+    and its table (each run's RMS must be the table's, bit for bit, or nothing is shown)."""
+    manifest = tbl.read_manifest(folder)
     plan = StudyPlan.from_data(manifest["plan"], manifest["experiment"], str(folder / "study.json"))
+    if plan.fingerprint() != manifest["fingerprint"]:
+        raise ConfigError(f"{folder / 'study.json'}: its plan does not give its fingerprint (the file was edited); "
+                          "the runs it describes are not the table's: rerun the study with --fresh")
+    table = tbl.read(folder, ["run", "rms_rad"])
+    table_rms = dict(zip(table.column("run").to_pylist(), table.column("rms_rad").to_pylist()))
     n_runs = plan.n_runs
     try:
         chosen = [int(r) for r in runs] if runs else list(range(min(STUDY_VIEW_DEFAULT, n_runs)))
@@ -86,7 +94,11 @@ def _study_records(folder: Path, runs: list[str] | None) -> list:
             raise ConfigError(f"--cases: {folder} has runs 0..{n_runs - 1}; got {i}")
         case = plan.case(i)                        # named "run i: <cell>#k": two cells' runs never look alike
         case = dataclasses.replace(case, name=f"run {i}: {case.name}")
-        records.append(record_from_result(run_case(case), assemble(case).plant, plan.experiment))
+        result = run_case(case)
+        if table_rms.get(i) is not None and table_rms[i] != result.metrics.get("rms_rad"):
+            raise RecordError(f"{folder}: run {i} gives RMS {result.metrics.get('rms_rad')!r} rad here but "
+                              f"{table_rms[i]!r} in the table: the study's table and manifest disagree")
+        records.append(record_from_result(result, assemble(case).plant, plan.experiment))
     return records
 
 
@@ -97,7 +109,7 @@ def prepare(run: Path, cases: list[str] | None, workdir: Path) -> tuple[Path, st
         check_rrd(run)
         return run, str(run)
     if run.is_file() and run.suffix == ".mcap":
-        rec = record_from_mcap(read_mcap(run, streaming=verify(run) == "cut off"))
+        rec = record_from_mcap(read_mcap(run, streaming=verify(run) == "cut off"), str(run))
         return write_rrd(rec, workdir / f"{run.stem}.rrd"), f"{run} (rebuilt from the record)"
     if run.is_dir() and (run / "study.json").exists():
         records = _study_records(run, cases)

@@ -53,6 +53,7 @@ from mcap.stream_reader import StreamReader
 
 from afismc.config import to_dict
 from afismc.errors import OutputError, RecordError
+from afismc.files import exclusive_temp
 from afismc.logs import pbwire
 from afismc.logs.runinfo import provenance
 
@@ -193,7 +194,7 @@ class McapSink:
         options = MCAPWriteOptions(compression=MCAPCompression.Zstd, chunk_size=self.layout.chunk_size_bytes,
                                    profile="")
         #: written here while the run runs; renamed to ``path`` once the file is finished
-        self.partial_path = self.path.with_name(f".{self.path.name}.partial")
+        self.partial_path = exclusive_temp(self.path)      # unique, never a planted link
         try:
             self._writer = foxglove.open_mcap(self.partial_path, allow_overwrite=True, context=self._context,
                                               writer_options=options)

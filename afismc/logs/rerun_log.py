@@ -57,11 +57,37 @@ def record_from_result(result, plant, experiment_name: str = "") -> RunRecord:
                      list(plant.joint_names), list(plant.body_names), plant.mjcf())
 
 
-def record_from_mcap(run) -> RunRecord:
-    """A RunRecord from an :class:`afismc.logs.mcap_log.McapRun` (nothing else is read)."""
+#: what makes MuJoCo open a file while it compiles an MJCF: elements, and attributes of any element
+_FILE_ELEMENTS = ("include",)
+_FILE_ATTRIBUTES = ("file", "meshdir", "texturedir", "assetdir", "fileright", "fileleft", "fileup", "filedown",
+                    "filefront", "fileback")
+
+
+def self_contained(xml: str, where: str) -> str:
+    """``xml`` if it names no file MuJoCo would open (an include, a mesh, a texture, a directory);
+    a record's MJCF is compiled only then, so a crafted record cannot make the viewer read a path
+    of its author's choosing (a run's own plant is drawn live, meshes and all)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.fromstring(xml)
+    except ET.ParseError as exc:
+        raise RecordError(f"{where}: its plant.xml is not XML: {exc}") from None
+    for el in root.iter():
+        names = [a for a in el.attrib if a in _FILE_ATTRIBUTES]
+        if el.tag in _FILE_ELEMENTS or names:
+            what = f"<{el.tag} {names[0]}={el.attrib[names[0]]!r}>" if names else f"<{el.tag}>"
+            raise RecordError(f"{where}: its plant.xml names a file ({what}); a record is drawn only from its own "
+                              "contents, so this one is not compiled")
+    return xml
+
+
+def record_from_mcap(run, where: str = "record") -> RunRecord:
+    """A RunRecord from an :class:`afismc.logs.mcap_log.McapRun` (nothing else is read: its MJCF
+    must be :func:`self_contained`)."""
     meta = run.metadata["afismc.run"]
     return RunRecord(f"{meta['experiment']}/{meta['case']}", run.t_s, run.signals, run.joint_names,
-                     run.body_names, run.attachments["plant.xml"].decode())
+                     run.body_names, self_contained(run.attachments["plant.xml"].decode(), where))
 
 
 def _xyzw(q_wxyz: np.ndarray) -> np.ndarray:
@@ -286,7 +312,7 @@ def rrd_from_mcap(mcap_path: str | Path, rrd_path: str | Path | None = None) -> 
         raise RecordError(f"{mcap_path}: holds no whole step to draw")
     expected = run.metadata["afismc.run"].get("n_steps", "?")
     what = f"all {n} steps" if run.complete else f"{n} of {expected} steps: the file was cut off"
-    return write_rrd(record_from_mcap(run), rrd_path or mcap_path.with_suffix(".rrd")), what
+    return write_rrd(record_from_mcap(run, str(mcap_path)), rrd_path or mcap_path.with_suffix(".rrd")), what
 
 
 RRD_MAGIC = b"RRF2"

@@ -86,19 +86,25 @@ def axis_columns(plan: StudyPlan) -> dict:
                      "label_column": a.label_column} for a in plan.axes}
 
 
+def base_fields() -> list[pa.Field]:
+    """Every chunk's columns besides its axes' (a chunk's footer, which Parquet does not checksum,
+    is checked against them on every read)."""
+    return [pa.field("run", pa.int64()), pa.field("cell", pa.int32()), pa.field("k", pa.int32()),
+            pa.field("seed", pa.int64()), pa.field("link_scales", pa.list_(pa.float64())),
+            pa.field("disturbance_amplitude_nm", pa.list_(pa.float64()))] + \
+        [pa.field(k, pa.float64()) for k in SCALARS] + [pa.field(k, pa.list_(pa.float64())) for k in PER_JOINT] + \
+        [pa.field("ok", pa.bool_()), pa.field("failed_at_s", pa.float64()), pa.field("error", pa.string())]
+
+
 def schema(plan: StudyPlan) -> pa.Schema:
-    fields = [pa.field("run", pa.int64()), pa.field("cell", pa.int32()), pa.field("k", pa.int32()),
-              pa.field("seed", pa.int64())]
+    base = {f.name: f for f in base_fields()}
+    fields = [base[k] for k in ("run", "cell", "k", "seed")]
     for a in plan.axes:
         if a.values is None:
             fields.append(pa.field(a.column, pa.string()))
         else:
             fields += [pa.field(a.column, axis_type(a.values)), pa.field(a.label_column, pa.string())]
-    fields += [pa.field("link_scales", pa.list_(pa.float64())),
-               pa.field("disturbance_amplitude_nm", pa.list_(pa.float64()))]
-    fields += [pa.field(k, pa.float64()) for k in SCALARS]
-    fields += [pa.field(k, pa.list_(pa.float64())) for k in PER_JOINT]
-    fields += [pa.field("ok", pa.bool_()), pa.field("failed_at_s", pa.float64()), pa.field("error", pa.string())]
+    fields += [f for f in base_fields() if f.name not in ("run", "cell", "k", "seed")]
     plan_data = plan.fingerprint_data()                  # the whole plan is in study.json; a chunk names it
     meta = {"afismc.studies.study": json.dumps({"experiment": plan.experiment, "fingerprint": plan.fingerprint(),
                                         "plan": {k: plan_data[k] for k in ("kind", "template", "runs", "seed")}
@@ -141,9 +147,27 @@ def chunk_path(table_dir: Path, j: int) -> Path:
 
 
 def write_chunk(table: pa.Table, path: Path) -> None:
-    """Write a chunk's file whole or not at all (a temporary name, then a rename)."""
+    """Write a chunk's file whole or not at all (a temporary name, then a rename), each data page
+    with its CRC (Parquet's page checksums), which every read of the package verifies."""
     with atomic(path) as tmp:
-        pq.write_table(table, tmp)
+        pq.write_table(table, tmp, write_page_checksum=True)
+
+
+def read_chunk(path: Path, columns: list[str] | None = None) -> pa.Table:
+    """A chunk's rows, its page checksums verified; a damaged, cut or empty file is a ConfigError
+    naming it (its runs run again once it is removed)."""
+    try:
+        table = pq.read_table(path, columns=columns, page_checksum_verification=True)
+    except (OSError, pa.ArrowException) as exc:
+        table, why = None, str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    else:
+        wrong = [f.name for f in base_fields() if (columns is None or f.name in columns)
+                 and (f.name not in table.schema.names or table.schema.field(f.name).type != f.type)]
+        why = f"column {wrong[0]!r} missing or of another type" if wrong else None
+    if why:
+        raise ConfigError(f"{path}: a damaged study chunk ({why}); remove it and run the study again to rerun its "
+                          "runs, or run with --fresh")
+    return table
 
 
 def manifest(plan: StudyPlan) -> dict:
@@ -202,7 +226,7 @@ def done_runs(out: Path, plan: StudyPlan, fresh: bool) -> tuple[set[int], int]:
         for f in chunks:
             f.unlink()
         return set(), 0
-    old = json.loads(path.read_text())
+    old = read_manifest(out)
     if old.get("fingerprint") != plan.fingerprint() and not grow(out, plan, old):
         diffs = _ordered(_differences(old.get("plan", {}), plan.fingerprint_data()))
         raise ConfigError(f"{out}: holds a study made by another config, which this one does not extend (more "
@@ -211,7 +235,7 @@ def done_runs(out: Path, plan: StudyPlan, fresh: bool) -> tuple[set[int], int]:
     fp, done = plan.fingerprint(), set()
     files = sorted(table_dir.glob("chunk-*.parquet"))
     for f in files:
-        runs = pq.read_table(f, columns=["run"]).column("run").to_pylist() if chunk_fingerprint(f) == fp else None
+        runs = read_chunk(f).column("run").to_pylist() if chunk_fingerprint(f) == fp else None
         if runs is None or not runs or done & set(runs) or not all(0 <= i < plan.n_runs for i in runs):
             raise ConfigError(f"{f}: not a chunk of this study (another study's, a stray copy, or damaged); allowed "
                               f"in {table_dir}: the chunks of plan {fp[:12]}, each run once; remove it, or run with "
@@ -239,7 +263,7 @@ def grow(out: Path, plan: StudyPlan, old: dict) -> bool:
     shutil.rmtree(new_dir, ignore_errors=True)
     new_dir.mkdir()
     for f in files:
-        rows = pq.read_table(f)
+        rows = read_chunk(f)
         runs = []
         for run in rows.column("run").to_pylist():
             cell, k = divmod(run, old_runs)
@@ -284,11 +308,37 @@ def _finish_grow(out: Path, manifest_path: Path) -> None:
         os.replace(old_dir, table_dir)
 
 
+def read_manifest(out: Path) -> dict:
+    """A study folder's ``study.json``; unreadable (empty, cut, not UTF-8, not JSON) is a
+    ConfigError naming it."""
+    path = Path(out) / "study.json"
+    try:
+        data = json.loads(path.read_bytes().decode("utf-8"))
+    except FileNotFoundError:
+        raise
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ConfigError(f"{path}: the study's manifest is damaged ({type(exc).__name__}: {exc}); run the study "
+                          "with --fresh to rebuild it") from None
+    if not isinstance(data, dict) or not isinstance(data.get("fingerprint"), str):
+        raise ConfigError(f"{path}: not a study manifest (no fingerprint); run the study with --fresh to rebuild it")
+    return data
+
+
 def read(out: Path, columns: list[str] | None = None) -> pa.Table:
-    """The whole table of a study folder (its chunks in run order)."""
+    """The whole table of a study folder (its chunks in run order), every chunk checked against the
+    manifest (its plan's fingerprint, its runs in range, each run once) and its page checksums."""
     files = sorted((out / "table").glob("chunk-*.parquet"))
     if not files:
         raise FileNotFoundError(f"{out}: no study table (table/chunk-*.parquet)")
-    table = pa.concat_tables([pq.read_table(f, columns=None if columns is None else sorted({"run", *columns}))
+    man = read_manifest(out)
+    for f in files:
+        if chunk_fingerprint(f) != man["fingerprint"]:
+            raise ConfigError(f"{f}: not a chunk of the study {out / 'study.json'} describes (plan "
+                              f"{man['fingerprint'][:12]}): another study's, a stray copy or damaged; remove it")
+    table = pa.concat_tables([read_chunk(f, None if columns is None else sorted({"run", *columns}))
                               for f in files]).sort_by("run")
+    runs = table.column("run").to_numpy()
+    if len(np.unique(runs)) != len(runs) or runs.min() < 0 or runs.max() >= int(man.get("n_runs", 0)):
+        raise ConfigError(f"{out / 'table'}: its chunks hold a run twice or a run the manifest does not plan "
+                          f"(0..{int(man.get('n_runs', 0)) - 1}); rerun the study with --fresh")
     return table if columns is None else table.select(columns)

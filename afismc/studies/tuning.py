@@ -29,6 +29,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import sys
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,7 +42,7 @@ from afismc.config import build, param, to_dict
 from afismc.controllers import controller_class
 from afismc.controllers.user import LawParams
 from afismc.errors import ConfigError
-from afismc.files import safe_name, strict_json
+from afismc.files import atomic, safe_name, strict_json
 from afismc.plots import save_png
 from afismc.sim import metrics, references
 from afismc.sim.case import CaseConfig, assemble
@@ -65,7 +66,7 @@ class TuningConfig:
     budget: int = param(48, ge=1, le=10_000, doc="runs per case, the start included")
     seed: int = param(0, ge=0, doc="seed of the search")
     duration_s: float = param(3.0, gt=0.0, le=600.0, doc="length of each tuning run, s")
-    spread: float = param(10.0, gt=1.0, doc="gains drawn within [start / spread, start x spread], 1")
+    spread: float = param(10.0, gt=1.0, le=1e6, doc="gains drawn within [start / spread, start x spread], 1")
     objective: str = param("rms_rad", doc="the metric minimised (a key of afismc.sim.metrics.ALL_METRICS)")
     max_saturation: float = param(0.05, ge=0.0, le=1.0,
                                   doc="runs saturating more than this fraction of samples score inf, 1")
@@ -257,70 +258,135 @@ def _fingerprint(case: CaseConfig, cfg: TuningConfig) -> str:
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
 
+class _Stopped(Exception):
+    """An interrupt inside a trial, carried out of Optuna's optimize (which marks the trial FAIL
+    for an Exception, but leaves it RUNNING for good for a BaseException such as Interrupted)."""
+
+
+def repair_journal(path: Path) -> str | None:
+    """Make ``path`` (an Optuna journal) readable, or refuse it: a torn last line (a kill or a full
+    disk mid-write) is cut off, and the note returned; a line that is not JSON before the last one,
+    or bytes that are not UTF-8, is a ConfigError naming the file and the line."""
+    if not path.exists():
+        return None
+    data = path.read_bytes()
+    lines = data.split(b"\n")
+    complete, tail = lines[:-1], lines[-1]
+    for i, line in enumerate(complete, start=1):
+        try:
+            json.loads(line.decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            raise ConfigError(f"{path}: the tuning journal is damaged at line {i} (not a JSON record); delete it to "
+                              "start this case's tuning over, or tune into another --out") from None
+    if not tail:
+        return None
+    with atomic(path) as tmp:
+        tmp.write_bytes(b"\n".join(complete) + (b"\n" if complete else b""))
+    return f"{path}: its last record was cut off (a kill or a full disk); removed, {len(complete)} records kept"
+
+
 def _optuna_search(case, trial_case, cfg, progress, journal_dir) -> dict:
     import optuna
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
+    from optuna.trial import TrialState
 
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    optuna.logging.set_verbosity(optuna.logging.ERROR)     # a trial cut by an interrupt is no warning
     if journal_dir is None:
         storage = optuna.storages.InMemoryStorage()
     else:
         journal_dir.mkdir(parents=True, exist_ok=True)
-        storage = JournalStorage(JournalFileBackend(str(journal_dir / f"{safe_name(case.name)}.journal")))
+        journal = journal_dir / f"{safe_name(case.name)}.journal"
+        note = repair_journal(journal)
+        if note:
+            print(f"note: {note}", file=sys.stderr)
+        storage = JournalStorage(JournalFileBackend(str(journal)))
     fp = _fingerprint(case, cfg)
     pruner = optuna.pruners.MedianPruner(n_startup_trials=5) if cfg.pruning else optuna.pruners.NopPruner()
     seed = _case_seed(cfg.seed, case.name)
-    study = optuna.create_study(study_name=case.name, storage=storage, direction="minimize", load_if_exists=True,
-                                sampler=_tpe(seed), pruner=pruner)
+    try:
+        study = optuna.create_study(study_name=case.name, storage=storage, direction="minimize", load_if_exists=True,
+                                    sampler=_tpe(seed), pruner=pruner)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(f"tuning {case.name}: {journal_dir} holds a journal Optuna cannot read ({exc}); delete it "
+                          "to start over, or tune into another --out") from None
     if study.user_attrs.get("fingerprint", fp) != fp:
         raise ConfigError(f"tuning {case.name}: {journal_dir} holds a tuning of another config (case, reference, "
                           "budget or search); delete its journal or tune into another --out")
+    for t in study.get_trials(deepcopy=False):       # a trial a kill left RUNNING never finishes: fail it
+        if t.state == TrialState.RUNNING:
+            storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
     if not study.trials:
         study.set_user_attr("fingerprint", fp)
         study.set_user_attr("spread", cfg.spread)
-        dims = search_space(case.controller, case.controller_params)
-        study.enqueue_trial({d.key: _start(case.controller_params, d) for d in dims})
+    dims = search_space(case.controller, case.controller_params)
+    if not any(t.user_attrs.get("start") and t.state in (TrialState.COMPLETE, TrialState.PRUNED, TrialState.WAITING)
+               for t in study.get_trials(deepcopy=False)):
+        study.enqueue_trial({d.key: _start(case.controller_params, d) for d in dims}, user_attrs={"start": True})
     done = threading.Lock()
 
     def objective(trial) -> float:
-        interrupts.check()
-        params = _suggest(trial, case.controller, case.controller_params)
+        try:
+            interrupts.check()
+            params = _suggest(trial, case.controller, case.controller_params)
 
-        def report(fraction, value):
-            trial.report(value if math.isfinite(value) else 1e300, int(fraction * 4))
-            return trial.should_prune()
+            def report(fraction, value):
+                trial.report(value if math.isfinite(value) else 1e300, int(fraction * 4))
+                return trial.should_prune()
 
-        value, m = score(dataclasses.replace(trial_case, controller_params=params), cfg.objective,
-                         cfg.max_saturation, report if cfg.pruning else None)
+            value, m = score(dataclasses.replace(trial_case, controller_params=params), cfg.objective,
+                             cfg.max_saturation, report if cfg.pruning else None)
+        except interrupts.Interrupted as exc:
+            raise _Stopped() from exc
         if m.get("pruned"):
             raise optuna.TrialPruned()
         if progress is not None:
             with done:
-                progress(case.name, len(trial.study.trials), cfg.budget, _best(trial.study))
+                progress(case.name, len(_finished(trial.study)), cfg.budget, _best(trial.study))
         return value
 
-    stop = optuna.study.MaxTrialsCallback(cfg.budget, states=None)
+    stop = optuna.study.MaxTrialsCallback(cfg.budget, states=(TrialState.COMPLETE, TrialState.PRUNED))
+    failures: list[BaseException] = []
+
+    def work(s) -> None:
+        try:
+            s.optimize(objective, n_trials=cfg.budget, callbacks=[stop])
+        except _Stopped as exc:
+            failures.append(exc.__cause__)
+        except BaseException as exc:           # raised again in the caller's thread below
+            failures.append(exc)
+
     workers = []
     for w in range(cfg.workers):
         s = study if w == 0 else optuna.load_study(study_name=case.name, storage=storage, pruner=pruner,
                                                    sampler=_tpe(seed + w))
-        workers.append(threading.Thread(target=s.optimize, args=(objective,),
-                                        kwargs={"n_trials": cfg.budget, "callbacks": [stop]}, daemon=True))
+        workers.append(threading.Thread(target=work, args=(s,), daemon=True))
     for t in workers:
         t.start()
     for t in workers:
         t.join()
-    trials = sorted(study.get_trials(deepcopy=False), key=lambda t: t.number)[:cfg.budget]
-    trace = [t.value if t.state == optuna.trial.TrialState.COMPLETE else math.inf for t in trials]
-    complete = [t for t in trials if t.state == optuna.trial.TrialState.COMPLETE and math.isfinite(t.value)]
+    if failures:
+        raise failures[0]
+    finished = _finished(study)
+    start = [t for t in finished if t.user_attrs.get("start")][:1]
+    trials = (start + [t for t in finished if t not in start])[:cfg.budget]
+    trace = [t.value if t.state == TrialState.COMPLETE else math.inf for t in trials]
+    complete = [t for t in trials if t.state == TrialState.COMPLETE and math.isfinite(t.value)]
     if not complete:
         return _result(case, cfg, trace, math.inf, None)
     best = min(complete, key=lambda t: (t.value, t.number))
-    params = case.controller_params if best.number == 0 else with_values(
-        case.controller_params, search_space(case.controller, case.controller_params), best.params)
-    extra = {"pruned": sum(t.state == optuna.trial.TrialState.PRUNED for t in trials), "study": study}
+    params = case.controller_params if best.user_attrs.get("start") else with_values(
+        case.controller_params, dims, best.params)
+    extra = {"pruned": sum(t.state == TrialState.PRUNED for t in trials), "study": study}
     return _result(case, cfg, trace, best.value, params, extra)
+
+
+def _finished(study) -> list:
+    """The study's trials that ran to the end or were pruned, in the order they were numbered."""
+    from optuna.trial import TrialState
+
+    return sorted((t for t in study.get_trials(deepcopy=False) if t.state in (TrialState.COMPLETE, TrialState.PRUNED)),
+                  key=lambda t: t.number)
 
 
 def _case_seed(seed: int, name: str) -> int:
