@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import shutil
 import signal
@@ -95,7 +96,9 @@ def _study_records(folder: Path, runs: list[str] | None) -> list:
         case = plan.case(i)                        # named "run i: <cell>#k": two cells' runs never look alike
         case = dataclasses.replace(case, name=f"run {i}: {case.name}")
         result = run_case(case)
-        if table_rms.get(i) is not None and table_rms[i] != result.metrics.get("rms_rad"):
+        # the table's RMS is the online sum's, a recorded run's the arrays': equal to rounding (1e-15)
+        if table_rms.get(i) is not None and not math.isclose(table_rms[i], result.metrics.get("rms_rad"),
+                                                             rel_tol=1e-12):
             raise RecordError(f"{folder}: run {i} gives RMS {result.metrics.get('rms_rad')!r} rad here but "
                               f"{table_rms[i]!r} in the table: the study's table and manifest disagree")
         records.append(record_from_result(result, assemble(case).plant, plan.experiment))

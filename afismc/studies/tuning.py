@@ -285,13 +285,14 @@ def repair_journal(path: Path) -> str | None:
     return f"{path}: its last record was cut off (a kill or a full disk); removed, {len(complete)} records kept"
 
 
-def _optuna_search(case, trial_case, cfg, progress, journal_dir) -> dict:
+def _open_study(case, cfg, journal_dir, seed: int, pruner):
+    """The case's Optuna study, from its journal (repaired, or refused naming it), with the trials a
+    kill left RUNNING failed and the start queued unless a finished trial holds it."""
     import optuna
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
     from optuna.trial import TrialState
 
-    optuna.logging.set_verbosity(optuna.logging.ERROR)     # a trial cut by an interrupt is no warning
     if journal_dir is None:
         storage = optuna.storages.InMemoryStorage()
     else:
@@ -302,8 +303,6 @@ def _optuna_search(case, trial_case, cfg, progress, journal_dir) -> dict:
             print(f"note: {note}", file=sys.stderr)
         storage = JournalStorage(JournalFileBackend(str(journal)))
     fp = _fingerprint(case, cfg)
-    pruner = optuna.pruners.MedianPruner(n_startup_trials=5) if cfg.pruning else optuna.pruners.NopPruner()
-    seed = _case_seed(cfg.seed, case.name)
     try:
         study = optuna.create_study(study_name=case.name, storage=storage, direction="minimize", load_if_exists=True,
                                     sampler=_tpe(seed), pruner=pruner)
@@ -323,6 +322,18 @@ def _optuna_search(case, trial_case, cfg, progress, journal_dir) -> dict:
     if not any(t.user_attrs.get("start") and t.state in (TrialState.COMPLETE, TrialState.PRUNED, TrialState.WAITING)
                for t in study.get_trials(deepcopy=False)):
         study.enqueue_trial({d.key: _start(case.controller_params, d) for d in dims}, user_attrs={"start": True})
+    return study, storage
+
+
+def _optuna_search(case, trial_case, cfg, progress, journal_dir) -> dict:
+    import optuna
+    from optuna.trial import TrialState
+
+    optuna.logging.set_verbosity(optuna.logging.ERROR)     # a trial cut by an interrupt is no warning
+    seed = _case_seed(cfg.seed, case.name)
+    pruner = optuna.pruners.MedianPruner(n_startup_trials=5) if cfg.pruning else optuna.pruners.NopPruner()
+    study, storage = _open_study(case, cfg, journal_dir, seed, pruner)
+    dims = search_space(case.controller, case.controller_params)
     done = threading.Lock()
 
     def objective(trial) -> float:
