@@ -84,3 +84,41 @@ def test_a_killed_worker_leaves_the_table_complete_and_equal_to_the_local_one(cl
     ray_table = tbl.read(tmp_path / "ray" / "raysweep")
     assert ray_table.num_rows == plan.n_runs
     assert ray_table.equals(tbl.read(tmp_path / "local" / "raysweep"))
+
+
+@pytest.mark.parametrize("address, message", [("127.0.0.1:1", "nothing answers at 127.0.0.1:1"),
+                                              ("ray://no-such-host.invalid:10001", "nothing answers at no-such-host"),
+                                              ("justahost", "allowed: host:port, ray://host:port, auto or local")])
+def test_an_unreachable_address_is_refused_quickly_naming_it(tmp_path, address, message):
+    import subprocess
+    import sys
+
+    path = tmp_path / "raysweep.toml"
+    path.write_text(textwrap.dedent(SWEEP))
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-m", "afismc.apps.cli", "run", str(path), "--engine", "ray", "--address",
+                        address, "--out", str(tmp_path / "runs")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and message in r.stdout + r.stderr, r.stdout + r.stderr
+    assert "Traceback" not in r.stdout + r.stderr and time.monotonic() - t0 < 60
+
+
+def test_ctrl_c_under_ray_stops_with_130_and_keeps_finished_chunks(tmp_path):
+    import subprocess
+    import sys
+
+    path = tmp_path / "raysweep.toml"
+    path.write_text(textwrap.dedent(SWEEP.replace("duration_s = 1.0", "duration_s = 4.0").replace("chunk_runs = 6",
+                                                                                                   "chunk_runs = 2")))
+    p = subprocess.Popen([sys.executable, "-m", "afismc.apps.cli", "run", str(path), "--engine", "ray", "--out",
+                          str(tmp_path / "runs")], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    table = tmp_path / "runs" / "raysweep" / "table"
+    t0 = time.monotonic()
+    while not list(table.glob("chunk-*.parquet")):
+        assert time.monotonic() - t0 < 240 and p.poll() is None, "no chunk was ever written"
+        time.sleep(0.2)
+    p.send_signal(signal.SIGINT)
+    out, _ = p.communicate(timeout=120)
+    assert p.returncode == 130, out[-3000:]
+    done = len(list(table.glob("chunk-*.parquet")))
+    assert 1 <= done < 24                              # 48 runs in chunks of 2: it stopped early
+    assert not (tmp_path / "runs" / "raysweep" / "summary.json").exists()

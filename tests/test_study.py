@@ -270,6 +270,16 @@ DELTA = '"uncertainty.param_delta" = [0.0, 0.2]'
      r"sweep cell \[.*uncertainty.param_dleta=0.0.*unknown key 'uncertainty.param_dleta'"),
     (DELTA, '"uncertainty.param_delta" = [0.0, -2.0]', r"uncertainty.param_delta' = -2.0 is out of range"),
     (DELTA, '"uncertainty.param_delta" = []', r"'sweep.grid.uncertainty.param_delta' must be a non-empty list"),
+    (DELTA, '"seed" = [1, 2]', r"sweep axis 'seed' sets 'seed'; a study draws each run's seed from sweep.seed"),
+    (DELTA, '"rms_rad" = [1, 2]', r"sweep axis 'rms_rad' would be the table column 'rms_rad', which is taken"),
+    ('name = "reference"', 'name = "ok"', r"sweep axis 'ok' would be the table column 'ok'"),
+    (DELTA, "\n".join(f'"uncertainty.noise_q_rad{i}" = [{", ".join(str(j) for j in range(100))}]'
+                      for i in range(10)), r"the sweep's axes make 4e\+20 cells \(2 x 100 x 100 .*at most 20000"),
+    (DELTA, f'"uncertainty.param_delta" = [{", ".join(str(i * 1e-6) for i in range(10_001))}]',
+     r"sweep axis 'uncertainty.param_delta' has 10001 levels; allowed: at most 10000"),
+    ('label = "circle"\nreference = { kind = "circle", period_s = 2.0 }',
+     'label = "circle"\nreference = { kind = "circle", period_s = 2.0, radius_m = 2.0 }',
+     r"sweep cell \[controller=ismc, uncertainty.param_delta=0.0, reference=circle\]: .*leaves the workspace"),
     ('controller = ["ismc", "afismc"]', 'controller = ["ismc", "lqr"]', r"unknown controller 'lqr'"),
     ('label = "circle"', 'label = "ramp"', r"axis 'reference' has two levels with the same label"),
     ('name = "reference"', 'name = "controller"', r"sweep axis 'controller' is given twice"),
@@ -524,3 +534,16 @@ def test_view_refuses_an_edited_manifest_before_it_simulates(small_study):
     (small_study / "study.json").write_text(json.dumps(man))
     with pytest.raises(ConfigError, match="its plan does not give its fingerprint"):
         prepare(small_study, ["0"], small_study / "view")
+
+
+def test_a_large_sweep_loads_without_building_a_plant_per_cell(tmp_path):
+    """2,000 cells that differ in their gains load in a few seconds: one cell per kind is built whole."""
+    import time
+
+    gains = ", ".join(str(10.0 + i) for i in range(1000))
+    text = SWEEP.replace(DELTA, f'"controller_params.gamma_nm" = [{gains}]').replace(
+        'controller = ["ismc", "afismc"]', 'controller = ["ismc"]')
+    t0 = time.perf_counter()
+    exp = load_experiment(study_file(tmp_path, text, "big.toml"))
+    assert len(exp.study.cells) == 2000
+    assert time.perf_counter() - t0 < 8.0

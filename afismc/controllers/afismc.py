@@ -41,8 +41,8 @@ from afismc.controllers.ismc import (
     ISMCConfig,
     ISMCParams,
     ismc_params,
-    scheduled_gain,
 )
+from afismc.controllers.schedule import scheduled_gain
 from afismc.errors import ConfigError
 
 

@@ -146,8 +146,12 @@ class Controller:
             b.gravity_into(q, self._g0)
         type(self).law(0, self.batch, self.ticks, q, dq, q_d, dq_d, ddq_d, self._M0, self._N0, self._g0,
                        self.params_tuple, self.state, self.out)
+        return self.tick_done(self.out[0])
+
+    def tick_done(self, tau_nm: np.ndarray) -> np.ndarray:
+        """End a tick: count it, and return the torque (B, n) saturated to the motors' limits (3.60)."""
         self.ticks += 1
-        return saturate(self.out[0], self.torque_limit_nm)
+        return saturate(tau_nm, self.torque_limit_nm)
 
 
 def saturate(tau_nm: np.ndarray, limit_nm: np.ndarray) -> np.ndarray:

@@ -58,7 +58,8 @@ class CTC(Controller):
     @staticmethod
     def params(config, context):
         n = context.n_joints
-        return CTCParams(per_joint(config.kp_per_s2, n, "kp_per_s2"), per_joint(config.kd_per_s, n, "kd_per_s"))
+        return CTCParams(kp_per_s2=per_joint(config.kp_per_s2, n, "kp_per_s2"),
+                         kd_per_s=per_joint(config.kd_per_s, n, "kd_per_s"))
 
     def law_numpy(self, q, dq, q_d, dq_d, ddq_d):
         p = self.params_tuple
@@ -67,5 +68,4 @@ class CTC(Controller):
         v = ddq_d - p.kd_per_s * de - p.kp_per_s2 * e
         tau = np.einsum("...ij,...j->...i", b.mass_matrix(q), v) + b.bias(q, dq)
         self.signals["tau_nominal"][...] = tau
-        self.ticks += 1
-        return np.clip(tau, -self.torque_limit_nm, self.torque_limit_nm)
+        return self.tick_done(tau)

@@ -24,7 +24,7 @@ import numpy as np
 from afismc.config import param, per_joint
 from afismc.controllers import fuzzy
 from afismc.controllers.base import Controller
-from afismc.controllers.pid import GainSchedule, no_schedule, scheduled_gains
+from afismc.controllers.schedule import GainSchedule, no_schedule, scheduled_gains
 
 
 def gl_weights(order: float, n: int) -> np.ndarray:
@@ -82,10 +82,11 @@ def fopid_params(config: FOPIDConfig, context, schedule: GainSchedule | None = N
     memory = max(1, int(round(config.memory_s / h)))
     weights = np.stack([gl_weights(-config.lambda_order, memory + 1) * h ** config.lambda_order,
                         gl_weights(config.mu_order, memory + 1) * h ** (-config.mu_order)])
-    return FOPIDParams(per_joint(config.kp_nm_per_rad, n, "kp_nm_per_rad"),
-                       per_joint(config.ki_nm_per_rad_s, n, "ki_nm_per_rad_s"),
-                       per_joint(config.kd_nm_s_per_rad, n, "kd_nm_s_per_rad"), bool(config.gravity_compensation),
-                       schedule or no_schedule(n), np.ascontiguousarray(weights[:, ::-1]), memory)
+    return FOPIDParams(kp=per_joint(config.kp_nm_per_rad, n, "kp_nm_per_rad"),
+                       ki=per_joint(config.ki_nm_per_rad_s, n, "ki_nm_per_rad_s"),
+                       kd=per_joint(config.kd_nm_s_per_rad, n, "kd_nm_s_per_rad"),
+                       gravity_compensation=bool(config.gravity_compensation), schedule=schedule or no_schedule(n),
+                       weights_oldest_first=np.ascontiguousarray(weights[:, ::-1]), memory=memory)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -166,5 +167,4 @@ class FOPID(Controller):
         sig["tau_nominal"][...] = tau
         sig["kp"][...] = kp
         sig["ki"][...] = ki
-        self.ticks += 1
-        return np.clip(tau, -self.torque_limit_nm, self.torque_limit_nm)
+        return self.tick_done(tau)

@@ -29,6 +29,7 @@ import numpy as np
 from afismc.config import param, per_joint
 from afismc.controllers import fuzzy
 from afismc.controllers.base import Controller, sat
+from afismc.controllers.schedule import UNUSED_FIS2, scheduled_gain
 
 #: switching functions of the compiled law
 SWITCH_SAT, SWITCH_SIGN, SWITCH_FUZZY = 0, 1, 2
@@ -96,7 +97,6 @@ class ISMCState(NamedTuple):
     ki_f: np.ndarray
 
 
-_UNUSED_FIS2 = fuzzy.fis2()      # tables of the right types for a law that does not use them
 _UNUSED_FIS1 = fuzzy.fis1()
 
 
@@ -131,25 +131,18 @@ def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = No
         lo, hi = out_u.lo, out_u.hi
     else:
         e_gain, de_gain, lo, hi = ones, ones, -1.0, 1.0
-    f2, f1 = (fis2 or _UNUSED_FIS2).tables, (fis1 or _UNUSED_FIS1).tables
-    return ISMCParams(per_joint(config.kp_per_s, n, "kp_per_s"), per_joint(config.ki_per_s2, n, "ki_per_s2"),
-                      per_joint(config.gamma_nm, n, "gamma_nm"), s_gain, e_gain, de_gain, float(context.dt_s),
-                      float(spreads[0]), float(spreads[1]), float(lo), float(hi), f1_max, fis2 is not None,
-                      bool(fis2_swapped), switch_mode, float(fis2_sign), config.sliding_surface == "integrated",
-                      config.phi_rule == "discrete_stability" and switch_mode != SWITCH_SIGN,
-                      float(config.loop_gain_max), slope, phi, gain_time_constant_s is not None,
-                      ones if gain_time_constant_s is None else context.dt_s / (gain_time_constant_s + context.dt_s),
-                      f2[0], f2[1], f1[0], f1[1])
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def scheduled_gain(base, spread, fis_out, lo, hi):
-    """FIS-2's gain schedule: K = K_base (1 - spread + 2 spread y), y = (out - lo) / (hi - lo) the
-    defuzzified output normalised to [0, 1], so that y = 1/2 (rule Z/Z -> PM) gives K_base.
-
-    The one definition of the schedule (AFISMC, the fuzzy PIDs and the numpy oracles call it).
-    """
-    return base * (1.0 - spread + 2.0 * spread * (fis_out - lo) / (hi - lo))
+    f2, f1 = (fis2 or UNUSED_FIS2).tables, (fis1 or _UNUSED_FIS1).tables
+    filtered = gain_time_constant_s is not None
+    return ISMCParams(
+        kp0_per_s=per_joint(config.kp_per_s, n, "kp_per_s"), ki0_per_s2=per_joint(config.ki_per_s2, n, "ki_per_s2"),
+        gamma_nm=per_joint(config.gamma_nm, n, "gamma_nm"), s_gain=s_gain, e_gain=e_gain, de_gain=de_gain,
+        dt_s=float(context.dt_s), spread_kp=float(spreads[0]), spread_ki=float(spreads[1]), universe_lo=float(lo),
+        universe_hi=float(hi), f1_max=f1_max, fuzzy_gains=fis2 is not None, fis2_swapped=bool(fis2_swapped),
+        switch_mode=switch_mode, fis2_sign=float(fis2_sign), integrated=config.sliding_surface == "integrated",
+        phi_rule=config.phi_rule == "discrete_stability" and switch_mode != SWITCH_SIGN,
+        loop_gain_max=float(config.loop_gain_max), switch_slope=slope, phi0_rad_s=phi, gain_filtered=filtered,
+        gain_alpha=context.dt_s / (gain_time_constant_s + context.dt_s) if filtered else ones,
+        fis2_floats=f2[0], fis2_ints=f2[1], fis1_floats=f1[0], fis1_ints=f1[1])
 
 
 #: FIS-2's input reading: the project's sign, the thesis's sign, or |e| with de signed by e
@@ -355,8 +348,7 @@ class ISMC(Controller):
         sig["kp"][...] = kp
         sig["ki"][...] = ki
         sig["phi"][...] = phi
-        self.ticks += 1
-        return np.clip(tau0 + tau1, -self.torque_limit_nm, self.torque_limit_nm)            # (3.60)
+        return self.tick_done(tau0 + tau1)            # (3.60)
 
     law = staticmethod(ismc_law)
     TUNABLE = {"kp_per_s": "gain", "ki_per_s2": "gain", "gamma_nm": "gain"}

@@ -17,7 +17,7 @@ import numpy as np
 from afismc.config import param, per_joint
 from afismc.controllers import fuzzy
 from afismc.controllers.base import Controller
-from afismc.controllers.ismc import scheduled_gain
+from afismc.controllers.schedule import GainSchedule, no_schedule, scheduled_gains
 
 
 @dataclass(frozen=True)
@@ -27,19 +27,6 @@ class PIDConfig:
     ki_nm_per_rad_s: tuple[float, ...] = param((400.0,), ge=0.0, doc="integral gain Ki, N m/(rad s)")
     kd_nm_s_per_rad: tuple[float, ...] = param((40.0,), ge=0.0, doc="derivative gain Kd, N m s/rad")
     gravity_compensation: bool = param(True, doc="add the belief's gravity torque g0(q)")
-
-
-class GainSchedule(NamedTuple):
-    """FIS-2 scheduling of Kp and Ki (``active`` false: constant gains); see :func:`scheduled_gain`."""
-    active: bool
-    e_gain: np.ndarray             # U_hi / e_scale, 1/rad
-    de_gain: np.ndarray            # U_hi / de_scale, s/rad
-    spread_kp: float
-    spread_ki: float
-    universe_lo: float
-    universe_hi: float
-    fis2_floats: np.ndarray
-    fis2_ints: np.ndarray
 
 
 class PIDParams(NamedTuple):
@@ -56,33 +43,13 @@ class PIDState(NamedTuple):
     int_e: np.ndarray              # int_0^t e dt, rad s, (B, n)
 
 
-_UNUSED_FIS2 = fuzzy.fis2()
-
-
-def no_schedule(n: int) -> GainSchedule:
-    """The schedule of a PID with constant gains."""
-    f, i = _UNUSED_FIS2.tables
-    return GainSchedule(False, np.ones(n), np.ones(n), 0.0, 0.0, -1.0, 1.0, f, i)
-
-
 def pid_params(config: PIDConfig, context, schedule: GainSchedule | None = None, n_signals: int = 1) -> PIDParams:
     n = context.n_joints
-    return PIDParams(per_joint(config.kp_nm_per_rad, n, "kp_nm_per_rad"),
-                     per_joint(config.ki_nm_per_rad_s, n, "ki_nm_per_rad_s"),
-                     per_joint(config.kd_nm_s_per_rad, n, "kd_nm_s_per_rad"), float(context.dt_s),
-                     bool(config.gravity_compensation), schedule or no_schedule(n), n_signals)
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def scheduled_gains(sch, i, e, de, kp, ki, scratch):
-    """(Kp, Ki) of joint i: scheduled by FIS-2 of (e, de) when ``sch.active``, else (kp, ki)."""
-    if not sch.active:
-        return kp, ki
-    mu0, mu1, cut, pts, fout = scratch
-    fuzzy.eval_one(e * sch.e_gain[i], de * sch.de_gain[i], sch.fis2_floats, sch.fis2_ints,
-                   mu0, mu1, cut, pts, fout, 0)
-    return (scheduled_gain(kp, sch.spread_kp, fout[0, 0], sch.universe_lo, sch.universe_hi),
-            scheduled_gain(ki, sch.spread_ki, fout[0, 1], sch.universe_lo, sch.universe_hi))
+    return PIDParams(kp=per_joint(config.kp_nm_per_rad, n, "kp_nm_per_rad"),
+                     ki=per_joint(config.ki_nm_per_rad_s, n, "ki_nm_per_rad_s"),
+                     kd=per_joint(config.kd_nm_s_per_rad, n, "kd_nm_s_per_rad"), dt_s=float(context.dt_s),
+                     gravity_compensation=bool(config.gravity_compensation), schedule=schedule or no_schedule(n),
+                     n_signals=n_signals)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -141,5 +108,4 @@ class PID(Controller):
         if "kp" in sig:
             sig["kp"][...] = kp
             sig["ki"][...] = ki
-        self.ticks += 1
-        return np.clip(tau, -self.torque_limit_nm, self.torque_limit_nm)
+        return self.tick_done(tau)

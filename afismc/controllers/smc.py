@@ -70,9 +70,10 @@ class SMC(Controller):
     @staticmethod
     def params(config, context):
         n = context.n_joints
-        return SMCParams(per_joint(config.lambda_per_s, n, "lambda_per_s"), per_joint(config.gain_nm, n, "gain_nm"),
-                         per_joint(config.boundary_layer_rad_s, n, "boundary_layer_rad_s"),
-                         config.switching == "sign")
+        return SMCParams(lambda_per_s=per_joint(config.lambda_per_s, n, "lambda_per_s"),
+                         gain_nm=per_joint(config.gain_nm, n, "gain_nm"),
+                         phi_rad_s=per_joint(config.boundary_layer_rad_s, n, "boundary_layer_rad_s"),
+                         sign=config.switching == "sign")
 
     def law_numpy(self, q, dq, q_d, dq_d, ddq_d):
         p = self.params_tuple
@@ -85,5 +86,4 @@ class SMC(Controller):
         self.signals["s"][...] = s
         self.signals["tau_nominal"][...] = tau0
         self.signals["tau_switching"][...] = tau1
-        self.ticks += 1
-        return np.clip(tau0 + tau1, -self.torque_limit_nm, self.torque_limit_nm)
+        return self.tick_done(tau0 + tau1)

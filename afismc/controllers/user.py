@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from afismc.config import param
-from afismc.controllers.base import Context, Controller, saturate
+from afismc.controllers.base import Context, Controller
 from afismc.errors import ConfigError
 
 #: the entry-point group a package registers its laws in
@@ -242,7 +242,6 @@ class NumpyLaw(Controller):
                 raise ValueError(f"controller {self.name}: declares signal {name!r} in SIGNALS but did not set "
                                  f"self.signals[{name!r}] in __call__")
             self.out[1 + i] = own[name]
-        self.ticks += 1
-        return saturate(tau, self.torque_limit_nm)
+        return self.tick_done(tau)
 
     law_numpy = __call__

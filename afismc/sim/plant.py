@@ -88,8 +88,8 @@ class PlantOptions:
                                      doc="physics step in s; None keeps the MJCF's value")
     integrator: Literal["RK4", "Euler", "implicit", "implicitfast", "file"] = param(
         "file", doc="MuJoCo's integrator; file keeps the MJCF's")
-    mass_scale: tuple[float, ...] = param((1.0,), gt=0.0, doc="factor on each link's mass (1)")
-    inertia_scale: tuple[float, ...] = param((1.0,), gt=0.0, doc="factor on each link's inertia (1)")
+    mass_scale: tuple[float, ...] = param((1.0,), gt=0.0, le=1e6, doc="factor on each link's mass (1)")
+    inertia_scale: tuple[float, ...] = param((1.0,), gt=0.0, le=1e6, doc="factor on each link's inertia (1)")
     damping_nm_s_per_rad: tuple[float, ...] | None = param(
         None, ge=0.0, doc="viscous joint friction, per joint of the full model; None keeps the MJCF's")
     frictionloss_nm: tuple[float, ...] | None = param(

@@ -31,17 +31,17 @@ from afismc.sim.plant import PlantOptions
 @dataclass(frozen=True)
 class UncertaintyConfig:
     """How the true plant differs from the belief, and what disturbs and blurs it (module docstring)."""
-    param_delta: float = param(0.0, gt=-1.0, doc="relative change of link masses and inertias, 1")
+    param_delta: float = param(0.0, gt=-1.0, le=100.0, doc="relative change of link masses and inertias, 1")
     param_spread: float = param(0.0, ge=0.0, lt=1.0, doc="half-width of a uniform draw around delta, 1")
     param_links: tuple[int, ...] = param((0,), ge=0, doc="1-based links affected; 0 = all")
     input_gain_error: float = param(0.0, gt=-1.0, le=1.0, doc="delivered = (1 + this) * commanded, 1")
     disturbance: Literal["none", "constant", "sine"] = param("none", doc="the external joint torque's shape")
-    disturbance_nm: tuple[float, ...] = param((0.0,), doc="amplitude of d(t) per joint")
+    disturbance_nm: tuple[float, ...] = param((0.0,), ge=-1e6, le=1e6, doc="amplitude of d(t) per joint")
     disturbance_hz: float = param(1.0, ge=0.0, doc="frequency of a sine disturbance, Hz")
     disturbance_spread: float = param(0.0, ge=0.0, le=1.0,
                                       doc="each joint's amplitude x (1 + uniform(-spread, spread)), drawn per run, 1")
-    noise_q_rad: float = param(0.0, ge=0.0, doc="standard deviation of encoder angle noise")
-    noise_dq_rad_s: float = param(0.0, ge=0.0, doc="standard deviation of velocity measurement noise")
+    noise_q_rad: float = param(0.0, ge=0.0, le=1.0, doc="standard deviation of encoder angle noise")
+    noise_dq_rad_s: float = param(0.0, ge=0.0, le=100.0, doc="standard deviation of velocity measurement noise")
 
     def label(self) -> str:
         """A short human description, for tables."""

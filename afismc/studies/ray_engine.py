@@ -18,6 +18,8 @@ import os
 
 import ray
 
+from afismc import interrupts
+from afismc.errors import ConfigError
 from afismc.sim.simulate import run_batch
 from afismc.studies.sweep import StudyPlan
 
@@ -52,6 +54,27 @@ def _run_chunk(plan: StudyPlan, runs: list[int], progress, pid_log: str | None =
     return run_batch([plan.case(i) for i in runs], threads=1, progress=tick)
 
 
+#: how long an address may take to answer before the study is refused, s
+CONNECT_TIMEOUT_S = 30.0
+
+
+def check_address(address: str | None, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """A cluster address that answers within ``timeout_s`` (s), or a ConfigError naming it (Ray
+    itself waits for an unreachable head without end, printing warnings)."""
+    import socket
+
+    if address in (None, "auto", "local"):
+        return
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        raise ConfigError(f"--address {address}: allowed: host:port, ray://host:port, auto or local")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise ConfigError(f"--address {address}: nothing answers at {host}:{port} within {timeout_s:g} s "
+                          f"({exc.strerror or exc}); start the cluster, or run without --address") from None
+
+
 class RayRunner:
     """The Ray engine for :func:`afismc.studies.study.run_plan` (``runner=RayRunner(address)``).
 
@@ -75,8 +98,13 @@ class RayRunner:
         t0 = time.perf_counter()
         started_here = not ray.is_initialized()
         if started_here:
-            ray.init(address=self.address, num_cpus=None if self.address else self.num_cpus,
-                     include_dashboard=False, log_to_driver=False, configure_logging=False)
+            check_address(self.address)
+            try:
+                ray.init(address=self.address, num_cpus=None if self.address else self.num_cpus,
+                         include_dashboard=False, log_to_driver=False, configure_logging=False)
+            except Exception as exc:            # Ray's errors for an address it cannot use
+                raise ConfigError(f"--address {self.address}: Ray cannot connect: {type(exc).__name__}: "
+                                  f"{str(exc).splitlines()[0] if str(exc) else ''}") from None
         self.startup_s = time.perf_counter() - t0
         try:
             progress = _Progress.remote()
@@ -85,6 +113,12 @@ class RayRunner:
             pending = list(refs)
             done_ticks = 0
             while pending:
+                try:
+                    interrupts.check()
+                except interrupts.Interrupted:
+                    for ref in pending:             # queued chunks never start; running ones stop
+                        ray.cancel(ref)
+                    raise
                 done, pending = ray.wait(pending, num_returns=1, timeout=0.5)
                 for ref in done:
                     res = ray.get(ref)

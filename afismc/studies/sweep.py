@@ -30,6 +30,7 @@ import functools
 import hashlib
 import itertools
 import json
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,6 +39,14 @@ import numpy as np
 from afismc.config import build, param, to_dict
 from afismc.errors import ConfigError
 from afismc.sim.case import CaseConfig, case_from_dict, merge
+
+#: the most cells a sweep may have and levels an axis may have, checked from the axes' lengths
+#: before any cell is built: a plan lives whole in study.json (a cell's config is about 2 kB) and
+#: every cell is validated when the file loads (about 1 ms a cell when cells share their plant)
+MAX_CELLS = 20_000
+MAX_LEVELS = 10_000
+#: study columns no axis may be named like (an axis' column is its name with "." as "__")
+RESERVED_AXES = ("run", "cell", "k", "seed", "ok", "error", "failed_at_s", "link_scales", "disturbance_amplitude_nm")
 
 #: bump when the study table's layout changes (a study of another format is not resumed)
 TABLE_FORMAT = 1
@@ -209,6 +218,31 @@ def _label(value: Any) -> str:
     return value if isinstance(value, str) else json.dumps(value, sort_keys=True)
 
 
+def _metric_names() -> set[str]:
+    from afismc.sim import metrics
+
+    return set(metrics.ALL_METRICS)
+
+
+def check_cells(cells, where: str) -> None:
+    """Validate every cell as a run would build it, without building a plant per cell: one cell of
+    each kind (plant, reference, timing, uncertainty, belief, law) is assembled whole, and every
+    other cell's controller is built on its kind's plant."""
+    from afismc.sim.case import assemble, controller_for
+
+    kinds: dict = {}
+    for cell in cells:
+        kind = dataclasses.replace(cell, name="", seed=0, thesis=None, controller_params=None)
+        try:
+            if kind not in kinds:
+                kinds[kind] = assemble(cell).plant
+            else:
+                controller_for(cell, kinds[kind])
+        except ConfigError as exc:
+            label = cell.name[cell.name.find("[") + 1:-1] if cell.name.endswith("]") else ""
+            raise ConfigError(f"{where}: sweep cell [{label}]: {exc}") from None
+
+
 def sweep_plan(name: str, defaults: dict, cases, raw_cases, data: dict, where: str) -> StudyPlan:
     """The study of a ``[sweep]`` table (see the module docstring); every cell validated."""
     data = dict(data)
@@ -240,6 +274,22 @@ def sweep_plan(name: str, defaults: dict, cases, raw_cases, data: dict, where: s
         axes.append(Axis(ax["name"], tuple(lv["label"] for lv in levels)))
         overrides.append([{k: v for k, v in lv.items() if k != "label"} for lv in levels])
     names = [a.name for a in axes]
+    for a in axes:
+        if len(a.labels) > MAX_LEVELS:
+            raise ConfigError(f"{where}: sweep axis {a.name!r} has {len(a.labels)} levels; allowed: at most "
+                              f"{MAX_LEVELS}")
+        if a.name == "seed" or any("seed" in lv for lv in overrides[names.index(a.name)]):
+            raise ConfigError(f"{where}: sweep axis {a.name!r} sets 'seed'; a study draws each run's seed from "
+                              "sweep.seed and the run's number (set sweep.runs for more seeds)")
+        column = a.name.replace(".", "__")
+        if column in RESERVED_AXES or column in _metric_names() or not column.replace("__", "_").isidentifier():
+            raise ConfigError(f"{where}: sweep axis {a.name!r} would be the table column {column!r}, which is "
+                              "taken or not a plain name; allowed: a name of letters, digits, '_' and '.' other than "
+                              + ", ".join(RESERVED_AXES) + " and the metric names")
+    n_cells = math.prod(len(a.labels) for a in axes)
+    if n_cells > MAX_CELLS:
+        raise ConfigError(f"{where}: the sweep's axes make {n_cells:.3g} cells ("
+                          + " x ".join(str(len(a.labels)) for a in axes) + f"); allowed: at most {MAX_CELLS}")
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise ConfigError(f"{where}: sweep axis {dup[0]!r} is given twice (as a grid key and an axis, or twice)")
@@ -253,6 +303,7 @@ def sweep_plan(name: str, defaults: dict, cases, raw_cases, data: dict, where: s
             table = merge(table, overrides[a_i][j])
         label = ", ".join(f"{a.name}={a.labels[j]}" for a, j in zip(axes, combo))
         table = dict(table, name=f"{template.name}[{label}]" if label else template.name)
-        cells.append(case_from_dict(defaults, table, where=f"{where}: sweep cell [{label}]"))
+        cells.append(case_from_dict(defaults, table, where=f"{where}: sweep cell [{label}]", check=False))
+    check_cells(cells, where)
     return StudyPlan(name, "sweep", template.name, tuple(axes), tuple(cells), cfg.runs, cfg.seed, cfg.threads,
                      chunk_runs_for(cfg.chunk_runs, template, len(cells) * cfg.runs))
