@@ -4,7 +4,7 @@ manipulators, on a MuJoCo plant, reproducing Yitbark (2019)."""
 import os as _os
 
 # The compiled kernels' thread pool.  OpenMP's threads spin for a while after each parallel
-# region, which steals the cores from mujoco.batch's threads in a Monte Carlo (measured: physics
+# region, which steals the cores from a batch's run threads in a Monte Carlo (measured: physics
 # 1.6x slower); numba's own work-queue pool sleeps instead.  A NUMBA_THREADING_LAYER of the user's
 # own overrides it.  Set in the environment, numba reads it when it is first imported (by the
 # module that runs code), so importing afismc does not import numba (afismc --help starts fast),

@@ -175,10 +175,6 @@ def convert(value: Any, tp: Any, meta: Mapping[str, Any], where: str, key: str) 
     raise TypeError(f"unsupported config type {tp!r} for key {key}")
 
 
-def field_names(cls: type) -> list[str]:
-    return [f.name for f in dataclasses.fields(cls) if f.init]
-
-
 def build(cls: type, data: Mapping[str, Any] | None, *, where: str, prefix: str = "") -> Any:
     """Build dataclass ``cls`` from ``data``, strictly.  ``where`` names the source (a file)."""
     data = dict(data or {})

@@ -338,3 +338,18 @@ def test_no_public_function_takes_arbitrary_keywords():
 @pytest.mark.parametrize("module", MODULES)
 def test_every_module_imports_alone(module):
     importlib.import_module(module)
+
+
+def test_no_test_module_imports_conftest_or_another_test_module():
+    """Shared test code lives in plain modules (tests/helpers.py, tests/rrd_read.py, tests/cdp.py)."""
+    offenders = []
+    for path in sorted(Path(__file__).parent.glob("*.py")):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            for name in names:
+                leaf = name.split(".")[-1]
+                if leaf == "conftest" or leaf.startswith("test_"):
+                    offenders.append(f"{path.name}:{node.lineno}: {name}")
+    assert offenders == []

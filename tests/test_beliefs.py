@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from conftest import random_states
+from helpers import random_states
 
 from afismc.errors import ConfigError
 from afismc.robots import Planar3AsPrinted, Planar3Corrected, make_belief

@@ -3,7 +3,7 @@
 import mujoco
 import numpy as np
 import pytest
-from conftest import random_states
+from helpers import random_states
 
 from afismc.robots import planar3_kinematics as kin
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import subprocess
 import sys
@@ -11,10 +10,10 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from helpers import ramp_uncertain_case
 from rrd_read import rrd_rows, rrd_values
 
 from afismc.config import to_dict
-from afismc.experiment import load_experiment
 from afismc.logs import pbwire
 from afismc.logs.mcap_log import McapSink, read_mcap
 from afismc.logs.rerun_log import RerunSink, record_from_result, rrd_from_mcap, write_rrd
@@ -27,16 +26,10 @@ ROOT = Path(__file__).resolve().parents[1]
 RERUN = rerun_executable()
 
 
-def _case(duration_s=2.5, **over):
-    exp = load_experiment(ROOT / "experiments" / "ramp_uncertain.toml")
-    case = next(c for c in exp.cases if c.controller == "afismc")
-    return exp, dataclasses.replace(case, duration_s=duration_s, **over)
-
-
 @pytest.fixture(scope="module")
 def logged(tmp_path_factory):
     out = tmp_path_factory.mktemp("logs")
-    exp, case = _case()
+    exp, case = ramp_uncertain_case()
     mc = McapSink(out / "run.mcap", exp.name, exp.path, exp.source_text)
     rs = RerunSink(out / "run.rrd", exp.name)
     res = run_case(case, sinks=(mc, rs))
@@ -76,9 +69,8 @@ def test_mcap_attachments_are_the_model_that_ran(logged):
     assert run.attachments["ramp_uncertain.toml"].decode() == exp.source_text
     m = mujoco.MjModel.from_xml_string(run.attachments["plant.xml"].decode())
     # the plant that ran had its masses drawn: rebuild it from the same case
-    from afismc.sim import uncertainty
-    rng = np.random.default_rng(case.seed)
-    ran = Plant(uncertainty.perturbed_plant(case.plant, case.uncertainty, rng), case.control_period_s).model
+    from afismc.sim.case import draw, plant_options
+    ran = Plant(plant_options(case, draw(case, 3)), case.control_period_s).model
     for attr in ("nq", "nv", "nu", "nbody", "ngeom", "njnt"):
         assert getattr(m, attr) == getattr(ran, attr), attr
     np.testing.assert_allclose(m.body_mass, ran.body_mass, rtol=1e-12, atol=0)
@@ -121,7 +113,7 @@ _KILL_SCRIPT = r"""
 import dataclasses, os, signal, sys
 from pathlib import Path
 sys.path[:0] = [{root!r}, {root!r} + "/tests"]
-from tests.test_logs import _case
+from helpers import ramp_uncertain_case
 from afismc.sim.simulate import run_case
 from afismc.logs.mcap_log import McapSink
 
@@ -131,7 +123,7 @@ class KilledAt(McapSink):
         if k1 >= {kill_at}:
             os.kill(os.getpid(), signal.SIGKILL)      # no footer, no summary, no close
 
-exp, case = _case(duration_s=6.0)
+exp, case = ramp_uncertain_case(duration_s=6.0)
 run_case(case, sinks=(KilledAt(Path({path!r}), exp.name, exp.path, exp.source_text),))
 """
 
@@ -152,7 +144,7 @@ def test_sigkilled_writer_loses_nothing_it_was_handed(tmp_path):
     assert "plant.xml" in run.attachments and "config" in run.metadata["afismc.run"]
     n = min(run.message_counts.values())
     assert n == kill_at, n                                # every block handed over was flushed
-    ref = run_case(_case(duration_s=6.0)[1])              # the same case, run to the end
+    ref = run_case(ramp_uncertain_case(duration_s=6.0)[1])              # the same case, run to the end
     for k in ("q_rad", "tau_cmd_nm", "ctrl_s"):
         assert run.signals[k].tobytes() == ref.signals[k][:n].tobytes(), k
 

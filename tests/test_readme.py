@@ -27,15 +27,6 @@ def test_readme_commands_are_make_targets():
         assert (ROOT / "experiments" / f"{name}.toml").exists()
 
 
-def readme_duckdb_example(which: str = "runs/claims/table") -> str:
-    """The README's DuckDB query of a study's table that reads ``which`` (tests/test_study.py runs
-    each on a sweep)."""
-    text = (ROOT / "README.md").read_text()
-    blocks = [b for b in re.findall(r"```python\n(.*?)```", text, re.S) if "duckdb" in b and which in b]
-    assert len(blocks) == 1, f"README has no DuckDB example reading {which}"
-    return blocks[0]
-
-
 def test_readme_commands_exist_with_their_options():
     """Every `afismc <command> --option` the README shows is a command the CLI has, with that option."""
     from afismc.apps.cli import main

@@ -10,7 +10,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from click.testing import CliRunner
-from test_readme import readme_duckdb_example
+from helpers import readme_duckdb_example
 
 from afismc.apps.cli import main
 from afismc.controllers import controller_config

@@ -361,11 +361,6 @@ class Plant:
             return np.full(3, np.nan)            # an arm without a tool site has no tool point
         return self._site_xpos[self.site_id]
 
-    def body_poses(self) -> tuple[np.ndarray, np.ndarray]:
-        """World positions (m, shape (nbody, 3)) and quaternions (w, x, y, z) of all bodies."""
-        self._ensure("kinematics")
-        return self.data.xpos.copy(), self.data.xquat.copy()
-
     def body_poses_into(self, pos_m: np.ndarray, quat_wxyz: np.ndarray) -> None:
         """Write the world poses of :attr:`body_names` into ``pos_m`` (nb, 3) and ``quat_wxyz`` (nb, 4)."""
         self._ensure("kinematics")

@@ -91,11 +91,6 @@ def scaled_plant(options: PlantOptions, scales: np.ndarray) -> PlantOptions:
     return dataclasses.replace(options, mass_scale=tuple(mass), inertia_scale=tuple(inertia))
 
 
-def perturbed_plant(options: PlantOptions, unc: UncertaintyConfig, rng: np.random.Generator) -> PlantOptions:
-    """``options`` with the parameter uncertainty drawn from ``rng`` applied on top of its own scales."""
-    return scaled_plant(options, link_scales(unc, len(robot_of(options).links), rng))
-
-
 def disturbance_amplitude_nm(unc: UncertaintyConfig, n: int, rng: np.random.Generator | None = None) -> np.ndarray:
     """Amplitude of d(t) per joint, N m, (n,); drawn from ``rng`` when ``disturbance_spread`` > 0
     (zeros, and nothing drawn, without a disturbance)."""
