@@ -414,3 +414,26 @@ def test_an_exception_in_a_trial_is_not_swallowed(monkeypatch):
     case = case_from_dict({}, {"name": "pid", "controller": "pid", "duration_s": 0.1})
     with pytest.raises(ZeroDivisionError, match="in the objective"):
         tuning.tune_case(case, tuning.TuningConfig(cases=("pid",), budget=3, reference=StepRef(), duration_s=0.1))
+
+
+def test_a_cut_or_flipped_rrd_is_refused(record, tmp_path):
+    from afismc.logs.rerun_log import check_rrd, rrd_from_mcap
+
+    rrd, _ = rrd_from_mcap(record, tmp_path / "r.rrd")
+    check_rrd(rrd)
+    data = rrd.read_bytes()
+    (tmp_path / "cut.rrd").write_bytes(data[: len(data) // 2])
+    flipped = bytearray(data)
+    flipped[len(data) // 2] ^= 4
+    (tmp_path / "flip.rrd").write_bytes(bytes(flipped))
+    for bad in ("cut.rrd", "flip.rrd"):
+        with pytest.raises(RecordError, match="a damaged Rerun recording"):
+            check_rrd(tmp_path / bad)
+
+
+def test_a_case_named_twice_in_view_is_refused(record):
+    from afismc.apps.viewer import prepare
+    from afismc.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="--cases: '0' is named twice"):
+        prepare(record.parent, ["0", "0"], record.parent / "v")

@@ -547,3 +547,11 @@ def test_a_large_sweep_loads_without_building_a_plant_per_cell(tmp_path):
     exp = load_experiment(study_file(tmp_path, text, "big.toml"))
     assert len(exp.study.cells) == 2000
     assert time.perf_counter() - t0 < 8.0
+
+
+def test_a_cell_whose_every_run_diverged_is_in_the_printed_table(tmp_path):
+    text = SWEEP.replace(DELTA, '"uncertainty.param_delta" = [0.0]').replace(
+        'controller = ["ismc", "afismc"]', 'controller = ["ismc"]\n"plant.max_joint_speed_rad_s" = [100.0, 0.01]')
+    r = CliRunner().invoke(main, ["run", str(study_file(tmp_path, text, "wild.toml")), "--out", str(tmp_path / "r")])
+    assert "every one of its 2 runs diverged" in r.output, r.output
+    assert "plant.max_joint_speed_rad_s=0.01" in r.output

@@ -225,7 +225,10 @@ def _study(exp, plan, out_root: Path, fresh: bool = False, runner=None) -> dict:
     for col in ("p5", "p50", "p95", "max"):
         table.add_column(col, justify="right")
     for cell in summary["cells"][:40]:
-        label = ", ".join(f"{k}={v}" for k, v in cell["levels"].items()) or cell["name"]
+        label = escape(", ".join(f"{k}={v}" for k, v in cell["levels"].items()) or cell["name"])   # user text
+        if all(cell["percentiles"][k] is None for k in ("rms_rad", "max_abs_error_rad", "chattering_nm_per_s")):
+            table.add_row(label, f"every one of its {cell['runs']} runs diverged", "-", "-", "-", "-")
+            continue
         for key in ("rms_rad", "max_abs_error_rad", "chattering_nm_per_s"):
             p = cell["percentiles"][key]
             if p is not None:
@@ -405,8 +408,10 @@ def view(run: Path, cases: str | None, web: bool, port: int | None, print_only: 
                 time.sleep(0.2)
             interrupts.check()
             raise RecordError(f"{rrd}: Rerun's web viewer exited by itself (status {server.process.returncode})")
-        except interrupts.Interrupted:
+        except interrupts.Interrupted as exc:
             console.print("viewer stopped")
+            if exc.signal_name != "SIGINT":     # Ctrl-C is how a user stops it (exit 0); SIGTERM is 143
+                raise
         finally:
             server.stop()
     finally:

@@ -108,6 +108,9 @@ def _study_records(folder: Path, runs: list[str] | None) -> list:
 def prepare(run: Path, cases: list[str] | None, workdir: Path) -> tuple[Path, str]:
     """(the .rrd to show, what it is); writes combined recordings into ``workdir``."""
     run = Path(run)
+    if cases and len(set(cases)) != len(cases):
+        twice = next(c for c in cases if cases.count(c) > 1)
+        raise ConfigError(f"--cases: {twice!r} is named twice; allowed: each case or run once")
     if run.is_file() and run.suffix == ".rrd":
         check_rrd(run)
         return run, str(run)

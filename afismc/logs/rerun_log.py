@@ -178,10 +178,13 @@ def _log_run(rr, rec, record: RunRecord, root: str = "", label: str = "", colour
     """Every entity of one run under ``root`` ("" or "/cases/<name>"); series names get ``label``
     and, given a ``colour``, that colour (joint j a lighter shade of it)."""
     t, sig = record.t_s, record.signals
-    model = mujoco.MjModel.from_xml_string(record.mjcf_xml)
+    try:
+        model = mujoco.MjModel.from_xml_string(record.mjcf_xml)
+    except ValueError as exc:
+        raise RecordError(f"{record.title}: its plant.xml does not compile: {str(exc).splitlines()[0]}") from None
     names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, model.nbody)]
     if names != list(record.body_names):
-        raise ValueError(f"{record.title}: the MJCF's bodies {names} are not the logged {record.body_names}")
+        raise RecordError(f"{record.title}: the MJCF's bodies {names} are not the logged {record.body_names}")
     world = f"{root}/world"
     body_path = {0: f"{world}/static", **{b: f"{world}/{n}" for b, n in enumerate(names, start=1)}}
     rr.log(world, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True, recording=rec)
@@ -319,7 +322,8 @@ RRD_MAGIC = b"RRF2"
 
 
 def check_rrd(path: Path) -> None:
-    """Refuse an .rrd that is empty or not a Rerun recording (RecordError naming the file)."""
+    """Refuse an .rrd that is empty, not a Rerun recording, cut or corrupt (``rerun rrd verify``
+    decodes every message and the footer; RecordError naming the file)."""
     try:
         head = Path(path).read_bytes()[:4]
     except OSError as exc:
@@ -328,6 +332,19 @@ def check_rrd(path: Path) -> None:
         raise RecordError(f"{path}: empty file, not a recording")
     if head != RRD_MAGIC:
         raise RecordError(f"{path}: not a Rerun recording (no RRF2 header)")
+    import subprocess
+
+    from afismc.logs.screenshot import rerun_executable
+
+    try:                                        # Rerun's own reader decodes every message and the footer
+        r = subprocess.run([rerun_executable(), "rrd", "verify", str(path)], capture_output=True, text=True,
+                           timeout=120)
+    except (FileNotFoundError, subprocess.TimeoutExpired) as exc:
+        raise RecordError(f"{path}: cannot verify it with rerun rrd verify: {exc}") from None
+    if r.returncode != 0:
+        why = next((ln for ln in (r.stderr + r.stdout).splitlines() if ln.strip()), "verification failed")
+        raise RecordError(f"{path}: a damaged Rerun recording ({why[:200]}); rebuild it from its MCAP with "
+                          "afismc rrd")
 
 
 class RerunSink:

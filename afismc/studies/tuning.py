@@ -41,7 +41,7 @@ from afismc import interrupts
 from afismc.config import build, param, to_dict
 from afismc.controllers import controller_class
 from afismc.controllers.user import LawParams
-from afismc.errors import ConfigError
+from afismc.errors import ConfigError, OutputError
 from afismc.files import atomic, safe_name, strict_json
 from afismc.plots import save_png
 from afismc.sim import metrics, references
@@ -364,6 +364,9 @@ def _optuna_search(case, trial_case, cfg, progress, journal_dir) -> dict:
             s.optimize(objective, n_trials=cfg.budget, callbacks=[stop])
         except _Stopped as exc:
             failures.append(exc.__cause__)
+        except OSError as exc:                  # the journal's disk is full, say
+            failures.append(OutputError(f"tuning {case.name}: cannot write its journal in {journal_dir}: "
+                                        f"{exc.strerror or exc}"))
         except BaseException as exc:           # raised again in the caller's thread below
             failures.append(exc)
 
