@@ -122,3 +122,28 @@ def test_ctrl_c_under_ray_stops_with_130_and_keeps_finished_chunks(tmp_path):
     done = len(list(table.glob("chunk-*.parquet")))
     assert 1 <= done < 24                              # 48 runs in chunks of 2: it stopped early
     assert not (tmp_path / "runs" / "raysweep" / "summary.json").exists()
+
+
+def test_a_users_law_runs_on_ray_workers(tmp_path):
+    """Ray's workers import the user's file by its absolute path (this machine, or a shared folder)."""
+    import json
+    import subprocess
+    import sys
+
+    (tmp_path / "laws.py").write_text(textwrap.dedent('''
+        class Damped:
+            PARAMS = {"kd_nm_s_per_rad": 30.0}
+            def __init__(self, params, context):
+                self.kd, self.belief = params["kd_nm_s_per_rad"], context.belief
+            def reset(self, batch):
+                pass
+            def __call__(self, q, dq, q_d, dq_d, ddq_d):
+                return self.belief.gravity(q) - 200.0 * (q - q_d) - self.kd * (dq - dq_d)
+        '''))
+    (tmp_path / "mine.toml").write_text(textwrap.dedent(SWEEP).replace(
+        'controller = ["ismc", "afismc"]', 'controller = ["ismc", "laws.py:Damped"]').replace("runs = 12", "runs = 2"))
+    r = subprocess.run([sys.executable, "-m", "afismc.apps.cli", "run", "mine.toml", "--engine", "ray", "--out",
+                        "runs"], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    summary = json.loads((tmp_path / "runs" / "mine" / "summary.json").read_text())
+    assert summary["study"]["failed"] == 0 and summary["study"]["runs"] == 8

@@ -195,3 +195,61 @@ def test_a_law_that_declares_nothing_tunable_is_not_tuned(tmp_path):
         case = case_from_dict({}, {"name": "fixed", "controller": f"{path}:PDGravity", "duration_s": 0.1})
     with pytest.raises(ConfigError, match="declares nothing tunable"):
         tune_case(case, TuningConfig(cases=("fixed",), budget=3, reference=StepRef(), sampler="random"))
+
+
+COMPILED = '''
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from afismc.config import param
+from afismc.controllers.base import Controller
+
+
+@dataclass(frozen=True)
+class FastPDConfig:
+    kp_nm_per_rad: tuple[float, ...] = param((300.0,), doc="Kp, N m/rad")
+
+
+class FastPDParams(NamedTuple):
+    kp: np.ndarray
+
+
+@numba.njit(nogil=True)
+def fast_pd_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
+    for r in range(r0, r1):
+        for i in range(q.shape[1]):
+            out[0, r, i] = g0[r, i] - p.kp[i] * (q[r, i] - q_d[r, i]) - 20.0 * (dq[r, i] - dq_d[r, i])
+
+
+class FastPD(Controller):
+    """The same PD + gravity, written to the compiled protocol."""
+    name = "fast_pd"
+    Config = FastPDConfig
+    MODEL = "gravity"
+    TUNABLE = {"kp_nm_per_rad": "gain"}
+    law = staticmethod(fast_pd_law)
+
+    @staticmethod
+    def params(config, context):
+        return FastPDParams(kp=np.full(context.n_joints, float(config.kp_nm_per_rad[0])))
+'''
+
+
+def test_a_law_written_to_the_compiled_protocol_runs_compiled(tmp_path, recwarn):
+    from afismc.sim.case import assemble, case_from_dict
+    from afismc.sim.simulate import Run, run_case
+
+    (tmp_path / "fast.py").write_text(COMPILED)
+    (tmp_path / "slow.py").write_text(LAW)
+    fast = case_from_dict({}, {"name": "fast", "controller": f"{tmp_path / 'fast.py'}:FastPD", "duration_s": 0.5,
+                               "controller_params": {"kp_nm_per_rad": 300.0}})
+    assert Run(assemble(fast), record=False)._law is not None          # the compiled tick runs it
+    assert not [w for w in recwarn if issubclass(w.category, NotCompiledWarning)]
+    with pytest.warns(NotCompiledWarning):
+        slow = case_from_dict({}, {"name": "slow", "controller": f"{tmp_path / 'slow.py'}:PDGravity",
+                                   "duration_s": 0.5})
+    a, b = run_case(fast), run_case(slow)
+    np.testing.assert_allclose(a.signals["q_rad"], b.signals["q_rad"], rtol=0, atol=1e-9)

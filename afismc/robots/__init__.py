@@ -43,6 +43,9 @@ def robot_of(plant) -> Robot:
     else:
         name, mjcf, site = plant.model, plant.mjcf, plant.tool_site
     if mjcf is not None:
+        if name != "planar3":
+            raise ConfigError(f"plant.model = {name!r} and plant.mjcf = {mjcf!r} both name the arm; allowed: one of "
+                              "them")
         return robot_from_mjcf(mjcf, site)
     try:
         robot = ROBOTS[name]

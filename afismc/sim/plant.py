@@ -78,8 +78,7 @@ class PlantOptions:
     Per-joint and per-link tuples take one value (applied to all) or one per joint/link.
     """
 
-    model: str = param("planar3", doc="a registered robot (planar3, puma560: afismc list --robots); "
-                                      "ignored for an arm read from plant.mjcf")
+    model: str = param("planar3", doc="a registered robot (planar3, puma560); not given beside plant.mjcf")
     mjcf: str | None = param(None, doc="your arm's MJCF, a path relative to the experiment file (its hinge "
                                        "or slide joints, one motor each); None: the registered plant.model")
     tool_site: str | None = param(None, doc="the MJCF site that is the arm's tool point (plant.mjcf only); "
