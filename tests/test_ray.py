@@ -147,3 +147,5 @@ def test_a_users_law_runs_on_ray_workers(tmp_path):
     assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
     summary = json.loads((tmp_path / "runs" / "mine" / "summary.json").read_text())
     assert summary["study"]["failed"] == 0 and summary["study"]["runs"] == 8
+    cells = json.loads((tmp_path / "runs" / "mine" / "study.json").read_text())["plan"]["cells"]
+    assert {c["controller"] for c in cells} == {"ismc", f"{tmp_path.resolve() / 'laws.py'}:Damped"}   # any cwd

@@ -171,7 +171,7 @@ def test_a_wrong_torque_shape_is_an_error_naming_the_law(tmp_path):
     with pytest.warns(NotCompiledWarning):
         law = make_controller(f"{path}:PDGravity", {}, ctx)
     z = np.zeros((1, 3))
-    with pytest.raises(ValueError, match=r"returned torques of shape \(1, 2\); allowed: \(1, 3\)"):
+    with pytest.raises(ConfigError, match=r"returned torques of shape \(1, 2\); allowed: \(1, 3\)"):
         law(z, z, z, z, z)
 
 

@@ -33,6 +33,7 @@ import importlib
 import importlib.metadata
 import importlib.util
 import sys
+import traceback
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -230,17 +231,25 @@ class NumpyLaw(Controller):
         raise TypeError(f"controller {self.name} is a numpy law: it has no compiled form")
 
     def __call__(self, q, dq, q_d, dq_d, ddq_d) -> np.ndarray:
-        """Torque (B, n), N m: the user's law, saturated; its declared signals copied out."""
-        tau = np.asarray(self.user(q, dq, q_d, dq_d, ddq_d), dtype=float)
+        """Torque (B, n), N m: the user's law, saturated; its declared signals copied out.  A law that
+        fails, or returns the wrong shape, is a ConfigError naming it, the tick and its own line."""
+        try:
+            tau = np.asarray(self.user(q, dq, q_d, dq_d, ddq_d), dtype=float)
+        except Exception as exc:
+            frames = [f for f in traceback.extract_tb(exc.__traceback__) if f.filename != __file__]
+            at = f" ({frames[-1].filename}:{frames[-1].lineno})" if frames else ""
+            raise ConfigError(f"controller {self.name}: its __call__ failed at tick {self.ticks}{at}: "
+                              f"{type(exc).__name__}: {exc}") from None
         shape = (self.batch, self.n)
         if tau.shape != shape:
-            raise ValueError(f"controller {self.name}: returned torques of shape {tau.shape}; allowed: {shape} (B, n)")
+            raise ConfigError(f"controller {self.name}: returned torques of shape {tau.shape}; allowed: {shape} "
+                              "(B, n)")
         self.out[0] = tau
         own = getattr(self.user, "signals", {})
         for i, name in enumerate(self.SIGNALS):
             if name not in own:
-                raise ValueError(f"controller {self.name}: declares signal {name!r} in SIGNALS but did not set "
-                                 f"self.signals[{name!r}] in __call__")
+                raise ConfigError(f"controller {self.name}: declares signal {name!r} in SIGNALS but did not set "
+                                  f"self.signals[{name!r}] in __call__")
             self.out[1 + i] = own[name]
         return self.tick_done(tau)
 

@@ -240,7 +240,15 @@ def _write(path: Path, recording_id: str, title: str, bp, log) -> Path:
     rec.disconnect()
     with atomic(path) as tmp:
         tmp.write_bytes(data)
+    with atomic(digest_path(path)) as tmp:          # Rerun's format has no checksum of its own
+        tmp.write_text(hashlib.sha256(data).hexdigest() + "\n")
     return path
+
+
+def digest_path(rrd: Path) -> Path:
+    """``<name>.rrd.sha256``: the SHA-256 of an .rrd afismc wrote, which :func:`check_rrd` checks."""
+    rrd = Path(rrd)
+    return rrd.with_name(rrd.name + ".sha256")
 
 
 def write_rrd(record: RunRecord, path: str | Path) -> Path:
@@ -322,8 +330,9 @@ RRD_MAGIC = b"RRF2"
 
 
 def check_rrd(path: Path) -> None:
-    """Refuse an .rrd that is empty, not a Rerun recording, cut or corrupt (``rerun rrd verify``
-    decodes every message and the footer; RecordError naming the file)."""
+    """Refuse an .rrd that is empty, not a Rerun recording, cut or corrupt: its SHA-256 against the
+    one afismc wrote beside it (:func:`digest_path`), and ``rerun rrd verify``, which decodes every
+    message and the footer (for a recording of any origin); RecordError naming the file."""
     try:
         head = Path(path).read_bytes()[:4]
     except OSError as exc:
@@ -336,6 +345,12 @@ def check_rrd(path: Path) -> None:
 
     from afismc.logs.screenshot import rerun_executable
 
+    digest = digest_path(path)
+    if digest.exists():
+        want = digest.read_text().strip()
+        if hashlib.sha256(Path(path).read_bytes()).hexdigest() != want:
+            raise RecordError(f"{path}: a damaged Rerun recording (its SHA-256 is not the one afismc wrote in "
+                              f"{digest.name}); rebuild it from its MCAP with afismc rrd")
     try:                                        # Rerun's own reader decodes every message and the footer
         r = subprocess.run([rerun_executable(), "rrd", "verify", str(path)], capture_output=True, text=True,
                            timeout=120)

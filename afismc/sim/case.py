@@ -267,17 +267,30 @@ def merge(base: dict, over: dict) -> dict:
 
 
 def sweep_files_resolved(sweep, base: Path, where: str):
-    """A ``[sweep]`` table with each level's file keys resolved as :func:`with_files_resolved` does
-    (anything not shaped like axes of levels is left for the sweep's own checks to refuse)."""
-    if not isinstance(sweep, dict) or not isinstance(sweep.get("axes"), list):
+    """A ``[sweep]`` table with each level's file keys, and a grid's values of them (``controller``,
+    ``plant.mjcf``, ``belief_model.mjcf``), resolved as :func:`with_files_resolved` does (anything
+    not shaped like axes of levels or a grid of lists is left for the sweep's own checks to refuse)."""
+    if not isinstance(sweep, dict):
         return sweep
-    axes = []
-    for i, axis in enumerate(sweep["axes"]):
-        if isinstance(axis, dict) and isinstance(axis.get("levels"), list):
-            axis = dict(axis, levels=[with_files_resolved(lv, base, f"{where}: sweep.axes[{i}].levels[{j}]")
-                                      if isinstance(lv, dict) else lv for j, lv in enumerate(axis["levels"])])
-        axes.append(axis)
-    return dict(sweep, axes=axes)
+    out = dict(sweep)
+    if isinstance(sweep.get("axes"), list):
+        axes = []
+        for i, axis in enumerate(sweep["axes"]):
+            if isinstance(axis, dict) and isinstance(axis.get("levels"), list):
+                axis = dict(axis, levels=[with_files_resolved(lv, base, f"{where}: sweep.axes[{i}].levels[{j}]")
+                                          if isinstance(lv, dict) else lv for j, lv in enumerate(axis["levels"])])
+            axes.append(axis)
+        out["axes"] = axes
+    grid = sweep.get("grid")
+    if isinstance(grid, dict):
+        out["grid"] = dict(grid)
+        for key in ("controller", *(f"{a}.{b}" for a, b in FILE_KEYS)):
+            if isinstance(grid.get(key), list):
+                outer, _, inner = key.partition(".")
+                tables = [with_files_resolved({outer: {inner: v}} if inner else {outer: v}, base,
+                                              f"{where}: sweep.grid.{key}") for v in grid[key]]
+                out["grid"][key] = [tb[outer][inner] if inner else tb[outer] for tb in tables]
+    return out
 
 
 def case_from_dict(defaults: dict, raw: dict, where: str = "<case>", check: bool = True) -> CaseConfig:
