@@ -372,8 +372,4 @@ def _reference(d_ref, c_ref, where: str):
         ref_raw = c_ref
     else:
         ref_raw = merge(d_ref or {}, c_ref or {})
-    kind = ref_raw.get("kind", "ramp")
-    if not isinstance(kind, str) or kind not in references.REFERENCE_KINDS:
-        raise ConfigError(f"{where}: key 'reference.kind' = {kind!r} is not allowed; allowed: "
-                          + ", ".join(repr(k) for k in references.REFERENCE_KINDS))
-    return build(references.REFERENCE_KINDS[kind], ref_raw, where=where, prefix="reference.")
+    return references.reference_from_dict(ref_raw, where)

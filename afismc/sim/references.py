@@ -252,3 +252,15 @@ def _site_path(cfg, t: np.ndarray, n_joints: int, plant, robot):
     dt = float(t[1] - t[0])
     dq = np.gradient(q, dt, axis=0, edge_order=2)
     return q, dq, np.gradient(dq, dt, axis=0, edge_order=2)
+
+
+def reference_from_dict(raw: dict, where: str, prefix: str = "reference.") -> ReferenceConfig:
+    """A reference table (its ``kind``, default ramp, and that kind's keys) as its frozen config;
+    the one parser of a reference (a case's, a tuning's)."""
+    from afismc.config import build
+
+    kind = raw.get("kind", "ramp")
+    if not isinstance(kind, str) or kind not in REFERENCE_KINDS:
+        raise ConfigError(f"{where}: key '{prefix}kind' = {kind!r} is not allowed; allowed: "
+                          + ", ".join(repr(k) for k in REFERENCE_KINDS))
+    return build(REFERENCE_KINDS[kind], raw, where=where, prefix=prefix)

@@ -81,11 +81,7 @@ def tuning_from_dict(data: dict, where: str) -> TuningConfig:
     ref = data.get("reference")
     if not isinstance(ref, dict):
         raise ConfigError(f"{where}: key 'tuning.reference' must be a reference table (the tuning reference)")
-    kind = ref.get("kind", "ramp")
-    if not isinstance(kind, str) or kind not in references.REFERENCE_KINDS:
-        raise ConfigError(f"{where}: key 'tuning.reference.kind' = {kind!r} is not allowed; allowed: "
-                          + ", ".join(repr(k) for k in references.REFERENCE_KINDS))
-    ref_cfg = build(references.REFERENCE_KINDS[kind], ref, where=where, prefix="tuning.reference.")
+    ref_cfg = references.reference_from_dict(ref, where, prefix="tuning.reference.")
     cfg = build(TuningConfig, {k: v for k, v in data.items() if k != "reference"}, where=where, prefix="tuning.")
     if cfg.objective not in metrics.ONLINE or "per_joint" in cfg.objective:
         raise ConfigError(f"{where}: key 'tuning.objective' = {cfg.objective!r} is not a run metric; allowed: "
