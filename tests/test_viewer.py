@@ -167,8 +167,10 @@ def test_web_viewer_serves_on_localhost_and_stops(ramp, tmp_path):
         urllib.request.urlopen(f"http://127.0.0.1:{server.web_port}/", timeout=2)
 
 
-def test_view_without_a_display_serves_the_web_viewer_and_stops_on_ctrl_c(ramp):
-    """No DISPLAY: `afismc view` says so, serves on 127.0.0.1 and prints the URL; SIGINT stops it, exit 0."""
+@pytest.mark.parametrize("signame, code", [("SIGINT", 0), ("SIGTERM", 143)])
+def test_view_without_a_display_serves_the_web_viewer_and_stops_on_a_signal(ramp, signame, code):
+    """No DISPLAY: `afismc view` says so, serves on 127.0.0.1 and prints the URL; Ctrl-C (the way a
+    user stops it) ends it with 0, SIGTERM with 143 as the exit table says."""
     import os
     import re
     import signal
@@ -192,36 +194,6 @@ def test_view_without_a_display_serves_the_web_viewer_and_stops_on_ctrl_c(ramp):
         with urllib.request.urlopen(f"http://127.0.0.1:{url.group(2)}/", timeout=10) as page:
             assert page.status == 200
     finally:
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(getattr(signal, signame))
         rest = proc.communicate(timeout=30)[0]
-    assert proc.returncode == 0 and "viewer stopped" in rest, text + rest
-
-
-def test_the_web_viewer_stopped_by_sigterm_exits_143(ramp):
-    """SIGTERM stops the web viewer with exit 143, as the exit table says (Ctrl-C, the way a user stops it, is 0)."""
-    import os
-    import re
-    import signal
-    import subprocess
-    import sys
-    import urllib.request
-
-    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    afismc = str(Path(sys.executable).with_name("afismc"))
-    proc = subprocess.Popen([afismc, "view", str(ramp / "AFISMC.rrd")], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, env=env)
-    said = []
-    try:
-        for line in proc.stdout:
-            said.append(line)
-            if "Ctrl-C stops the viewer" in line:
-                break
-        text = "".join(said)
-        assert "no display here" in text, text
-        url = re.search(r"^open (http://127\.0\.0\.1:(\d+)/\S+)$", text, re.M)
-        with urllib.request.urlopen(f"http://127.0.0.1:{url.group(2)}/", timeout=10) as page:
-            assert page.status == 200
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        rest = proc.communicate(timeout=30)[0]
-    assert proc.returncode == 143 and "viewer stopped" in rest, text + rest
+    assert proc.returncode == code and "viewer stopped" in rest, text + rest
