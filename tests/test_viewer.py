@@ -197,3 +197,34 @@ def test_view_without_a_display_serves_the_web_viewer_and_stops_on_a_signal(ramp
         proc.send_signal(getattr(signal, signame))
         rest = proc.communicate(timeout=30)[0]
     assert proc.returncode == code and "viewer stopped" in rest, text + rest
+
+
+def test_a_killed_afismc_leaves_no_web_viewer_listening(ramp):
+    """SIGKILL of `afismc view`: the viewer it started dies with it (Linux: PR_SET_PDEATHSIG)."""
+    import os
+    import re
+    import signal
+    import subprocess
+    import sys
+    import time
+    import urllib.request
+
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    proc = subprocess.Popen([str(Path(sys.executable).with_name("afismc")), "view", str(ramp / "AFISMC.rrd")],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    said = []
+    for line in proc.stdout:
+        said.append(line)
+        if "Ctrl-C stops the viewer" in line:
+            break
+    port = re.search(r"^open http://127\.0\.0\.1:(\d+)/", "".join(said), re.M).group(1)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 20:
+        try:
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=1).close()
+        except OSError:
+            return                                                   # nothing listens any more
+        time.sleep(0.3)
+    raise AssertionError(f"the web viewer on port {port} outlived the killed afismc")

@@ -175,15 +175,39 @@ class WebViewer:
             pass
 
 
+def rerun_binary() -> str:
+    """Rerun's viewer binary itself (rerun-sdk's ``rerun`` command is a Python launcher that runs it
+    as a child, which would outlive a killed launcher); the launcher where the binary is not found."""
+    try:
+        import rerun_cli
+
+        binary = Path(rerun_cli.__file__).with_name("rerun")
+        if binary.is_file() and os.access(binary, os.X_OK):
+            return str(binary)
+    except ImportError:
+        pass
+    return rerun_executable()
+
+
+def _die_with_parent() -> None:
+    """In the viewer's process before it starts: Linux kills it when afismc dies, even by SIGKILL
+    (``prctl(PR_SET_PDEATHSIG, SIGKILL)``); elsewhere a no-op."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0)   # 1 = PR_SET_PDEATHSIG
+
+
 def serve_web(rrd: Path, web_port: int = WEB_PORT, log: Path | None = None, timeout_s: float = 60.0) -> WebViewer:
     """Start Rerun's web viewer serving ``rrd`` on 127.0.0.1 (``web_port``, or a free port if it is
     taken); returns once the page answers.  Rerun's own messages go to ``log`` (default: nowhere)."""
     web = _free_port(web_port)
     grpc = _free_port(GRPC_PORT if GRPC_PORT != web else None)
     with open(log or os.devnull, "wb") as err:
-        proc = subprocess.Popen([rerun_executable(), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port",
+        proc = subprocess.Popen([rerun_binary(), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port",
                                  str(web), "--port", str(grpc), str(rrd)], stdout=subprocess.DEVNULL, stderr=err,
-                                start_new_session=True)      # Ctrl-C reaches us, and we stop it
+                                start_new_session=True,      # Ctrl-C reaches us, and we stop it
+                                preexec_fn=_die_with_parent)
     viewer = WebViewer(proc, web, grpc)
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout_s:
