@@ -149,3 +149,57 @@ def test_a_users_law_runs_on_ray_workers(tmp_path):
     assert summary["study"]["failed"] == 0 and summary["study"]["runs"] == 8
     cells = json.loads((tmp_path / "runs" / "mine" / "study.json").read_text())["plan"]["cells"]
     assert {c["controller"] for c in cells} == {"ismc", f"{tmp_path.resolve() / 'laws.py'}:Damped"}   # any cwd
+
+
+def _descendants(pid: int) -> set[tuple[int, str]]:
+    """(pid, start time) of every process below ``pid`` whose command line names Ray."""
+    out, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            for task in os.listdir(f"/proc/{p}/task"):
+                with open(f"/proc/{p}/task/{task}/children") as f:
+                    kids = [int(c) for c in f.read().split()]
+                for k in kids:
+                    todo.append(k)
+                    with open(f"/proc/{k}/cmdline", "rb") as f:
+                        if b"ray" in f.read():
+                            with open(f"/proc/{k}/stat") as f:
+                                out.add((k, f.read().rsplit(")", 1)[1].split()[19]))
+        except OSError:
+            continue
+    return out
+
+
+def _alive(pid: int, start: str) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[19] == start
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/task"), reason="needs Linux's /proc")
+def test_a_sigkilled_driver_leaves_no_ray_process_behind(tmp_path):
+    import subprocess
+    import sys
+
+    path = tmp_path / "raysweep.toml"
+    path.write_text(textwrap.dedent(SWEEP.replace("duration_s = 1.0", "duration_s = 4.0").replace("chunk_runs = 6",
+                                                                                                   "chunk_runs = 2")))
+    p = subprocess.Popen([sys.executable, "-m", "afismc.apps.cli", "run", str(path), "--engine", "ray", "--out",
+                          str(tmp_path / "runs")], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    table = tmp_path / "runs" / "raysweep" / "table"
+    t0 = time.monotonic()
+    while not list(table.glob("chunk-*.parquet")):
+        assert time.monotonic() - t0 < 240 and p.poll() is None, "no chunk was ever written"
+        time.sleep(0.2)
+    ray_procs = _descendants(p.pid)
+    assert len(ray_procs) >= 2                                    # Ray's head and its workers run
+    p.send_signal(signal.SIGKILL)
+    p.wait(timeout=30)
+    t0 = time.monotonic()
+    while any(_alive(*rp) for rp in ray_procs) and time.monotonic() - t0 < 30:
+        time.sleep(0.5)
+    left = [rp for rp in ray_procs if _alive(*rp)]
+    assert left == [], f"{len(left)} of Ray's {len(ray_procs)} processes outlived the killed driver"

@@ -54,6 +54,65 @@ def _run_chunk(plan: StudyPlan, runs: list[int], progress, pid_log: str | None =
     return run_batch([plan.case(i) for i in runs], threads=1, progress=tick)
 
 
+#: the watchdog of a local Ray instance (a process of its own, so that it outlives a killed
+#: driver): while the driver lives it notes the driver's descendants whose command line names Ray
+#: (its head processes and workers) with their start times every half second; once the driver is
+#: gone it stops those still alive with the same start time, so a
+#: SIGKILL of afismc leaves no Ray process of its own behind.  Written here because Ray offers no
+#: way to tie the processes ray.init starts to the driver's life.
+_WATCHDOG = r"""
+import os, signal, sys, time
+driver = int(sys.argv[1])
+def start(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[19]
+    except OSError:
+        return None
+def children(pid):
+    out = []
+    try:
+        for task in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{task}/children") as f:
+                out += [int(c) for c in f.read().split()]
+    except OSError:
+        pass
+    return out
+known = {}
+while start(driver) is not None:
+    todo = children(driver)
+    while todo:
+        pid = todo.pop()
+        if pid != os.getpid() and pid not in known:
+            try:
+                with open(f"/proc/{pid}/cmdline", "rb") as f:
+                    ours = b"ray" in f.read()             # Ray's head processes and its workers only
+            except OSError:
+                ours = False
+            known[pid] = start(pid) if ours else None
+            todo += children(pid)
+    time.sleep(0.5)
+for sig in (signal.SIGTERM, signal.SIGKILL):
+    for pid, st in known.items():
+        if st is not None and start(pid) == st:
+            try:
+                os.kill(pid, sig)
+            except OSError:
+                pass
+    time.sleep(2.0)
+"""
+
+
+def _watch_local_instance() -> None:
+    """Start the watchdog (:data:`_WATCHDOG`) of a local Ray instance this driver started (Linux)."""
+    import subprocess
+    import sys
+
+    if sys.platform.startswith("linux"):
+        subprocess.Popen([sys.executable, "-c", _WATCHDOG, str(os.getpid())], start_new_session=True,
+                         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
 #: how long an address may take to answer before the study is refused, s
 CONNECT_TIMEOUT_S = 30.0
 
@@ -105,6 +164,8 @@ class RayRunner:
             except Exception as exc:            # Ray's errors for an address it cannot use
                 raise ConfigError(f"--address {self.address}: Ray cannot connect: {type(exc).__name__}: "
                                   f"{str(exc).splitlines()[0] if str(exc) else ''}") from None
+            if self.address is None:
+                _watch_local_instance()
         self.startup_s = time.perf_counter() - t0
         try:
             progress = _Progress.remote()
