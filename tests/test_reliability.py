@@ -437,3 +437,21 @@ def test_a_case_named_twice_in_view_is_refused(record):
 
     with pytest.raises(ConfigError, match="--cases: '0' is named twice"):
         prepare(record.parent, ["0", "0"], record.parent / "v")
+
+
+@pytest.mark.parametrize("what", ["journal", "chunk"])
+def test_a_full_disk_under_a_tuning_journal_or_a_study_chunk_is_exit_3(tmp_path, what):
+    """A write past the file-size limit (EFBIG, as a full disk's ENOSPC) while Optuna appends to the
+    journal, or while a study writes a chunk: exit 3 naming where, no traceback."""
+    if what == "journal":
+        exp = tmp_path / "tune.toml"
+        exp.write_text(TUNE.format(budget=40, duration=0.05))
+        p = afismc("tune", exp, "--out", tmp_path / "runs", preexec=_limit_file_size(6_000))
+    else:
+        exp = tmp_path / "mc.toml"
+        exp.write_text('[defaults]\nduration_s = 0.05\n[defaults.uncertainty]\nparam_spread = 0.1\n'
+                       '[[cases]]\nname = "c"\ncontroller = "pid"\n[montecarlo]\nruns = 4000\nchunk_runs = 2000\n')
+        p = afismc("run", exp, "--out", tmp_path / "runs", "--no-plots", preexec=_limit_file_size(20_000))
+    out, _ = p.communicate(timeout=300)
+    assert p.returncode == 3 and "Traceback" not in out, out
+    assert ("cannot write its journal" if what == "journal" else "cannot write") in out, out

@@ -360,11 +360,10 @@ def _optuna_search(case, trial_case, cfg, progress, journal_dir) -> dict:
             s.optimize(objective, n_trials=cfg.budget, callbacks=[stop])
         except _Stopped as exc:
             failures.append(exc.__cause__)
-        except OSError as exc:                  # the journal's disk is full, say
-            failures.append(OutputError(f"tuning {case.name}: cannot write its journal in {journal_dir}: "
-                                        f"{exc.strerror or exc}"))
         except BaseException as exc:           # raised again in the caller's thread below
-            failures.append(exc)
+            disk = _os_error(exc)               # the journal's disk is full, say (Optuna may wrap it)
+            failures.append(exc if disk is None else OutputError(
+                f"tuning {case.name}: cannot write its journal in {journal_dir}: {disk.strerror or disk}"))
 
     workers = []
     for w in range(cfg.workers):
@@ -389,6 +388,17 @@ def _optuna_search(case, trial_case, cfg, progress, journal_dir) -> dict:
         case.controller_params, dims, best.params)
     extra = {"pruned": sum(t.state == TrialState.PRUNED for t in trials), "study": study}
     return _result(case, cfg, trace, best.value, params, extra)
+
+
+def _os_error(exc: BaseException | None) -> OSError | None:
+    """The OSError behind ``exc`` (itself, or in its chain of causes and contexts), if any."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, OSError):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 def _finished(study) -> list:
