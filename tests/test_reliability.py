@@ -455,3 +455,14 @@ def test_a_full_disk_under_a_tuning_journal_or_a_study_chunk_is_exit_3(tmp_path,
     out, _ = p.communicate(timeout=300)
     assert p.returncode == 3 and "Traceback" not in out, out
     assert ("cannot write its journal" if what == "journal" else "cannot write") in out, out
+
+
+def test_a_record_whose_mjcf_does_not_compile_is_a_record_error(record, tmp_path):
+    import dataclasses
+
+    from afismc.logs.rerun_log import record_from_mcap, write_rrd
+
+    rec = record_from_mcap(read_mcap(record), str(record))
+    broken = dataclasses.replace(rec, mjcf_xml=rec.mjcf_xml.replace("<worldbody>", "<worldbody><bogus/>", 1))
+    with pytest.raises(RecordError, match="its plant.xml does not compile"):
+        write_rrd(broken, tmp_path / "x.rrd")
