@@ -116,16 +116,21 @@ ONLINE = ("rms_rad", "max_abs_error_rad", "iae_rad_s", "ise_rad2_s", "itae_rad_s
 ONLINE_PER_JOINT = ("rms_per_joint_rad", "max_abs_error_per_joint_rad", "itae_per_joint_rad_s2", *STEP)
 
 
-class MetricSums(NamedTuple):
-    """Running sums of one run, advanced tick by tick by :func:`accumulate` (compiled code calls it).
+#: the rows of MetricSums.joint (per joint): sum e^2, max |e|, sum t |e|, sum |tau_k - tau_k-1|,
+#: the last tick's tau
+J_SQ_ERR, J_MAX_ABS_ERR, J_T_ABS_ERR, J_TAU_VARIATION, J_LAST_TAU = range(5)
+#: the slots of MetricSums.total: sum over joints of |e|, of t |e|, of tau^2, saturated samples,
+#: sum |p - p_d|^2, ticks, sum |p - p_d| / 3
+T_ABS_ERR, T_T_ABS_ERR, T_TAU_SQ, T_SATURATED, T_TIP_SQ, T_TICKS, T_TIP_EQ41 = range(7)
+#: the rows of MetricSums.step (per joint): q before the step, the step h, the step time, the first
+#: t - t_step with y >= 0.1 and with y >= 0.9, the settling time so far, min y, max y, outside the band
+S_Q0, S_H, S_T_STEP, S_T10, S_T90, S_SETTLE, S_Y_MIN, S_Y_MAX, S_OUTSIDE = range(9)
 
-    ``joint`` (5, n): sum e^2, max |e|, sum t |e|, sum |tau_k - tau_k-1|, tau of the last tick;
-    ``total`` (7,): sum over joints of |e|, sum t |e|, sum tau^2, saturated samples,
-    sum |p - p_d|^2, ticks, sum |p - p_d| / 3;
-    ``step`` (9, n), a step's figures (:func:`step_metrics` online): q before the step (rad), the
-    step h (rad; 0: the joint does not step), the step time (s), the first t - t_step with
-    y >= 0.1 and with y >= 0.9 (s; NaN: not yet), the settling time so far (s), min y, max y,
-    and whether the last sample was outside the 2 % band (1/0); y = (q - q0) / h.
+
+class MetricSums(NamedTuple):
+    """Running sums of one run, advanced tick by tick by :func:`accumulate` (compiled code calls it):
+    ``joint`` (5, n), its rows named ``J_*``; ``total`` (7,), its slots ``T_*``; ``step`` (9, n), a
+    step's figures (:func:`step_metrics` online), its rows ``S_*`` (y = (q - q0) / h; NaN: not yet).
     """
     joint: np.ndarray
     total: np.ndarray
@@ -136,14 +141,14 @@ def new_sums(n_joints: int, step: tuple | None = None) -> MetricSums:
     """Empty sums; ``step`` = (q before the step rad (n,), q after it rad (n,), step time s) makes
     the step figures of :data:`STEP` online too (without it they are None)."""
     st = np.zeros((9, n_joints))
-    st[3:5] = np.nan
-    st[6], st[7] = np.inf, -np.inf
+    st[S_T10:S_T90 + 1] = np.nan
+    st[S_Y_MIN], st[S_Y_MAX] = np.inf, -np.inf
     if step is not None:
         q0, q1, t_step = step
-        st[0] = q0
+        st[S_Q0] = q0
         h = np.asarray(q1, dtype=float) - np.asarray(q0, dtype=float)
-        st[1] = np.where(np.abs(h) < 1e-12, 0.0, h)
-        st[2] = t_step
+        st[S_H] = np.where(np.abs(h) < 1e-12, 0.0, h)
+        st[S_T_STEP] = t_step
     return MetricSums(np.zeros((5, n_joints)), np.zeros(7), st)
 
 
@@ -156,41 +161,41 @@ def accumulate(sums, t_s, q, q_des, tau, tip, tip_des, limit):
     s_abs = 0.0
     for i in range(n):
         e = q[i] - q_des[i]
-        J[0, i] += e * e
+        J[J_SQ_ERR, i] += e * e
         a = abs(e)
-        if a > J[1, i]:
-            J[1, i] = a
-        J[2, i] += t_s * a
+        if a > J[J_MAX_ABS_ERR, i]:
+            J[J_MAX_ABS_ERR, i] = a
+        J[J_T_ABS_ERR, i] += t_s * a
         s_abs += a
-        T[2] += tau[i] * tau[i]
+        T[T_TAU_SQ] += tau[i] * tau[i]
         if abs(tau[i]) >= limit[i] * (1 - 1e-12):
-            T[3] += 1.0
-        if T[5] > 0.0:
-            J[3, i] += abs(tau[i] - J[4, i])
-        J[4, i] = tau[i]
-        h = S[1, i]
-        if h != 0.0 and t_s >= S[2, i]:                 # a step's figures (step_metrics, online)
-            y = (q[i] - S[0, i]) / h
-            tt = t_s - S[2, i]
-            if np.isnan(S[3, i]) and y >= 0.1:
-                S[3, i] = tt
-            if np.isnan(S[4, i]) and y >= 0.9:
-                S[4, i] = tt
+            T[T_SATURATED] += 1.0
+        if T[T_TICKS] > 0.0:
+            J[J_TAU_VARIATION, i] += abs(tau[i] - J[J_LAST_TAU, i])
+        J[J_LAST_TAU, i] = tau[i]
+        h = S[S_H, i]
+        if h != 0.0 and t_s >= S[S_T_STEP, i]:                 # a step's figures (step_metrics, online)
+            y = (q[i] - S[S_Q0, i]) / h
+            tt = t_s - S[S_T_STEP, i]
+            if np.isnan(S[S_T10, i]) and y >= 0.1:
+                S[S_T10, i] = tt
+            if np.isnan(S[S_T90, i]) and y >= 0.9:
+                S[S_T90, i] = tt
             outside = abs(y - 1.0) > 0.02
-            if not outside and S[8, i] == 1.0:
-                S[5, i] = tt                             # the first sample after the last one outside
-            S[8, i] = 1.0 if outside else 0.0
-            S[6, i] = min(S[6, i], y)
-            S[7, i] = max(S[7, i], y)
-    T[0] += s_abs
-    T[1] += t_s * s_abs
+            if not outside and S[S_OUTSIDE, i] == 1.0:
+                S[S_SETTLE, i] = tt                             # the first sample after the last one outside
+            S[S_OUTSIDE, i] = 1.0 if outside else 0.0
+            S[S_Y_MIN, i] = min(S[S_Y_MIN, i], y)
+            S[S_Y_MAX, i] = max(S[S_Y_MAX, i], y)
+    T[T_ABS_ERR] += s_abs
+    T[T_T_ABS_ERR] += t_s * s_abs
     sq = 0.0
     for j in range(tip.shape[0]):
         d = tip[j] - tip_des[j]
-        T[4] += d * d
+        T[T_TIP_SQ] += d * d
         sq += d * d
-    T[6] += np.sqrt(sq) / 3.0
-    T[5] += 1.0
+    T[T_TIP_EQ41] += np.sqrt(sq) / 3.0
+    T[T_TICKS] += 1.0
 
 
 def finish_sums(sums: MetricSums, dt_s: float) -> dict:
@@ -199,22 +204,22 @@ def finish_sums(sums: MetricSums, dt_s: float) -> dict:
     recorded run up to the order of summation (tested)."""
     J, T = sums.joint, sums.total
     n = J.shape[1]
-    ticks = max(T[5], 1.0)
-    duration = max(T[5] * dt_s, dt_s)
+    ticks = max(T[T_TICKS], 1.0)
+    duration = max(T[T_TICKS] * dt_s, dt_s)
     return {
-        "rms_rad": float(np.sqrt(J[0].sum() / (ticks * n))),
-        "max_abs_error_rad": float(J[1].max()),
-        "iae_rad_s": float(T[0] * dt_s),
-        "ise_rad2_s": float(J[0].sum() * dt_s),
-        "itae_rad_s2": float(T[1] * dt_s),
-        "control_energy_nm2_s": float(T[2] * dt_s),
-        "chattering_nm_per_s": float(J[3].sum() / duration),
-        "saturation_fraction": float(T[3] / (ticks * n)),
-        "rms_per_joint_rad": np.sqrt(J[0] / ticks).tolist(),
-        "max_abs_error_per_joint_rad": J[1].tolist(),
-        "itae_per_joint_rad_s2": (J[2] * dt_s).tolist(),
-        "eq41_as_printed_mean_m": float(T[6] / ticks),
-        "cartesian_rms_m": float(np.sqrt(T[4] / ticks / 3.0)),
+        "rms_rad": float(np.sqrt(J[J_SQ_ERR].sum() / (ticks * n))),
+        "max_abs_error_rad": float(J[J_MAX_ABS_ERR].max()),
+        "iae_rad_s": float(T[T_ABS_ERR] * dt_s),
+        "ise_rad2_s": float(J[J_SQ_ERR].sum() * dt_s),
+        "itae_rad_s2": float(T[T_T_ABS_ERR] * dt_s),
+        "control_energy_nm2_s": float(T[T_TAU_SQ] * dt_s),
+        "chattering_nm_per_s": float(J[J_TAU_VARIATION].sum() / duration),
+        "saturation_fraction": float(T[T_SATURATED] / (ticks * n)),
+        "rms_per_joint_rad": np.sqrt(J[J_SQ_ERR] / ticks).tolist(),
+        "max_abs_error_per_joint_rad": J[J_MAX_ABS_ERR].tolist(),
+        "itae_per_joint_rad_s2": (J[J_T_ABS_ERR] * dt_s).tolist(),
+        "eq41_as_printed_mean_m": float(T[T_TIP_EQ41] / ticks),
+        "cartesian_rms_m": float(np.sqrt(T[T_TIP_SQ] / ticks / 3.0)),
     } | _finish_step(sums.step)
 
 
@@ -223,13 +228,13 @@ def _finish_step(S: np.ndarray) -> dict:
     joint does not step, never reached 90 % or ends outside the band)."""
     out = {k: [] for k in STEP}
     for i in range(S.shape[1]):
-        if S[1, i] == 0.0 or not np.isfinite(S[6, i]):
+        if S[S_H, i] == 0.0 or not np.isfinite(S[S_Y_MIN, i]):
             for k in STEP:
                 out[k].append(None)
             continue
-        rise = S[4, i] - S[3, i]
+        rise = S[S_T90, i] - S[S_T10, i]
         out["rise_time_s"].append(None if np.isnan(rise) else float(rise))
-        out["settling_time_s"].append(None if S[8, i] == 1.0 else float(S[5, i]))
-        out["overshoot_pct"].append(float(max(0.0, S[7, i] - 1.0) * 100))
-        out["undershoot_pct"].append(float(max(0.0, -S[6, i]) * 100))
+        out["settling_time_s"].append(None if S[S_OUTSIDE, i] == 1.0 else float(S[S_SETTLE, i]))
+        out["overshoot_pct"].append(float(max(0.0, S[S_Y_MAX, i] - 1.0) * 100))
+        out["undershoot_pct"].append(float(max(0.0, -S[S_Y_MIN, i]) * 100))
     return out
