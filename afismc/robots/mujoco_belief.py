@@ -71,6 +71,7 @@ class MjBeliefView(NamedTuple):
     q_address: np.ndarray         # (n,) the joints in qpos
     dq_address: np.ndarray        # (n,) the joints in qvel
     friction: bool
+    zero: np.ndarray              # (n,) zeros: the dq of g(q), allocated once, not per tick
 
 
 @numba.njit(nogil=True)
@@ -106,9 +107,8 @@ def _terms(v, unused, q, dq, M, N):
 def _gravity(v, unused, q, g):
     """g(q) (B, n): N at dq = 0 without passive forces."""
     m, d = v.model_address, v.data_address
-    zero = np.zeros(q.shape[1])
     for r in range(q.shape[0]):
-        _set_state(v, q[r], zero)
+        _set_state(v, q[r], v.zero)
         mj_kinematics(m, d)
         mj_comPos(m, d)
         mj_comVel(m, d)
@@ -150,7 +150,8 @@ class MujocoBelief:
         d = self.data
         self._view = MjBeliefView(m._address, d._address, d.qpos, d.qvel, d.qfrc_passive, np.zeros((m.nv, m.nv)),
                                   np.zeros(m.nv), np.array([m.jnt_qposadr[j] for j in jid], dtype=np.int64),
-                                  np.array([m.jnt_dofadr[j] for j in jid], dtype=np.int64), bool(options.friction))
+                                  np.array([m.jnt_dofadr[j] for j in jid], dtype=np.int64), bool(options.friction),
+                                  np.zeros(len(jid)))
         self._ints = np.zeros(1, dtype=np.int64)
 
     # -- the Belief interface ---------------------------------------------------------------
