@@ -31,8 +31,6 @@ from afismc.robots.robot import MODELS_DIR, Robot, build_spec, robot_from_mjcf
 #: the registered robots, by name (``plant.model``)
 ROBOTS: dict[str, Robot] = {r.name: r for r in (planar3.ROBOT, puma560.ROBOT)}
 
-#: every belief name any robot may have ("mujoco" is every robot's)
-BELIEF_NAMES = ("mujoco",) + tuple(sorted({n for r in ROBOTS.values() for n in r.beliefs}))
 
 
 def robot_of(plant) -> Robot:
@@ -78,6 +76,6 @@ def make_belief(plant, name: str, options: MujocoBeliefOptions | None = None) ->
     return make(weld, weld_rad)
 
 
-__all__ = ["Belief", "BeliefKernels", "BELIEF_NAMES", "MODELS_DIR", "MujocoBelief", "MujocoBeliefOptions", "ROBOTS",
+__all__ = ["Belief", "BeliefKernels", "MODELS_DIR", "MujocoBelief", "MujocoBeliefOptions", "ROBOTS",
            "Robot", "build_spec", "make_belief", "robot_from_mjcf", "robot_of", "Planar3Corrected", "Planar3AsPrinted",
            "Planar3Params", "Puma560Belief", "Puma560Params"]
