@@ -11,51 +11,52 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from afismc.files import atomic  # noqa: E402
+from afismc.signals import KI, KP, Q_DES_RAD, Q_RAD, TAU_CMD_NM, TAU_NOMINAL, TAU_SWITCHING, S, ctrl, is_ctrl, law_name
 
 #: the controller signals the figures draw in their own rows; every other ``ctrl_<name>`` a law
 #: records (a user's law's, say) gets a row of its own, named after it
-DRAWN_SIGNALS = ("ctrl_tau_nominal", "ctrl_tau_switching", "ctrl_s", "ctrl_kp", "ctrl_ki")
+DRAWN_SIGNALS = (ctrl(TAU_NOMINAL), ctrl(TAU_SWITCHING), ctrl(S), ctrl(KP), ctrl(KI))
 
 
 def other_signals(sig: dict) -> list[str]:
     """The controller signals of ``sig`` (``ctrl_<name>``) outside :data:`DRAWN_SIGNALS`, sorted."""
-    return sorted(k for k in sig if k.startswith("ctrl_") and k not in DRAWN_SIGNALS)
+    return sorted(k for k in sig if is_ctrl(k) and k not in DRAWN_SIGNALS)
 
 
 def case_figure(result, path: Path) -> Path:
     """theta_d and theta per joint, e, tau (with nominal and switching parts), s, scheduled gains,
     and a row for each other signal the law records."""
     sig, t = result.signals, result.t_s
-    n = sig["q_rad"].shape[1]
+    n = sig[Q_RAD].shape[1]
     rows = [("q", "angle (rad)"), ("e", "error e = q - q_d (rad)"), ("tau", "torque (N m)")]
-    if "ctrl_s" in sig:
+    if ctrl(S) in sig:
         rows.append(("s", "sliding variable s (rad/s)"))
-    if "ctrl_kp" in sig:
+    if ctrl(KP) in sig:
         rows.append(("gains", "scheduled gains"))
-    rows += [(k, k[5:]) for k in other_signals(sig)]
+    rows += [(k, law_name(k)) for k in other_signals(sig)]
     fig, axes = plt.subplots(len(rows), n, figsize=(4.2 * n, 2.3 * len(rows)), sharex=True, squeeze=False)
     for j in range(n):
         for r, (key, label) in enumerate(rows):
             ax = axes[r, j]
             if key == "q":
-                ax.plot(t, sig["q_des_rad"][:, j], "k--", lw=1, label="q_d")
-                ax.plot(t, sig["q_rad"][:, j], lw=1.2, label="q")
+                ax.plot(t, sig[Q_DES_RAD][:, j], "k--", lw=1, label="q_d")
+                ax.plot(t, sig[Q_RAD][:, j], lw=1.2, label="q")
             elif key == "e":
-                ax.plot(t, sig["q_rad"][:, j] - sig["q_des_rad"][:, j], lw=1)
+                ax.plot(t, sig[Q_RAD][:, j] - sig[Q_DES_RAD][:, j], lw=1)
             elif key == "tau":
-                ax.plot(t, sig["tau_cmd_nm"][:, j], lw=1.2, label="tau")
-                if "ctrl_tau_nominal" in sig:
-                    ax.plot(t, sig["ctrl_tau_nominal"][:, j], lw=0.8, label="tau_0 (nominal)")
-                if "ctrl_tau_switching" in sig:
-                    ax.plot(t, sig["ctrl_tau_switching"][:, j], lw=0.8, label="tau_1 (switching)")
+                ax.plot(t, sig[TAU_CMD_NM][:, j], lw=1.2, label="tau")
+                if ctrl(TAU_NOMINAL) in sig:
+                    ax.plot(t, sig[ctrl(TAU_NOMINAL)][:, j], lw=0.8, label="tau_0 (nominal)")
+                if ctrl(TAU_SWITCHING) in sig:
+                    ax.plot(t, sig[ctrl(TAU_SWITCHING)][:, j], lw=0.8, label="tau_1 (switching)")
             elif key == "s":
-                ax.plot(t, sig["ctrl_s"][:, j], lw=1)
+                ax.plot(t, sig[ctrl(S)][:, j], lw=1)
             elif key == "gains":
-                ax.plot(t, sig["ctrl_kp"][:, j], lw=1, label="Kp (1/s)")
+                ax.plot(t, sig[ctrl(KP)][:, j], lw=1, label="Kp (1/s)")
                 ax2 = ax.twinx()
-                ax2.plot(t, sig["ctrl_ki"][:, j], "C1", lw=1, label="Ki (1/s^2)")
+                ax2.plot(t, sig[ctrl(KI)][:, j], "C1", lw=1, label="Ki (1/s^2)")
                 ax2.set_ylabel("Ki (1/s^2)", color="C1")
-            elif key.startswith("ctrl_"):
+            elif is_ctrl(key):
                 ax.plot(t, sig[key][:, j], lw=1)
             if j == 0:
                 ax.set_ylabel(label)
@@ -81,7 +82,7 @@ def case_figure(result, path: Path) -> Path:
 
 def compare_figure(results, path: Path, title: str) -> Path:
     """Tracking error of every case, per joint, on one figure."""
-    n = results[0].signals["q_rad"].shape[1]
+    n = results[0].signals[Q_RAD].shape[1]
     fig, axes = plt.subplots(1, n, figsize=(4.4 * n, 3.2), squeeze=False)
     for res in results:
         e = res.e_rad()
@@ -103,9 +104,9 @@ def step_figure(results, path: Path, joint: int, title: str) -> Path:
     """Step responses of several cases on one joint (Fig. 4.24 style)."""
     fig, ax = plt.subplots(figsize=(6, 3.6))
     first = results[0]
-    ax.plot(first.t_s, first.signals["q_des_rad"][:, joint], "k--", lw=1, label="q_d")
+    ax.plot(first.t_s, first.signals[Q_DES_RAD][:, joint], "k--", lw=1, label="q_d")
     for res in results:
-        ax.plot(res.t_s, res.signals["q_rad"][:, joint], lw=1.2, label=res.case.name)
+        ax.plot(res.t_s, res.signals[Q_RAD][:, joint], lw=1.2, label=res.case.name)
     ax.set_xlabel("t (s)")
     ax.set_ylabel(f"q{joint + 1} (rad)")
     ax.grid(alpha=0.3)

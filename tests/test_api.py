@@ -94,7 +94,7 @@ def test_no_import_cycles():
 #: the package's layers, bottom up, by module prefix: a module imports only from its own layer or
 #: the ones below (the data flow of the README: robots -> controllers -> sim -> logs -> studies ->
 #: experiment -> apps; config, errors, files, interrupts and plots serve everyone)
-LAYERS = (("afismc.config", "afismc.errors", "afismc.files", "afismc.interrupts", "afismc.plots"),
+LAYERS = (("afismc.config", "afismc.errors", "afismc.files", "afismc.interrupts", "afismc.plots", "afismc.signals"),
           ("afismc.robots",), ("afismc.controllers",), ("afismc.sim",), ("afismc.logs",), ("afismc.studies",),
           ("afismc.experiment",), ("afismc.apps",))
 
@@ -277,9 +277,47 @@ def test_controller_signals_have_units_in_order():
 
 
 def test_the_recording_is_the_measured_signals():
-    from afismc.sim import kernel, signals
+    from afismc import signals
+    from afismc.sim import kernel
 
     assert kernel.Recording._fields[:-1] == tuple(s.name for s in signals.MEASURED)
+
+
+def signal_name_literals(tree: ast.Module, names: set[str], prefix: str = "ctrl_") -> list[tuple[int, str]]:
+    """(line, text) of every string constant in ``tree`` (an f-string's pieces too) that is one of
+    ``names`` or starts with ``prefix`` (docstrings aside)."""
+    docstrings = {id(n.body[0].value) for n in ast.walk(tree)
+                  if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+                  and n.body and isinstance(n.body[0], ast.Expr) and isinstance(n.body[0].value, ast.Constant)}
+    return [(n.lineno, n.value) for n in ast.walk(tree)
+            if isinstance(n, ast.Constant) and isinstance(n.value, str)
+            and (n.value in names or n.value.startswith(prefix)) and id(n) not in docstrings]
+
+
+def test_the_signal_check_catches_a_literal():
+    tree = ast.parse('"""q_rad in a docstring is fine"""\nx = sig["q_rad"]\ny = sig[signals.Q_RAD]\n'
+                     'z = sig[f"ctrl_{g}"]\n')
+    assert signal_name_literals(tree, {"q_rad"}) == [(2, "q_rad"), (4, "ctrl_")]
+
+
+def test_every_signal_name_comes_from_the_signals_table():
+    """No module but afismc.signals writes a recorded signal's name (or a built-in law's
+    ``ctrl_`` signal) as a string, and the controllers name their shared signals by its constants."""
+    from afismc import signals
+
+    recorded = {s.name for s in signals.REFERENCE + signals.MEASURED + signals.DERIVED}
+    recorded |= {signals.ctrl(n) for n in signals.CONTROLLER_SIGNALS}
+    offenders = []
+    for name in MODULES:
+        if name == "afismc.signals":
+            continue
+        path, tree = _source(name)
+        names = recorded | (set(signals.CONTROLLER_SIGNALS) if name.startswith("afismc.controllers.") else set())
+        offenders += [f"{path.relative_to(PACKAGE.parent)}:{line}: {text!r}"
+                      for line, text in signal_name_literals(tree, names, signals.CONTROLLER_PREFIX)]
+    assert offenders == []
+    for name in signals.CONTROLLER_SIGNALS + tuple(s.name for s in signals.RUN_SIGNALS + signals.DERIVED):
+        assert getattr(signals, name.upper()) == name, name
 
 
 def test_config_reference_on_the_command_line():

@@ -42,6 +42,7 @@ from afismc.errors import ConfigError
 from afismc.experiment import default_sinks, load_experiment
 from afismc.files import write_text
 from afismc.logs.runinfo import provenance
+from afismc.signals import TAU_CMD_NM
 from afismc.sim.plant import Plant
 from afismc.sim.simulate import run_case
 
@@ -381,7 +382,7 @@ def bench_peer(afismc_tick_us: float, duration_s: float = 0.5) -> dict:
     _, case = _ramp_case(duration_s)
     ticks = case.n_steps
     tau, per_tick_s = peer_run(case, ticks)
-    diff = float(np.abs(tau - run_case(case).signals["tau_cmd_nm"][:ticks]).max())
+    diff = float(np.abs(tau - run_case(case).signals[TAU_CMD_NM][:ticks]).max())
     if diff > 1e-6:
         raise AssertionError(f"the peer's torques differ from the compiled tick's by {diff:.3g} N m")
     return {"peer_tick_us": per_tick_s * 1e6, "afismc_tick_us": afismc_tick_us,

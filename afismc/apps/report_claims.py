@@ -20,6 +20,7 @@ from afismc.controllers import Context, make_controller
 from afismc.controllers.afismc import READING_2019_LITERAL, READING_BASELINE, READING_DEFAULT
 from afismc.experiment import load_experiment
 from afismc.robots import make_belief
+from afismc.signals import DQ_DES_RAD_S, DQ_RAD_S, KI, KP, Q_DES_RAD, Q_RAD, TAU_NOMINAL, TAU_SWITCHING
 from afismc.sim.case import case_from_dict
 from afismc.sim.simulate import run_case
 from afismc.studies import claims as claims_mod
@@ -146,13 +147,13 @@ def mechanism_section() -> list[str]:
         r = run_case(case_from_dict({}, dict(MECHANISM_CELL, controller=ctrl, controller_params=params)))
         s, T = r.signals, r.case.duration_s
         c = r.case.controller_params
-        e = np.abs(s["q_rad"] - s["q_des_rad"])
-        de = np.abs(s["dq_rad_s"] - s["dq_des_rad_s"])
+        e = np.abs(s[Q_RAD] - s[Q_DES_RAD])
+        de = np.abs(s[DQ_RAD_S] - s[DQ_DES_RAD_S])
         clipped = (float(np.mean((e > np.asarray(c.e_scale_rad)) | (de > np.asarray(c.de_scale_rad_s))))
                    if ctrl == "afismc" else None)
         lines.append(f"| {label} | {_g(r.metrics['rms_rad'])} | {_g(r.metrics['chattering_nm_per_s'])} | "
-                     f"{_g(_tv(s['ctrl_tau_nominal'], T))} | {_g(_tv(s['ctrl_tau_switching'], T))} | "
-                     f"{_g(_tv(s['ctrl_kp'], T))} | {_g(_tv(s['ctrl_ki'], T))} | "
+                     f"{_g(_tv(s[ctrl(TAU_NOMINAL)], T))} | {_g(_tv(s[ctrl(TAU_SWITCHING)], T))} | "
+                     f"{_g(_tv(s[ctrl(KP)], T))} | {_g(_tv(s[ctrl(KI)], T))} | "
                      f"{'—' if clipped is None else f'{clipped:.0%}'} |")
     lines += ["", "The chattering is in the switching part, and the gains swing thousands of times their range per "
               "second: with eq. 3.53 the sliding variable s = ė + Kp e + Ki ∫e uses the gains of the current tick, "

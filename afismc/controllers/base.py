@@ -59,14 +59,16 @@ class CompiledLaw(NamedTuple):
 
 
 class Controller:
-    """Base class: subclasses set ``name``, ``Config``, ``SIGNALS``/``SIGNAL_UNITS``, ``MODEL``,
+    """Base class: subclasses set ``name``, ``Config``, ``SIGNAL_UNITS``, ``MODEL``,
     the compiled ``law``, and implement ``params``, ``initial_state`` and ``law_numpy``."""
 
     name: ClassVar[str]
     Config: ClassVar[type]
-    SIGNALS: ClassVar[tuple[str, ...]] = ()
-    #: unit of each signal, in SIGNALS order
+    #: the law's signals, name -> unit, in the order the law writes them to ``out[1:]`` (the
+    #: shared names are :data:`afismc.signals.CONTROLLER_SIGNALS`)
     SIGNAL_UNITS: ClassVar[dict[str, str]] = {}
+    #: the signal names, in order: derived from SIGNAL_UNITS for every subclass (never written)
+    SIGNALS: ClassVar[tuple[str, ...]] = ()
     #: which belief terms the law reads: M0 and N0 ("full"), g0 ("gravity") or none
     MODEL: ClassVar[Literal["full", "gravity", "none"]] = "none"
     #: the compiled law (see the module docstring)
@@ -75,6 +77,12 @@ class Controller:
     #: start x spread, per joint when the start has a value per joint), "order" (uniform 0.5 .. 1.5)
     #: or (low, high, "log" | "linear"); declared by the law, never guessed from a name
     TUNABLE: ClassVar[dict[str, Any]] = {}
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if "SIGNALS" in cls.__dict__:
+            raise TypeError(f"{cls.__name__}: declare SIGNAL_UNITS (name -> unit); SIGNALS is derived from it")
+        cls.SIGNALS = tuple(cls.SIGNAL_UNITS)
 
     @classmethod
     def is_compiled(cls) -> bool:

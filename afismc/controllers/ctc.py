@@ -15,6 +15,7 @@ import numpy as np
 
 from afismc.config import param, per_joint
 from afismc.controllers.base import Controller, mass_times
+from afismc.signals import TAU_NOMINAL
 
 
 @dataclass(frozen=True)
@@ -49,8 +50,7 @@ class CTC(Controller):
     """Computed-torque control (eq. 3.51 with PD); signal tau_nominal (N m)."""
     name = "ctc"
     Config = CTCConfig
-    SIGNALS = ("tau_nominal",)
-    SIGNAL_UNITS = {"tau_nominal": "N m"}
+    SIGNAL_UNITS = {TAU_NOMINAL: "N m"}
     MODEL = "full"
     law = staticmethod(ctc_law)
     TUNABLE = {"kp_per_s2": "gain", "kd_per_s": "gain"}
@@ -67,5 +67,5 @@ class CTC(Controller):
         b = self.ctx.belief
         v = ddq_d - p.kd_per_s * de - p.kp_per_s2 * e
         tau = np.einsum("...ij,...j->...i", b.mass_matrix(q), v) + b.bias(q, dq)
-        self.signals["tau_nominal"][...] = tau
+        self.signals[TAU_NOMINAL][...] = tau
         return self.tick_done(tau)

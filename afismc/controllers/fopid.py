@@ -25,6 +25,7 @@ from afismc.config import param, per_joint
 from afismc.controllers import fuzzy
 from afismc.controllers.base import Controller
 from afismc.controllers.schedule import GainSchedule, no_schedule, scheduled_gains
+from afismc.signals import KI, KP, TAU_NOMINAL
 
 
 def gl_weights(order: float, n: int) -> np.ndarray:
@@ -129,8 +130,7 @@ class FOPID(Controller):
     """Fractional-order PID (Gruenwald-Letnikov); signals tau_nominal (N m) and the gains in use."""
     name = "fopid"
     Config = FOPIDConfig
-    SIGNALS = ("tau_nominal", "kp", "ki")
-    SIGNAL_UNITS = {"tau_nominal": "N m", "kp": "N m/rad", "ki": "N m/(rad s^lambda)"}
+    SIGNAL_UNITS = {TAU_NOMINAL: "N m", KP: "N m/rad", KI: "N m/(rad s^lambda)"}
     MODEL = "gravity"
     law = staticmethod(fopid_law)
     TUNABLE = {"kp_nm_per_rad": "gain", "ki_nm_per_rad_s": "gain", "kd_nm_s_per_rad": "gain",
@@ -164,7 +164,7 @@ class FOPID(Controller):
         if p.gravity_compensation:
             tau = tau + self.ctx.belief.gravity(q)
         sig = self.signals
-        sig["tau_nominal"][...] = tau
-        sig["kp"][...] = kp
-        sig["ki"][...] = ki
+        sig[TAU_NOMINAL][...] = tau
+        sig[KP][...] = kp
+        sig[KI][...] = ki
         return self.tick_done(tau)

@@ -21,6 +21,7 @@ from afismc.controllers import fuzzy
 from afismc.controllers.fopid import FOPID, FOPIDConfig, fopid_params
 from afismc.controllers.pid import PID, PIDConfig, pid_params
 from afismc.controllers.schedule import ScheduleConfig, fis2_schedule, scheduled_gain
+from afismc.signals import KI, KP, TAU_NOMINAL
 
 
 class _FuzzyGains:
@@ -47,8 +48,7 @@ class FuzzyPID(_FuzzyGains, PID):
     """PID with Kp and Ki scheduled by FIS-2; signals tau_nominal (N m), kp (N m/rad), ki."""
     name = "fuzzy_pid"
     Config = FuzzyPIDConfig
-    SIGNALS = ("tau_nominal", "kp", "ki")
-    SIGNAL_UNITS = {"tau_nominal": "N m", "kp": "N m/rad", "ki": "N m/(rad s)"}
+    SIGNAL_UNITS = {TAU_NOMINAL: "N m", KP: "N m/rad", KI: "N m/(rad s)"}
 
     @staticmethod
     def params(config, context):

@@ -30,6 +30,7 @@ from afismc.config import param, per_joint
 from afismc.controllers import fuzzy
 from afismc.controllers.base import Controller, sat
 from afismc.controllers.schedule import UNUSED_FIS2, scheduled_gain
+from afismc.signals import KI, KP, PHI, TAU_NOMINAL, TAU_SWITCHING, S
 
 #: switching functions of the compiled law
 SWITCH_SAT, SWITCH_SIGN, SWITCH_FUZZY = 0, 1, 2
@@ -284,9 +285,8 @@ class ISMC(Controller):
     switching torques (N m) and the gains in use (1/s, 1/s^2)."""
     name = "ismc"
     Config = ISMCConfig
-    SIGNALS = ("s", "tau_nominal", "tau_switching", "kp", "ki", "phi")
-    SIGNAL_UNITS = {"s": "rad/s", "tau_nominal": "N m", "tau_switching": "N m", "kp": "1/s", "ki": "1/s^2",
-                    "phi": "rad/s"}
+    SIGNAL_UNITS = {S: "rad/s", TAU_NOMINAL: "N m", TAU_SWITCHING: "N m", KP: "1/s", KI: "1/s^2",
+                    PHI: "rad/s"}
     MODEL = "full"
 
     @staticmethod
@@ -342,12 +342,12 @@ class ISMC(Controller):
         phi = self.boundary_layer(M0)
         tau1 = -self.params_tuple.gamma_nm * self.switching(s, phi)                     # (3.55)
         sig = self.signals
-        sig["s"][...] = s
-        sig["tau_nominal"][...] = tau0
-        sig["tau_switching"][...] = tau1
-        sig["kp"][...] = kp
-        sig["ki"][...] = ki
-        sig["phi"][...] = phi
+        sig[S][...] = s
+        sig[TAU_NOMINAL][...] = tau0
+        sig[TAU_SWITCHING][...] = tau1
+        sig[KP][...] = kp
+        sig[KI][...] = ki
+        sig[PHI][...] = phi
         return self.tick_done(tau0 + tau1)            # (3.60)
 
     law = staticmethod(ismc_law)

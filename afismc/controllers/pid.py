@@ -18,6 +18,7 @@ from afismc.config import param, per_joint
 from afismc.controllers import fuzzy
 from afismc.controllers.base import Controller
 from afismc.controllers.schedule import GainSchedule, no_schedule, scheduled_gains
+from afismc.signals import KI, KP, TAU_NOMINAL
 
 
 @dataclass(frozen=True)
@@ -77,8 +78,7 @@ class PID(Controller):
     """Independent-joint PID with gravity compensation (a baseline); signal tau_nominal (N m)."""
     name = "pid"
     Config = PIDConfig
-    SIGNALS = ("tau_nominal",)
-    SIGNAL_UNITS = {"tau_nominal": "N m"}
+    SIGNAL_UNITS = {TAU_NOMINAL: "N m"}
     MODEL = "gravity"
     law = staticmethod(pid_law)
     TUNABLE = {"kp_nm_per_rad": "gain", "ki_nm_per_rad_s": "gain", "kd_nm_s_per_rad": "gain"}
@@ -104,8 +104,8 @@ class PID(Controller):
             tau = tau + self.ctx.belief.gravity(q)
         self.state.int_e[...] += e * self.dt_s
         sig = self.signals
-        sig["tau_nominal"][...] = tau
-        if "kp" in sig:
-            sig["kp"][...] = kp
-            sig["ki"][...] = ki
+        sig[TAU_NOMINAL][...] = tau
+        if KP in sig:
+            sig[KP][...] = kp
+            sig[KI][...] = ki
         return self.tick_done(tau)

@@ -14,6 +14,7 @@ import numpy as np
 
 from afismc.config import param, per_joint
 from afismc.controllers.base import Controller, mass_times, sat
+from afismc.signals import TAU_NOMINAL, TAU_SWITCHING, S
 
 
 @dataclass(frozen=True)
@@ -61,8 +62,7 @@ class SMC(Controller):
     """Classic SMC; signals s (rad/s), tau_nominal and tau_switching (N m)."""
     name = "smc"
     Config = SMCConfig
-    SIGNALS = ("s", "tau_nominal", "tau_switching")
-    SIGNAL_UNITS = {"s": "rad/s", "tau_nominal": "N m", "tau_switching": "N m"}
+    SIGNAL_UNITS = {S: "rad/s", TAU_NOMINAL: "N m", TAU_SWITCHING: "N m"}
     MODEL = "full"
     law = staticmethod(smc_law)
     TUNABLE = {"lambda_per_s": "gain", "gain_nm": "gain"}
@@ -83,7 +83,7 @@ class SMC(Controller):
         tau0 = np.einsum("...ij,...j->...i", b.mass_matrix(q), ddq_d - p.lambda_per_s * de) + b.bias(q, dq)
         u = np.sign(s) if p.sign else sat(s / p.phi_rad_s)
         tau1 = -p.gain_nm * u
-        self.signals["s"][...] = s
-        self.signals["tau_nominal"][...] = tau0
-        self.signals["tau_switching"][...] = tau1
+        self.signals[S][...] = s
+        self.signals[TAU_NOMINAL][...] = tau0
+        self.signals[TAU_SWITCHING][...] = tau1
         return self.tick_done(tau0 + tau1)

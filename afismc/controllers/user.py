@@ -173,7 +173,7 @@ def numpy_law(cls: type, spec: str) -> type[Controller]:
                               "afismc.controllers.user")
     return type(f"NumpyLaw[{cls.__name__}]", (NumpyLaw,), {
         "name": spec, "user_class": cls, "PARAMS": params, "TUNABLE": tunable,
-        "SIGNALS": tuple(signals), "SIGNAL_UNITS": dict(signals)})
+        "SIGNAL_UNITS": dict(signals)})
 
 
 def law_params(cls: type[Controller], data: Mapping | None, where: str) -> LawParams:

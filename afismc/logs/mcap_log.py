@@ -56,9 +56,26 @@ from afismc.errors import OutputError, RecordError
 from afismc.files import exclusive_temp
 from afismc.logs import pbwire
 from afismc.logs.runinfo import provenance
+from afismc.signals import (
+    BODY_POS_M,
+    BODY_QUAT_WXYZ,
+    DDQ_DES_RAD_S2,
+    DE_RAD_S,
+    DISTURBANCE_NM,
+    DQ_DES_RAD_S,
+    DQ_RAD_S,
+    E_RAD,
+    Q_DES_RAD,
+    Q_RAD,
+    TAU_APPLIED_NM,
+    TAU_CMD_NM,
+    TIP_DES_M,
+    TIP_M,
+    is_ctrl,
+)
 
-REFERENCE_FIELDS = ("q_des_rad", "dq_des_rad_s", "ddq_des_rad_s2", "tip_des_m")
-CONTROL_FIELDS = ("e_rad", "de_rad_s", "tau_cmd_nm", "tau_applied_nm", "disturbance_nm", "tip_m")
+REFERENCE_FIELDS = (Q_DES_RAD, DQ_DES_RAD_S, DDQ_DES_RAD_S2, TIP_DES_M)
+CONTROL_FIELDS = (E_RAD, DE_RAD_S, TAU_CMD_NM, TAU_APPLIED_NM, DISTURBANCE_NM, TIP_M)
 TOPICS = ("/joint_states", "/tf", "/reference", "/control")
 #: bytes a Message record adds to its payload in a chunk (opcode, length, channel, sequence, 2 times)
 MESSAGE_RECORD_BYTES = 1 + 8 + 2 + 4 + 8 + 8
@@ -94,8 +111,8 @@ def mcap_layout(joint_names, body_names, signal_names, units: dict[str, str], co
                 chunk_s: float = 1.0) -> McapLayout:
     """The channels, schemas and message layouts of a run's MCAP (see the module docstring)."""
     n = len(joint_names)
-    control_fields = list(CONTROL_FIELDS) + [s for s in signal_names if s.startswith("ctrl_")]
-    width = {"tip_des_m": 3, "tip_m": 3}
+    control_fields = list(CONTROL_FIELDS) + [s for s in signal_names if is_ctrl(s)]
+    width = {TIP_DES_M: 3, TIP_M: 3}
     ref_cls, ref_fd = pbwire.packed_double_message("afismc", "Reference", list(REFERENCE_FIELDS))
     ctl_cls, ctl_fd = pbwire.packed_double_message("afismc", "Control", control_fields)
     ref = pbwire.Layout()
@@ -108,17 +125,17 @@ def mcap_layout(joint_names, body_names, signal_names, units: dict[str, str], co
     js = pbwire.Layout()
     for j, name in enumerate(joint_names):
         js.add_layout(2, pbwire.Layout().add_const(pbwire.length_delimited(1, name.encode()))
-                      .add_const(pbwire.tag(2, 1)).add_double("q_rad", j)
-                      .add_const(pbwire.tag(3, 1)).add_double("dq_rad_s", j)
-                      .add_const(pbwire.tag(5, 1)).add_double("tau_applied_nm", j))
+                      .add_const(pbwire.tag(2, 1)).add_double(Q_RAD, j)
+                      .add_const(pbwire.tag(3, 1)).add_double(DQ_RAD_S, j)
+                      .add_const(pbwire.tag(5, 1)).add_double(TAU_APPLIED_NM, j))
     # FrameTransform{timestamp=1, parent=2, child=3, translation=4, rotation=5}, without the timestamp
     tfs = []
     for b, name in enumerate(body_names):
         vec, quat = pbwire.Layout(), pbwire.Layout()
         for c in range(3):
-            vec.add_const(pbwire.tag(c + 1, 1)).add_double("body_pos_m", 3 * b + c)
+            vec.add_const(pbwire.tag(c + 1, 1)).add_double(BODY_POS_M, 3 * b + c)
         for c, src in enumerate((1, 2, 3, 0)):          # MuJoCo w,x,y,z -> x,y,z,w
-            quat.add_const(pbwire.tag(c + 1, 1)).add_double("body_quat_wxyz", 4 * b + src)
+            quat.add_const(pbwire.tag(c + 1, 1)).add_double(BODY_QUAT_WXYZ, 4 * b + src)
         tfs.append(pbwire.Layout().add_const(pbwire.length_delimited(2, b"world"))
                    .add_const(pbwire.length_delimited(3, name.encode())).add_layout(4, vec).add_layout(5, quat))
     joint_meta = {"joint_names": json.dumps(list(joint_names))}
@@ -145,8 +162,8 @@ def encode_block(layout: McapLayout, k0: int, k1: int, signals: dict[str, np.nda
     steps whose timestamps encode to the same length."""
     B = k1 - k0
     blk = {k: v[k0:k1].reshape(B, -1) for k, v in signals.items()}
-    blk["e_rad"] = blk["q_rad"] - blk["q_des_rad"]
-    blk["de_rad_s"] = blk["dq_rad_s"] - blk["dq_des_rad_s"]
+    blk[E_RAD] = blk[Q_RAD] - blk[Q_DES_RAD]
+    blk[DE_RAD_S] = blk[DQ_RAD_S] - blk[DQ_DES_RAD_S]
     js = layout.joint_states.encode(blk, B)
     ref = layout.reference.encode(blk, B)
     ctl = layout.control.encode(blk, B)
@@ -426,13 +443,13 @@ def _signals(r: _Records, by_topic: dict, n: int) -> dict[str, np.ndarray]:
 
     sig: dict[str, np.ndarray] = {}
     js = decode("/joint_states")
-    sig["q_rad"] = np.array([[j.position for j in m.joints] for m in js])
-    sig["dq_rad_s"] = np.array([[j.velocity for j in m.joints] for m in js])
-    sig["tau_applied_nm"] = np.array([[j.effort for j in m.joints] for m in js])
+    sig[Q_RAD] = np.array([[j.position for j in m.joints] for m in js])
+    sig[DQ_RAD_S] = np.array([[j.velocity for j in m.joints] for m in js])
+    sig[TAU_APPLIED_NM] = np.array([[j.effort for j in m.joints] for m in js])
     tf = decode("/tf")
-    sig["body_pos_m"] = np.array([[(x.translation.x, x.translation.y, x.translation.z)
+    sig[BODY_POS_M] = np.array([[(x.translation.x, x.translation.y, x.translation.z)
                                    for x in m.transforms] for m in tf])
-    sig["body_quat_wxyz"] = np.array([[(x.rotation.w, x.rotation.x, x.rotation.y, x.rotation.z)
+    sig[BODY_QUAT_WXYZ] = np.array([[(x.rotation.w, x.rotation.x, x.rotation.y, x.rotation.z)
                                        for x in m.transforms] for m in tf])
     for topic in ("/reference", "/control"):
         msgs = decode(topic)

@@ -33,6 +33,22 @@ from afismc.errors import RecordError
 from afismc.files import atomic
 from afismc.logs.mcap_log import read_mcap, verify
 from afismc.plots import other_signals
+from afismc.signals import (
+    BODY_POS_M,
+    BODY_QUAT_WXYZ,
+    KI,
+    KP,
+    Q_DES_RAD,
+    Q_RAD,
+    TAU_CMD_NM,
+    TAU_NOMINAL,
+    TAU_SWITCHING,
+    TIP_DES_M,
+    TIP_M,
+    S,
+    ctrl,
+    law_name,
+)
 
 TIMELINE = "sim_time"
 
@@ -149,11 +165,11 @@ def blueprint(record: RunRecord):
     plots = [rrb.TimeSeriesView(origin="/plots/q", name="q and q_d (rad)"),
              rrb.TimeSeriesView(origin="/plots/e", name="error e = q - q_d (rad)"),
              rrb.TimeSeriesView(origin="/plots/tau", name="torque: total, nominal, switching (N m)")]
-    if "ctrl_s" in sig:
+    if ctrl(S) in sig:
         plots.append(rrb.TimeSeriesView(origin="/plots/s", name="sliding variable s (rad/s)"))
-    if "ctrl_kp" in sig:
+    if ctrl(KP) in sig:
         plots.append(rrb.TimeSeriesView(origin="/plots/gains", name="scheduled gains kp (1/s), ki (1/s^2)"))
-    plots += [rrb.TimeSeriesView(origin=f"/plots/signals/{k[5:]}", name=k[5:]) for k in other_signals(sig)]
+    plots += [rrb.TimeSeriesView(origin=f"/plots/signals/{law_name(k)}", name=law_name(k)) for k in other_signals(sig)]
     trail = rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.infinite(),
                                  end=rrb.TimeRangeBoundary.cursor_relative())
     # camera: looking at the tool path from -y (the planar arm's plane is x-z), back by the reach
@@ -192,36 +208,36 @@ def _log_run(rr, rec, record: RunRecord, root: str = "", label: str = "", colour
     time_col = [rr.TimeColumn(TIMELINE, duration=t)]
     for b, n in enumerate(names):
         rr.send_columns(body_path[b + 1], indexes=time_col,
-                        columns=rr.Transform3D.columns(translation=sig["body_pos_m"][:, b],
-                                                       quaternion=_xyzw(sig["body_quat_wxyz"][:, b])),
+                        columns=rr.Transform3D.columns(translation=sig[BODY_POS_M][:, b],
+                                                       quaternion=_xyzw(sig[BODY_QUAT_WXYZ][:, b])),
                         recording=rec)
-    rr.log(f"{world}/tip/reference", rr.LineStrips3D([sig["tip_des_m"]], radii=[0.002], colors=[[40, 40, 40]]),
+    rr.log(f"{world}/tip/reference", rr.LineStrips3D([sig[TIP_DES_M]], radii=[0.002], colors=[[40, 40, 40]]),
            static=True, recording=rec)
     rr.send_columns(f"{world}/tip/actual", indexes=time_col,
-                    columns=rr.Points3D.columns(positions=sig["tip_m"]).partition(np.ones(len(t), dtype=int)),
+                    columns=rr.Points3D.columns(positions=sig[TIP_M]).partition(np.ones(len(t), dtype=int)),
                     recording=rec)
     rr.log(f"{world}/tip/actual", rr.Points3D.from_fields(radii=[0.004], colors=[[220, 40, 40]]),
            static=True, recording=rec)
-    e = sig["q_rad"] - sig["q_des_rad"]
+    e = sig[Q_RAD] - sig[Q_DES_RAD]
     plots, tag = f"{root}/plots", (f"{label} " if label else "")
     for j, jn in enumerate(record.joint_names):
         c = None if colour is None else _shade(colour, j)
-        _series(rr, rec, f"{plots}/q/{jn}/q", t, sig["q_rad"][:, j], f"{tag}q {jn}", c)
-        _series(rr, rec, f"{plots}/q/{jn}/q_d", t, sig["q_des_rad"][:, j], f"{tag}q_d {jn}",
+        _series(rr, rec, f"{plots}/q/{jn}/q", t, sig[Q_RAD][:, j], f"{tag}q {jn}", c)
+        _series(rr, rec, f"{plots}/q/{jn}/q_d", t, sig[Q_DES_RAD][:, j], f"{tag}q_d {jn}",
                 None if c is None else [40, 40, 40])
         _series(rr, rec, f"{plots}/e/{jn}", t, e[:, j], f"{tag}e {jn}", c)
-        _series(rr, rec, f"{plots}/tau/{jn}/tau", t, sig["tau_cmd_nm"][:, j], f"{tag}tau {jn}", c)
-        for part in ("nominal", "switching"):
-            if f"ctrl_tau_{part}" in sig:
-                _series(rr, rec, f"{plots}/tau/{jn}/{part}", t, sig[f"ctrl_tau_{part}"][:, j],
-                        f"{tag}tau_{part} {jn}")
-        if "ctrl_s" in sig:
-            _series(rr, rec, f"{plots}/s/{jn}", t, sig["ctrl_s"][:, j], f"{tag}s {jn}")
-        for g in ("kp", "ki"):
-            if f"ctrl_{g}" in sig:
-                _series(rr, rec, f"{plots}/gains/{jn}/{g}", t, sig[f"ctrl_{g}"][:, j], f"{tag}{g} {jn}")
+        _series(rr, rec, f"{plots}/tau/{jn}/tau", t, sig[TAU_CMD_NM][:, j], f"{tag}tau {jn}", c)
+        for part, name in (("nominal", TAU_NOMINAL), ("switching", TAU_SWITCHING)):
+            if ctrl(name) in sig:
+                _series(rr, rec, f"{plots}/tau/{jn}/{part}", t, sig[ctrl(name)][:, j], f"{tag}{name} {jn}")
+        if ctrl(S) in sig:
+            _series(rr, rec, f"{plots}/s/{jn}", t, sig[ctrl(S)][:, j], f"{tag}s {jn}")
+        for g in (KP, KI):
+            if ctrl(g) in sig:
+                _series(rr, rec, f"{plots}/gains/{jn}/{g}", t, sig[ctrl(g)][:, j], f"{tag}{g} {jn}")
         for k in other_signals(sig):
-            _series(rr, rec, f"{plots}/signals/{k[5:]}/{jn}", t, sig[k][:, j], f"{tag}{k[5:]} {jn}", c)
+            name = law_name(k)
+            _series(rr, rec, f"{plots}/signals/{name}/{jn}", t, sig[k][:, j], f"{tag}{name} {jn}", c)
 
 
 def _write(path: Path, recording_id: str, title: str, bp, log) -> Path:
@@ -293,7 +309,7 @@ def blueprint_many(records: list[RunRecord]):
 def _eye(record: RunRecord):
     import rerun.blueprint as rrb
 
-    pts = np.concatenate([record.signals["tip_des_m"], record.signals["body_pos_m"][0]])
+    pts = np.concatenate([record.signals[TIP_DES_M], record.signals[BODY_POS_M][0]])
     pts = pts[np.all(np.isfinite(pts), axis=1)]
     centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
     reach = max(float(np.linalg.norm(pts - centre, axis=1).max()), 0.1)

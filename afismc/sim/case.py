@@ -122,7 +122,7 @@ RECORD_LIMIT_BYTES = 2 * 1024**3
 
 
 def record_bytes(case: CaseConfig, n_signals: int = 8) -> int:
-    """Bytes a recorded run of ``case`` allocates (every signal of afismc.sim.signals, float64)."""
+    """Bytes a recorded run of ``case`` allocates (every signal of afismc.signals, float64)."""
     n = len(active_joints(case.plant))
     nb = len(robot_of(case.plant).links) + 1
     per_tick = 8 * (n * (8 + n_signals) + 6 + nb * 7)

@@ -44,6 +44,7 @@ import numpy as np
 from afismc.config import param
 from afismc.errors import ConfigError
 from afismc.robots import build_spec, robot_of
+from afismc.signals import DQ_RAD_S, Q_RAD
 
 #: physics steps per control tick at most (more is a run that never ends: 1e-9 s steps, say)
 MAX_SUBSTEPS = 10_000
@@ -252,9 +253,9 @@ class Plant:
         """Back to t = 0 at joint angles ``q_rad`` (rad) and velocities ``dq_rad_s`` (rad/s)."""
         mujoco.mj_resetData(self.model, self.data)
         if q_rad is not None:
-            self.data.qpos[self._qadr] = self._vec(q_rad, "q_rad")
+            self.data.qpos[self._qadr] = self._vec(q_rad, Q_RAD)
         if dq_rad_s is not None:
-            self.data.qvel[self._dadr] = self._vec(dq_rad_s, "dq_rad_s")
+            self.data.qvel[self._dadr] = self._vec(dq_rad_s, DQ_RAD_S)
         mujoco.mj_forward(self.model, self.data)
         self._fresh = "forward"
         self._warn_total = int(self._warn_numbers.sum())

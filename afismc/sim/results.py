@@ -1,6 +1,6 @@
 """What runs give back: :class:`RunResult` (one run) and :class:`BatchResult` (many), one vocabulary.
 
-Both name signals as :mod:`afismc.sim.signals` does and metrics as :mod:`afismc.sim.metrics` does: a
+Both name signals as :mod:`afismc.signals` does and metrics as :mod:`afismc.sim.metrics` does: a
 recorded run's ``signals[name]`` is (N, ...), a batch's (B, N, ...); a run's ``metrics[name]`` is a
 number (or a per-joint list), a batch's an array with the runs along the first axis.
 """
@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from afismc.signals import Q_DES_RAD, Q_RAD, TAU_CMD_NM, TIP_DES_M, TIP_M
 from afismc.sim import metrics, references
 
 
@@ -23,7 +24,7 @@ class RunResult:
     case: object                             # the CaseConfig
     plant_info: dict                         # Plant.describe() of the plant that ran
     t_s: np.ndarray
-    signals: dict[str, np.ndarray]           # name -> (n_ticks, ...); see afismc.sim.signals
+    signals: dict[str, np.ndarray]           # name -> (n_ticks, ...); see afismc.signals
     metrics: dict = field(default_factory=dict)
     error: str | None = None                 # why the run failed (divergence), or None
     wall_s: float = 0.0
@@ -35,7 +36,7 @@ class RunResult:
 
     def e_rad(self) -> np.ndarray:
         """Tracking error e = q - q_d, rad, (n_ticks, n)."""
-        return self.signals["q_rad"] - self.signals["q_des_rad"]
+        return self.signals[Q_RAD] - self.signals[Q_DES_RAD]
 
 
 @dataclass
@@ -63,10 +64,10 @@ def compute_metrics(result: RunResult, torque_limit_nm) -> dict:
     if len(result.t_s) == 0:
         return {}
     dt = result.case.control_period_s
-    m = metrics.tracking_metrics(result.t_s, result.e_rad(), sig["tau_cmd_nm"], dt, torque_limit_nm)
-    m.update(metrics.cartesian_metrics(sig["tip_m"], sig["tip_des_m"]))
+    m = metrics.tracking_metrics(result.t_s, result.e_rad(), sig[TAU_CMD_NM], dt, torque_limit_nm)
+    m.update(metrics.cartesian_metrics(sig[TIP_M], sig[TIP_DES_M]))
     ref = result.case.reference
     if isinstance(ref, references.StepRef):
-        q0 = sig["q_des_rad"][0] if ref.step_time_s > 0 else sig["q_rad"][0]
-        m.update(metrics.step_metrics(result.t_s, sig["q_rad"], q0, sig["q_des_rad"][-1], ref.step_time_s))
+        q0 = sig[Q_DES_RAD][0] if ref.step_time_s > 0 else sig[Q_RAD][0]
+        m.update(metrics.step_metrics(result.t_s, sig[Q_RAD], q0, sig[Q_DES_RAD][-1], ref.step_time_s))
     return m

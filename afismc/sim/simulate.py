@@ -2,7 +2,7 @@
 
 Both go through one tick, :func:`afismc.sim.kernel.run_ticks`: a run is an assembled case
 (:func:`afismc.sim.case.assemble`) plus the arrays the tick reads and writes (:class:`Run`).  A
-single run records every signal of :mod:`afismc.sim.signals` and hands it to its sinks block by
+single run records every signal of :mod:`afismc.signals` and hands it to its sinks block by
 block; a run of a batch records nothing unless asked and keeps only its online metric sums, so a
 batch's memory does not grow with the run length.  Run k of a batch is ``run_case`` of the same
 case: the same tick on the same draws.
@@ -24,13 +24,22 @@ from typing import Literal
 import numpy as np
 
 from afismc import interrupts
+from afismc.signals import (
+    CONTROLLER_PREFIX,
+    DDQ_DES_RAD_S2,
+    DERIVED,
+    DISTURBANCE_NM,
+    DQ_DES_RAD_S,
+    MEASURED,
+    Q_DES_RAD,
+    TIP_DES_M,
+)
+from afismc.signals import units as signals_units
 from afismc.sim import metrics, references
 from afismc.sim.case import Assembled, CaseConfig, assemble, check_record_size
 from afismc.sim.kernel import MODEL_FLAGS, CaseInputs, Recording, no_recording, run_ticks
 from afismc.sim.plant import DivergenceError
 from afismc.sim.results import BatchResult, RunResult, compute_metrics
-from afismc.sim.signals import CONTROLLER_PREFIX, DERIVED, MEASURED
-from afismc.sim.signals import units as signals_units
 from afismc.sim.sinks import Sink, SinkWriter
 
 Engine = Literal["compiled", "python"]
@@ -73,8 +82,8 @@ class Run:
     def signals(self) -> dict[str, np.ndarray]:
         """name -> the run's recorded array (N, ...): reference, measured and controller signals."""
         a = self.a
-        out = {"q_des_rad": a.q_des_rad, "dq_des_rad_s": a.dq_des_rad_s, "ddq_des_rad_s2": a.ddq_des_rad_s2,
-               "disturbance_nm": a.disturbance_nm(), "tip_des_m": a.tip_des_m}
+        out = {Q_DES_RAD: a.q_des_rad, DQ_DES_RAD_S: a.dq_des_rad_s, DDQ_DES_RAD_S2: a.ddq_des_rad_s2,
+               DISTURBANCE_NM: a.disturbance_nm(), TIP_DES_M: a.tip_des_m}
         out.update({f: getattr(self.rec, f) for f in Recording._fields[:-1]})
         out.update({CONTROLLER_PREFIX + s: self.rec.ctrl[i] for i, s in enumerate(a.controller.SIGNALS)})
         return out

@@ -16,7 +16,7 @@ class Sink(Protocol):
     recorded signals and a context dict (``plant``: the plant's description, ``n_steps``,
     ``units``: the unit of every recorded and derived signal);
     ``write`` once per block: ticks k0..k1 are final in the run's arrays ``signals`` (name ->
-    (N, ...), see :mod:`afismc.sim.signals`) with times ``t_s``; ``close`` with the finished
+    (N, ...), see :mod:`afismc.signals`) with times ``t_s``; ``close`` with the finished
     :class:`afismc.sim.results.RunResult` (also after a failure: ``result.error`` says why).
     """
 
