@@ -33,3 +33,23 @@ def test_divergence_keeps_samples_so_far():
     n = len(res.t_s)
     assert 0 < n < 5000 and all(len(v) == n for v in res.signals.values())
     assert np.all(np.isfinite(res.signals["q_rad"]))
+
+
+@pytest.mark.parametrize("engine", ["compiled", "python"])
+def test_a_recorded_run_computes_its_metrics_once_from_its_arrays(engine):
+    """run_case keeps no online sums (the tick skips them), and its metrics are the array form's."""
+    from afismc.sim import metrics
+    from afismc.sim.case import assemble
+    from afismc.sim.results import compute_metrics
+    from afismc.sim.simulate import Run
+
+    case = case_from_dict({}, {"name": "c", "controller": "ismc", "duration_s": 0.05}, "t")
+    run = Run(assemble(case), record=True, online=False)
+    run.advance(run.n_steps, engine)
+    assert run.sums.joint.shape[1] == 0 and run.sums.total[metrics.T_TICKS] == 0.0
+    online = Run(assemble(case), record=False)
+    online.advance(online.n_steps, engine)
+    assert online.sums.total[metrics.T_TICKS] == online.n_steps
+    res = run_case(case)
+    assert res.metrics == compute_metrics(res, np.asarray(res.plant_info["torque_limit_nm"]))
+    assert res.metrics["rms_rad"] == pytest.approx(metrics.finish_sums(online.sums, 0.001)["rms_rad"], rel=1e-12)

@@ -11,7 +11,8 @@ released), calling MuJoCo's C ``mj_kinematics`` and ``mj_step`` on the plant's o
 4. saturate to the motor limits, actuate: the motors deliver ``input_gain`` x the command; the
    external disturbance d(t_k) acts at the joints;
 5. record (when recording): the state, torques, tool point, body poses and the controller's
-   signals; accumulate the online metrics (:func:`afismc.sim.metrics.accumulate`);
+   signals; accumulate the online metrics (:func:`afismc.sim.metrics.accumulate`) unless the
+   run computes them from its record;
 6. step: ``n_substeps`` physics steps; a MuJoCo warning or a joint faster than the plant's bound
    ends the call early so that :meth:`afismc.sim.plant.Plant.check` can diagnose it.
 
@@ -80,6 +81,7 @@ def run_ticks(k0, k1, pv, warning_count, inp, rec, sums, law, params, state, out
     nb = rec.body_pos_m.shape[1]
     n_sig = out.shape[0] - 1
     record = rec.q_rad.shape[0] > 0
+    online = sums.joint.shape[1] > 0                          # metric sums of no joint: none kept
     noisy_q = inp.noise_q_rad.shape[0] > 0
     noisy_dq = inp.noise_dq_rad_s.shape[0] > 0
     M0 = np.zeros((1, n, n))
@@ -134,8 +136,9 @@ def run_ticks(k0, k1, pv, warning_count, inp, rec, sums, law, params, state, out
             for s in range(n_sig):
                 for i in range(n):
                     rec.ctrl[s, k, i] = out[1 + s, 0, i]
-        accumulate(sums, k * inp.dt_s, q_true, inp.q_des_rad[k], tau_cmd, tip, inp.tip_des_m[k],
-                   inp.torque_limit_nm)
+        if online:
+            accumulate(sums, k * inp.dt_s, q_true, inp.q_des_rad[k], tau_cmd, tip, inp.tip_des_m[k],
+                       inp.torque_limit_nm)
         for _ in range(pv.n_substeps):                       # 6. step
             _mj_step(pv.model_address, pv.data_address)
         total = 0

@@ -1,10 +1,11 @@
 """Tracking metrics (thesis Chapter 4 and the usual ones): from a run's arrays, or online.
 
 Errors are e = q - q_d in rad, sampled at the control ticks t_k = k dt; integrals are sums
-times dt (rectangle rule, the same rule the controllers integrate with).  A recorded run's
-metrics come from its arrays (:func:`tracking_metrics`, :func:`cartesian_metrics`,
-:func:`step_metrics`); a run that keeps no trajectory (a study) accumulates the same metrics tick
-by tick (:func:`accumulate`, :func:`finish_sums`), tested against the array definitions.
+times dt (rectangle rule, the same rule the controllers integrate with).  Every metric is
+computed once per run, one of two ways: a single recorded run (``afismc run``) from its arrays
+(:func:`tracking_metrics`, :func:`cartesian_metrics`, :func:`step_metrics`), a run of a batch (a
+study, tuning, the viewer's re-simulation) tick by tick (:func:`accumulate`, :func:`finish_sums`),
+tested against the array definitions (equal up to the order of summation, a few ulp).
 """
 
 from __future__ import annotations
@@ -150,6 +151,12 @@ def new_sums(n_joints: int, step: tuple | None = None) -> MetricSums:
         st[S_H] = np.where(np.abs(h) < 1e-12, 0.0, h)
         st[S_T_STEP] = t_step
     return MetricSums(np.zeros((5, n_joints)), np.zeros(7), st)
+
+
+def no_sums() -> MetricSums:
+    """Sums of no joint: the tick accumulates nothing (a recorded run computes its metrics once,
+    from its arrays)."""
+    return MetricSums(np.zeros((5, 0)), np.zeros(7), np.zeros((9, 0)))
 
 
 @numba.njit(cache=True, nogil=True)

@@ -46,9 +46,13 @@ Engine = Literal["compiled", "python"]
 
 
 class Run:
-    """One assembled case with the arrays the tick reads and writes; advanced by :meth:`advance`."""
+    """One assembled case with the arrays the tick reads and writes; advanced by :meth:`advance`.
 
-    def __init__(self, a: Assembled, record: bool):
+    ``record`` keeps every signal; ``online`` accumulates the metric sums tick by tick (a run that
+    records and computes its metrics from the record passes False: each metric once).
+    """
+
+    def __init__(self, a: Assembled, record: bool, online: bool = True):
         self.a = a
         plant, ctrl = a.plant, a.controller
         N, n, nb = len(a.t_s), plant.n_joints, len(plant.body_names)
@@ -67,8 +71,9 @@ class Run:
         else:
             self.rec = no_recording(n, nb, n_sig)
         ref = a.case.reference
-        self.sums = metrics.new_sums(n, (a.q0_dq0[0], a.q_des_rad[-1], ref.step_time_s)
-                                     if isinstance(ref, references.StepRef) else None)
+        self.sums = (metrics.new_sums(n, (a.q0_dq0[0], a.q_des_rad[-1], ref.step_time_s)
+                                      if isinstance(ref, references.StepRef) else None)
+                     if online else metrics.no_sums())
         self.k = 0                                  # ticks done
         plant.reset(*a.q0_dq0)
         self._law = ctrl.compiled() if ctrl.is_compiled() else None     # a numpy law: the Python tick
@@ -126,8 +131,9 @@ class Run:
                 rec.tip_m[k] = tip
                 plant.body_poses_into(rec.body_pos_m[k], rec.body_quat_wxyz[k])
                 rec.ctrl[:, k] = ctrl.signal_block[:, 0]
-            metrics.accumulate(self.sums, k * inp.dt_s, q, inp.q_des_rad[k], tau, tip, inp.tip_des_m[k],
-                               inp.torque_limit_nm)
+            if self.sums.joint.shape[1]:
+                metrics.accumulate(self.sums, k * inp.dt_s, q, inp.q_des_rad[k], tau, tip, inp.tip_des_m[k],
+                                   inp.torque_limit_nm)
             self.k = k + 1
             plant.step(applied, inp.disturbance_amplitude_nm * inp.disturbance_wave[k])   # 6. step
 
@@ -141,7 +147,7 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None, flus
     """
     wall0 = time.perf_counter()
     check_record_size(case)
-    run = Run(assemble(case), record=True)
+    run = Run(assemble(case), record=True, online=False)      # its metrics: once, from its arrays
     plant, N = run.a.plant, run.n_steps
     t, signals = run.a.t_s, run.signals()
     units = signals_units(list(signals) + [s.name for s in DERIVED], run.a.controller.SIGNAL_UNITS)
