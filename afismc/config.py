@@ -24,7 +24,7 @@ import dataclasses
 import types
 import typing
 from collections.abc import Mapping
-from typing import Any, Literal, Union, get_args, get_origin
+from typing import Any, ClassVar, Literal, Protocol, Union, get_args, get_origin
 
 import numpy as np
 
@@ -73,6 +73,12 @@ def _check_range(value: float, meta: Mapping[str, Any], where: str, key: str) ->
                           f"{_range_text(meta) or 'a finite number'}")
 
 
+class ConfigDataclass(Protocol):
+    """Any frozen config dataclass instance (a controller's ``Config``, a numpy law's parameters):
+    the type of a field that holds a config built elsewhere, checked by :func:`convert` to be one."""
+    __dataclass_fields__: ClassVar[dict[str, Any]]
+
+
 def _short(value: Any) -> str:
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
@@ -102,6 +108,10 @@ def _type_name(tp: Any) -> str:
         return f"a table ({tp.__name__})"
     if get_origin(tp) in (Union, types.UnionType):
         return " or ".join(_type_name(a) for a in get_args(tp))
+    if get_origin(tp) is dict:
+        return f"a table of {_type_name(get_args(tp)[1])}"
+    if tp is ConfigDataclass:
+        return "a config table"
     return getattr(tp, "__name__", str(tp))
 
 
@@ -164,6 +174,16 @@ def convert(value: Any, tp: Any, meta: Mapping[str, Any], where: str, key: str) 
         if len(value) != len(args):
             raise ConfigError(f"{where}: key '{key}' must have {len(args)} elements, got {len(value)}")
         return tuple(convert(v, a, meta, where, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+    if origin is dict:
+        key_type, value_type = get_args(tp)
+        if not isinstance(value, Mapping) or not all(isinstance(k, key_type) for k in value):
+            raise ConfigError(f"{where}: key '{key}' must be {_type_name(tp)}")
+        return {k: convert(v, value_type, meta, where, f"{key}.{k}") for k, v in value.items()}
+    if tp is ConfigDataclass:
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            return value
+        raise ConfigError(f"{where}: key '{key}' must be a built config (a frozen dataclass), got "
+                          f"{type(value).__name__}")
     if _is_dataclass_type(tp):
         if isinstance(value, tp):
             return value

@@ -29,7 +29,6 @@ from __future__ import annotations
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -43,10 +42,10 @@ from afismc.logs.rerun_log import RerunSink
 from afismc.sim.case import CaseConfig, case_from_dict, check_record_size, sweep_files_resolved, with_files_resolved
 from afismc.sim.results import RunResult
 from afismc.sim.simulate import run_case
-from afismc.studies.claims import claims_from_dict
-from afismc.studies.readings import readings_from_dict, readings_plan
+from afismc.studies.claims import ClaimsConfig, claims_from_dict
+from afismc.studies.readings import ReadingsConfig, readings_from_dict, readings_plan
 from afismc.studies.sweep import MonteCarloConfig, StudyPlan, montecarlo_plan, sweep_plan
-from afismc.studies.tuning import tuning_from_dict
+from afismc.studies.tuning import TuningConfig, tuning_from_dict
 
 
 @dataclass(frozen=True)
@@ -58,11 +57,11 @@ class Experiment:
     cases: tuple[CaseConfig, ...]
     source_text: str                         # the file as read (attached to every MCAP)
     montecarlo: MonteCarloConfig | None = None
-    tuning: Any = None                       # afismc.studies.tuning.TuningConfig from a [tuning] table, or None
+    tuning: TuningConfig | None = None       # a [tuning] table, or None
     study: StudyPlan | None = None           # the study of a [montecarlo] or [sweep] table, validated
-    claims: Any = None                       # afismc.studies.claims.ClaimsConfig of a [claims] table, or None
-    readings: Any = None                     # afismc.studies.readings.ReadingsConfig of a [readings] table, or None
-    raw_defaults: Any = None                 # the file's [defaults] and [[cases]] tables as read (a study
+    claims: ClaimsConfig | None = None       # a [claims] table, or None
+    readings: ReadingsConfig | None = None   # a [readings] table, or None
+    raw_defaults: dict | None = None         # the file's [defaults] and [[cases]] tables as read (a study
     raw_cases: tuple = ()                    # re-plans from them, e.g. with other --runs)
 
     def montecarlo_plan(self, mc: MonteCarloConfig) -> StudyPlan:

@@ -17,11 +17,11 @@ import dataclasses
 import functools
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 
-from afismc.config import build, param
+from afismc.config import ConfigDataclass, build, param
 from afismc.controllers import Context, Controller, controller_class, controller_config, make_controller
 from afismc.errors import ConfigError
 from afismc.robots import MujocoBeliefOptions, make_belief, robot_of
@@ -35,14 +35,15 @@ class CaseConfig:
     """One simulation: everything that makes it, resolved (this is what gets logged)."""
     name: str = param(doc="the case's name (its files are named after it)")
     controller: str = param(doc="a registered controller (afismc list)")
-    controller_params: Any = param(None, doc="the controller's frozen config (its Config dataclass)")
+    controller_params: ConfigDataclass | None = param(None, doc="the controller's frozen config (its Config dataclass)")
     belief: str = param("corrected", doc="the controller's model: mujoco (any arm: a second MuJoCo model, see "
                                          "belief_model); planar3 corrected | as_printed; puma560 nominal | "
                                          "no_friction | rigid")
     belief_model: MujocoBeliefOptions = param(MujocoBeliefOptions(), doc="how belief = 'mujoco' differs from the "
                                               "plant's MJCF (its own file, link scales, friction, armature)")
     plant: PlantOptions = param(PlantOptions(), doc="the true plant (model, integration, variants)")
-    reference: Any = param(references.RampRef(), doc="the reference trajectory (a table with its kind)")
+    reference: references.ReferenceConfig = param(references.RampRef(),
+                                                  doc="the reference trajectory (a table with its kind)")
     uncertainty: uncertainty.UncertaintyConfig = param(uncertainty.UncertaintyConfig(),
                                                        doc="parameter, actuator, disturbance and noise uncertainty")
     duration_s: float = param(10.0, gt=0.0, le=3600.0, doc="simulated time, s")
@@ -51,7 +52,7 @@ class CaseConfig:
     start: Literal["on_reference", "at_rest_on_reference"] = param(
         "on_reference", doc="initial state: q_d(0) with dq_d(0), or q_d(0) at rest (a step always "
                             "starts at rest before its step)")
-    thesis: Any = param(None, doc="{metric name: the thesis's value}, or None")
+    thesis: dict[str, float] | None = param(None, doc="{metric name: the thesis's value}, or None")
 
     @property
     def n_steps(self) -> int:

@@ -35,7 +35,6 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -239,8 +238,8 @@ class ReadingsConfig:
                                   "table4_1, steps (the rule needs the design set)")
     step_heights_rad: tuple[float, ...] = param((0.05, 0.1), gt=0.0, le=1.0, doc="Fig. 4.24's step heights, "
                                                 "each on all joints at once and on each joint alone, rad")
-    base: Any = param(None, doc="a table of levels every reading of this study starts from (axis = level key), "
-                                "e.g. the default reading's; none: the baseline")
+    base: dict[str, str] | None = param(None, doc="a table of levels every reading of this study starts from "
+                                        "(axis = level key), e.g. the default reading's; none: the baseline")
     grid: tuple[str, ...] = param(("fis2_scales", "fis2_sign", "fis2_targets", "gain_filter"), empty_ok=True,
                                   doc="axes crossed with each other (every level; the others at the baseline)")
     one_at_a_time: tuple[str, ...] = param(tuple(a.name for a in AXES), empty_ok=True,

@@ -47,6 +47,7 @@ from afismc.plots import save_png
 from afismc.sim import metrics, references
 from afismc.sim.case import CaseConfig, assemble
 from afismc.sim.plant import DivergenceError
+from afismc.sim.references import ReferenceConfig
 from afismc.sim.simulate import Run
 
 
@@ -56,7 +57,7 @@ class Dim(NamedTuple):
     key: str
     field: str
     joint: int | None
-    how: Any
+    how: str | tuple[float, float, str]          # "gain", "order" or (low, high, "log" | "linear")
 
 
 @dataclass(frozen=True)
@@ -70,7 +71,8 @@ class TuningConfig:
     objective: str = param("rms_rad", doc="the metric minimised (a key of afismc.sim.metrics.ALL_METRICS)")
     max_saturation: float = param(0.05, ge=0.0, le=1.0,
                                   doc="runs saturating more than this fraction of samples score inf, 1")
-    reference: Any = param(None, doc="the tuning reference (a reference table with its kind), required")
+    reference: ReferenceConfig | None = param(None, doc="the tuning reference (a reference table with its kind), "
+                                              "required")
     sampler: Literal["tpe", "random"] = param("tpe", doc="tpe: Optuna's TPE, seeded; random: the first "
                                               "release's random search")
     workers: int = param(1, ge=1, le=64, doc="trials in parallel (threads), each sampler with its own seed")
