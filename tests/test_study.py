@@ -134,9 +134,9 @@ def test_cli_study_writes_the_summary_contract(tmp_path):
                                   "--out", str(out)])
     assert r.exit_code == 0, r.output
     s = json.loads((out / "study" / "summary.json").read_text())
-    m = s["montecarlo"]
+    m = s["study"]
     assert (m["runs"], m["seed"], m["template_case"], m["failed"]) == (5, 7, "ISMC", 0)
-    assert m["sim_seconds_each"] == pytest.approx(0.3)
+    assert s["montecarlo"] == {"threads": 0, "sim_seconds_each": pytest.approx(0.3)}   # nothing "study" has
     for key in ("wall_seconds", "env_steps_per_s", "peak_rss_mb"):
         assert m[key] > 0
     assert set(s["percentiles"]) == set(mc.RUN_METRICS)
@@ -151,7 +151,7 @@ def test_cli_study_writes_the_summary_contract(tmp_path):
     r = CliRunner().invoke(main, ["run", str(path), "--out", str(tmp_path / "runs2")])
     assert r.exit_code == 0, r.output
     s2 = json.loads((tmp_path / "runs2" / "study" / "summary.json").read_text())
-    assert s2["montecarlo"]["runs"] == 6 and s2["montecarlo"]["template_case"] == "AFISMC"
+    assert s2["study"]["runs"] == 6 and s2["study"]["template_case"] == "AFISMC"
 
 
 def test_cli_rejects_bad_options(tmp_path):

@@ -229,6 +229,11 @@ def bench_robots(duration_s: float = 5.0, repeats: int = 5, log=print) -> dict:
     return out
 
 
+#: the timing keys of a study's summary ("study": what run_plan measured)
+TIMING_KEYS = ("wall_seconds", "chunks", "chunks_run", "chunks_resumed", "runs_resumed", "chunk_runs", "engine",
+               "engine_startup_s")
+
+
 def bench_montecarlo(runs: int, out_root: Path, tree: Path = ROOT, extra: tuple = ()) -> dict:
     """``afismc montecarlo experiments/montecarlo.toml`` of source tree ``tree`` in a fresh process."""
     cmd = [sys.executable, "-m", _module(tree, "cli"), "montecarlo", str(tree / "experiments" / "montecarlo.toml"),
@@ -239,16 +244,16 @@ def bench_montecarlo(runs: int, out_root: Path, tree: Path = ROOT, extra: tuple 
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stdout}\n{proc.stderr}")
     summary = json.loads((out_root / "montecarlo" / "summary.json").read_text())
-    m = summary["montecarlo"]
+    st = summary["study"]
     return {
-        "runs": m["runs"],
-        "sim_seconds_each": m["sim_seconds_each"],
-        "wall_seconds": m["wall_seconds"],
-        "env_steps_per_s": m["env_steps_per_s"],
-        "peak_rss_mb": m["peak_rss_mb"],
-        "failed": m["failed"],
+        "runs": st["runs"],
+        "sim_seconds_each": summary["montecarlo"]["sim_seconds_each"],
+        "wall_seconds": st["wall_seconds"],
+        "env_steps_per_s": st["env_steps_per_s"],
+        "peak_rss_mb": st["peak_rss_mb"],
+        "failed": st["failed"],
         "process_wall_seconds": wall_total,
-        "timings_s": m["timings_s"],
+        "timings_s": {k: st[k] for k in TIMING_KEYS if k in st},
         "rms_rad_percentiles": summary["percentiles"]["rms_rad"],
         "experiment": "experiments/montecarlo.toml",
     }

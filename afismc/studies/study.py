@@ -137,11 +137,9 @@ def summarize(plan: StudyPlan, table, timing: dict, description: str = "") -> di
            "metric_units": RUN_METRICS, "cells": cells,
            "template_config": to_dict(plan.cells[0]) if len(plan.cells) == 1 else None}
     if plan.kind == "montecarlo":
-        out["montecarlo"] = {"runs": plan.runs, "seed": plan.seed, "case": plan.template, "threads": plan.threads,
-                             "template_case": plan.template,
-                             "sim_seconds_each": plan.cells[0].n_steps * plan.cells[0].control_period_s,
-                             "wall_seconds": timing["wall_seconds"], "env_steps_per_s": out["study"]["env_steps_per_s"],
-                             "failed": int((~ok).sum()), "peak_rss_mb": peak_rss_mb(), "timings_s": timing}
+        # what only a Monte Carlo has (its runs, seed, case, timing and failures are "study"'s)
+        out["montecarlo"] = {"threads": plan.threads,
+                             "sim_seconds_each": plan.cells[0].n_steps * plan.cells[0].control_period_s}
         out["percentiles"] = {k: _percentiles(metric[k][ok]) for k in RUN_METRICS}
     if n <= SUMMARY_RUNS_MAX:
         out["runs"] = [{"run": int(cols["run"][i]), "seed": int(cols["seed"][i]), "ok": bool(ok[i]),
