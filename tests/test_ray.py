@@ -151,6 +151,31 @@ def test_a_users_law_runs_on_ray_workers(tmp_path):
     assert {c["controller"] for c in cells} == {"ismc", f"{tmp_path.resolve() / 'laws.py'}:Damped"}   # any cwd
 
 
+def test_a_node_that_cannot_load_the_law_is_refused_before_any_chunk(cluster, tmp_path):
+    """The law's file is gone when the study starts (as on a node where it was never copied): a
+    ConfigError names a node and the law, and the table has no chunk."""
+    from afismc.errors import ConfigError
+    from afismc.studies.ray_engine import RayRunner
+
+    (tmp_path / "laws.py").write_text(textwrap.dedent('''
+        class Damped:
+            PARAMS = {"kd_nm_s_per_rad": 30.0}
+            def __init__(self, params, context):
+                self.kd = params["kd_nm_s_per_rad"]
+            def reset(self, batch):
+                pass
+            def __call__(self, q, dq, q_d, dq_d, ddq_d):
+                return -200.0 * (q - q_d) - self.kd * (dq - dq_d)
+        '''))
+    (tmp_path / "gone.toml").write_text(textwrap.dedent(SWEEP).replace(
+        'controller = ["ismc", "afismc"]', 'controller = ["ismc", "laws.py:Damped"]'))
+    exp = load_experiment(tmp_path / "gone.toml")
+    (tmp_path / "laws.py").unlink()
+    with pytest.raises(ConfigError, match=r"cannot run on this Ray cluster: node .*laws\.py:Damped.*same path"):
+        run_study(exp.study, tmp_path / "runs", runner=RayRunner())
+    assert not list((tmp_path / "runs" / "gone" / "table").glob("*.parquet"))
+
+
 def _descendants(pid: int) -> set[tuple[int, str]]:
     """(pid, start time) of every process below ``pid`` whose command line names Ray."""
     out, todo = set(), [pid]

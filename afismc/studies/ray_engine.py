@@ -10,6 +10,9 @@ When to use which (measured on this 2-core machine, README): the local engine is
 as fast on one machine; Ray pays 3-4 s to start, about 250 MB per worker, and pays off when a study
 spans machines (``--address`` of a running cluster, e.g. ``ray start --head`` on one machine and
 ``ray start --address HEAD:6379`` on the others, all with afismc installed in the same place).
+Before any chunk starts, one probe per node loads every controller of the study there
+(:func:`check_nodes`): a node without afismc or without a user's law file is refused by name, not
+found out chunk by chunk.
 """
 
 from __future__ import annotations
@@ -52,6 +55,42 @@ def _run_chunk(plan: StudyPlan, runs: list[int], progress, pid_log: str | None =
             last[0] = k
 
     return run_batch([plan.case(i) for i in runs], threads=1, progress=tick)
+
+
+@ray.remote(num_cpus=0, max_retries=0)
+def _probe(controllers: list[str]) -> str | None:
+    """Load every controller of a study on this node: None, or why one cannot be loaded here."""
+    import socket
+
+    from afismc.controllers import controller_class
+
+    for name in controllers:
+        try:
+            controller_class(name)
+        except Exception as exc:
+            return f"{socket.gethostname()}: controller {name!r}: {exc}"
+    return None
+
+
+def check_nodes(plan: StudyPlan, timeout_s: float = 120.0) -> None:
+    """Every controller of ``plan`` loads on every node of the cluster that can run a chunk, or a
+    ConfigError names the node and the reason before any chunk starts (a law named by a file is
+    imported by its absolute path, so that file must be there on every machine)."""
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    names = sorted({c.controller for c in plan.cells})
+    nodes = [n for n in ray.nodes() if n.get("Alive") and n.get("Resources", {}).get("CPU", 0) > 0]
+    probes = {_probe.options(scheduling_strategy=NodeAffinitySchedulingStrategy(n["NodeID"], soft=False))
+              .remote(names): n.get("NodeManagerAddress", n["NodeID"]) for n in nodes}
+    for ref, node in probes.items():
+        try:
+            why = ray.get(ref, timeout=timeout_s)
+        except Exception as exc:                  # afismc itself does not import there, or no answer
+            why = f"{node}: {type(exc).__name__}: {str(exc).strip().splitlines()[-1] if str(exc).strip() else ''}"
+        if why:
+            raise ConfigError(f"the study cannot run on this Ray cluster: node {why}; every node needs afismc and "
+                              "each law's file at the same path (or its package installed); allowed without that: "
+                              "--engine local")
 
 
 #: the watchdog of a local Ray instance (a process of its own, so that it outlives a killed
@@ -166,8 +205,9 @@ class RayRunner:
                                   f"{str(exc).splitlines()[0] if str(exc) else ''}") from None
             if self.address is None:
                 _watch_local_instance()
-        self.startup_s = time.perf_counter() - t0
         try:
+            check_nodes(plan)
+            self.startup_s = time.perf_counter() - t0
             progress = _Progress.remote()
             plan_ref = ray.put(plan)
             refs = {_run_chunk.remote(plan_ref, list(runs), progress, self.pid_log): j for j, runs in chunks}
