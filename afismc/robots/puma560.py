@@ -186,29 +186,42 @@ def _cross(a, b, out):
 
 
 @numba.njit(cache=True, nogil=True)
-def _rne(links, q, dq, ddq, grav, tau):
-    """Joint torques of the full 6-link chain (RNEA, standard DH, frame-j coordinates)."""
-    n = links.shape[0]
-    Rs = np.empty((n, 3, 3))
-    pstar = np.empty((n, 3))
-    w = np.zeros(3)
-    wd = np.zeros(3)
-    vd = np.array([0.0, 0.0, grav])       # the base accelerates up at g: gravity on every link
-    F = np.empty((n, 3))
-    Nm = np.empty((n, 3))
-    tmp = np.empty(3)
-    tmp2 = np.empty(3)
-    z0w = np.empty(3)
-    for j in range(n):
-        d, a, alpha, m = links[j, 0], links[j, 1], links[j, 2], links[j, 3]
+def _workspace(n):
+    """The arrays one RNEA pass reads and writes: frames R (n, 3, 3) and p* (n, 3), link forces
+    and moments (n, 3) each, and 16 three-vectors (see :func:`_pass`); allocated once per call."""
+    return np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((16, 3))
+
+
+@numba.njit(cache=True, nogil=True)
+def _frames(links, q, Rs, pstar):
+    """Each link's frame at q: R = Rz(q) Rx(alpha) (frame j-1 <- frame j) and p* (standard DH)."""
+    for j in range(links.shape[0]):
+        d, a, alpha = links[j, 0], links[j, 1], links[j, 2]
         ct, st = np.cos(q[j]), np.sin(q[j])
         ca, sa = np.cos(alpha), np.sin(alpha)
-        R = Rs[j]            # R = Rz(q) Rx(alpha): frame j-1 <- frame j
+        R = Rs[j]
         R[0, 0], R[0, 1], R[0, 2] = ct, -st * ca, st * sa
         R[1, 0], R[1, 1], R[1, 2] = st, ct * ca, -ct * sa
         R[2, 0], R[2, 1], R[2, 2] = 0.0, sa, ca
         ps = pstar[j]
         ps[0], ps[1], ps[2] = a, d * sa, d * ca
+
+
+@numba.njit(cache=True, nogil=True)
+def _pass(links, Rs, pstar, dq, ddq, grav, tau, F, Nm, v):
+    """Joint torques of the full 6-link chain in the frames of :func:`_frames` (RNEA, frame-j
+    coordinates); no allocation: the three-vectors are rows of ``v``."""
+    n = links.shape[0]
+    w, wd, vd, tmp, tmp2, z0w, w2, vprev = v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7]
+    wxwxp, Iw, wxIw, f, nn, Rf, Rn, pr = v[8], v[9], v[10], v[11], v[12], v[13], v[14], v[15]
+    for i in range(3):
+        w[i] = 0.0
+        wd[i] = 0.0
+    vd[0], vd[1], vd[2] = 0.0, 0.0, grav      # the base accelerates up at g: gravity on every link
+    for j in range(n):
+        m = links[j, 3]
+        R = Rs[j]
+        ps = pstar[j]
         # wd_j = R^T (wd + z0 ddq + w x z0 dq);  w_j = R^T (w + z0 dq)
         z0w[0], z0w[1], z0w[2] = 0.0, 0.0, dq[j]
         _cross(w, z0w, tmp)
@@ -217,16 +230,14 @@ def _rne(links, q, dq, ddq, grav, tau):
         tmp[2] += ddq[j]
         for i in range(3):
             wd[i] = R[0, i] * tmp[0] + R[1, i] * tmp[1] + R[2, i] * tmp[2]
-        w2 = np.array([w[0], w[1], w[2] + dq[j]])
+        w2[0], w2[1], w2[2] = w[0], w[1], w[2] + dq[j]
         for i in range(3):
             w[i] = R[0, i] * w2[0] + R[1, i] * w2[1] + R[2, i] * w2[2]
         # vd_j = wd x p* + w x (w x p*) + R^T vd
-        vprev = np.array([R[0, 0] * vd[0] + R[1, 0] * vd[1] + R[2, 0] * vd[2],
-                          R[0, 1] * vd[0] + R[1, 1] * vd[1] + R[2, 1] * vd[2],
-                          R[0, 2] * vd[0] + R[1, 2] * vd[1] + R[2, 2] * vd[2]])
+        for i in range(3):
+            vprev[i] = R[0, i] * vd[0] + R[1, i] * vd[1] + R[2, i] * vd[2]
         _cross(wd, ps, tmp)
         _cross(w, ps, tmp2)
-        wxwxp = np.empty(3)
         _cross(w, tmp2, wxwxp)
         for i in range(3):
             vd[i] = tmp[i] + wxwxp[i] + vprev[i]
@@ -235,30 +246,29 @@ def _rne(links, q, dq, ddq, grav, tau):
         _cross(wd, r, tmp)
         _cross(w, r, tmp2)
         _cross(w, tmp2, wxwxp)
-        Iw = np.array([links[j, 7] * w[0], links[j, 8] * w[1], links[j, 9] * w[2]])
-        wxIw = np.empty(3)
+        Iw[0], Iw[1], Iw[2] = links[j, 7] * w[0], links[j, 8] * w[1], links[j, 9] * w[2]
         _cross(w, Iw, wxIw)
         for i in range(3):
             F[j, i] = m * (tmp[i] + wxwxp[i] + vd[i])
             Nm[j, i] = links[j, 7 + i] * wd[i] + wxIw[i]
-    f = np.zeros(3)
-    nn = np.zeros(3)
+    for i in range(3):
+        f[i] = 0.0
+        nn[i] = 0.0
     for j in range(n - 1, -1, -1):
         ps = pstar[j]
         r = links[j, 4:7]
         if j < n - 1:
             R = Rs[j + 1]
-            Rf = np.array([R[0, 0] * f[0] + R[0, 1] * f[1] + R[0, 2] * f[2],
-                           R[1, 0] * f[0] + R[1, 1] * f[1] + R[1, 2] * f[2],
-                           R[2, 0] * f[0] + R[2, 1] * f[1] + R[2, 2] * f[2]])
-            Rn = np.array([R[0, 0] * nn[0] + R[0, 1] * nn[1] + R[0, 2] * nn[2],
-                           R[1, 0] * nn[0] + R[1, 1] * nn[1] + R[1, 2] * nn[2],
-                           R[2, 0] * nn[0] + R[2, 1] * nn[1] + R[2, 2] * nn[2]])
+            for i in range(3):
+                Rf[i] = R[i, 0] * f[0] + R[i, 1] * f[1] + R[i, 2] * f[2]
+            for i in range(3):
+                Rn[i] = R[i, 0] * nn[0] + R[i, 1] * nn[1] + R[i, 2] * nn[2]
         else:
-            Rf = f.copy()
-            Rn = nn.copy()
+            for i in range(3):
+                Rf[i] = f[i]
+                Rn[i] = nn[i]
         _cross(ps, Rf, tmp)
-        pr = np.array([ps[0] + r[0], ps[1] + r[1], ps[2] + r[2]])
+        pr[0], pr[1], pr[2] = ps[0] + r[0], ps[1] + r[1], ps[2] + r[2]
         _cross(pr, F[j], tmp2)
         for i in range(3):
             nn[i] = Rn[i] + tmp[i] + tmp2[i] + Nm[j, i]
@@ -266,6 +276,14 @@ def _rne(links, q, dq, ddq, grav, tau):
         # tau_j = n_j . (R_j^T z0): z_{j-1} in frame j is the third row of R_j
         R = Rs[j]
         tau[j] = nn[0] * R[2, 0] + nn[1] * R[2, 1] + nn[2] * R[2, 2]
+
+
+@numba.njit(cache=True, nogil=True)
+def _rne(links, q, dq, ddq, grav, tau):
+    """Joint torques of the full 6-link chain (RNEA, standard DH, frame-j coordinates)."""
+    Rs, pstar, F, Nm, v = _workspace(links.shape[0])
+    _frames(links, q, Rs, pstar)
+    _pass(links, Rs, pstar, dq, ddq, grav, tau, F, Nm, v)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -285,35 +303,41 @@ def _rne_batch(links, active, q_fixed, q, dq, ddq, grav, out):
     ddq6 = np.empty(6)
     zero6 = np.zeros(6)
     tau = np.empty(6)
+    Rs, pstar, F, Nm, v = _workspace(links.shape[0])
     for r in range(q.shape[0]):
         _expand(active, q_fixed, q[r], q6)
         _expand(active, zero6, dq[r], dq6)
         _expand(active, zero6, ddq[r], ddq6)
-        _rne(links, q6, dq6, ddq6, grav, tau)
+        _frames(links, q6, Rs, pstar)
+        _pass(links, Rs, pstar, dq6, ddq6, grav, tau, F, Nm, v)
         for k in range(active.shape[0]):
             out[r, k] = tau[active[k]]
 
 
 @numba.njit(cache=True, nogil=True)
 def _terms(links, active, q_fixed, arm, damp, grav, q, dq, M, N):
-    """M (with motor inertia) and N = C dq + g (+ friction) of the active joints, row by row."""
+    """M (with motor inertia) and N = C dq + g (+ friction) of the active joints, row by row: one
+    RNEA pass for N and one per column of M (unit acceleration, no velocity, no gravity), all in
+    the frames of the row's q, computed once."""
     n = active.shape[0]
     q6 = np.empty(6)
     dq6 = np.zeros(6)
     ddq6 = np.zeros(6)
     zero6 = np.zeros(6)
     tau = np.empty(6)
+    Rs, pstar, F, Nm, v = _workspace(links.shape[0])
     for r in range(q.shape[0]):
         _expand(active, q_fixed, q[r], q6)
         _expand(active, zero6, dq[r], dq6)
-        _rne(links, q6, dq6, zero6, grav, tau)
+        _frames(links, q6, Rs, pstar)
+        _pass(links, Rs, pstar, dq6, zero6, grav, tau, F, Nm, v)
         for k in range(n):
             N[r, k] = tau[active[k]] + damp[k] * dq[r, k]
-        for c in range(n):                     # column c: unit acceleration, no velocity, no gravity
+        for c in range(n):
             for i in range(6):
                 ddq6[i] = 0.0
             ddq6[active[c]] = 1.0
-            _rne(links, q6, zero6, ddq6, 0.0, tau)
+            _pass(links, Rs, pstar, zero6, ddq6, 0.0, tau, F, Nm, v)
             for k in range(n):
                 M[r, k, c] = tau[active[k]]
             M[r, c, c] += arm[c]
