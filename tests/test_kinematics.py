@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from helpers import random_states
 
-from afismc.robots import planar3_kinematics as kin
+from afismc.robots import planar3 as kin
 
 
 def site_xz(plant, q):

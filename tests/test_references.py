@@ -22,7 +22,7 @@ def test_reference_derivatives_are_consistent(cfg):
 
 
 def test_cartesian_reference_follows_path():
-    from afismc.robots import planar3_kinematics as kinematics
+    from afismc.robots import planar3 as kinematics
     cfg = references.CircleRef()
     t = np.linspace(0, 4, 200)
     q, _, _ = references.sample(cfg, t, 3)

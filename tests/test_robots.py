@@ -14,7 +14,7 @@ import pytest
 
 from afismc.errors import ConfigError
 from afismc.robots import ROBOTS, MujocoBeliefOptions, make_belief, robot_from_mjcf, robot_of
-from afismc.robots import planar3_kinematics as closed_form
+from afismc.robots import planar3 as closed_form
 from afismc.robots.kinematics import SiteKinematics
 from afismc.sim import references
 from afismc.sim.case import case_from_dict

@@ -5,7 +5,7 @@ with MuJoCo's ``mj_kinematics`` and ``mj_jacSite``.  The inverse kinematics of a
 least squares on the site's position Jacobian (Nakamura and Hanafusa 1986; Wampler 1986),
 warm-started from the previous point, and checked: a point the arm cannot reach within
 ``tolerance_m`` is refused naming the arm, the time and the distance left.  The planar arm's
-closed form (:mod:`afismc.robots.planar3_kinematics`) is the oracle the tests hold it to.
+closed form (:func:`afismc.robots.planar3.forward`) is the oracle the tests hold it to.
 
 Written here because neither MuJoCo nor Pinocchio (``pin``, a test dependency only) ships an
 inverse kinematics of a path; the iteration is twelve lines.

@@ -29,7 +29,7 @@ import numpy as np
 from afismc.config import param, per_joint
 from afismc.errors import ConfigError
 from afismc.robots import ROBOTS, robot_of
-from afismc.robots import planar3_kinematics as kin
+from afismc.robots import planar3 as kin
 from afismc.robots.kinematics import SiteKinematics
 
 
