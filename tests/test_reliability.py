@@ -466,3 +466,35 @@ def test_a_record_whose_mjcf_does_not_compile_is_a_record_error(record, tmp_path
     broken = dataclasses.replace(rec, mjcf_xml=rec.mjcf_xml.replace("<worldbody>", "<worldbody><bogus/>", 1))
     with pytest.raises(RecordError, match="its plant.xml does not compile"):
         write_rrd(broken, tmp_path / "x.rrd")
+
+
+def test_numba_caches_one_folder_per_version_of_the_sources(tmp_path):
+    """A cached law compiled against an older fuzzy kernel is never reused: the cache folder is
+    named by a hash of every source file, so an edit of one file moves every cache entry."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    import afismc
+
+    pkg = tmp_path / "tree" / "afismc"
+    shutil.copytree(os.path.dirname(afismc.__file__), pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    probe = "import afismc, os, numba; print(os.environ['NUMBA_CACHE_DIR']); print(numba.config.CACHE_DIR)"
+
+    def cache_dir(**env):
+        full = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"} | env | {"PYTHONPATH": str(pkg.parent)}
+        out = subprocess.run([sys.executable, "-c", probe], env=full, cwd=tmp_path, capture_output=True, text=True,
+                             check=True).stdout.split()
+        assert out[0] == out[1]                      # numba itself reads it
+        return out[0]
+
+    first = cache_dir()
+    assert first.startswith(str(pkg / "__pycache__" / "afismc-numba-"))
+    assert cache_dir() == first                      # same sources, same folder
+    fuzzy = pkg / "controllers" / "fuzzy.py"
+    fuzzy.write_text(fuzzy.read_text() + "\n# an edit\n")
+    second = cache_dir()
+    assert second != first and second.startswith(str(pkg / "__pycache__" / "afismc-numba-"))
+    assert cache_dir(NUMBA_CACHE_DIR=first) == second                          # another version's: replaced
+    assert cache_dir(NUMBA_CACHE_DIR=str(tmp_path / "mine")) == str(tmp_path / "mine")   # the user's: kept

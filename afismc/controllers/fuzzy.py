@@ -153,8 +153,11 @@ class FuzzySystem:
             self._masks.append(mask)
         # tables for the compiled kernel.  Floats (2 + n_out, 4): rows 0-1 the inputs (lo, hi,
         # n_sets, 0), then the outputs (lo, hi, n_sets, samples between neighbouring peaks).
-        # Integers (n_rules, 2 + n_out): antecedent set of each input, then consequent set of each
-        # output.  One input is stored as two equal inputs (min(mu, mu) = mu).
+        # Integers (n_rules + n0 n1 + 1, 2 + n_out): first the rules, sorted by their antecedent
+        # pair (s0, s1): antecedent set of each input, then consequent set of each output; then an
+        # index, row n_rules + s0 n1 + s1 column 0 holding the first rule of pair (s0, s1) (the last
+        # row: n_rules), so that the kernel visits only the rules of the <= 4 pairs an input fires.
+        # One input is stored as two equal inputs (min(mu, mu) = mu).
         ins = [(u.lo, u.hi, len(s), 0.0) for u, s in zip(self.input_universes, self.input_sets)]
         outs = [(u.lo, u.hi, len(s), (u.n_points - 1) // (len(s) - 1))
                 for u, s in zip(self.output_universes, self.output_sets)]
@@ -162,7 +165,13 @@ class FuzzySystem:
         ante = self._ante if n_in == 2 else np.repeat(self._ante, 2, axis=1)
         cons = np.array([[self.output_sets[o].index(r[n_in + o]) for o in range(n_out)]
                          for r in self.rules])
-        self._k_i = np.ascontiguousarray(np.concatenate([ante, cons], axis=1), dtype=np.int64)
+        rules = np.concatenate([ante, cons], axis=1)
+        n0, n1 = len(self.input_sets[0]), len(self.input_sets[-1])
+        rules = rules[np.lexsort((rules[:, 1], rules[:, 0]))]        # by pair; max is order-free
+        pair = rules[:, 0] * n1 + rules[:, 1]
+        index = np.zeros((n0 * n1 + 1, rules.shape[1]), dtype=np.int64)
+        index[:, 0] = np.searchsorted(pair, np.arange(n0 * n1 + 1))
+        self._k_i = np.ascontiguousarray(np.concatenate([rules, index]), dtype=np.int64)
 
     @property
     def n_inputs(self) -> int:
@@ -246,7 +255,8 @@ PARALLEL_MIN = 512
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _memberships(x, lo, hi, n_sets, mu):
-    """Memberships of x in n_sets evenly spaced triangles on [lo, hi] (x clipped), into mu."""
+    """Memberships of x in n_sets evenly spaced triangles on [lo, hi] (x clipped), into mu; returns
+    i, the lower of the two neighbouring sets x is in (every other membership is 0)."""
     for t in range(n_sets):
         mu[t] = 0.0
     if x < lo:
@@ -257,9 +267,12 @@ def _memberships(x, lo, hi, n_sets, mu):
     i = int(np.floor(r))
     if i >= n_sets - 1:
         i = n_sets - 2
+    if i < 0:                                         # x not a number: stay inside mu
+        i = 0
     frac = r - i
     mu[i] = 1.0 - frac
     mu[i + 1] = frac
+    return i
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -374,18 +387,28 @@ _MAX_SETS = 16
 
 @numba.njit(cache=True, nogil=True)
 def eval_one(x0, x1, kf, ki, mu0, mu1, cut, q, out, row):
-    """One evaluation (inputs x0, x1; x1 = x0 for one input) into out[row, :n_outputs]."""
-    _memberships(x0, kf[0, 0], kf[0, 1], int(kf[0, 2]), mu0)
-    _memberships(x1, kf[1, 0], kf[1, 1], int(kf[1, 2]), mu1)
+    """One evaluation (inputs x0, x1; x1 = x0 for one input) into out[row, :n_outputs].
+
+    Only the rules of the (at most four) antecedent pairs the inputs fire are visited, through the
+    index of the integer table; every other rule's activation is 0 and changes no cut."""
+    n0, n1 = int(kf[0, 2]), int(kf[1, 2])
+    i0 = _memberships(x0, kf[0, 0], kf[0, 1], n0, mu0)
+    i1 = _memberships(x1, kf[1, 0], kf[1, 1], n1, mu1)
     n_out = kf.shape[0] - 2
-    cut[:, :] = 0.0
-    for r in range(ki.shape[0]):
-        act = min(mu0[ki[r, 0]], mu1[ki[r, 1]])
-        if act > 0.0:
-            for o in range(n_out):
-                c = ki[r, 2 + o]
-                if act > cut[o, c]:
-                    cut[o, c] = act
+    for o in range(n_out):
+        for t in range(int(kf[2 + o, 2])):
+            cut[o, t] = 0.0
+    first = ki.shape[0] - n0 * n1 - 1                 # the index's first row
+    for s0 in range(i0, i0 + 2):
+        for s1 in range(i1, i1 + 2):
+            p = first + s0 * n1 + s1
+            for r in range(ki[p, 0], ki[p + 1, 0]):
+                act = min(mu0[s0], mu1[s1])
+                if act > 0.0:
+                    for o in range(n_out):
+                        c = ki[r, 2 + o]
+                        if act > cut[o, c]:
+                            cut[o, c] = act
     for o in range(n_out):
         out[row, o] = _centroid_fast(cut[o], int(kf[2 + o, 2]), kf[2 + o, 0], kf[2 + o, 1],
                                      kf[2 + o, 3], q)

@@ -88,7 +88,9 @@ class ISMCParams(NamedTuple):
 
 class ISMCState(NamedTuple):
     """int_0^t e dt (rad s), e(0) (rad), de(0) (rad/s), the integrated surface's z (rad/s), the
-    last tick's e (rad) and the filtered gains (1/s, 1/s^2); each (B, n)."""
+    last tick's e (rad) and the filtered gains (1/s, 1/s^2); each (B, n).  ``fis_scratch``: the
+    fuzzy kernel's work arrays (:func:`afismc.controllers.fuzzy.scratch_arrays`), allocated with
+    the state so that the law allocates nothing per tick; they carry nothing from tick to tick."""
     int_e: np.ndarray
     e0: np.ndarray
     de0: np.ndarray
@@ -96,6 +98,7 @@ class ISMCState(NamedTuple):
     e_prev: np.ndarray
     kp_f: np.ndarray
     ki_f: np.ndarray
+    fis_scratch: tuple
 
 
 _UNUSED_FIS1 = fuzzy.fis1()
@@ -217,7 +220,7 @@ def ismc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
     lo, hi = p.universe_lo, p.universe_hi
     int_e, e0, de0, z, e_prev, kp_f, ki_f = st.int_e, st.e0, st.de0, st.z, st.e_prev, st.kp_f, st.ki_f
     tau, s_out, tau0_out, tau1_out, kp_out, ki_out, phi_out = out[0], out[1], out[2], out[3], out[4], out[5], out[6]
-    mu0, mu1, cut, pts, fout = fuzzy.scratch_arrays()
+    mu0, mu1, cut, pts, fout = st.fis_scratch
     for r in range(r0, r1):
         for i in range(n):
             e = q[r, i] - q_d[r, i]
@@ -295,7 +298,7 @@ class ISMC(Controller):
 
     @staticmethod
     def initial_state(params, batch, n):
-        return ISMCState(*np.zeros((7, batch, n)))
+        return ISMCState(*np.zeros((7, batch, n)), fuzzy.scratch_arrays())
 
     # hooks of the numpy oracle (AFISMC replaces them) ---------------------------------------
     def gains(self, e: np.ndarray, de: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
