@@ -182,7 +182,8 @@ ROBOT_CASES = {
                                    "weld_rad": [0.0, -0.7853981633974483, 1.5707963267948966]},
                                   "nominal", [0.0, 0.0, 0.0]),
     "puma560": ({"model": "puma560"}, "nominal", [0.0, -0.7854, 1.5708, 0.0, 0.0, 0.0]),
-    "ur5e": ({"mjcf": str(ROOT / "models" / "ur5e" / "ur5e.xml"), "tool_site": "tool"}, "mujoco",
+    "menagerie_ur5e": ({"mjcf": str(ROOT / "models" / "menagerie_ur5e" / "ur5e.xml"), "tool_site": "attachment_site",
+                        "timestep_s": 0.001}, "mujoco",
              [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]),
 }
 

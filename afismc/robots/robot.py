@@ -8,7 +8,7 @@ the file's order, the motor that drives each, the moving bodies, and an optional
 
 The MJCF is edited only through ``MjSpec`` (:func:`build_spec`): link mass and inertia scales,
 joint friction and armature, welded joints (each removed, its body fixed at the given angle, its
-motor removed), timestep and integrator.
+motor removed), timestep and integrator; MuJoCo's autoreset is always switched off.
 """
 
 from __future__ import annotations
@@ -102,6 +102,11 @@ def robot_from_mjcf(path: str | Path, tool_site: str | None = None) -> Robot:
                               "allowed: one motor per joint")
         if not mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a):
             raise ConfigError(f"{where}: the actuator of joint {joints[j]!r} has no name; every actuator needs one")
+        why = not_a_torque_motor(model, a)
+        if why:
+            raise ConfigError(f"{where}: actuator {name!r} (joint {joints[j]!r}) is not a torque motor: {why}; "
+                              "allowed: <motor joint=... ctrlrange=\"-L L\"> (gain 1, no bias, no activation "
+                              "dynamics, gear 1, a symmetric ctrlrange in N m, no narrower forcerange)")
         by_joint[j] = name
     missing = [joints[j] for j in range(len(joints)) if j not in by_joint]
     if missing:
@@ -115,6 +120,34 @@ def robot_from_mjcf(path: str | Path, tool_site: str | None = None) -> Robot:
                           + (", ".join(repr(s) for s in sites if s) or "none (the model has no named site)"))
     return Robot(name=spec.modelname or path.stem, mjcf_path=path, joints=tuple(joints),
                  actuators=tuple(by_joint[j] for j in range(len(joints))), links=tuple(links), site=tool_site)
+
+
+def not_a_torque_motor(model: mujoco.MjModel, a: int) -> str:
+    """Why actuator ``a`` of ``model`` does not turn ``ctrl`` into that joint torque (N m) one for
+    one, or ``""``.  The controllers' torque is written to ``ctrl`` and saturated at the
+    ctrlrange, so a position servo (biastype affine, as Menagerie's arms ship), a gain or gear
+    other than 1 or an unlimited or lopsided ctrlrange would make the plant apply another torque
+    than the one logged."""
+    gain, bias = model.actuator_gainprm[a], model.actuator_biasprm[a]
+    lo, hi = (float(x) for x in model.actuator_ctrlrange[a])
+    if model.actuator_dyntype[a] != mujoco.mjtDyn.mjDYN_NONE:
+        return f"it has activation dynamics ({mujoco.mjtDyn(model.actuator_dyntype[a]).name})"
+    if model.actuator_biastype[a] != mujoco.mjtBias.mjBIAS_NONE and np.any(bias[:3] != 0):
+        return f"it has a bias force (biastype {mujoco.mjtBias(model.actuator_biastype[a]).name}, " \
+               f"biasprm {bias[:3].tolist()}: a servo)"
+    if model.actuator_gaintype[a] != mujoco.mjtGain.mjGAIN_FIXED or gain[0] != 1.0 or np.any(gain[1:3] != 0):
+        return f"its gain is not 1 (gaintype {mujoco.mjtGain(model.actuator_gaintype[a]).name}, " \
+               f"gainprm {gain[:3].tolist()})"
+    if model.actuator_gear[a, 0] != 1.0:
+        return f"its gear is {float(model.actuator_gear[a, 0])!r}"
+    if not model.actuator_ctrllimited[a] or not hi > 0:
+        return "it has no ctrlrange (the torque limit, N m, is read from it)"
+    if lo != -hi:
+        return f"its ctrlrange [{lo!r}, {hi!r}] is not symmetric"
+    if model.actuator_forcelimited[a] and (model.actuator_forcerange[a, 0] > lo
+                                           or model.actuator_forcerange[a, 1] < hi):
+        return f"its forcerange {model.actuator_forcerange[a].tolist()} is narrower than its ctrlrange"
+    return ""
 
 
 def build_spec(robot: Robot, options) -> mujoco.MjSpec:
@@ -150,6 +183,8 @@ def build_spec(robot: Robot, options) -> mujoco.MjSpec:
             else:
                 joint.armature = float(v)
     weld(spec, robot, options.weld, options.weld_rad)
+    # MuJoCo resets a diverging simulation to its start unless told not to: afismc stops it loudly
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
     if options.timestep_s is not None:
         spec.option.timestep = options.timestep_s
     if options.integrator != "file":

@@ -26,7 +26,8 @@ accessors (``mj_kinematics`` or ``mj_forward``), so every accessor returns the s
 
 Divergence (MuJoCo's bad-acceleration/position/velocity/control warnings, a non-finite state, or a joint
 speed beyond ``PlantOptions.max_joint_speed_rad_s``) raises :class:`DivergenceError` naming the
-time and the joint.  MuJoCo's autoreset is disabled, so nothing is reset silently.
+time and the joint.  MuJoCo's autoreset is disabled in every model (whatever its MJCF says), so
+nothing is reset silently.
 
 Compiled code steps the plant through :meth:`Plant.kernel_view` (the MuJoCo arrays and addresses it
 may touch, resolved once) and hands back to :meth:`Plant.check` (the divergence diagnosis) and
@@ -169,9 +170,6 @@ class Plant:
                               "(mass_scale, inertia_scale, damping, frictionloss, armature, timestep_s): "
                               f"{exc}") from None
         self.data = mujoco.MjData(self.model)
-        if not self.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_AUTORESET:
-            raise ConfigError(f"{robot.mjcf_path}: MuJoCo's autoreset must be disabled in the MJCF "
-                              "(<option><flag autoreset=\"disable\"/></option>): afismc never resets a diverging run")
         self.timestep_s = float(self.model.opt.timestep)
         ratio = control_period_s / self.timestep_s
         if not ratio <= MAX_SUBSTEPS:
