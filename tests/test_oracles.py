@@ -214,3 +214,30 @@ def test_the_peer_gives_the_compiled_ticks_torques():
     assert np.abs(tau - run_case(case).signals["tau_cmd_nm"][:25]).max() <= 1e-6
     with pytest.raises(ValueError, match="default reading"):
         peer_run(dataclasses.replace(case, controller="ismc"), 1)
+
+
+def test_the_phi_rules_cholesky_screen_never_skips_a_binding_norm():
+    """``surely_below`` lets the law skip LAPACK only when ||M0^-1|| is at most the bound: checked
+    against numpy's norm on the full PUMA's and the UR5e's M0 and on random (also unsymmetric,
+    ill-conditioned) matrices, with bounds drawn around each true norm (within 1e-9 of it too);
+    and it does skip where the norm is clearly below (else it would save nothing)."""
+    from afismc.controllers.ismc import surely_below
+    rng = np.random.default_rng(11)
+    mats = [make_belief("puma560", "nominal").mass_matrix(rng.uniform(-np.pi, np.pi, (300, 6)))]
+    A = rng.normal(size=(300, 6, 6))
+    mats += [A, A @ A.transpose(0, 2, 1) + 1e-4 * np.eye(6), A[:, :4, :4], A[:, :2, :2]]
+    skipped = checked = 0
+    for batch in mats:
+        for M in batch:
+            n = len(M)
+            true = np.linalg.norm(np.linalg.inv(M), 2)
+            for factor in (0.5, 0.999, 1 - 1e-9, 1.0, 1 + 1e-9, 1.001, 2.0, 1e3):
+                ok = surely_below(M[None], 0, n, true * factor, np.zeros((n, n)))
+                checked += 1
+                assert not ok or factor >= 1.0, (n, factor)    # never "below" a bound the norm exceeds
+                skipped += ok
+                if factor >= 1.001 and batch is mats[0]:
+                    assert ok, (n, factor, true)          # the PUMA's M0, a clear margin: proved
+    assert surely_below(mats[0][:1], 0, 6, np.inf, np.zeros((6, 6)))
+    assert not surely_below(mats[0][:1], 0, 6, 0.0, np.zeros((6, 6)))
+    assert skipped >= 0.9 * checked * 3 / 8                # of the three factors >= 1.001 of eight

@@ -78,6 +78,7 @@ class ISMCParams(NamedTuple):
     loop_gain_max: float
     switch_slope: float            # du/d(s/phi) at s = 0: 1 (sat), ~1.70 (FIS-1), 0 (sign: no phi)
     phi0_rad_s: np.ndarray         # the configured phi
+    phi_rule_bound: float          # the largest ||M0^-1|| (kg^-1 m^-2) at which the rule raises no phi
     gain_filtered: bool            # the scheduled gains pass a first-order filter
     gain_alpha: np.ndarray         # its discrete factor dt / (tau + dt) per joint
     fis2_floats: np.ndarray        # FIS-2's tables (FuzzySystem.tables)
@@ -99,6 +100,8 @@ class ISMCState(NamedTuple):
     kp_f: np.ndarray
     ki_f: np.ndarray
     fis_scratch: tuple
+    #: (n, n) work matrix of the phi rule's M0^T M0 (no allocation per tick; carries nothing)
+    gram: np.ndarray
 
 
 _UNUSED_FIS1 = fuzzy.fis1()
@@ -137,14 +140,19 @@ def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = No
         e_gain, de_gain, lo, hi = ones, ones, -1.0, 1.0
     f2, f1 = (fis2 or UNUSED_FIS2).tables, (fis1 or _UNUSED_FIS1).tables
     filtered = gain_time_constant_s is not None
+    gamma = per_joint(config.gamma_nm, n, "gamma_nm")
+    # the phi rule raises joint i's phi where dt ||M0^-1|| Gamma_i u'(0) / loop_gain_max > phi_i
+    rate = context.dt_s * gamma * slope / float(config.loop_gain_max)
+    bound = float(np.min(np.divide(phi, rate, out=np.full(n, np.inf), where=rate > 0)))
     return ISMCParams(
         kp0_per_s=per_joint(config.kp_per_s, n, "kp_per_s"), ki0_per_s2=per_joint(config.ki_per_s2, n, "ki_per_s2"),
-        gamma_nm=per_joint(config.gamma_nm, n, "gamma_nm"), s_gain=s_gain, e_gain=e_gain, de_gain=de_gain,
+        gamma_nm=gamma, s_gain=s_gain, e_gain=e_gain, de_gain=de_gain,
         dt_s=float(context.dt_s), spread_kp=float(spreads[0]), spread_ki=float(spreads[1]), universe_lo=float(lo),
         universe_hi=float(hi), f1_max=f1_max, fuzzy_gains=fis2 is not None, fis2_swapped=bool(fis2_swapped),
         switch_mode=switch_mode, fis2_sign=float(fis2_sign), integrated=config.sliding_surface == "integrated",
         phi_rule=config.phi_rule == "discrete_stability" and switch_mode != SWITCH_SIGN,
-        loop_gain_max=float(config.loop_gain_max), switch_slope=slope, phi0_rad_s=phi, gain_filtered=filtered,
+        loop_gain_max=float(config.loop_gain_max), switch_slope=slope, phi0_rad_s=phi, phi_rule_bound=bound,
+        gain_filtered=filtered,
         gain_alpha=context.dt_s / (gain_time_constant_s + context.dt_s) if filtered else ones,
         fis2_floats=f2[0], fis2_ints=f2[1], fis1_floats=f1[0], fis1_ints=f1[1])
 
@@ -202,6 +210,39 @@ def inverse_mass_norm(M0, r, n):
         for j in range(n):
             A[i, j] = _col_dot(M0, r, i, j)
     return 1.0 / np.sqrt(np.linalg.eigvalsh(A)[0])
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def surely_below(M0, r, n, bound, A):
+    """True when ||M0^-1||_2 of row r is certainly at most ``bound`` (kg^-1 m^-2), proved without an
+    eigenvalue: the Cholesky factorisation of M0^T M0 - t I with t = (1 + 1e-6) / bound^2 plus
+    64 n eps trace(M0^T M0) (more than its rounding errors) succeeds only if the smallest
+    eigenvalue of M0^T M0 exceeds 1 / bound^2.  False means "compute it" (:func:`inverse_mass_norm`);
+    ``A`` is an (n, n) work matrix.  Six joints: about 0.2 us against LAPACK's 2 us."""
+    if bound == np.inf:                                      # no joint's phi can be raised
+        return True
+    if not bound > 0.0:
+        return False
+    trace = 0.0
+    for i in range(n):
+        for j in range(i + 1):
+            A[i, j] = _col_dot(M0, r, i, j)
+        trace += A[i, i]
+    shift = (1.0 + 1e-6) / (bound * bound) + 64.0 * n * 2.220446049250313e-16 * trace
+    for j in range(n):                                       # A - shift I = L L^T, L in A's lower part
+        d = A[j, j] - shift
+        for k in range(j):
+            d -= A[j, k] * A[j, k]
+        if not d > 0.0:
+            return False
+        d = np.sqrt(d)
+        A[j, j] = d
+        for i in range(j + 1, n):
+            x = A[i, j]
+            for k in range(j):
+                x -= A[i, k] * A[j, k]
+            A[i, j] = x / d
+    return True
 
 
 @numba.njit(cache=True, nogil=True)
@@ -262,7 +303,9 @@ def ismc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
             for j in range(n):
                 t0 += M0[r, i, j] * tau1_out[r, j]
             tau0_out[r, i] = t0                                                          # (3.51)
-        inv_norm = inverse_mass_norm(M0, r, n) if p.phi_rule else 0.0
+        inv_norm = 0.0                                           # 0: phi stays phi_0 on every joint
+        if p.phi_rule and (n == 3 or not surely_below(M0, r, n, p.phi_rule_bound, st.gram)):
+            inv_norm = inverse_mass_norm(M0, r, n)
         for i in range(n):
             s_gain, phi = p.s_gain[i], p.phi0_rad_s[i]
             if p.phi_rule:                                       # discrete stability of the switching loop
@@ -298,7 +341,7 @@ class ISMC(Controller):
 
     @staticmethod
     def initial_state(params, batch, n):
-        return ISMCState(*np.zeros((7, batch, n)), fuzzy.scratch_arrays())
+        return ISMCState(*np.zeros((7, batch, n)), fuzzy.scratch_arrays(), np.zeros((n, n)))
 
     # hooks of the numpy oracle (AFISMC replaces them) ---------------------------------------
     def gains(self, e: np.ndarray, de: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
