@@ -351,6 +351,11 @@ def bench_against(commit: str, mc_runs: int, quick: bool, log=print) -> dict:
     out["montecarlo_peak_mb_old"] = med(out["montecarlo"]["old"], "peak_rss_mb")
     out["montecarlo_peak_mb_new"] = med(out["montecarlo"]["new"], "peak_rss_mb")
     out["step_new_over_old"] = out["step_ratio_new"] / out["step_ratio_old"]
+    # the closed loop alone: both trees call the same MuJoCo, and a ratio also carries the noise of
+    # its bare mj_step samples (here they have moved 2x between repeats of one run)
+    out["step_us_old"] = med(out["step"]["old"], "closed_loop_us")
+    out["step_us_new"] = med(out["step"]["new"], "closed_loop_us")
+    out["step_us_new_over_old"] = out["step_us_new"] / out["step_us_old"]
     out["montecarlo_new_over_old"] = out["montecarlo_wall_s_new"] / out["montecarlo_wall_s_old"]
     return out
 
@@ -504,6 +509,8 @@ def _against_lines(a: dict | None) -> list[str]:
             "| figure | old | new | new / old |", "|---|---|---|---|",
             f"| closed-loop step / mj_step | {a['step_ratio_old']:.3f} | {a['step_ratio_new']:.3f} | "
             f"{a['step_new_over_old']:.3f} |",
+            *([f"| closed-loop step (us) | {a['step_us_old']:.2f} | {a['step_us_new']:.2f} | "
+               f"{a['step_us_new_over_old']:.3f} |"] if "step_us_old" in a else []),
             f"| Monte Carlo wall time (s) | {a['montecarlo_wall_s_old']:.1f} | {a['montecarlo_wall_s_new']:.1f} | "
             f"{a['montecarlo_new_over_old']:.3f} |",
             f"| Monte Carlo peak memory (MB) | {a['montecarlo_peak_mb_old']:.0f} | {a['montecarlo_peak_mb_new']:.0f} | "

@@ -212,7 +212,7 @@ def inverse_mass_norm(M0, r, n):
     return 1.0 / np.sqrt(np.linalg.eigvalsh(A)[0])
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def surely_below(M0, r, n, bound, A):
     """True when ||M0^-1||_2 of row r is certainly at most ``bound`` (kg^-1 m^-2), proved without an
     eigenvalue: the Cholesky factorisation of M0^T M0 - t I with t = (1 + 1e-6) / bound^2 plus
