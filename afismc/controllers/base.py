@@ -76,7 +76,7 @@ class Controller:
     #: what ``afismc tune`` searches, by config field: "gain" (log-uniform within start / spread ..
     #: start x spread, per joint when the start has a value per joint), "order" (uniform 0.5 .. 1.5)
     #: or (low, high, "log" | "linear"); declared by the law, never guessed from a name
-    TUNABLE: ClassVar[dict[str, Any]] = {}
+    TUNABLE: ClassVar[dict[str, Literal["gain", "order"] | tuple[float, float, Literal["log", "linear"]]]] = {}
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
