@@ -24,7 +24,7 @@ test: $(STAMP)
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
 
-# the longer suites CI runs after make test: the full study, the long fuzz campaign
+# the longer suites CI runs after make test: the full study, the bench's plumbing, the long fuzz campaign
 test-long: $(STAMP)
 	$(BIN)/python -m pytest -q -m "slow or fuzz"
 

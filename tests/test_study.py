@@ -173,8 +173,10 @@ def test_the_ray_engine_without_ray_names_the_extra(tmp_path, monkeypatch):
     assert r.exit_code == 0, r.output
 
 
+@pytest.mark.slow
 def test_bench_quick_writes_the_contract(tmp_path):
-    """The benchmark's own plumbing (sizes too small to measure anything)."""
+    """The benchmark's own plumbing (sizes too small to measure anything); 45 s, so in the long
+    suite that .ci/run runs after make test."""
     from afismc.apps.bench import run_bench
 
     res = run_bench(tmp_path, quick=True, log=lambda *a: None)
@@ -190,6 +192,11 @@ def test_bench_quick_writes_the_contract(tmp_path):
     assert "| FIS-2 speedup" in (tmp_path / "results.md").read_text()
     assert res["montecarlo"]["runs"] == 8
     assert saved["peer"]["ratio"] > 1 and saved["peer"]["max_abs_torque_diff_nm"] <= 1e-6
+    robots = {"planar3", "puma560_wrist_welded", "puma560_joints_1_3_welded", "puma560", "menagerie_ur5e"}
+    assert robots <= set(saved["robots"])
+    for name, row in saved["robots"].items():
+        assert row["ratio_to_mj_step"] == pytest.approx(row["closed_loop_us"] / row["mj_step_us"]), name
+        assert row["mj_step_us"] > 0 and row["joints"] in (3, 6), name
 
 
 def test_report_section_pairs_the_draws(tmp_path):
