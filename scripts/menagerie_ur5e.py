@@ -48,7 +48,7 @@ def _source():
 
 
 def convert(text: str, commit: str) -> str:
-    """Menagerie's ur5e.xml text -> afismc's (torque motors, no meshes, a tool site)."""
+    """Menagerie's ur5e.xml text -> afismc's (torque motors, no meshes, no servo set points)."""
     root = ET.fromstring(text)
     root.find("compiler").attrib.pop("meshdir", None)
     asset = root.find("asset")

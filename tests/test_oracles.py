@@ -189,7 +189,9 @@ def test_inverse_mass_norm_equals_numpys_norm_of_the_inverse():
     rng = np.random.default_rng(5)
 
     def worst(mats):
-        rel = [abs(inverse_mass_norm(M[None], 0, len(M)) / np.linalg.norm(np.linalg.inv(M), 2) - 1) for M in mats]
+        z = np.zeros((len(mats[0]),) * 2)
+        rel = [abs(inverse_mass_norm(M[None], 0, len(M), 0.0, z.copy(), z.copy()) / np.linalg.norm(np.linalg.inv(M), 2)
+                   - 1) for M in mats]
         return max(rel)
     puma = PlantOptions(model="puma560", weld=("j4", "j5", "j6"), weld_rad=(0.0, 0.0, 0.0))
     for belief in (make_belief("planar3", "corrected"), make_belief("planar3", "as_printed"),
@@ -218,10 +220,15 @@ def test_the_peer_gives_the_compiled_ticks_torques():
 
 def test_the_phi_rules_cholesky_screen_never_skips_a_binding_norm():
     """``surely_below`` lets the law skip LAPACK only when ||M0^-1|| is at most the bound: checked
-    against numpy's norm on the full PUMA's and the UR5e's M0 and on random (also unsymmetric,
-    ill-conditioned) matrices, with bounds drawn around each true norm (within 1e-9 of it too);
-    and it does skip where the norm is clearly below (else it would save nothing)."""
-    from afismc.controllers.ismc import surely_below
+    against numpy's norm on the full PUMA's M0 and on random (also unsymmetric, ill-conditioned)
+    matrices, with bounds drawn around each true norm (within 1e-9 of it too); and it does skip
+    where the norm is clearly below (else it would save nothing).  The law's inverse_mass_norm
+    returns 0.0 exactly where the screen holds, else the norm."""
+    from afismc.controllers.ismc import inverse_mass_norm, surely_below
+
+    def screen(M, bound):
+        n = len(M)
+        return surely_below(M.T @ M, n, bound, np.zeros((n, n)))
     rng = np.random.default_rng(11)
     mats = [make_belief("puma560", "nominal").mass_matrix(rng.uniform(-np.pi, np.pi, (300, 6)))]
     A = rng.normal(size=(300, 6, 6))
@@ -232,12 +239,15 @@ def test_the_phi_rules_cholesky_screen_never_skips_a_binding_norm():
             n = len(M)
             true = np.linalg.norm(np.linalg.inv(M), 2)
             for factor in (0.5, 0.999, 1 - 1e-9, 1.0, 1 + 1e-9, 1.001, 2.0, 1e3):
-                ok = surely_below(M[None], 0, n, true * factor, np.zeros((n, n)))
+                ok = screen(M, true * factor)
                 checked += 1
                 assert not ok or factor >= 1.0, (n, factor)    # never "below" a bound the norm exceeds
                 skipped += ok
                 if factor >= 1.001 and batch is mats[0]:
                     assert ok, (n, factor, true)          # the PUMA's M0, a clear margin: proved
-    assert surely_below(mats[0][:1], 0, 6, np.inf, np.zeros((6, 6)))
-    assert not surely_below(mats[0][:1], 0, 6, 0.0, np.zeros((6, 6)))
+    assert screen(mats[0][0], np.inf) and not screen(mats[0][0], 0.0)
+    M, z = mats[0][0], np.zeros((6, 6))
+    true = np.linalg.norm(np.linalg.inv(M), 2)
+    assert inverse_mass_norm(M[None], 0, 6, 2 * true, z.copy(), z.copy()) == 0.0
+    assert inverse_mass_norm(M[None], 0, 6, 0.5 * true, z.copy(), z.copy()) == pytest.approx(true, rel=1e-11)
     assert skipped >= 0.9 * checked * 3 / 8                # of the three factors >= 1.001 of eight

@@ -100,8 +100,10 @@ class ISMCState(NamedTuple):
     kp_f: np.ndarray
     ki_f: np.ndarray
     fis_scratch: tuple
-    #: (n, n) work matrix of the phi rule's M0^T M0 (no allocation per tick; carries nothing)
+    #: (n, n) work matrices of the phi rule, M0^T M0 and its Cholesky factor (no allocation per
+    #: tick; they carry nothing)
     gram: np.ndarray
+    chol: np.ndarray
 
 
 _UNUSED_FIS1 = fuzzy.fis1()
@@ -196,52 +198,55 @@ def _col_dot(M0, r, i, j):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def inverse_mass_norm(M0, r, n):
+def inverse_mass_norm(M0, r, n, bound, G, L):
     """||M0^-1||_2 of row r, kg^-1 m^-2: 1 / the smallest singular value of M0, the square root of
     the smallest eigenvalue of M0^T M0 (M0 need not be symmetric: the as-printed belief's is not).
     Three joints: in closed form (:func:`smallest_eigenvalue_3x3`, 8x cheaper than LAPACK here);
-    other counts: LAPACK's eigvalsh.  Tested against numpy's norm of the inverse."""
+    other counts: LAPACK's eigvalsh of M0^T M0 (built in the work matrix ``G``), unless
+    :func:`surely_below` proves the norm at most ``bound`` (the phi rule's: then no phi rises),
+    which returns 0.0 instead (``bound`` 0 always computes; ``L`` is its work matrix).  Tested
+    against numpy's norm of the inverse."""
     if n == 3:
         return 1.0 / np.sqrt(smallest_eigenvalue_3x3(_col_dot(M0, r, 0, 0), _col_dot(M0, r, 0, 1),
                                                      _col_dot(M0, r, 0, 2), _col_dot(M0, r, 1, 1),
                                                      _col_dot(M0, r, 1, 2), _col_dot(M0, r, 2, 2)))
-    A = np.empty((n, n))
     for i in range(n):
         for j in range(n):
-            A[i, j] = _col_dot(M0, r, i, j)
-    return 1.0 / np.sqrt(np.linalg.eigvalsh(A)[0])
+            G[i, j] = _col_dot(M0, r, i, j)
+    if surely_below(G, n, bound, L):
+        return 0.0
+    return 1.0 / np.sqrt(np.linalg.eigvalsh(G)[0])
 
 
 @numba.njit(cache=True, nogil=True)
-def surely_below(M0, r, n, bound, A):
-    """True when ||M0^-1||_2 of row r is certainly at most ``bound`` (kg^-1 m^-2), proved without an
-    eigenvalue: the Cholesky factorisation of M0^T M0 - t I with t = (1 + 1e-6) / bound^2 plus
-    64 n eps trace(M0^T M0) (more than its rounding errors) succeeds only if the smallest
-    eigenvalue of M0^T M0 exceeds 1 / bound^2.  False means "compute it" (:func:`inverse_mass_norm`);
-    ``A`` is an (n, n) work matrix.  Six joints: about 0.2 us against LAPACK's 2 us."""
+def surely_below(G, n, bound, L):
+    """True when the smallest eigenvalue of the symmetric positive semi-definite ``G`` (here
+    M0^T M0; its lower triangle is read) certainly exceeds 1 / bound^2, i.e. ||M0^-1||_2 is at most
+    ``bound`` (kg^-1 m^-2), proved without an eigenvalue: the Cholesky factorisation (into ``L``)
+    of G - t I with t = (1 + 1e-6) / bound^2 plus 64 n eps trace(G) (more than its rounding
+    errors) succeeds only then.  False means "compute it".  Six joints: about 0.2 us against
+    LAPACK's 2 us."""
     if bound == np.inf:                                      # no joint's phi can be raised
         return True
     if not bound > 0.0:
         return False
     trace = 0.0
     for i in range(n):
-        for j in range(i + 1):
-            A[i, j] = _col_dot(M0, r, i, j)
-        trace += A[i, i]
+        trace += G[i, i]
     shift = (1.0 + 1e-6) / (bound * bound) + 64.0 * n * 2.220446049250313e-16 * trace
-    for j in range(n):                                       # A - shift I = L L^T, L in A's lower part
-        d = A[j, j] - shift
+    for j in range(n):                                       # G - shift I = L L^T
+        d = G[j, j] - shift
         for k in range(j):
-            d -= A[j, k] * A[j, k]
+            d -= L[j, k] * L[j, k]
         if not d > 0.0:
             return False
         d = np.sqrt(d)
-        A[j, j] = d
+        L[j, j] = d
         for i in range(j + 1, n):
-            x = A[i, j]
+            x = G[i, j]
             for k in range(j):
-                x -= A[i, k] * A[j, k]
-            A[i, j] = x / d
+                x -= L[i, k] * L[j, k]
+            L[i, j] = x / d
     return True
 
 
@@ -303,9 +308,7 @@ def ismc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
             for j in range(n):
                 t0 += M0[r, i, j] * tau1_out[r, j]
             tau0_out[r, i] = t0                                                          # (3.51)
-        inv_norm = 0.0                                           # 0: phi stays phi_0 on every joint
-        if p.phi_rule and (n == 3 or not surely_below(M0, r, n, p.phi_rule_bound, st.gram)):
-            inv_norm = inverse_mass_norm(M0, r, n)
+        inv_norm = inverse_mass_norm(M0, r, n, p.phi_rule_bound, st.gram, st.chol) if p.phi_rule else 0.0
         for i in range(n):
             s_gain, phi = p.s_gain[i], p.phi0_rad_s[i]
             if p.phi_rule:                                       # discrete stability of the switching loop
@@ -341,7 +344,7 @@ class ISMC(Controller):
 
     @staticmethod
     def initial_state(params, batch, n):
-        return ISMCState(*np.zeros((7, batch, n)), fuzzy.scratch_arrays(), np.zeros((n, n)))
+        return ISMCState(*np.zeros((7, batch, n)), fuzzy.scratch_arrays(), np.zeros((n, n)), np.zeros((n, n)))
 
     # hooks of the numpy oracle (AFISMC replaces them) ---------------------------------------
     def gains(self, e: np.ndarray, de: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
