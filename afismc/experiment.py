@@ -39,6 +39,7 @@ from afismc.errors import ConfigError
 from afismc.files import FolderLock, atomic, check_names, safe_name, strict_json
 from afismc.logs.mcap_log import McapSink
 from afismc.logs.rerun_log import RerunSink
+from afismc.shipped import experiment_path
 from afismc.sim.case import CaseConfig, case_from_dict, check_record_size, sweep_files_resolved, with_files_resolved
 from afismc.sim.results import RunResult
 from afismc.sim.simulate import run_case
@@ -73,8 +74,10 @@ _TOP_KEYS = {"description", "defaults", "cases", "montecarlo", "sweep", "tuning"
 
 
 def load_experiment(path: str | Path) -> Experiment:
-    """Read and fully validate an experiment file (nothing runs); any bad input is a ConfigError."""
-    path = Path(path)
+    """Read and fully validate an experiment file (nothing runs); any bad input is a ConfigError.
+    ``path`` is a file's path, or the name of a shipped experiment (``"ramp"``:
+    :func:`afismc.shipped.experiment_path`)."""
+    path = experiment_path(path)
     where = str(path)
     if not path.is_file():
         known = sorted(p.stem for p in path.parent.glob("*.toml")) if path.parent.is_dir() else []

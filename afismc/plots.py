@@ -1,16 +1,18 @@
-"""PNG plots of runs (matplotlib, Agg)."""
+"""PNG plots of runs (matplotlib).
+
+Figures are :class:`matplotlib.figure.Figure` objects drawn by their own Agg canvas, not through
+``pyplot``: importing or calling afismc never chooses or changes the caller's matplotlib backend,
+and no figure stays registered with ``pyplot`` after it is saved.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from afismc.files import atomic  # noqa: E402
+from afismc.files import atomic
 from afismc.signals import KI, KP, Q_DES_RAD, Q_RAD, TAU_CMD_NM, TAU_NOMINAL, TAU_SWITCHING, S, ctrl, is_ctrl, law_name
 
 #: the controller signals the figures draw in their own rows; every other ``ctrl_<name>`` a law
@@ -34,7 +36,7 @@ def case_figure(result, path: Path) -> Path:
     if ctrl(KP) in sig:
         rows.append(("gains", "scheduled gains"))
     rows += [(k, law_name(k)) for k in other_signals(sig)]
-    fig, axes = plt.subplots(len(rows), n, figsize=(4.2 * n, 2.3 * len(rows)), sharex=True, squeeze=False)
+    fig, axes = subplots(len(rows), n, figsize=(4.2 * n, 2.3 * len(rows)), sharex=True, squeeze=False)
     for j in range(n):
         for r, (key, label) in enumerate(rows):
             ax = axes[r, j]
@@ -76,14 +78,13 @@ def case_figure(result, path: Path) -> Path:
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     save_png(fig, path, 90)
-    plt.close(fig)
     return path
 
 
 def compare_figure(results, path: Path, title: str) -> Path:
     """Tracking error of every case, per joint, on one figure."""
     n = results[0].signals[Q_RAD].shape[1]
-    fig, axes = plt.subplots(1, n, figsize=(4.4 * n, 3.2), squeeze=False)
+    fig, axes = subplots(1, n, figsize=(4.4 * n, 3.2), squeeze=False)
     for res in results:
         e = res.e_rad()
         for j in range(n):
@@ -96,13 +97,12 @@ def compare_figure(results, path: Path, title: str) -> Path:
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     save_png(fig, path, 90)
-    plt.close(fig)
     return path
 
 
 def step_figure(results, path: Path, joint: int, title: str) -> Path:
     """Step responses of several cases on one joint (Fig. 4.24 style)."""
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    fig, ax = subplots(figsize=(6, 3.6))
     first = results[0]
     ax.plot(first.t_s, first.signals[Q_DES_RAD][:, joint], "k--", lw=1, label="q_d")
     for res in results:
@@ -114,25 +114,23 @@ def step_figure(results, path: Path, joint: int, title: str) -> Path:
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
     save_png(fig, path, 90)
-    plt.close(fig)
     return path
 
 
 def histogram(values: np.ndarray, path: Path, xlabel: str, title: str) -> Path:
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    fig, ax = subplots(figsize=(6, 3.6))
     ax.hist(values, bins=40)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("runs")
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
     save_png(fig, path, 90)
-    plt.close(fig)
     return path
 
 
 def montecarlo_figure(values: dict, path, title: str):
     """Overlaid histograms of one metric per controller (log-spaced bins)."""
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    fig, ax = subplots(figsize=(7, 3.6))
     allv = np.concatenate([np.asarray(v) for v in values.values()])
     bins = np.geomspace(allv.min() * 0.95, allv.max() * 1.05, 40)
     for name, v in values.items():
@@ -144,16 +142,20 @@ def montecarlo_figure(values: dict, path, title: str):
     ax.legend()
     fig.tight_layout()
     save_png(fig, path, 110)
-    plt.close(fig)
     return path
+
+
+def subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float], sharex: bool = False,
+             sharey: bool = False, squeeze: bool = True, gridspec_kw: dict | None = None):
+    """``(figure, axes)`` as ``pyplot.subplots`` gives them (``figsize`` in inches), on a figure of
+    its own that no backend or ``pyplot`` state knows of (saved by :func:`save_png`)."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(nrows, ncols, sharex=sharex, sharey=sharey, squeeze=squeeze, gridspec_kw=gridspec_kw)
 
 
 def save_png(fig, path: Path, dpi: int) -> Path:
     """Save a figure whole or not at all (a temporary name, then a rename)."""
-    import matplotlib.pyplot as plt
-
     with atomic(Path(path)) as tmp:
         fig.savefig(tmp, dpi=dpi, format="png")
-    plt.close(fig)
     return Path(path)
 

@@ -94,7 +94,8 @@ def test_no_import_cycles():
 #: the package's layers, bottom up, by module prefix: a module imports only from its own layer or
 #: the ones below (the data flow of the README: robots -> controllers -> sim -> logs -> studies ->
 #: experiment -> apps; config, errors, files, interrupts and plots serve everyone)
-LAYERS = (("afismc.config", "afismc.errors", "afismc.files", "afismc.interrupts", "afismc.plots", "afismc.signals"),
+LAYERS = (("afismc.config", "afismc.errors", "afismc.files", "afismc.interrupts", "afismc.plots", "afismc.shipped",
+           "afismc.signals"),
           ("afismc.robots",), ("afismc.controllers",), ("afismc.sim",), ("afismc.logs",), ("afismc.studies",),
           ("afismc.experiment",), ("afismc.apps",))
 

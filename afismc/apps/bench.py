@@ -42,6 +42,7 @@ from afismc.errors import ConfigError
 from afismc.experiment import default_sinks, load_experiment
 from afismc.files import write_text
 from afismc.logs.runinfo import provenance
+from afismc.shipped import checkout_root, experiments_dir, models_dir
 from afismc.signals import TAU_CMD_NM
 from afismc.sim.plant import Plant
 from afismc.sim.simulate import run_case
@@ -50,7 +51,14 @@ GOALS = {"fis_speedup_min": 500.0, "fis_max_abs_diff": 1e-9, "ratio_to_mj_step_m
          "ratio_with_logging_max": 5.0, "robot_ratio_max": 1.5,
          "montecarlo_wall_seconds_max": 60.0, "montecarlo_peak_rss_mb_max": 2048.0}
 
+#: the source tree this package is imported from: a checkout, or the folder holding the installed package
 ROOT = Path(__file__).resolve().parents[2]
+
+
+def _experiment(tree: Path, name: str) -> Path:
+    """``experiments/<name>.toml`` of ``tree``: a checkout's top level, or inside an installed package."""
+    top = tree / "experiments" / f"{name}.toml"
+    return top if top.exists() else tree / "afismc" / "experiments" / f"{name}.toml"
 
 
 def _median_time(fn, repeats: int) -> float:
@@ -115,7 +123,7 @@ def bench_fis(n_inputs: int = 200, repeats: int = 5) -> dict:
 
 
 def _ramp_case(duration_s: float):
-    exp = load_experiment(ROOT / "experiments" / "ramp.toml")
+    exp = load_experiment(experiments_dir() / "ramp.toml")
     case = next(c for c in exp.cases if c.controller == "afismc")
     return exp, dataclasses.replace(case, duration_s=duration_s)
 
@@ -182,7 +190,7 @@ ROBOT_CASES = {
                                    "weld_rad": [0.0, -0.7853981633974483, 1.5707963267948966]},
                                   "nominal", [0.0, 0.0, 0.0]),
     "puma560": ({"model": "puma560"}, "nominal", [0.0, -0.7854, 1.5708, 0.0, 0.0, 0.0]),
-    "menagerie_ur5e": ({"mjcf": str(ROOT / "models" / "menagerie_ur5e" / "ur5e.xml"), "tool_site": "attachment_site",
+    "menagerie_ur5e": ({"mjcf": str(models_dir() / "menagerie_ur5e" / "ur5e.xml"), "tool_site": "attachment_site",
                         "timestep_s": 0.001}, "mujoco",
              [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]),
 }
@@ -237,7 +245,7 @@ TIMING_KEYS = ("wall_seconds", "chunks", "chunks_run", "chunks_resumed", "runs_r
 
 def bench_montecarlo(runs: int, out_root: Path, tree: Path = ROOT, extra: tuple = ()) -> dict:
     """``afismc montecarlo experiments/montecarlo.toml`` of source tree ``tree`` in a fresh process."""
-    cmd = [sys.executable, "-m", _module(tree, "cli"), "montecarlo", str(tree / "experiments" / "montecarlo.toml"),
+    cmd = [sys.executable, "-m", _module(tree, "cli"), "montecarlo", str(_experiment(tree, "montecarlo")),
            "--runs", str(runs), "--out", str(out_root), *extra]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tree, env=_env(tree))
@@ -320,6 +328,9 @@ def bench_step_in(tree: Path, duration_s: float, repeats: int) -> dict:
 def bench_against(commit: str, mc_runs: int, quick: bool, log=print) -> dict:
     """The step and Monte Carlo figures of an older commit beside this tree's, alternately in fresh
     processes on this machine in this run (old, new, old, new), so that drift hits both alike."""
+    if checkout_root() is None:
+        raise ConfigError(f"--against {commit!r}: afismc is installed here ({ROOT}), not a git checkout; "
+                          "allowed: --against from a clone of the repository")
     found = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", "--quiet", f"{commit}^{{commit}}"],
                            capture_output=True, text=True)
     if found.returncode != 0:

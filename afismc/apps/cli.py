@@ -32,6 +32,7 @@ from afismc.apps.console import (
     tuning_result,
 )
 from afismc.errors import ConfigError, OutputError, RecordError
+from afismc.shipped import experiments_dir, shipped_experiments
 
 
 def guarded(fn):
@@ -72,7 +73,8 @@ def main():
 @guarded
 def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool, fresh: bool, engine: str,
         address: str | None):
-    """Run every case of EXPERIMENT_FILE and print the results table (a study: run it)."""
+    """Run every case of EXPERIMENT_FILE (a path, or a shipped name: ramp) and print the results table
+    (a study: run it)."""
     from afismc.experiment import load_experiment, run_experiment
 
     exp = load_experiment(experiment_file)
@@ -373,8 +375,9 @@ def list_cmd(params: str | None, show_readings: bool):
             table.add_row(*(escape(str(row[k])) for k in ("key", "type", "default", "range", "doc")))
         console.print(table)
         return
-    for p in sorted(Path("experiments").glob("*.toml")):
-        console.print(p.stem)
+    console.print(f"experiments shipped ({experiments_dir()}; run one by its name or any file by its path):")
+    for p in shipped_experiments():
+        console.print(f"  {p.stem}")
     console.print("controllers: " + ", ".join(sorted(REGISTRY)))
     console.print("config keys of any of them: afismc list --params NAME")
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from afismc import plots
+from afismc import plots, shipped
 from afismc.apps import report_claims as rc
 from afismc.config import to_dict
 from afismc.experiment import experiment_from_data, load_experiment, run_experiment, safe_name
@@ -29,9 +29,11 @@ def _g(x, d=4):
     return f"{x:.{d}g}"
 
 
-def write_report(experiments_dir: Path = Path("experiments"), runs_dir: Path = Path("runs"),
+def write_report(experiments_dir: Path | None = None, runs_dir: Path = Path("runs"),
                  out_dir: Path = Path("reports"), progress=None) -> Path:
-    """Run :data:`EXPERIMENTS`, then write the markdown report; returns its path."""
+    """Run :data:`EXPERIMENTS` (from ``experiments_dir``, the shipped experiments by default), then
+    write the markdown report; returns its path."""
+    experiments_dir = shipped.experiments_dir() if experiments_dir is None else experiments_dir
     out_dir.mkdir(parents=True, exist_ok=True)
     res = {}
     for name in EXPERIMENTS:

@@ -20,7 +20,7 @@ from afismc.controllers import Context, make_controller
 from afismc.controllers.afismc import READING_2019_LITERAL, READING_BASELINE, READING_DEFAULT
 from afismc.experiment import load_experiment
 from afismc.robots import make_belief
-from afismc.signals import DQ_DES_RAD_S, DQ_RAD_S, KI, KP, Q_DES_RAD, Q_RAD, TAU_NOMINAL, TAU_SWITCHING
+from afismc.signals import DQ_DES_RAD_S, DQ_RAD_S, KI, KP, Q_DES_RAD, Q_RAD, TAU_NOMINAL, TAU_SWITCHING, ctrl
 from afismc.sim.case import case_from_dict
 from afismc.sim.simulate import run_case
 from afismc.studies import claims as claims_mod
@@ -143,14 +143,14 @@ def mechanism_section() -> list[str]:
              "| law | RMS (rad) | chattering | nominal part | switching part | TV(Kp) (1/s²) | TV(Ki) (1/s³) | "
              "FIS-2 inputs clipped |",
              "|---|---|---|---|---|---|---|---|"]
-    for label, ctrl, params in MECHANISM_STEPS:
-        r = run_case(case_from_dict({}, dict(MECHANISM_CELL, controller=ctrl, controller_params=params)))
+    for label, law, params in MECHANISM_STEPS:
+        r = run_case(case_from_dict({}, dict(MECHANISM_CELL, controller=law, controller_params=params)))
         s, T = r.signals, r.case.duration_s
         c = r.case.controller_params
         e = np.abs(s[Q_RAD] - s[Q_DES_RAD])
         de = np.abs(s[DQ_RAD_S] - s[DQ_DES_RAD_S])
         clipped = (float(np.mean((e > np.asarray(c.e_scale_rad)) | (de > np.asarray(c.de_scale_rad_s))))
-                   if ctrl == "afismc" else None)
+                   if law == "afismc" else None)
         lines.append(f"| {label} | {_g(r.metrics['rms_rad'])} | {_g(r.metrics['chattering_nm_per_s'])} | "
                      f"{_g(_tv(s[ctrl(TAU_NOMINAL)], T))} | {_g(_tv(s[ctrl(TAU_SWITCHING)], T))} | "
                      f"{_g(_tv(s[ctrl(KP)], T))} | {_g(_tv(s[ctrl(KI)], T))} | "

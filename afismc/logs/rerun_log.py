@@ -33,6 +33,7 @@ from afismc.errors import RecordError
 from afismc.files import atomic
 from afismc.logs.mcap_log import read_mcap, verify
 from afismc.plots import other_signals
+from afismc.robots.mjc import callbacks_off
 from afismc.signals import (
     BODY_POS_M,
     BODY_QUAT_WXYZ,
@@ -190,6 +191,7 @@ def _shade(colour, j: int) -> list[int]:
     return [int(round(c + (255 - c) * f)) for c in colour]
 
 
+@callbacks_off()
 def _log_run(rr, rec, record: RunRecord, root: str = "", label: str = "", colour=None) -> None:
     """Every entity of one run under ``root`` ("" or "/cases/<name>"); series names get ``label``
     and, given a ``colour``, that colour (joint j a lighter shade of it)."""

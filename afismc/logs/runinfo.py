@@ -6,17 +6,24 @@ import functools
 import platform
 import subprocess
 from importlib import metadata
-from pathlib import Path
+
+from afismc.shipped import checkout_root
 
 
 @functools.lru_cache(maxsize=1)
 def git_commit() -> str:
-    """The commit of the source tree afismc is imported from, '+dirty' if modified, or 'unknown'."""
-    root = Path(__file__).resolve().parents[2]
+    """The commit of the afismc checkout the package is imported from, '+dirty' if modified;
+    'installed' when the package is not a checkout (a wheel: its version says what it is, and a
+    repository around the install is not afismc's); 'unknown' when git cannot tell.  git runs
+    with ``--no-optional-locks``: recording a run never takes the checkout's index lock."""
+    root = checkout_root()
+    if root is None:
+        return "installed"
+    git = ["git", "--no-optional-locks", "-C", str(root)]
     try:
-        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
+        head = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True,
                               text=True, timeout=10, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+        dirty = subprocess.run([*git, "status", "--porcelain", "--untracked-files=no"],
                                capture_output=True, text=True, timeout=10, check=True).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"

@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 
 from afismc.errors import ConfigError
+from afismc.robots.mjc import callbacks_off
 from afismc.robots.robot import Robot, build_spec
 
 
@@ -33,6 +34,7 @@ class _Weld:
 class SiteKinematics:
     """The tool site of ``robot`` welded at ``weld``/``weld_rad``: q (rad, n active joints) -> m."""
 
+    @callbacks_off()
     def __init__(self, robot: Robot, weld=(), weld_rad=()):
         if robot.site is None:
             raise ConfigError(f"arm {robot.name} has no tool site (plant.tool_site): it has no tool point to follow a "
@@ -53,6 +55,7 @@ class SiteKinematics:
         self.upper_rad = np.where(limited, lo_hi[:, 1], np.inf)
         self._jac = np.zeros((3, m.nv))
 
+    @callbacks_off()
     def _at(self, q: np.ndarray) -> None:
         self.data.qpos[self.q_address] = q
         mujoco.mj_kinematics(self.model, self.data)

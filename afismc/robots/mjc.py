@@ -8,9 +8,11 @@ directly.  Pointers (``mjModel*``, ``mjData*``, ``mjtNum*``) pass as addresses (
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import glob
 import os
+import threading
 
 import mujoco
 
@@ -47,3 +49,46 @@ mj_passive = _fn("mj_passive")
 mj_fullM = _fn("mj_fullM", ctypes.CFUNCTYPE(None, _SZ, _SZ, _SZ))
 #: mj_rne(const mjModel* m, mjData* d, int flg_acc, mjtNum* result): C(q, dq) dq + g(q) with flg_acc = 0
 mj_rne = _fn("mj_rne", ctypes.CFUNCTYPE(None, _SZ, _SZ, ctypes.c_int, _SZ))
+
+
+# MuJoCo's global callbacks (``mjcb_time``, ``mjcb_control``, ``mjcb_passive``, ...) act on every
+# model in the process.  The Python bindings install a profiling timer as ``mjcb_time``; MuJoCo then
+# reads the clock around every stage of every step (measured here: 40 % of an RK4 mj_step of the
+# planar arm, 5.2 vs 3.1 us), and a user's ``mjcb_control`` would add its torques to afismc's plant
+# (and be called by the compiled tick without the GIL).  So afismc unsets them while it steps its own
+# plants and puts back whatever was installed (the bindings' timer, a user's callbacks) when the last
+# of its concurrent runs stops stepping: importing afismc changes no callback of the caller's process,
+# and a user's ``mjcb_control`` fires on the user's own models as before.  They are read and written
+# as the C globals they are (the bindings' ``get_mjcb_time`` does not report their own timer).
+CALLBACKS = ("mjcb_time", "mjcb_control", "mjcb_passive", "mjcb_act_dyn", "mjcb_act_gain", "mjcb_act_bias",
+             "mjcb_sensor", "mjcb_contactfilter")
+_CALLBACK_VARS = {name: ctypes.c_void_p.in_dll(_LIB, name) for name in CALLBACKS}
+_callbacks_lock = threading.Lock()
+_callbacks_depth = 0
+_callbacks_saved: dict[str, int | None] = {}
+
+
+@contextlib.contextmanager
+def callbacks_off():
+    """MuJoCo's global callbacks unset inside the block and restored after it (re-entrant and
+    thread-safe: the first of overlapping blocks saves them, the last restores them)."""
+    global _callbacks_depth
+    with _callbacks_lock:
+        if _callbacks_depth == 0:
+            for name, var in _CALLBACK_VARS.items():
+                _callbacks_saved[name] = var.value
+                var.value = None
+        _callbacks_depth += 1
+    try:
+        yield
+    finally:
+        with _callbacks_lock:
+            _callbacks_depth -= 1
+            if _callbacks_depth == 0:
+                for name, var in _CALLBACK_VARS.items():
+                    var.value = _callbacks_saved.pop(name)
+
+
+def callback_addresses() -> dict[str, int | None]:
+    """name -> the address of the callback MuJoCo calls now (None: none), for tests."""
+    return {name: var.value for name, var in _CALLBACK_VARS.items()}

@@ -30,7 +30,7 @@ import numpy as np
 from afismc.config import param
 from afismc.errors import ConfigError
 from afismc.robots.beliefs import BeliefKernels
-from afismc.robots.mjc import mj_comPos, mj_comVel, mj_fullM, mj_kinematics, mj_makeM, mj_passive, mj_rne
+from afismc.robots.mjc import callbacks_off, mj_comPos, mj_comVel, mj_fullM, mj_kinematics, mj_makeM, mj_passive, mj_rne
 from afismc.robots.robot import Robot, build_spec, robot_from_mjcf
 
 
@@ -125,6 +125,7 @@ class MujocoBelief:
 
     name = "mujoco"
 
+    @callbacks_off()
     def __init__(self, robot: Robot, weld: tuple[str, ...], weld_rad: tuple[float, ...],
                  options: MujocoBeliefOptions = MujocoBeliefOptions()):
         self.options = options
@@ -164,6 +165,7 @@ class MujocoBelief:
             raise ValueError(f"belief mujoco: expected (..., {self.n_joints}) joint values, got {x.shape}")
         return np.ascontiguousarray(x.reshape(-1, self.n_joints))
 
+    @callbacks_off()
     def _both(self, q, dq):
         q2 = self._rows(q)
         dq2 = self._rows(np.broadcast_to(dq, np.shape(q)))
@@ -181,6 +183,7 @@ class MujocoBelief:
         """N(q, dq) = C(q, dq) dq + g(q) (+ damping dq with friction), N m, (..., n)."""
         return self._both(q, dq)[1]
 
+    @callbacks_off()
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """g(q), N m, (..., n)."""
         q2 = self._rows(q)

@@ -23,9 +23,12 @@ import numpy as np
 
 from afismc.config import per_joint
 from afismc.errors import ConfigError
+from afismc.robots.mjc import callbacks_off
+from afismc.shipped import models_dir
 
-#: where the registered robots' MJCF files are (the project's top-level models/)
-MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
+#: where the registered robots' MJCF files are (the project's top-level models/, inside the package
+#: when installed from a wheel: :func:`afismc.shipped.models_dir`)
+MODELS_DIR = models_dir()
 
 _INTEGRATORS = {
     "RK4": mujoco.mjtIntegrator.mjINT_RK4,
@@ -64,6 +67,7 @@ def parsed(path: str) -> mujoco.MjSpec:
         raise ConfigError(f"{path}: MuJoCo cannot read this MJCF: {exc}") from None
 
 
+@callbacks_off()
 def robot_from_mjcf(path: str | Path, tool_site: str | None = None) -> Robot:
     """Any serial arm from its MJCF: every hinge or slide joint (in the file's order) with the
     one motor that drives it, the body it moves, and ``tool_site`` if named.  Refused, naming the
@@ -150,6 +154,7 @@ def not_a_torque_motor(model: mujoco.MjModel, a: int) -> str:
     return ""
 
 
+@callbacks_off()
 def build_spec(robot: Robot, options) -> mujoco.MjSpec:
     """``robot``'s MjSpec with the variants of ``options`` (a :class:`~afismc.sim.plant.PlantOptions`)
     applied; no XML text is edited."""

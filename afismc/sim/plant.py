@@ -45,17 +45,12 @@ import numpy as np
 from afismc.config import param
 from afismc.errors import ConfigError
 from afismc.robots import build_spec, robot_of
+from afismc.robots.mjc import callbacks_off
 from afismc.signals import DQ_RAD_S, Q_RAD
 
 #: physics steps per control tick at most (more is a run that never ends: 1e-9 s steps, say)
 MAX_SUBSTEPS = 10_000
 
-# MuJoCo's Python bindings install a profiling timer as the global ``mjcb_time`` callback; MuJoCo
-# then reads the clock around every stage of every step (measured here: 40 % of an RK4 mj_step
-# of the planar arm, 5.2 vs 3.1 us).  afismc uses none of MuJoCo's global callbacks and none of
-# its profiler timers, so it resets them to MuJoCo's defaults (none), through MuJoCo's public
-# ``mj_resetCallbacks``.  Physics is unchanged (tested bit for bit); only ``MjData.timer`` stays 0.
-mujoco.mj_resetCallbacks()
 
 def _as_index(idx: np.ndarray):
     """``idx`` as a slice when it is a contiguous rising range (indexing then gives views)."""
@@ -159,6 +154,7 @@ class Plant:
         control_period_s: how long one torque is held (s); an integer multiple of the timestep.
     """
 
+    @callbacks_off()
     def __init__(self, options: PlantOptions, control_period_s: float):
         self.options = options
         self.robot = robot = robot_of(options)
@@ -247,6 +243,7 @@ class Plant:
         self._fresh = ""
 
     # -- state -----------------------------------------------------------------------------
+    @callbacks_off()
     def reset(self, q_rad: np.ndarray | None = None, dq_rad_s: np.ndarray | None = None) -> None:
         """Back to t = 0 at joint angles ``q_rad`` (rad) and velocities ``dq_rad_s`` (rad/s)."""
         mujoco.mj_resetData(self.model, self.data)
@@ -264,6 +261,7 @@ class Plant:
             raise ValueError(f"{what} must have shape ({self.n_joints},), got {x.shape}")
         return x
 
+    @callbacks_off()
     def step(self, tau_nm: np.ndarray, external_nm: np.ndarray | None = None) -> None:
         """Hold actuator torques ``tau_nm`` (N m, shape (n_joints,)) for one control period.
 
@@ -338,6 +336,7 @@ class Plant:
             q_rad[:] = self._qpos[self._qadr]
             dq_rad_s[:] = self._qvel[self._dadr]
 
+    @callbacks_off()
     def _ensure(self, level: str) -> None:
         if level == "kinematics" and self._fresh in ("kinematics", "forward"):
             return

@@ -24,6 +24,7 @@ from typing import Literal
 import numpy as np
 
 from afismc import interrupts
+from afismc.robots.mjc import callbacks_off
 from afismc.signals import (
     CONTROLLER_PREFIX,
     DDQ_DES_RAD_S2,
@@ -94,7 +95,12 @@ class Run:
         return out
 
     def advance(self, k_end: int, engine: Engine = "compiled") -> None:
-        """Ticks up to ``k_end``; raises :class:`DivergenceError` (``self.k`` ticks are recorded)."""
+        """Ticks up to ``k_end``; raises :class:`DivergenceError` (``self.k`` ticks are recorded).
+        MuJoCo's global callbacks are off while it steps (:func:`afismc.robots.mjc.callbacks_off`)."""
+        with callbacks_off():
+            self._advance(k_end, engine)
+
+    def _advance(self, k_end: int, engine: Engine) -> None:
         plant = self.a.plant
         while self.k < k_end:
             if engine == "compiled" and self._law is not None:

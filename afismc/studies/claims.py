@@ -190,7 +190,9 @@ def markdown(result: dict) -> str:
 
 def heatmaps(result: dict, path: Path) -> Path:
     """Two heat maps, log2 of the subject/baseline RMS ratio and chattering ratio; unfair cells grey."""
-    import matplotlib.pyplot as plt  # (afismc.plots has chosen the Agg backend)
+    import matplotlib
+
+    from afismc.plots import subplots
 
     cfg = result["config"]
     axes = [a for a in result["axes"] if a != cfg["axis"]]
@@ -199,7 +201,7 @@ def heatmaps(result: dict, path: Path) -> Path:
     cells = [c for c in result["cells"] if not c["duplicate_of"]]
     row_keys = sorted({tuple(c["levels"][a] for a in row_axes) for c in cells},
                       key=lambda k: [result["axes"][a].index(v) for a, v in zip(row_axes, k)])
-    fig, panels = plt.subplots(1, 2, figsize=(15, 0.32 * len(row_keys) + 2.5))
+    fig, panels = subplots(1, 2, figsize=(15, 0.32 * len(row_keys) + 2.5))
     for ax, key, title in ((panels[0], "rms_ratio", f"log2 RMS {cfg['subject']} / {cfg['baseline']}"),
                            (panels[1], "chattering_ratio", f"log2 chattering {cfg['subject']} / {cfg['baseline']}")):
         grid = np.full((len(row_keys), len(cols)), np.nan)
@@ -209,7 +211,7 @@ def heatmaps(result: dict, path: Path) -> Path:
             if c.get("fair") and c.get(key):
                 grid[r, j] = np.log2(c[key])
         lim = max(1.0, float(np.nanmax(np.abs(grid))) if np.isfinite(grid).any() else 1.0)
-        cmap = plt.get_cmap("RdBu_r").copy()
+        cmap = matplotlib.colormaps["RdBu_r"].copy()
         cmap = cmap.with_extremes(bad="#bbbbbb")
         im = ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=-lim, vmax=lim, aspect="auto")
         ax.set_xticks(range(len(cols)), cols, rotation=30, ha="right", fontsize=8)

@@ -572,8 +572,9 @@ MAP_ROWS = 80
 def map_figure(result: dict, path: Path) -> Path:
     """The map: one row per reading; columns the design set's win share and calm share, the geo-mean
     RMS ratio, Table 4.1's score and Fig. 4.24's verdict on every step (green: the claim holds)."""
-    import matplotlib.pyplot as plt  # (afismc.plots has chosen the Agg backend)
     from matplotlib.colors import ListedColormap
+
+    from afismc.plots import subplots
 
     design = any(r["design"]["cells"] for r in result["readings"])
     rs = sorted(result["readings"], key=lambda r: (-(r["design"]["wins"] / max(r["design"]["fair"], 1)),
@@ -583,8 +584,8 @@ def map_figure(result: dict, path: Path) -> Path:
     rs = shown + [r for r in rs if r["reading"] in ("baseline", result["choice"].get("reading")) and r not in shown]
     steps = list(rs[0]["fig4_24_holds"]) if rs else []
     n = len(rs)
-    fig, axes = plt.subplots(1, 5, figsize=(20, 1.6 + 0.19 * n), sharey=True,
-                             gridspec_kw={"width_ratios": [1, 1, 1, 1, max(2, len(steps) // 2)]})
+    fig, axes = subplots(1, 5, figsize=(20, 1.6 + 0.19 * n), sharey=True,
+                         gridspec_kw={"width_ratios": [1, 1, 1, 1, max(2, len(steps) // 2)]})
     ylab = [("► " if r["reading"] == result["choice"]["reading"] else "") + r["reading"] for r in rs]
     cols = [("design wins / fair", [r["design"]["wins"] / max(r["design"]["fair"], 1) for r in rs], "RdYlGn", (0, 1)),
             ("design calm / fair", [r["design"]["calm"] / max(r["design"]["fair"], 1) for r in rs], "RdYlGn", (0, 1)),

@@ -153,13 +153,13 @@ def _histogram(summary: dict, table, path: Path) -> Path:
     """The RMS error's and max |e|'s distributions: one histogram of every run (a Monte Carlo, or a
     sweep of more than 12 cells, whose per-cell percentiles are in summary.json), or one outline per
     cell (a sweep of 2 to 12 cells), on log bins when the values span more than a decade."""
-    import matplotlib.pyplot as plt  # (afismc.plots has chosen the Agg backend)
+    from afismc.plots import subplots
 
     ok = np.array(table.column("ok").to_pylist(), dtype=bool)
     cell = np.array(table.column("cell").to_pylist())
     cells = summary["cells"]
     per_cell = 1 < len(cells) <= 12
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, axes = subplots(1, 2, figsize=(11, 4.2))
     for ax, key, label in ((axes[0], "rms_rad", "joint RMS error (rad)"),
                            (axes[1], "max_abs_error_rad", "max |e| (rad)")):
         v = np.array([np.nan if x is None else x for x in table.column(key).to_pylist()], dtype=float)

@@ -432,10 +432,10 @@ def _best(study) -> float:
 
 
 def _history_png(result: dict, path: Path) -> Path:
-    import matplotlib.pyplot as plt  # (afismc.plots has chosen the Agg backend)
+    from afismc.plots import subplots
 
     v = np.array(result["trace"], dtype=float)
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig, ax = subplots(figsize=(6, 3.5))
     ok = np.isfinite(v)
     ax.semilogy(np.flatnonzero(ok), v[ok], ".", color="#4c72b0", label="trial")
     best = np.minimum.accumulate(np.where(ok, v, np.inf))

@@ -1,0 +1,165 @@
+"""What the command line prints: the console, the one progress display, and the tables and lines
+each command shows of what it did (the commands themselves are :mod:`afismc.apps.cli`).
+
+rich is imported where a bar or a table is drawn, so that ``afismc --help`` starts at once.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import click
+from rich.console import Console
+from rich.markup import escape
+
+console = Console(width=None if sys.stdout.isatty() else 170)
+
+#: seconds between two plain progress lines when stdout is not a terminal
+PLAIN_EVERY_S = float(os.environ.get("AFISMC_PROGRESS_EVERY_S", "5"))
+
+
+@contextlib.contextmanager
+def progress_bar(unit: str | None, total: float = 1, description: str = ""):
+    """The one progress display of every long command; yields ``update(done, total=None,
+    description=None)``.  On a terminal: rich's bar.  Elsewhere (a CI log, nohup, a notebook's
+    ``!afismc``): a plain line to stderr every :data:`PLAIN_EVERY_S` seconds and at the end, with
+    done / total, the rate and the time left (``unit`` None: the stage and the time since the start),
+    so that no long command is silent."""
+    if console.is_terminal:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                      TimeElapsedColumn(), TimeRemainingColumn(), console=console, transient=True) as bar:
+            task = bar.add_task(escape(description), total=total)
+
+            def update(done, total=None, description=None):
+                bar.update(task, completed=done, **({} if total is None else {"total": total}),
+                           **({} if description is None else {"description": escape(description)}))
+            yield update
+        return
+    st = {"t0": time.monotonic(), "last": -math.inf, "total": total, "what": description}
+
+    def update(done, total=None, description=None):
+        st["total"] = st["total"] if total is None else total
+        st["what"] = st["what"] if description is None else description
+        now = time.monotonic()
+        if now - st["last"] < PLAIN_EVERY_S and done < st["total"]:
+            return
+        st["last"] = now
+        if unit is None:                       # stages without a count: what runs, and since when
+            click.echo(f"{st['what']} ({now - st['t0']:.0f} s)", err=True)
+            return
+        rate = done / max(now - st["t0"], 1e-9)
+        left = f"{(st['total'] - done) / rate:.0f} s left" if rate > 0 else "time left unknown"
+        click.echo(f"{st['what']}: {done:.0f}/{st['total']:.0f} {unit} ({100 * done / max(st['total'], 1e-300):.0f} %),"
+                   f" {rate:.3g} {unit}/s, {left}", err=True)
+    yield update
+
+
+def table_of(title: str):
+    """A rich table (imported when one is printed: ``afismc --help`` needs none)."""
+    from rich.table import Table
+
+    return Table(title=title)
+
+
+def fmt(x, digits=4):
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        return f"{x:.{digits}g}"
+    return str(x)
+
+
+def results_table(title: str, summary: dict):
+    table = table_of(escape(title))
+    for col in ("case", "controller", "belief", "uncertainty", "RMS (rad)", "thesis RMS", "ratio",
+                "max |e| (rad)", "ITAE", "sat. frac", "status"):
+        table.add_column(col, justify="right" if col[0].isupper() or col in ("ratio",) else "left")
+    for c in summary["cases"]:
+        m = c["metrics"]
+        th = (c["thesis"] or {}).get("rms_rad")
+        rms = m.get("rms_rad")
+        ratio = f"{rms / th:.3g}" if th and rms is not None else "-"
+        table.add_row(escape(c["name"]), c["controller"], c["belief"], c["uncertainty"], fmt(rms), fmt(th), ratio,
+                      fmt(m.get("max_abs_error_rad")), fmt(m.get("itae_rad_s2")),
+                      fmt(m.get("saturation_fraction"), 3), "ok" if c["ok"] else "FAILED")
+    return table
+
+
+def study_result(name: str, summary: dict) -> None:
+    """A study's percentiles per cell (the first 40), its timing and what it wrote."""
+    st = summary["study"]
+    table = table_of(f"{name}: {st['runs']} runs of {st['template_case']} in {st['cells']} cell(s), "
+                     f"seed {st['seed']} ({st['failed']} diverged)")
+    table.add_column("cell", justify="left")
+    table.add_column("metric", justify="left")
+    for col in ("p5", "p50", "p95", "max"):
+        table.add_column(col, justify="right")
+    for cell in summary["cells"][:40]:
+        label = escape(", ".join(f"{k}={v}" for k, v in cell["levels"].items()) or cell["name"])   # user text
+        if all(cell["percentiles"][k] is None for k in ("rms_rad", "max_abs_error_rad", "chattering_nm_per_s")):
+            table.add_row(label, f"every one of its {cell['runs']} runs diverged", "-", "-", "-", "-")
+            continue
+        for key in ("rms_rad", "max_abs_error_rad", "chattering_nm_per_s"):
+            p = cell["percentiles"][key]
+            if p is not None:
+                table.add_row(label, key, *(fmt(p[c]) for c in ("p5", "p50", "p95", "max")))
+                label = ""
+    console.print(table)
+    if len(summary["cells"]) > 40:
+        console.print(f"... and {len(summary['cells']) - 40} more cells (in {summary['files']['summary']})")
+    console.print(f"{st['runs']} runs ({st['chunks_run']} of {st['chunks']} chunks run here, {st['chunks_resumed']} "
+                  f"resumed) in {st['wall_seconds']:.1f} s wall ({st['env_steps_per_s']:.3g} steps/s, peak memory "
+                  f"{st['peak_rss_mb']:.0f} MB)")
+    console.print(escape("wrote " + ", ".join(summary["files"].values())))
+    if st["failed"]:
+        console.print(f"[yellow]{st['failed']} of {st['runs']} runs diverged[/yellow] (ok = false in the table, with "
+                      "the time and the reason)")
+
+
+def claims_result(claims, res: dict, out: Path) -> None:
+    """One line: the claims matrix's counts."""
+    c = res["counts"]
+    console.print(f"claims: {claims.subject} RMS <= {claims.baseline} in {c['wins']} of {c['fair']} "
+                  f"fair cells, chattering within {claims.max_chattering_ratio:g}x in {c['calm']}; "
+                  f"wrote claims.json, claims.md, claims.png in {out}")
+
+
+def readings_result(res: dict, out: Path) -> None:
+    """One line: how many readings, and which one the rule chose."""
+    ch = res["choice"]
+    console.print(escape(f"readings: {len(res['readings'])} readings; the rule kept {ch['kept']} of "
+                         f"{ch['candidates']} candidates and chose {ch['reading']!r}"
+                         + (f" ({ch['design']['wins']} of {ch['design']['fair']} design-set wins)"
+                            if ch["reading"] else "")
+                         + f"; wrote readings.json, readings.md, readings.png in {out}"))
+
+
+def tuning_result(name: str, cfg, out: dict, snippet) -> None:
+    """The start and best value of every tuned case, and each one's TOML snippet (``snippet(result)``)."""
+    table = table_of(f"{name}: {cfg.sampler} search, {cfg.budget} runs each, seed {cfg.seed}, "
+                     f"{cfg.objective} on the tuning reference")
+    for col in ("case", "start", "best", "best run"):
+        table.add_column(col)
+    for r in out["results"]:
+        table.add_row(r["case"], fmt(r["start_value"]), fmt(r["best_value"]), str(r["best_index"]))
+    console.print(table)
+    for r in out["results"]:
+        console.print(escape(f"# {r['case']} ({r['controller']})\n{snippet(r)}"))
+
+
+def bench_result(results: dict) -> None:
+    """Three lines: fuzzy inference, the control step and the Monte Carlo."""
+    f, s, m = results["fis"], results["step"], results["montecarlo"]
+    console.print(f"fis: {f['speedup']:.0f}x scikit-fuzzy ({f['ours_us']:.2f} us vs {f['skfuzzy_us']:.0f} us), "
+                  f"max diff {f['max_abs_diff']:.2g}")
+    console.print(f"step: {s['closed_loop_us']:.1f} us closed loop = {s['ratio_to_mj_step']:.2f} x mj_step "
+                  f"({s['mj_step_us']:.2f} us); with logging {s['with_logging_us']:.1f} us")
+    console.print(f"montecarlo: {m['runs']} x {m['sim_seconds_each']:g} s in {m['wall_seconds']:.1f} s, "
+                  f"peak {m['peak_rss_mb']:.0f} MB")

@@ -1,0 +1,415 @@
+"""The report's sections on AFISMC's claim beyond the thesis's setup, each measured when written.
+
+* the claims matrix (``experiments/claims.toml``) with the default reading and with the
+  2019-literal one, its counts, the ablation and the heat maps;
+* the cause of FIS-2's chattering, isolated one mechanism at a time on one transient cell;
+* the switching loop's discrete stability over every configuration of the arm;
+* Table 4.1 in magnitude: the search over the choices the thesis leaves unstated
+  (``experiments/table4_1_search.toml``), its best setups and their sensitivity.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from afismc.controllers import Context, make_controller
+from afismc.controllers.afismc import READING_2019_LITERAL, READING_BASELINE, READING_DEFAULT
+from afismc.experiment import load_experiment
+from afismc.robots import make_belief
+from afismc.signals import DQ_DES_RAD_S, DQ_RAD_S, KI, KP, Q_DES_RAD, Q_RAD, TAU_NOMINAL, TAU_SWITCHING, ctrl
+from afismc.sim.case import case_from_dict
+from afismc.sim.simulate import run_case
+from afismc.studies import claims as claims_mod
+from afismc.studies.readings import THESIS_41
+from afismc.studies.study import run_study
+
+
+def _g(x, d=3):
+    return "—" if x is None else f"{x:.{d}g}"
+
+
+def run_claims(experiments_dir: Path, runs_dir: Path, name: str = "claims") -> dict:
+    """The matrix under the default reading, the readings map's baseline (the previous default) and
+    the 2019-literal reading: {reading: claims}."""
+    exp = load_experiment(experiments_dir / f"{name}.toml")
+    out = {}
+    for reading, plan in (("default", exp.study),
+                          ("baseline", exp.study.with_controller_params(READING_BASELINE, f"{name}_baseline")),
+                          ("2019-literal", exp.study.with_controller_params(READING_2019_LITERAL,
+                                                                            f"{name}_2019_literal"))):
+        run_study(plan, runs_dir, fresh=True, description=exp.description)
+        out[reading] = claims_mod.analyse(plan, exp.claims, runs_dir / plan.experiment)
+    return out
+
+
+def _counts_line(c: dict, label: str) -> str:
+    fair = max(c["fair"], 1)
+    return (f"| {label} | {c['fair']} | {c['wins']} ({c['wins'] / fair:.0%}) | {c['calm']} ({c['calm'] / fair:.0%}) | "
+            + " | ".join(f"{v['wins_vs_baseline']}" for v in c["ablation"].values()) + " |")
+
+
+def claims_section(res: dict, design: dict, runs_dir: Path, out_dir: Path) -> list[str]:
+    d, base, lit = res["default"], res["baseline"], res["2019-literal"]
+    cfg = d["config"]
+    fair = [c for c in d["cells"] if c.get("fair")]
+    rms = np.array([c["rms_ratio"] for c in fair])
+    chat = np.array([c["chattering_ratio"] for c in fair])
+    ties = int(np.sum(np.abs(rms - 1) <= 0.01))
+    shutil.copy(runs_dir / "claims" / "claims.png", out_dir / "claims_heatmaps.png")
+    shutil.copy(runs_dir / "claims" / "claims.md", out_dir / "claims.md")
+    shutil.copy(runs_dir / "claims" / "claims.json", out_dir / "claims.json")
+    abl = list(d["counts"]["ablation"])
+    c = d["counts"]
+    share = c["wins"] / max(c["fair"], 1)
+    lines = ["## AFISMC beyond the thesis's setup: the claims matrix", "",
+             "`experiments/claims.toml` (a sweep; `afismc run experiments/claims.toml`): 12 references (ramp, sine, "
+             "step, quintic, straight line and circle through IK, each at two speeds), 2 starts (on the reference, "
+             "at rest on it), 6 uncertainties (none, the thesis's +20 %, link 3 +50 %, a 1 Hz sine disturbance of "
+             "1.5 N·m, encoder noise, joint friction), 4 s each, corrected belief; ISMC, AFISMC, AFISMC with FIS-1 "
+             "only and with FIS-2 only, SMC and CTC. One parameter set for all (Table 4.1's base gains), nothing "
+             f"tuned per cell. A cell is fair when neither AFISMC nor ISMC saturates more than "
+             f"{cfg['max_saturation']:.0%} of the time; a reference that starts at rest (step, quintic, line) gives "
+             "the same run from either start, counted once. It was run once per reading, after the rule had "
+             "chosen the default on the design set (previous section).", "",
+             "| reading | fair cells | AFISMC RMS ≤ ISMC | AFISMC chattering ≤ 1.5 × ISMC | "
+             + " | ".join(f"{a} RMS ≤ ISMC" for a in abl) + " |", "|---|---|---|---|" + "---|" * len(abl),
+             _counts_line(lit["counts"], "2019-literal"),
+             _counts_line(base["counts"], "baseline (the previous default)"),
+             _counts_line(c, "**default** (the rule's pick)"), "",
+             f"Under the default reading AFISMC's chattering stays within {chat.max():.2f} × ISMC's in "
+             f"{c['calm']} of {c['fair']} fair cells (the goal: 1.5 × in all). Its RMS is at or below ISMC's in "
+             f"**{c['wins']} of {c['fair']}** fair cells ({share:.0%}; the goal: 90 %, "
+             + ("**met**" if share >= 0.9 else "**not met**") + f"); in {ties} cells the two are within 1 % of each "
+             f"other. The RMS ratio AFISMC / ISMC has a geometric mean of {np.exp(np.mean(np.log(rms))):.3f}, median "
+             f"{np.median(rms):.3f}, worst {rms.max():.3f}. Under the baseline it won {base['counts']['wins']} of "
+             f"{base['counts']['fair']}, under the 2019-literal reading {lit['counts']['wins']} of "
+             f"{lit['counts']['fair']} while calm in only {lit['counts']['calm']}.", ""]
+    f1, f2 = (d["counts"]["ablation"].get(a) for a in abl[:2])
+    b1, b2 = (base["counts"]["ablation"].get(a) for a in abl[:2])
+    lines += [f"- **FIS-1** (FIS-2 off) is at or below ISMC in {f1['wins_vs_baseline']} of {c['fair']} fair cells: "
+              "a switching function 1.70 × steeper than sat(s/φ) at s = 0 rejects model error and disturbance "
+              "harder inside the boundary layer; where nothing but the nominal dynamics acts it ties with ISMC.",
+              f"- **FIS-2** (FIS-1 off) is at or below ISMC in {f2['wins_vs_baseline']} of {c['fair']} cells under the "
+              f"default reading (baseline: {b2['wins_vs_baseline']}), and full AFISMC is at or below FIS-1-only "
+              f"AFISMC in {f1['subject_beats']} (baseline: {b1['subject_beats']}). The previous report explained the "
+              "baseline's losses by ∫e² dt = ė(0)² / (2 Kp Ki) for the nominal loop e'' + Kp e' + Ki e = 0 and said "
+              "the schedule lengthens transients *in every reading*: that was wrong. The formula holds only for "
+              "e(0) = 0; a step of height h from rest gives ∫e² dt = (h²/2)(Kp/Ki + 1/Kp), which a schedule that "
+              "starts with Kp low and Ki high (Tables 3.4/3.5 at large e) shortens, and which reading of FIS-2's "
+              "inputs puts the errors in that part of the tables decides the sign of the effect (the readings "
+              "map).",
+              f"- The default was chosen on the design set only (`experiments/design_set.toml`: other references, "
+              f"speeds, uncertainties and duration), by the rule: there it wins "
+              f"{design['default']['counts']['wins']} of {design['default']['counts']['fair']} and is calm in "
+              f"{design['default']['counts']['calm']}; the baseline {design['baseline']['counts']['wins']} and "
+              f"{design['baseline']['counts']['calm']}, the 2019-literal reading "
+              f"{design['2019-literal']['counts']['wins']}"
+              f" and {design['2019-literal']['counts']['calm']}.", "",
+              "![claims heat maps](claims_heatmaps.png)", "",
+              "Every cell, every controller: [`reports/claims.md`](claims.md) (and `claims.json`).", ""]
+    return lines
+
+
+MECHANISM_CELL = {"name": "mechanism", "duration_s": 4.0, "start": "at_rest_on_reference",
+                  "reference": {"kind": "circle", "center_m": [0.3, 0.1], "radius_m": 0.08, "period_s": 2.0},
+                  "uncertainty": {"param_delta": 0.2, "input_gain_error": -0.2}}
+MECHANISM_STEPS = [
+    ("ISMC", "ismc", {}),
+    ("AFISMC, 2019-literal reading", "afismc", READING_2019_LITERAL["afismc"]),
+    ("  + integrated surface (eq. 3.52)", "afismc", READING_2019_LITERAL["afismc"] | {"sliding_surface": "integrated"}),
+    ("  + gains filtered only", "afismc", READING_2019_LITERAL["afismc"] | {"gain_filter": "loop"}),
+    ("  + FIS-2 reads \\|e\\| only", "afismc", READING_2019_LITERAL["afismc"] | {"fis2_sign": "magnitude"}),
+    ("  FIS-2 inputs never saturate (scales x 20)", "afismc", READING_2019_LITERAL["afismc"]
+     | {"e_scale_rad": [0.2], "de_scale_rad_s": [2.0]}),
+    ("AFISMC, default reading", "afismc", READING_DEFAULT["afismc"]),
+]
+
+
+def _tv(x: np.ndarray, duration_s: float) -> float:
+    return float(np.abs(np.diff(x, axis=0)).sum() / duration_s)
+
+
+def mechanism_section() -> list[str]:
+    """FIS-2's chattering isolated one mechanism at a time on one transient cell."""
+    lines = ["## Why AFISMC chattered: the mechanism, measured", "",
+             "One cell with a transient (circle r = 0.08 m, period 2 s, started at rest, +20 %, 4 s), one change at "
+             "a time. Chattering is the total variation of τ per second (N·m/s), split into its nominal (eq. 3.51) "
+             "and switching (eq. 3.55) parts; TV(Kp), TV(Ki) the scheduled gains' variation per second; "
+             "'FIS-2 inputs clipped' the share of ticks at which |e| or |ė| is beyond the universe.", "",
+             "| law | RMS (rad) | chattering | nominal part | switching part | TV(Kp) (1/s²) | TV(Ki) (1/s³) | "
+             "FIS-2 inputs clipped |",
+             "|---|---|---|---|---|---|---|---|"]
+    for label, law, params in MECHANISM_STEPS:
+        r = run_case(case_from_dict({}, dict(MECHANISM_CELL, controller=law, controller_params=params)))
+        s, T = r.signals, r.case.duration_s
+        c = r.case.controller_params
+        e = np.abs(s[Q_RAD] - s[Q_DES_RAD])
+        de = np.abs(s[DQ_RAD_S] - s[DQ_DES_RAD_S])
+        clipped = (float(np.mean((e > np.asarray(c.e_scale_rad)) | (de > np.asarray(c.de_scale_rad_s))))
+                   if law == "afismc" else None)
+        lines.append(f"| {label} | {_g(r.metrics['rms_rad'])} | {_g(r.metrics['chattering_nm_per_s'])} | "
+                     f"{_g(_tv(s[ctrl(TAU_NOMINAL)], T))} | {_g(_tv(s[ctrl(TAU_SWITCHING)], T))} | "
+                     f"{_g(_tv(s[ctrl(KP)], T))} | {_g(_tv(s[ctrl(KI)], T))} | "
+                     f"{'—' if clipped is None else f'{clipped:.0%}'} |")
+    lines += ["", "The chattering is in the switching part, and the gains swing thousands of times their range per "
+              "second: with eq. 3.53 the sliding variable s = ė + Kp e + Ki ∫e uses the gains of the current tick, "
+              "so a change of Ki moves s by ΔKi·∫e at once (∫e is large after a transient); ṡ then holds "
+              "dKp/dt·e + dKi/dt·∫e, which the switching part fights, which moves e and ė, which moves the gains "
+              "again: a loop around FIS-2 whose gain is the schedule's slope times ∫e, far above the discrete "
+              "stability limit. Clipped inputs are a symptom (the chattering drives ė beyond the universe), not "
+              "the cause; widening FIS-2's input scales 20× stops the loop only by flattening the schedule until "
+              "the gains barely move, which silences FIS-2 rather than fixing the law. The fix at the depth of the "
+              "law: eq. 3.52 defines s through ż, the nominal closed loop integrated at each tick's gains, "
+              "s = ė − ė(0) + ∫(Kp ė + Ki e) dt, for which ṡ = ë + Kp ė + Ki e holds for any gain schedule "
+              "(eq. 3.53 is its closed form for constant gains). That alone takes the chattering from thousands to "
+              "about ISMC's. The gain filter (first order with the nominal loop's time constant 1/√Ki_base = 50 ms: "
+              "a schedule slower than the loop it schedules) takes the rest.", ""]
+    lines += noise_table()
+    return lines
+
+
+NOISE_CELL = {"name": "noise", "duration_s": 4.0, "start": "on_reference",
+              "reference": {"kind": "ramp", "q0_rad": [0.0, 0.3, -0.3], "rate_rad_s": [0.1, 0.1, 0.1]},
+              "uncertainty": {"noise_q_rad": 1e-4, "noise_dq_rad_s": 5e-3}}
+
+
+def noise_table() -> list[str]:
+    """How the tables' sign asymmetry turns encoder noise into a bias, at the baseline's input scales
+    (0.01 rad, 0.1 rad/s, where the noise spans the tables), and what the default reading does."""
+    base = run_case(case_from_dict({}, dict(NOISE_CELL, controller="ismc"))).metrics["rms_rad"]
+    narrow = {"e_scale_rad": [0.01], "de_scale_rad_s": [0.1]}
+    raw = narrow | {"gain_filter": "none"}
+    rows, ratio = [], {}
+    for key, label, params in (
+            ("project", "(e, ė) in the project's sign, unfiltered", raw | {"fis2_sign": "project"}),
+            ("project filtered", "(e, ė) in the project's sign, filtered", narrow | {"fis2_sign": "project"}),
+            ("thesis", "(−e, −ė), the thesis's sign, unfiltered", raw | {"fis2_sign": "thesis"}),
+            ("magnitude", "(\\|e\\|, sign(e) ė), unfiltered", raw | {"fis2_sign": "magnitude"}),
+            ("baseline", "(\\|e\\|, sign(e) ė), filtered: the baseline", narrow | {"fis2_sign": "magnitude"}),
+            ("default", "the default reading: (e, ė) at 0.1 rad, 1 rad/s, filtered", {})):
+        r = run_case(case_from_dict({}, dict(NOISE_CELL, controller="afismc", controller_params=params)))
+        ratio[key] = r.metrics["rms_rad"] / base
+        rows.append(f"| {label} | {_g(r.metrics['rms_rad'])} | {ratio[key]:.2f} |")
+    return ["Encoder noise (1e-4 rad, 5e-3 rad/s; slow ramp on the reference, no other uncertainty, integrated "
+            f"surface): ISMC's RMS is {_g(base)} rad; AFISMC's, by what FIS-2 reads (the first five at the "
+            "baseline's input scales, 0.01 rad and 0.1 rad/s, which the noise spans):", "",
+            "| FIS-2 reads | RMS (rad) | / ISMC |", "|---|---|---|", *rows, "",
+            "Read in either sign and unfiltered, the printed tables give Kp(e, ė) ≠ Kp(−e, −ė), so the product "
+            "of a gain and zero-mean noise has a non-zero mean: a bias torque, "
+            f"{ratio['project']:.1f} × (project sign) and {ratio['thesis']:.1f} × (thesis sign) ISMC's error. "
+            f"The |e| reading alone leaves {ratio['magnitude']:.2f} ×, the filter alone "
+            f"{ratio['project filtered']:.2f} ×. "
+            f"The default reading, with its wider input scales (the noise stays near the tables' centre) and the "
+            f"filter, gives {ratio['default']:.2f} ×.", ""]
+
+
+def stability_section() -> list[str]:
+    """The switching loop's discrete loop product over every configuration of the planar arm."""
+    g = np.linspace(-np.pi, np.pi, 181)
+    q = np.stack(np.meshgrid(0 * g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    M = make_belief("planar3", "corrected").mass_matrix(q)
+    inv = float(np.linalg.norm(np.linalg.inv(M), ord=2, axis=(-2, -1)).max())
+    ctx = Context(make_belief("planar3", "corrected"), 3, 0.001, np.full(3, 50.0))
+    rows = []
+    for name in ("ismc", "afismc"):
+        p = make_controller(name, {}, ctx).params_tuple
+        prod = 0.001 * inv * float(p.gamma_nm.max()) * p.switch_slope / float(p.phi0_rad_s.min())
+        rows.append(f"| {name.upper()} | {p.switch_slope:.2f} | {prod:.3f} |")
+    return ["## The switching loop is stable on any reference", "",
+            "Inside the boundary layer the switching loop is s_k+1 ≈ (1 − p) s_k with the loop product "
+            "p = dt ‖M0⁻¹(q)‖ Γ u'(0) / φ; it is stable for p < 2 and keeps its sign (no tick-to-tick "
+            "alternation) for p ≤ 1. Both laws now apply that rule at every tick from the belief's M0(q) "
+            "(`phi_rule = \"discrete_stability\"`, `loop_gain_max = 1`): φ is raised where p would exceed 1. "
+            f"On the planar arm the largest ‖M0⁻¹‖ over every configuration (q2, q3 on a 2° grid) is "
+            f"{inv:.3f} kg⁻¹m⁻², so with the matrix's Γ = 20 N·m and φ = 0.25 rad/s:", "",
+            "| law | u'(0) | largest loop product |", "|---|---|---|", *rows, "",
+            "below 1 for every state, so on this arm the fixed φ = 0.25 suffices for any reference and the rule "
+            "never binds in the matrix; it binds where gains are larger than the loop allows (the tuned PUMA "
+            "comparison), and makes those loops monotone.", ""]
+
+
+def table41_section(search: dict, thesis_setup: dict) -> list[str]:
+    """Table 4.1 in magnitude: the search (a readings study on the four rows), its best setups, the
+    best one's sensitivity, and the committed best setup run on its own (``thesis_setup``: row name
+    -> RunResult) with every row's chattering."""
+    from afismc.studies.readings import AXIS
+
+    grid = list(search["config"]["grid"])
+    base = search["config"]["base"] or {}
+    setups = [r for r in search["readings"] if r["table4_1"]["score"] is not None
+              and set(r["choice"]) - set(base) <= set(grid) and all(r["choice"].get(a) == k for a, k in base.items())]
+    setups.sort(key=lambda r: r["table4_1"]["score"])
+    best = setups[0]
+    within = [r for r in setups if r["table4_1"]["score"] <= 1.0]
+
+    def level(r, a):
+        return r["choice"].get(a, AXIS[a].levels[0].key)
+    lines = ["## Table 4.1 in magnitude: what setup would give the thesis's numbers?", "",
+             "`experiments/table4_1_search.toml` (a readings study on Table 4.1's rows only) runs the four rows "
+             "under every combination of " + ", ".join(f"`{a}` ({len(AXIS[a].levels)})"
+                                                                           for a in grid)
+             + " (levels: `afismc list --readings`), the rest as in `experiments/table4_1.toml` (Table 4.1's sine, "
+             "10 s, the default reading, φ = 0.25 rad/s). A setup's score is its worst row, max |log2(ours / "
+             "thesis)|; within 2× on every row is a score ≤ 1.", "",
+             f"**{len(within)} of the {len(setups)} setups in which all four rows ran are within 2× on all four "
+             "rows**"
+             + (f"; the best is {2 ** best['table4_1']['score']:.2f}× off on its worst row." if setups else "."), "",
+             "| rank | " + " | ".join(grid) + " | AFISM / thesis | AFISM+20% / thesis | ISM / thesis | "
+             "ISM+20% / thesis | score |", "|---|" + "---|" * (len(grid) + 5)]
+    for k, r in enumerate(setups[:10], 1):
+        t = r["table4_1"]["rms_rad"]
+        lines.append(f"| {k} | " + " | ".join(level(r, a) for a in grid) + " | "
+                     + " | ".join(f"{t[row] / THESIS_41[row]:.2f}" for row in THESIS_41)
+                     + f" | {r['table4_1']['score']:.2f} |")
+    ratio = [r["table4_1"]["rms_rad"]["AFISM"] / r["table4_1"]["rms_rad"]["ISM"] for r in setups]
+    lines += ["", f"The previous report said two laws that share their nominal dynamics cannot give AFISM 16× below "
+              f"ISM (the thesis's 0.062) as well as the +20 % rows: over these setups AFISM / ISM without "
+              f"uncertainty ranges from {min(ratio):.2g} to {max(ratio):.3g}, so that sentence was false; what it "
+              "takes is read off the best setups above.", "",
+              "Sensitivity of the best setup: its score when one choice changes (the others kept):", "",
+              "| choice | value | score |", "|---|---|---|"]
+    for a in grid:
+        for r in setups:
+            if all(level(r, b) == level(best, b) for b in grid if b != a):
+                lines.append(f"| {a} | {level(r, a)}{' (best)' if r is best else ''} | {r['table4_1']['score']:.2f} |")
+    if thesis_setup:
+        lines += ["", "The best setup is committed as `experiments/table4_1_thesis_setup.toml` "
+                  "(`make experiment NAME=table4_1_thesis_setup`); run on its own:", "",
+                  "| row | ours (rad) | thesis (rad) | ours / thesis | chattering (N·m/s) | saturation |",
+                  "|---|---|---|---|---|---|"]
+        for row, res in thesis_setup.items():
+            m = res.metrics
+            lines.append(f"| {row} | {_g(m['rms_rad'])} | {THESIS_41[row]:g} | {m['rms_rad'] / THESIS_41[row]:.2f} | "
+                         f"{_g(m['chattering_nm_per_s'])} | {m['saturation_fraction']:.3f} |")
+        lines += ["", "Where this setup departs from or contradicts the thesis's own text:", ""]
+        lines += [f"- {n}" for n in _setup_notes(best, grid, thesis_setup)]
+    return lines + [""]
+
+
+def _setup_notes(best: dict, grid: list[str], runs: dict) -> list[str]:
+    """Plain sentences on what the best Table 4.1 setup assumes that the thesis does not say, or denies."""
+    from afismc.studies.readings import AXIS
+
+    c = best["choice"]
+    chat = {row: r.metrics["chattering_nm_per_s"] for row, r in runs.items()}
+    notes = []
+    if c.get("ism_switching") == "sign":
+        notes.append(f"ISM switches by sign(s), as eq. 3.55 prints it, and chatters at {_g(chat['ISM'])} N·m/s "
+                     f"(+20 %: {_g(chat['ISM+20%'])}; AFISM {_g(chat['AFISM'])}), where the thesis calls ISMC "
+                     "\"chattering free\" (§1.1.1, §1.1.2): this setup contradicts that claim.")
+    if c.get("control_period", "1ms") != "1ms":
+        notes.append(f"The controllers run every {c['control_period'].replace('ms', ' ms')} with the physics at 1 ms: "
+                     "the thesis states no sample time (Ch. 4 names only Simulink), so this is a choice, not a "
+                     "finding.")
+    if c.get("plus_20") in ("a11", "a11+motor"):
+        notes.append("\"+20 %\" is read as Fig. 4.11's caption (a11 + 20 %, as joint-1 rotor inertia"
+                     + (", motors delivering 20 % less" if c["plus_20"] == "a11+motor" else "")
+                     + "), not every link's mass and inertia.")
+    for a in ("start", "belief", "t41_amplitude", "base_gains", "gamma"):
+        if a in c and a in grid:
+            notes.append(f"{AXIS[a].question[0].upper() + AXIS[a].question[1:]}: {AXIS[a].level(c[a]).meaning} "
+                         "(the thesis gives none).")
+    notes.append(f"{len(grid)} free choices were searched to fit four numbers: a setup that matches is a possible "
+                 "reading of the thesis, not evidence of the setup it used.")
+    return notes
+
+
+def run_readings(experiments_dir: Path, runs_dir: Path, name: str = "readings") -> dict:
+    """The readings map (a study), analysed.  A finished table of the same plan is reused (a study
+    resumes only into a table whose fingerprint matches, and its rows are the same bit for bit)."""
+    from afismc.studies.readings import analyse as analyse_readings
+
+    exp = load_experiment(experiments_dir / f"{name}.toml")
+    summary = run_study(exp.study, runs_dir, description=exp.description)
+    res = analyse_readings(exp.study, exp.readings, runs_dir / exp.name)       # (written there too)
+    st = summary["study"]
+    res["runs"] = st["runs"]
+    res["timing"] = (f"{st['wall_seconds']:.0f} s on this machine's {os.cpu_count()} cores"
+                     if st["chunks_run"] == st["chunks"] else "resumed here from its finished table; a fresh run "
+                     "takes about 3 minutes on 2 cores")
+    return res
+
+
+def _fig(x, d=3):
+    return "never" if x is None else f"{x:.{d}g}"
+
+
+def readings_section(res: dict, runs_dir: Path, out_dir: Path) -> list[str]:
+    """The open choices, the rule, its pick, the map and each claim's verdict by reading."""
+    from afismc.studies.readings import AXES, RULE, axes_table
+
+    shutil.copy(runs_dir / "readings" / "readings.png", out_dir / "readings_map.png")
+    shutil.copy(runs_dir / "readings" / "readings.json", out_dir / "readings.json")
+    rs = {r["reading"]: r for r in res["readings"]}
+    ch = res["choice"]
+    pick = rs[ch["reading"]]
+    lines = ["", "## What the thesis leaves open: the claims as a map over readings", "",
+             "Every choice the thesis leaves unstated is an axis of named levels, each level with the passage that "
+             "allows it (`afismc list --readings`; `afismc/studies/readings.py`). The first level of each axis is the "
+             "*baseline*, the reading the project shipped before this map (for the shared and setup axes: what each "
+             "experiment file says); * marks a level no printed passage supports.", "",
+             "| axis | scope | level | meaning | passage |", "|---|---|---|---|---|"]
+    last = None
+    for row in axes_table():
+        first = row["axis"] != last
+        last = row["axis"]
+        cell = {k: str(v).replace("|", "\\|") for k, v in row.items()}     # a | in the text is not a column
+        lines.append(f"| {cell['axis'] if first else ''} | {cell['scope'] if first else ''} | "
+                     f"{cell['level']}{' *' if row['departs'] else ''}{' (baseline)' if row['baseline'] else ''}"
+                     f"{' (default)' if row['default'] else ''} | {cell['meaning']} | {cell['passage']} |")
+    n_axes = len(AXES)
+    lines += ["", f"`experiments/readings.toml` (`make experiment NAME=readings`, {res['runs']} runs, "
+              f"{res['timing']}) runs {len(res['readings'])} readings of these {n_axes} axes "
+              "(the baseline, the grid of FIS-2's scales × sign × targets × the gain filter, every other level of "
+              "every axis alone, and the 2019-literal reading), each with ISMC and AFISMC on the design set's "
+              "cells, Table 4.1's rows and Fig. 4.24's steps (0.05 and 0.1 rad, on all joints at once and on each "
+              "joint alone).", "",
+              "**The rule**, written into `experiments/readings.toml` and the README before the study was first "
+              f"run: {RULE}", "",
+              f"**The rule's pick, now the default:** `{ch['reading']}` ({ch['kept']} of {ch['candidates']} "
+              f"candidates passed its clauses): on the design set AFISMC wins {pick['design']['wins']} of "
+              f"{pick['design']['fair']} fair cells, calm in {pick['design']['calm']}, geometric-mean RMS ratio "
+              f"{_g(pick['design']['geomean_rms_ratio'])}; the baseline {rs['baseline']['design']['wins']} of "
+              f"{rs['baseline']['design']['fair']}. Next in the rule's order: "
+              + ", ".join(f"`{r}`" for r in ch["runner_up"]) + ".", "",
+              "![the readings map](readings_map.png)", "",
+              "The map: one row per reading (► the default), its design-set win and calm shares, the log2 of its "
+              "geometric-mean RMS ratio, its Table 4.1 score (worst |log2(ours / thesis)| over the four rows) and "
+              "where Fig. 4.24's claim holds. Every figure: [`reports/readings.json`](readings.json).", ""]
+    lines += ["### AFISMC against ISMC on the design set, by reading", "",
+              "| reading | wins / fair | calm | geo-mean RMS ratio | worst ratio |", "|---|---|---|---|---|"]
+    top = sorted(res["readings"], key=lambda r: (-r["design"]["wins"], r["reading"]))
+    for r in top[:8] + [rs["baseline"], rs["2019-literal"]]:
+        d = r["design"]
+        lines.append(f"| `{r['reading']}`{' (default)' if r is pick else ''} | {d['wins']} / {d['fair']} | "
+                     f"{d['calm']} | {_g(d['geomean_rms_ratio'])} | {_g(d['worst_rms_ratio'])} |")
+    steps = list(pick["fig4_24"])
+    hold_all = [r["reading"] for r in res["readings"] if r["fig4_24"] and all(r["fig4_24_holds"].values())]
+    lines += ["", "### Fig. 4.24 by reading", "",
+              "The claim: AFISMC's rise time (10–90 %) and settling time (2 %) are lower than ISMC's and its "
+              "undershoot is not higher, on every joint that steps. Under the default reading:", "",
+              "| step | joint | rise AFISMC / ISMC (s) | settling AFISMC / ISMC (s) | undershoot AFISMC / ISMC (%) | "
+              "overshoot AFISMC / ISMC (%) | holds |", "|---|---|---|---|---|---|---|"]
+    for w in steps:
+        for j, f in pick["fig4_24"][w]["joints"].items():
+            a, i = f["afismc"], f["ismc"]
+            lines.append(f"| {w} | {j} | {_fig(a['rise_time_s'])} / {_fig(i['rise_time_s'])} | "
+                         f"{_fig(a['settling_time_s'])} / {_fig(i['settling_time_s'])} | "
+                         f"{_fig(a['undershoot_pct'])} / {_fig(i['undershoot_pct'])} | "
+                         f"{_fig(a['overshoot_pct'])} / {_fig(i['overshoot_pct'])} | {'yes' if f['holds'] else 'no'} |")
+    n_pick = sum(pick["fig4_24_holds"].values())
+    lines += ["", f"Under the default reading the claim holds on {n_pick} of {len(steps)} steps. Readings under "
+              f"which it holds on every step: {len(hold_all)} of {len(res['readings'])}"
+              + (": " + ", ".join(f"`{r}`" for r in hold_all[:12]) + (" ..." if len(hold_all) > 12 else "")
+                 if hold_all else "") + ". Per step, the readings under which it holds:", "",
+              "| step | readings where the claim holds | of which candidates of the rule |", "|---|---|---|"]
+    for w in steps:
+        held = [r for r in res["readings"] if r["fig4_24_holds"].get(w)]
+        cand = [r for r in held if r["scope"] in (["afismc"], ["baseline"])]
+        lines.append(f"| {w} | {len(held)} | {len(cand)} |")
+    lines += [""]
+    return lines

@@ -1,0 +1,487 @@
+"""The thesis's two fuzzy systems (§3.2.2), built with scikit-fuzzy and evaluated exactly and fast.
+
+Rule data (verbatim, in one place):
+
+* :data:`FIS1_RULES`  Table 3.3: sliding variable s -> switching output, monotone NB->LL ... PB->LR.
+* :data:`KP_TABLE`, :data:`KI_TABLE`  Tables 3.4 and 3.5: rows de (NB..PB), columns e (NB..PB).
+* :data:`RULE_LIST_AS_PRINTED`  the 25 rules listed in §3.2.2.2, exactly as printed (three have
+  mislabelled antecedents and one consequent disagrees with Table 3.5; the tables are used).
+
+Membership sets are triangular, evenly spaced over each universe (the end sets are shoulders), as
+§3.2.2 Step 2-3 describe.  Inference is Mamdani: AND = min, implication = min (clip), aggregation
+= max, centroid defuzzification; inputs beyond a universe are clipped to it.
+
+:class:`FuzzySystem` is the exact evaluator.  It reproduces scikit-fuzzy's
+``ControlSystemSimulation`` numerically: scikit-fuzzy samples each output universe, adds the
+points where each clipped set meets its cut, and integrates the piecewise-linear interpolant of
+the aggregate through those points exactly.  Two implementations, equal to each other and to
+scikit-fuzzy to 1e-9 (tests), the second being the one controllers call:
+
+* :meth:`FuzzySystem.reference`: numpy, transcribing that algorithm point by point (every sample
+  plus two cut points per set, sorted, trapezoids);
+* :meth:`FuzzySystem.__call__`: a compiled (numba) kernel over all elements of a batch in one
+  call.  With evenly spaced triangles only two sets overlap between neighbouring peaks, where the
+  aggregate is f(u) = max(min(c_i, 1 - u), min(c_j, u)) (u in [0, 1] across the interval).  Its
+  interpolant through scikit-fuzzy's points is linear except at the cut points 1 - c_i and c_j
+  and at the samples that bracket f's other kinks (u = 1/2, c_i, 1 - c_j); integrating between
+  those few points gives the same area and moment as integrating over every sample, and
+  intervals where no set fires contribute exactly nothing and are skipped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from afismc.config import param
+from afismc.errors import ConfigError
+
+FIS1_INPUT_SETS = ("NB", "NM", "NS", "Z", "PS", "PM", "PB")
+FIS1_OUTPUT_SETS = ("LL", "LM", "LS", "Z", "SR", "MR", "LR")
+#: Table 3.3 (the table prints "MM" for NM and the text "ML"/"SL" for LM/LS; same sets).
+FIS1_RULES = {"NB": "LL", "NM": "LM", "NS": "LS", "Z": "Z", "PS": "SR", "PM": "MR", "PB": "LR"}
+
+FIS2_INPUT_SETS = ("NB", "N", "Z", "P", "PB")
+#: output sets in rising order, read from Table 3.4's middle row (Z, PS, PM, P, PB)
+FIS2_OUTPUT_SETS = ("Z", "PS", "PM", "P", "PB")
+
+#: Table 3.4, K_p: KP_TABLE[de][e]
+KP_TABLE = {
+    "NB": {"NB": "Z", "N": "Z", "Z": "Z", "P": "PS", "PB": "PM"},
+    "N": {"NB": "Z", "N": "PS", "Z": "PS", "P": "PS", "PB": "PM"},
+    "Z": {"NB": "Z", "N": "PS", "Z": "PM", "P": "P", "PB": "PB"},
+    "P": {"NB": "PM", "N": "P", "Z": "P", "P": "P", "PB": "PB"},
+    "PB": {"NB": "PM", "N": "P", "Z": "PB", "P": "PB", "PB": "PB"},
+}
+#: Table 3.5, K_i: KI_TABLE[de][e]
+KI_TABLE = {
+    "NB": {"NB": "PB", "N": "Z", "Z": "PM", "P": "PS", "PB": "Z"},
+    "N": {"NB": "PB", "N": "P", "Z": "P", "P": "PM", "PB": "Z"},
+    "Z": {"NB": "P", "N": "P", "Z": "PM", "P": "PS", "PB": "Z"},
+    "P": {"NB": "PM", "N": "P", "Z": "PS", "P": "PS", "PB": "Z"},
+    "PB": {"NB": "PM", "N": "PS", "Z": "Z", "P": "Z", "PB": "Z"},
+}
+#: §3.2.2.2's rule list as printed: (e, de, kp, ki)
+RULE_LIST_AS_PRINTED = (
+    ("NB", "NB", "Z", "PB"), ("Z", "NB", "Z", "Z"), ("Z", "NB", "Z", "PB"), ("P", "NB", "PS", "PS"),
+    ("PB", "NB", "PM", "Z"), ("NB", "N", "Z", "PB"), ("N", "N", "PS", "P"), ("Z", "N", "PS", "P"),
+    ("P", "Z", "PS", "PM"), ("PB", "Z", "PM", "Z"), ("NB", "Z", "Z", "P"), ("N", "Z", "PS", "P"),
+    ("Z", "Z", "PM", "PM"), ("P", "Z", "P", "PS"), ("PB", "Z", "PB", "Z"), ("NB", "P", "PM", "PM"),
+    ("N", "P", "P", "P"), ("Z", "P", "P", "PS"), ("P", "P", "P", "PS"), ("PB", "P", "PB", "Z"),
+    ("NB", "PB", "PM", "PM"), ("N", "PB", "P", "PS"), ("Z", "PB", "PB", "Z"), ("P", "PB", "PB", "Z"),
+    ("PB", "PB", "PB", "Z"),
+)
+
+
+@dataclass(frozen=True)
+class Universe:
+    """A sampled universe of discourse: ``n_points`` evenly spaced on [lo, hi]."""
+    lo: float = param(-0.01, doc="lower end, in the units of what it scales (normalised, 1)")
+    hi: float = param(0.01, doc="upper end, in the units of what it scales (normalised, 1)")
+    n_points: int = param(241, ge=3, le=100_001, doc="samples; n_points - 1 must be a multiple of (sets - 1)")
+
+    def samples(self) -> np.ndarray:
+        return np.linspace(self.lo, self.hi, self.n_points)
+
+    def check(self, n_sets: int, what: str) -> None:
+        if not self.hi > self.lo:
+            raise ConfigError(f"{what}: universe hi = {self.hi} must exceed lo = {self.lo}")
+        if (self.n_points - 1) % (n_sets - 1):
+            raise ConfigError(f"{what}: n_points = {self.n_points} must be 1 + a multiple of "
+                              f"{n_sets - 1} so that the {n_sets} set vertices lie on samples")
+
+
+def triangle_vertices(universe: Universe, n_sets: int) -> np.ndarray:
+    """(n_sets, 3) vertices [a, b, c] of evenly spaced triangles, shoulders at the ends."""
+    x = universe.samples()
+    step = (universe.n_points - 1) // (n_sets - 1)
+    peaks = x[::step]
+    a = np.concatenate([[peaks[0]], peaks[:-1]])
+    c = np.concatenate([peaks[1:], [peaks[-1]]])
+    return np.stack([a, peaks, c], axis=-1)
+
+
+def _tri(x: np.ndarray, abc: np.ndarray) -> np.ndarray:
+    """Membership of x (shape (...)) in each triangle of abc (T, 3): shape (..., T)."""
+    a, b, c = abc[:, 0], abc[:, 1], abc[:, 2]
+    x = x[..., None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        up = np.where(b > a, (x - a) / np.where(b > a, b - a, 1.0), np.where(x >= a, 1.0, 0.0))
+        down = np.where(c > b, (c - x) / np.where(c > b, c - b, 1.0), np.where(x <= c, 1.0, 0.0))
+    return np.clip(np.minimum(up, down), 0.0, 1.0)
+
+
+class FuzzySystem:
+    """A Mamdani system with one or two inputs and one or more outputs, evaluated vectorised.
+
+    Args:
+        input_universes: one :class:`Universe` per input.
+        input_sets: the set names of each input, in rising order.
+        output_universes / output_sets: likewise for each output.
+        rules: tuples (input labels..., output labels...), one per rule.
+    """
+
+    def __init__(self, input_universes, input_sets, output_universes, output_sets, rules):
+        self.input_universes = tuple(input_universes)
+        self.input_sets = tuple(tuple(s) for s in input_sets)
+        self.output_universes = tuple(output_universes)
+        self.output_sets = tuple(tuple(s) for s in output_sets)
+        self.rules = tuple(tuple(r) for r in rules)
+        n_in, n_out = len(self.input_sets), len(self.output_sets)
+        if n_in not in (1, 2):
+            raise ValueError("one or two inputs")
+        for u, s in zip(self.input_universes + self.output_universes, self.input_sets + self.output_sets):
+            u.check(len(s), "fuzzy universe")
+            if len(s) > _MAX_SETS:
+                raise ValueError(f"at most {_MAX_SETS} sets per variable, got {len(s)}")
+        if len(self.output_sets) > 2:
+            raise ValueError("at most two outputs")
+        self._in_abc = [triangle_vertices(u, len(s)) for u, s in zip(self.input_universes, self.input_sets)]
+        self._out_abc = [triangle_vertices(u, len(s)) for u, s in zip(self.output_universes, self.output_sets)]
+        self._out_x = [u.samples() for u in self.output_universes]
+        self._in_lo = np.array([u.lo for u in self.input_universes])
+        self._in_hi = np.array([u.hi for u in self.input_universes])
+        # rule -> antecedent set indices; per output, a mask (n_rules, n_out_sets)
+        self._ante = np.array([[self.input_sets[i].index(r[i]) for i in range(n_in)] for r in self.rules])
+        self._masks = []
+        for o in range(n_out):
+            mask = np.zeros((len(self.rules), len(self.output_sets[o])), dtype=bool)
+            for k, r in enumerate(self.rules):
+                mask[k, self.output_sets[o].index(r[n_in + o])] = True
+            self._masks.append(mask)
+        # tables for the compiled kernel.  Floats (2 + n_out, 4): rows 0-1 the inputs (lo, hi,
+        # n_sets, 0), then the outputs (lo, hi, n_sets, samples between neighbouring peaks).
+        # Integers (n_rules + n0 n1 + 1, 2 + n_out): first the rules, sorted by their antecedent
+        # pair (s0, s1): antecedent set of each input, then consequent set of each output; then an
+        # index, row n_rules + s0 n1 + s1 column 0 holding the first rule of pair (s0, s1) (the last
+        # row: n_rules), so that the kernel visits only the rules of the <= 4 pairs an input fires.
+        # One input is stored as two equal inputs (min(mu, mu) = mu).
+        ins = [(u.lo, u.hi, len(s), 0.0) for u, s in zip(self.input_universes, self.input_sets)]
+        outs = [(u.lo, u.hi, len(s), (u.n_points - 1) // (len(s) - 1))
+                for u, s in zip(self.output_universes, self.output_sets)]
+        self._k_f = np.array((ins * 2 if n_in == 1 else ins) + outs, dtype=float)
+        ante = self._ante if n_in == 2 else np.repeat(self._ante, 2, axis=1)
+        cons = np.array([[self.output_sets[o].index(r[n_in + o]) for o in range(n_out)]
+                         for r in self.rules])
+        rules = np.concatenate([ante, cons], axis=1)
+        n0, n1 = len(self.input_sets[0]), len(self.input_sets[-1])
+        rules = rules[np.lexsort((rules[:, 1], rules[:, 0]))]        # by pair; max is order-free
+        pair = rules[:, 0] * n1 + rules[:, 1]
+        index = np.zeros((n0 * n1 + 1, rules.shape[1]), dtype=np.int64)
+        index[:, 0] = np.searchsorted(pair, np.arange(n0 * n1 + 1))
+        self._k_i = np.ascontiguousarray(np.concatenate([rules, index]), dtype=np.int64)
+
+    @property
+    def n_inputs(self) -> int:
+        return len(self.input_sets)
+
+    def cuts(self, *inputs: np.ndarray) -> list[np.ndarray]:
+        """Activation (cut level) of every output set: per output, shape (..., n_sets)."""
+        if len(inputs) != self.n_inputs:
+            raise ValueError(f"expected {self.n_inputs} inputs, got {len(inputs)}")
+        mus = []
+        for i, x in enumerate(inputs):
+            x = np.clip(np.asarray(x, dtype=float), self._in_lo[i], self._in_hi[i])
+            mus.append(_tri(x, self._in_abc[i]))
+        if self.n_inputs == 1:
+            act = mus[0][..., self._ante[:, 0]]
+        else:
+            act = np.minimum(mus[0][..., self._ante[:, 0]], mus[1][..., self._ante[:, 1]])
+        return [np.max(np.where(mask, act[..., None], 0.0), axis=-2) for mask in self._masks]
+
+    def reference(self, *inputs: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Crisp outputs (centroid) by the point-by-point numpy transcription (slow; an oracle)."""
+        outs = []
+        for o, cut in enumerate(self.cuts(*inputs)):
+            outs.append(_centroid(self._out_x[o], self._out_abc[o], cut))
+        return tuple(outs)
+
+    def __call__(self, *inputs: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Crisp outputs (centroid), each of the inputs' broadcast shape (compiled kernel)."""
+        if len(inputs) != self.n_inputs:
+            raise ValueError(f"expected {self.n_inputs} inputs, got {len(inputs)}")
+        arrays = np.broadcast_arrays(*[np.asarray(x, dtype=float) for x in inputs])
+        shape = arrays[0].shape
+        x0 = np.ascontiguousarray(arrays[0]).reshape(-1)
+        x1 = np.ascontiguousarray(arrays[-1]).reshape(-1)
+        out = np.empty((x0.size, len(self.output_sets)))
+        self.evaluate_into(x0, x1, out)
+        return tuple(out[:, o].reshape(shape) for o in range(out.shape[1]))
+
+    @property
+    def tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """(floats, integers): the two arrays the compiled kernel reads (see ``__init__``).
+
+        Pass them to :func:`eval_one` from compiled code.
+        """
+        return (self._k_f, self._k_i)
+
+    def evaluate_into(self, x0: np.ndarray, x1: np.ndarray, out: np.ndarray) -> None:
+        """The kernel on flat float64 inputs (N,) (x1 = x0 for one input); writes out (N, n_outputs).
+
+        No allocation and no checks beyond numba's: the call for hot loops.
+        """
+        if x0.size >= PARALLEL_MIN:
+            _fis_kernel_parallel(x0, x1, self._k_f, self._k_i, out, numba.get_num_threads())
+        else:
+            _fis_kernel(x0, x1, self._k_f, self._k_i, out)
+
+
+def _centroid(x: np.ndarray, abc: np.ndarray, cut: np.ndarray) -> np.ndarray:
+    """Centroid of max_t min(cut_t, tri_t) as scikit-fuzzy integrates it (see module docstring)."""
+    shape = cut.shape[:-1]
+    a, b, c = abc[:, 0], abc[:, 1], abc[:, 2]
+    left = a + cut * (b - a)
+    right = c - cut * (c - b)
+    pts = np.concatenate([np.broadcast_to(x, shape + x.shape), left, right], axis=-1)
+    pts.sort(axis=-1)
+    mf = np.max(np.minimum(cut[..., None, :], _tri(pts, abc)), axis=-1)
+    x1, x2 = pts[..., :-1], pts[..., 1:]
+    y1, y2 = mf[..., :-1], mf[..., 1:]
+    h = x2 - x1
+    area = 0.5 * h * (y1 + y2)
+    moment = x1 * area + h * h * (y1 + 2.0 * y2) / 6.0
+    total = area.sum(axis=-1)
+    return moment.sum(axis=-1) / np.fmax(total, np.finfo(float).eps)
+
+
+# --- the compiled kernel ----------------------------------------------------------------------
+
+#: elements from which the kernel runs on all cores
+PARALLEL_MIN = 512
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _memberships(x, lo, hi, n_sets, mu):
+    """Memberships of x in n_sets evenly spaced triangles on [lo, hi] (x clipped), into mu; returns
+    i, the lower of the two neighbouring sets x is in (every other membership is 0)."""
+    for t in range(n_sets):
+        mu[t] = 0.0
+    if x < lo:
+        x = lo
+    elif x > hi:
+        x = hi
+    r = (x - lo) / (hi - lo) * (n_sets - 1)
+    i = int(np.floor(r))
+    if i >= n_sets - 1:
+        i = n_sets - 2
+    if i < 0:                                         # x not a number: stay inside mu
+        i = 0
+    frac = r - i
+    mu[i] = 1.0 - frac
+    mu[i + 1] = frac
+    return i
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _f(u, ci, cj):
+    """The aggregate between neighbouring peaks: max(min(ci, 1 - u), min(cj, u))."""
+    a = 1.0 - u
+    if ci < a:
+        a = ci
+    b = u
+    if cj < b:
+        b = cj
+    return a if a > b else b
+
+
+@numba.njit(cache=True, nogil=True)
+def _centroid_fast(cut, n_sets, lo, hi, step, q):
+    """Centroid of the clipped, max-aggregated triangles (cut (n_sets,)), as scikit-fuzzy has it."""
+    w = (hi - lo) / (n_sets - 1)                     # distance between neighbouring peaks
+    area = 0.0
+    moment = 0.0
+    for i in range(n_sets - 1):
+        ci = cut[i]
+        cj = cut[i + 1]
+        if ci <= 0.0 and cj <= 0.0:
+            continue
+        # the points between which the interpolant through scikit-fuzzy's points is linear
+        q[0] = 0.0
+        if ci <= 0.0:                                # f = min(cj, u): one kink, at cut point cj
+            q[1] = cj
+            q[2] = 1.0
+            m = 3
+        elif cj <= 0.0:                              # f = min(ci, 1 - u): one kink, at 1 - ci
+            q[1] = 1.0 - ci
+            q[2] = 1.0
+            m = 3
+        else:
+            # f = max(A, B), A = min(ci, 1 - u) falling, B = min(cj, u) rising: they cross once,
+            # at u*; left of it f = A (kink at the cut point 1 - ci), right of it f = B (kink at
+            # the cut point cj).  u* itself is generally not one of scikit-fuzzy's points, so
+            # there the interpolant is the chord between its neighbouring points pl <= u* <= pr.
+            if ci <= cj and ci <= 0.5:
+                us = ci                              # A's plateau meets B's rising edge
+            elif ci >= 0.5 and cj >= 0.5:
+                us = 0.5                             # the two edges meet
+            else:
+                us = 1.0 - cj                        # A's falling edge meets B's plateau
+            fl = np.floor(us * step)
+            pl = fl / step
+            pr = min(fl + 1.0, step) / step
+            a_cut = 1.0 - ci
+            b_cut = cj
+            lo1 = lo2 = hi1 = hi2 = -1.0             # the cut points below / above u*, in order
+            for c in (a_cut, b_cut):
+                if c <= us:
+                    if c > pl:
+                        pl = c
+                    if lo1 < 0.0:
+                        lo1 = c
+                    elif c < lo1:
+                        lo2 = lo1
+                        lo1 = c
+                    else:
+                        lo2 = c
+                else:
+                    if c < pr:
+                        pr = c
+                    if hi1 < 0.0:
+                        hi1 = c
+                    elif c < hi1:
+                        hi2 = hi1
+                        hi1 = c
+                    else:
+                        hi2 = c
+            m = 1
+            for c in (lo1, lo2):
+                if c >= 0.0:
+                    q[m] = c
+                    m += 1
+            q[m] = pl
+            q[m + 1] = pr
+            m += 2
+            for c in (hi1, hi2):
+                if c >= 0.0:
+                    q[m] = c
+                    m += 1
+            q[m] = 1.0
+            m += 1
+        a_u = 0.0
+        m_u = 0.0
+        u1 = q[0]
+        y1 = _f(u1, ci, cj)
+        for a in range(1, m):
+            u2 = q[a]
+            y2 = _f(u2, ci, cj)
+            h = u2 - u1
+            if h > 0.0:
+                seg = 0.5 * h * (y1 + y2)
+                a_u += seg
+                m_u += u1 * seg + h * h * (y1 + 2.0 * y2) / 6.0
+            u1 = u2
+            y1 = y2
+        p_i = lo + i * w
+        area += w * a_u
+        moment += w * (p_i * a_u + w * m_u)
+    if area < 2.220446049250313e-16:
+        area = 2.220446049250313e-16
+    return moment / area
+
+
+_MAX_SETS = 16
+
+
+@numba.njit(cache=True, nogil=True)
+def eval_one(x0, x1, kf, ki, mu0, mu1, cut, q, out, row):
+    """One evaluation (inputs x0, x1; x1 = x0 for one input) into out[row, :n_outputs].
+
+    Only the rules of the (at most four) antecedent pairs the inputs fire are visited, through the
+    index of the integer table; every other rule's activation is 0 and changes no cut."""
+    n0, n1 = int(kf[0, 2]), int(kf[1, 2])
+    i0 = _memberships(x0, kf[0, 0], kf[0, 1], n0, mu0)
+    i1 = _memberships(x1, kf[1, 0], kf[1, 1], n1, mu1)
+    n_out = kf.shape[0] - 2
+    for o in range(n_out):
+        for t in range(int(kf[2 + o, 2])):
+            cut[o, t] = 0.0
+    first = ki.shape[0] - n0 * n1 - 1                 # the index's first row
+    for s0 in range(i0, i0 + 2):
+        for s1 in range(i1, i1 + 2):
+            p = first + s0 * n1 + s1
+            for r in range(ki[p, 0], ki[p + 1, 0]):
+                act = min(mu0[s0], mu1[s1])
+                if act > 0.0:
+                    for o in range(n_out):
+                        c = ki[r, 2 + o]
+                        if act > cut[o, c]:
+                            cut[o, c] = act
+    for o in range(n_out):
+        out[row, o] = _centroid_fast(cut[o], int(kf[2 + o, 2]), kf[2 + o, 0], kf[2 + o, 1],
+                                     kf[2 + o, 3], q)
+
+
+@numba.njit(cache=True, nogil=True)
+def _fis_kernel(x0, x1, kf, ki, out):
+    mu0, mu1, cut, q, _ = scratch_arrays()
+    for n in range(x0.shape[0]):
+        eval_one(x0[n], x1[n], kf, ki, mu0, mu1, cut, q, out, n)
+
+
+@numba.njit(cache=True, parallel=True)
+def _fis_kernel_parallel(x0, x1, kf, ki, out, n_chunks):
+    size = (x0.shape[0] + n_chunks - 1) // n_chunks
+    for c in numba.prange(n_chunks):
+        mu0, mu1, cut, q, _ = scratch_arrays()
+        for n in range(c * size, min((c + 1) * size, x0.shape[0])):
+            eval_one(x0[n], x1[n], kf, ki, mu0, mu1, cut, q, out, n)
+
+
+@numba.njit(cache=True, nogil=True)
+def scratch_arrays():
+    """Work arrays of :func:`eval_one`: memberships (2x), cuts, points, one output row."""
+    return (np.empty(16), np.empty(16), np.empty((2, 16)), np.empty(16), np.empty((1, 2)))
+
+
+
+# --- the thesis's two systems ------------------------------------------------------------------
+
+def fis1(input_universe: Universe = Universe(), output_universe: Universe = Universe()) -> FuzzySystem:
+    """FIS-1 (Table 3.3): s -> switching output, 7 sets each."""
+    rules = [(k, v) for k, v in FIS1_RULES.items()]
+    return FuzzySystem([input_universe], [FIS1_INPUT_SETS], [output_universe], [FIS1_OUTPUT_SETS], rules)
+
+
+def fis2_rules() -> list[tuple[str, str, str, str]]:
+    """The 25 rules of Tables 3.4/3.5 as (e, de, kp, ki)."""
+    return [(e, de, KP_TABLE[de][e], KI_TABLE[de][e]) for de in FIS2_INPUT_SETS for e in FIS2_INPUT_SETS]
+
+
+def fis2(e_universe: Universe = Universe(), de_universe: Universe = Universe(),
+         kp_universe: Universe = Universe(), ki_universe: Universe = Universe()) -> FuzzySystem:
+    """FIS-2 (Tables 3.4, 3.5): (e, de) -> (Kp, Ki), 5 sets each, 25 rules."""
+    return FuzzySystem([e_universe, de_universe], [FIS2_INPUT_SETS, FIS2_INPUT_SETS],
+                       [kp_universe, ki_universe], [FIS2_OUTPUT_SETS, FIS2_OUTPUT_SETS], fis2_rules())
+
+
+def to_skfuzzy(system: FuzzySystem):
+    """The same system as a scikit-fuzzy ``ControlSystem`` (the reference implementation).
+
+    Returns (control_system, input_labels, output_labels).
+    """
+    import skfuzzy as fuzz
+    from skfuzzy import control as ctrl
+
+    ins, outs = [], []
+    for i, (u, sets) in enumerate(zip(system.input_universes, system.input_sets)):
+        var = ctrl.Antecedent(u.samples(), f"in{i}")
+        for name, abc in zip(sets, triangle_vertices(u, len(sets))):
+            var[name] = fuzz.trimf(var.universe, abc)
+        ins.append(var)
+    for o, (u, sets) in enumerate(zip(system.output_universes, system.output_sets)):
+        var = ctrl.Consequent(u.samples(), f"out{o}", defuzzify_method="centroid")
+        for name, abc in zip(sets, triangle_vertices(u, len(sets))):
+            var[name] = fuzz.trimf(var.universe, abc)
+        outs.append(var)
+    rules = []
+    n_in = system.n_inputs
+    for r in system.rules:
+        ante = ins[0][r[0]]
+        for i in range(1, n_in):
+            ante = ante & ins[i][r[i]]
+        cons = [outs[o][r[n_in + o]] for o in range(len(outs))]
+        rules.append(ctrl.Rule(ante, cons if len(cons) > 1 else cons[0]))
+    return ctrl.ControlSystem(rules), [v.label for v in ins], [v.label for v in outs]

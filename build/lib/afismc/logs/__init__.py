@@ -1,0 +1,1 @@
+"""Logs of a run: the MCAP record and the Rerun recording."""

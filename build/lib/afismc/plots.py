@@ -1,0 +1,160 @@
+"""PNG plots of runs (matplotlib).
+
+Figures are :class:`matplotlib.figure.Figure` objects drawn by their own Agg canvas, not through
+``pyplot``: importing or calling afismc never chooses or changes the caller's matplotlib backend,
+and no figure stays registered with ``pyplot`` after it is saved.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from afismc.files import atomic
+from afismc.signals import KI, KP, Q_DES_RAD, Q_RAD, TAU_CMD_NM, TAU_NOMINAL, TAU_SWITCHING, S, ctrl, is_ctrl, law_name
+
+#: the controller signals the figures draw in their own rows; every other ``ctrl_<name>`` a law
+#: records (a user's law's, say) gets a row of its own, named after it
+DRAWN_SIGNALS = (ctrl(TAU_NOMINAL), ctrl(TAU_SWITCHING), ctrl(S), ctrl(KP), ctrl(KI))
+
+
+def other_signals(sig: dict) -> list[str]:
+    """The controller signals of ``sig`` (``ctrl_<name>``) outside :data:`DRAWN_SIGNALS`, sorted."""
+    return sorted(k for k in sig if is_ctrl(k) and k not in DRAWN_SIGNALS)
+
+
+def case_figure(result, path: Path) -> Path:
+    """theta_d and theta per joint, e, tau (with nominal and switching parts), s, scheduled gains,
+    and a row for each other signal the law records."""
+    sig, t = result.signals, result.t_s
+    n = sig[Q_RAD].shape[1]
+    rows = [("q", "angle (rad)"), ("e", "error e = q - q_d (rad)"), ("tau", "torque (N m)")]
+    if ctrl(S) in sig:
+        rows.append(("s", "sliding variable s (rad/s)"))
+    if ctrl(KP) in sig:
+        rows.append(("gains", "scheduled gains"))
+    rows += [(k, law_name(k)) for k in other_signals(sig)]
+    fig, axes = subplots(len(rows), n, figsize=(4.2 * n, 2.3 * len(rows)), sharex=True, squeeze=False)
+    for j in range(n):
+        for r, (key, label) in enumerate(rows):
+            ax = axes[r, j]
+            if key == "q":
+                ax.plot(t, sig[Q_DES_RAD][:, j], "k--", lw=1, label="q_d")
+                ax.plot(t, sig[Q_RAD][:, j], lw=1.2, label="q")
+            elif key == "e":
+                ax.plot(t, sig[Q_RAD][:, j] - sig[Q_DES_RAD][:, j], lw=1)
+            elif key == "tau":
+                ax.plot(t, sig[TAU_CMD_NM][:, j], lw=1.2, label="tau")
+                if ctrl(TAU_NOMINAL) in sig:
+                    ax.plot(t, sig[ctrl(TAU_NOMINAL)][:, j], lw=0.8, label="tau_0 (nominal)")
+                if ctrl(TAU_SWITCHING) in sig:
+                    ax.plot(t, sig[ctrl(TAU_SWITCHING)][:, j], lw=0.8, label="tau_1 (switching)")
+            elif key == "s":
+                ax.plot(t, sig[ctrl(S)][:, j], lw=1)
+            elif key == "gains":
+                ax.plot(t, sig[ctrl(KP)][:, j], lw=1, label="Kp (1/s)")
+                ax2 = ax.twinx()
+                ax2.plot(t, sig[ctrl(KI)][:, j], "C1", lw=1, label="Ki (1/s^2)")
+                ax2.set_ylabel("Ki (1/s^2)", color="C1")
+            elif is_ctrl(key):
+                ax.plot(t, sig[key][:, j], lw=1)
+            if j == 0:
+                ax.set_ylabel(label)
+            if r == 0:
+                ax.set_title(f"joint {j + 1}")
+            if j == n - 1 and key in ("q", "tau", "gains"):
+                ax.legend(fontsize=7, loc="best")
+            ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("t (s)")
+    c = result.case
+    title = f"{c.name}: {c.controller}, belief {c.belief}, uncertainty {c.uncertainty.label()}"
+    if result.metrics:
+        title += f"  -  RMS {result.metrics['rms_rad']:.3g} rad"
+    if result.error:
+        title += f"  -  FAILED: {result.error}"
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    save_png(fig, path, 90)
+    return path
+
+
+def compare_figure(results, path: Path, title: str) -> Path:
+    """Tracking error of every case, per joint, on one figure."""
+    n = results[0].signals[Q_RAD].shape[1]
+    fig, axes = subplots(1, n, figsize=(4.4 * n, 3.2), squeeze=False)
+    for res in results:
+        e = res.e_rad()
+        for j in range(n):
+            axes[0, j].plot(res.t_s, e[:, j], lw=1, label=res.case.name)
+    for j in range(n):
+        axes[0, j].set_title(f"joint {j + 1}: e = q - q_d (rad)")
+        axes[0, j].set_xlabel("t (s)")
+        axes[0, j].grid(alpha=0.3)
+    axes[0, -1].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    save_png(fig, path, 90)
+    return path
+
+
+def step_figure(results, path: Path, joint: int, title: str) -> Path:
+    """Step responses of several cases on one joint (Fig. 4.24 style)."""
+    fig, ax = subplots(figsize=(6, 3.6))
+    first = results[0]
+    ax.plot(first.t_s, first.signals[Q_DES_RAD][:, joint], "k--", lw=1, label="q_d")
+    for res in results:
+        ax.plot(res.t_s, res.signals[Q_RAD][:, joint], lw=1.2, label=res.case.name)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel(f"q{joint + 1} (rad)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    save_png(fig, path, 90)
+    return path
+
+
+def histogram(values: np.ndarray, path: Path, xlabel: str, title: str) -> Path:
+    fig, ax = subplots(figsize=(6, 3.6))
+    ax.hist(values, bins=40)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("runs")
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    save_png(fig, path, 90)
+    return path
+
+
+def montecarlo_figure(values: dict, path, title: str):
+    """Overlaid histograms of one metric per controller (log-spaced bins)."""
+    fig, ax = subplots(figsize=(7, 3.6))
+    allv = np.concatenate([np.asarray(v) for v in values.values()])
+    bins = np.geomspace(allv.min() * 0.95, allv.max() * 1.05, 40)
+    for name, v in values.items():
+        ax.hist(v, bins=bins, alpha=0.55, label=f"{name} (median {np.median(v):.3g} rad)")
+    ax.set_xscale("log")
+    ax.set_xlabel("joint RMS error (rad)")
+    ax.set_ylabel("runs")
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    save_png(fig, path, 110)
+    return path
+
+
+def subplots(*args, figsize: tuple[float, float], **kwargs):
+    """``(figure, axes)`` as ``pyplot.subplots`` gives them, on a figure of its own that no
+    backend or ``pyplot`` state knows of (saved by :func:`save_png`)."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(*args, **kwargs)
+
+
+def save_png(fig, path: Path, dpi: int) -> Path:
+    """Save a figure whole or not at all (a temporary name, then a rename)."""
+    with atomic(Path(path)) as tmp:
+        fig.savefig(tmp, dpi=dpi, format="png")
+    return Path(path)
+

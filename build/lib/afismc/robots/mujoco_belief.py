@@ -1,0 +1,199 @@
+"""The belief ``"mujoco"``: a second MuJoCo model of the arm, evaluated inside the compiled tick.
+
+Any robot has it, including an arm read from its MJCF alone: the controller's M(q) and
+N(q, dq) = C(q, dq) dq + g(q) come from MuJoCo's own algorithms on a model of its own (never the
+plant's ``MjData``), called through MuJoCo's C API from compiled code (:mod:`afismc.robots.mjc`):
+
+* M(q): ``mj_kinematics``, ``mj_comPos``, ``mj_makeM`` (composite rigid bodies, plus the joints'
+  armature), ``mj_fullM``;
+* N(q, dq): ``mj_comVel`` and ``mj_rne`` with ``flg_acc = 0``, minus ``qfrc_passive`` (joint
+  damping and springs, ``mj_passive``) when ``friction`` is on; dry friction (``frictionloss``) is
+  a constraint in MuJoCo, not a force of the state, and no belief models it;
+* g(q): the same at dq = 0, without passive forces.
+
+The model is made wrong on purpose by :class:`MujocoBeliefOptions`: another MJCF of the same
+joints (``mjcf``), mass and inertia scales per link, joint friction and armature on or off.  It
+is welded like the plant (same joints, same angles).  Tested against the analytic beliefs (the
+planar arm's corrected model, the PUMA's Newton-Euler model) and against Pinocchio.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+import mujoco
+import numba
+import numpy as np
+
+from afismc.config import param
+from afismc.errors import ConfigError
+from afismc.robots.beliefs import BeliefKernels
+from afismc.robots.mjc import mj_comPos, mj_comVel, mj_fullM, mj_kinematics, mj_makeM, mj_passive, mj_rne
+from afismc.robots.robot import Robot, build_spec, robot_from_mjcf
+
+
+@dataclass(frozen=True)
+class MujocoBeliefOptions:
+    """How the controller's MuJoCo model differs from the plant's MJCF (the table ``belief_model``)."""
+    mjcf: str | None = param(None, doc="another MJCF of the same joints (a path relative to the experiment "
+                                       "file); None: the plant's own file")
+    mass_scale: tuple[float, ...] = param((1.0,), gt=0.0, doc="factor on each link's mass, 1 (one, or one per link)")
+    inertia_scale: tuple[float, ...] = param((1.0,), gt=0.0, doc="factor on each link's inertia, 1")
+    friction: bool = param(True, doc="the file's viscous joint damping (and springs) in N(q, dq)")
+    armature: bool = param(True, doc="the file's joint armature (rotor inertia, kg m^2) in M(q)")
+
+
+class _Variant(NamedTuple):
+    """The plant-option fields :func:`build_spec` reads, for the belief's own model."""
+    mass_scale: tuple
+    inertia_scale: tuple
+    damping_nm_s_per_rad: tuple | None
+    frictionloss_nm: tuple | None
+    armature_kg_m2: tuple | None
+    weld: tuple
+    weld_rad: tuple
+    timestep_s: None = None
+    integrator: str = "file"
+
+
+class MjBeliefView(NamedTuple):
+    """What the compiled kernels read and write of the belief's model: its addresses, live
+    arrays of its ``MjData`` and scratch arrays of its own (all resolved once)."""
+    model_address: int
+    data_address: int
+    qpos: np.ndarray
+    qvel: np.ndarray
+    qfrc_passive: np.ndarray
+    dense: np.ndarray             # (nv, nv) M, kg m^2
+    bias: np.ndarray              # (nv,) N m
+    q_address: np.ndarray         # (n,) the joints in qpos
+    dq_address: np.ndarray        # (n,) the joints in qvel
+    friction: bool
+    zero: np.ndarray              # (n,) zeros: the dq of g(q), allocated once, not per tick
+
+
+@numba.njit(nogil=True)
+def _set_state(v, q, dq):
+    for i in range(q.shape[0]):
+        v.qpos[v.q_address[i]] = q[i]
+        v.qvel[v.dq_address[i]] = dq[i]
+
+
+@numba.njit(nogil=True)
+def _terms(v, unused, q, dq, M, N):
+    """M(q) (B, n, n) and N(q, dq) (B, n), row by row, by MuJoCo's C functions."""
+    m, d = v.model_address, v.data_address
+    n = q.shape[1]
+    for r in range(q.shape[0]):
+        _set_state(v, q[r], dq[r])
+        mj_kinematics(m, d)
+        mj_comPos(m, d)
+        mj_makeM(m, d)
+        mj_fullM(m, d, v.dense.ctypes.data)
+        mj_comVel(m, d)
+        mj_rne(m, d, 0, v.bias.ctypes.data)
+        if v.friction:
+            mj_passive(m, d)
+        for i in range(n):
+            a = v.dq_address[i]
+            N[r, i] = v.bias[a] - v.qfrc_passive[a] if v.friction else v.bias[a]
+            for j in range(n):
+                M[r, i, j] = v.dense[a, v.dq_address[j]]
+
+
+@numba.njit(nogil=True)
+def _gravity(v, unused, q, g):
+    """g(q) (B, n): N at dq = 0 without passive forces."""
+    m, d = v.model_address, v.data_address
+    for r in range(q.shape[0]):
+        _set_state(v, q[r], v.zero)
+        mj_kinematics(m, d)
+        mj_comPos(m, d)
+        mj_comVel(m, d)
+        mj_rne(m, d, 0, v.bias.ctypes.data)
+        for i in range(q.shape[1]):
+            g[r, i] = v.bias[v.dq_address[i]]
+
+
+class MujocoBelief:
+    """The belief ``"mujoco"`` about ``robot`` welded at ``weld``/``weld_rad`` (see the module docstring).
+
+    Not thread-safe: one instance per thread (a study builds one controller, with its belief,
+    per worker thread)."""
+
+    name = "mujoco"
+
+    def __init__(self, robot: Robot, weld: tuple[str, ...], weld_rad: tuple[float, ...],
+                 options: MujocoBeliefOptions = MujocoBeliefOptions()):
+        self.options = options
+        own = robot if options.mjcf is None else robot_from_mjcf(options.mjcf)
+        if own.joints != robot.joints:
+            raise ConfigError(f"belief_model.mjcf = {options.mjcf}: its joints {list(own.joints)} are not the "
+                              f"plant's {list(robot.joints)}; allowed: a model of the same joints, in the same order")
+        n = len(own.joints)
+        zeros = (0.0,) * n
+        variant = _Variant(options.mass_scale, options.inertia_scale, None if options.friction else zeros,
+                           None if options.friction else zeros, None if options.armature else zeros,
+                           tuple(weld), tuple(weld_rad))
+        try:
+            self.model = build_spec(own, variant).compile()
+        except ValueError as exc:
+            raise ConfigError(f"belief_model: MuJoCo cannot compile the belief's model of {own.name}: {exc}") from None
+        self.data = mujoco.MjData(self.model)
+        self.source = Path(own.mjcf_path)
+        m = self.model
+        active = [j for j in own.joints if j not in weld]
+        jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in active]
+        self.n_joints = len(active)
+        d = self.data
+        self._view = MjBeliefView(m._address, d._address, d.qpos, d.qvel, d.qfrc_passive, np.zeros((m.nv, m.nv)),
+                                  np.zeros(m.nv), np.array([m.jnt_qposadr[j] for j in jid], dtype=np.int64),
+                                  np.array([m.jnt_dofadr[j] for j in jid], dtype=np.int64), bool(options.friction),
+                                  np.zeros(len(jid)))
+        self._ints = np.zeros(1, dtype=np.int64)
+
+    # -- the Belief interface ---------------------------------------------------------------
+    def kernels(self) -> BeliefKernels:
+        return BeliefKernels(_terms, _gravity, self._view, self._ints)
+
+    def _rows(self, x) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.shape[-1] != self.n_joints:
+            raise ValueError(f"belief mujoco: expected (..., {self.n_joints}) joint values, got {x.shape}")
+        return np.ascontiguousarray(x.reshape(-1, self.n_joints))
+
+    def _both(self, q, dq):
+        q2 = self._rows(q)
+        dq2 = self._rows(np.broadcast_to(dq, np.shape(q)))
+        M = np.empty((len(q2), self.n_joints, self.n_joints))
+        N = np.empty((len(q2), self.n_joints))
+        _terms(self._view, self._ints, q2, dq2, M, N)
+        shape = np.shape(q)[:-1]
+        return M.reshape(shape + M.shape[1:]), N.reshape(shape + (self.n_joints,))
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q), kg m^2, (..., n, n)."""
+        return self._both(q, 0.0)[0]
+
+    def bias(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """N(q, dq) = C(q, dq) dq + g(q) (+ damping dq with friction), N m, (..., n)."""
+        return self._both(q, dq)[1]
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """g(q), N m, (..., n)."""
+        q2 = self._rows(q)
+        g = np.empty_like(q2)
+        _gravity(self._view, self._ints, q2, g)
+        return g.reshape(np.shape(q))
+
+    def coriolis(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """c(q, dq) = N(q, dq) - g(q), N m (with friction: damping included)."""
+        return self.bias(q, dq) - self.gravity(q)
+
+    def terms_into(self, q: np.ndarray, dq: np.ndarray, M: np.ndarray, N: np.ndarray) -> None:
+        _terms(self._view, self._ints, q, dq, M, N)
+
+    def gravity_into(self, q: np.ndarray, g: np.ndarray) -> None:
+        _gravity(self._view, self._ints, q, g)

@@ -1,0 +1,232 @@
+"""A robot as data: its MJCF, joint and motor names, links, tool site, beliefs and kinematics.
+
+A :class:`Robot` is everything the package knows of one arm, in one record; the true plant
+(:mod:`afismc.sim.plant`) and the beliefs are built from it.  A registered robot (planar3,
+puma560) is one module of this package plus its MJCF under the top-level ``models/``; any other
+serial arm is read from its MJCF alone (:func:`robot_from_mjcf`): its hinge and slide joints in
+the file's order, the motor that drives each, the moving bodies, and an optional tool site.
+
+The MJCF is edited only through ``MjSpec`` (:func:`build_spec`): link mass and inertia scales,
+joint friction and armature, welded joints (each removed, its body fixed at the given angle, its
+motor removed), timestep and integrator; MuJoCo's autoreset is always switched off.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from afismc.config import per_joint
+from afismc.errors import ConfigError
+from afismc.shipped import models_dir
+
+#: where the registered robots' MJCF files are (the project's top-level models/, inside the package
+#: when installed from a wheel: :func:`afismc.shipped.models_dir`)
+MODELS_DIR = models_dir()
+
+_INTEGRATORS = {
+    "RK4": mujoco.mjtIntegrator.mjINT_RK4,
+    "Euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+}
+
+
+@dataclass(frozen=True)
+class Robot:
+    """One arm.  ``beliefs`` maps a belief name to ``make(weld, weld_rad) -> Belief`` (the robot's
+    analytic models; ``"mujoco"`` is every robot's, see :mod:`afismc.robots.mujoco_belief`);
+    ``tool_position``, if the robot has a closed-form forward kinematics, is
+    ``make(weld, weld_rad) -> (q rad (N, n) -> tool point world m (N, 3))``: the oracle of its
+    MuJoCo kinematics, never another arm's."""
+    name: str
+    mjcf_path: Path
+    joints: tuple[str, ...]
+    actuators: tuple[str, ...]
+    #: the body each joint moves, in joint order (the links whose mass and inertia scale)
+    links: tuple[str, ...]
+    site: str | None
+    beliefs: Mapping[str, Callable] = field(default_factory=dict)
+    tool_position: Callable | None = None
+    #: the belief a case gets when it names none
+    default_belief: str = "mujoco"
+
+
+@functools.lru_cache(maxsize=64)
+def parsed(path: str) -> mujoco.MjSpec:
+    """The MJCF file parsed, never edited (:func:`build_spec` edits copies)."""
+    try:
+        return mujoco.MjSpec.from_file(path)
+    except (ValueError, OSError) as exc:
+        raise ConfigError(f"{path}: MuJoCo cannot read this MJCF: {exc}") from None
+
+
+def robot_from_mjcf(path: str | Path, tool_site: str | None = None) -> Robot:
+    """Any serial arm from its MJCF: every hinge or slide joint (in the file's order) with the
+    one motor that drives it, the body it moves, and ``tool_site`` if named.  Refused, naming the
+    element: a free or ball joint, a joint no actuator drives, an actuator on no joint or on a
+    joint another actuator drives, a model MuJoCo cannot compile, a tool site it lacks."""
+    path = Path(path).resolve()
+    where = str(path)
+    if not path.is_file():
+        raise ConfigError(f"plant.mjcf: no such file {where}")
+    spec = parsed(where)
+    try:
+        model = spec.copy().compile()
+    except ValueError as exc:
+        raise ConfigError(f"{where}: MuJoCo cannot compile this model: {exc}") from None
+    joints, links = [], []
+    for j in range(model.njnt):
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
+        kind = mujoco.mjtJoint(model.jnt_type[j])
+        if kind not in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
+            raise ConfigError(f"{where}: joint {name or j!r} is a {kind.name[6:].lower()} joint; allowed: hinge or "
+                              "slide joints only (a serial arm on a fixed base)")
+        if not name:
+            raise ConfigError(f"{where}: joint number {j} has no name; every joint needs one (plant.weld names them)")
+        joints.append(name)
+        links.append(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.jnt_bodyid[j])))
+    if not joints:
+        raise ConfigError(f"{where}: the model has no joints; allowed: a serial arm of hinge or slide joints")
+    by_joint: dict[int, str] = {}
+    for a in range(model.nu):
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) or f"actuator {a}"
+        if model.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT:
+            raise ConfigError(f"{where}: actuator {name!r} does not drive a joint; allowed: one motor per joint")
+        j = int(model.actuator_trnid[a, 0])
+        if j in by_joint:
+            raise ConfigError(f"{where}: joint {joints[j]!r} is driven by two actuators ({by_joint[j]!r}, {name!r}); "
+                              "allowed: one motor per joint")
+        if not mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a):
+            raise ConfigError(f"{where}: the actuator of joint {joints[j]!r} has no name; every actuator needs one")
+        why = not_a_torque_motor(model, a)
+        if why:
+            raise ConfigError(f"{where}: actuator {name!r} (joint {joints[j]!r}) is not a torque motor: {why}; "
+                              "allowed: <motor joint=... ctrlrange=\"-L L\"> (gain 1, no bias, no activation "
+                              "dynamics, gear 1, a symmetric ctrlrange in N m, no narrower forcerange)")
+        by_joint[j] = name
+    missing = [joints[j] for j in range(len(joints)) if j not in by_joint]
+    if missing:
+        raise ConfigError(f"{where}: joint {missing[0]!r} has no motor; the simulator drives every joint by a torque "
+                          "motor (add <motor joint=... ctrlrange=...> or weld it in the MJCF)")
+    if len(set(links)) != len(links):
+        raise ConfigError(f"{where}: a body carries two joints ({', '.join(links)}); allowed: one joint per body")
+    if tool_site is not None and mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, tool_site) < 0:
+        sites = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_SITE, s) for s in range(model.nsite)]
+        raise ConfigError(f"{where}: plant.tool_site = {tool_site!r} is not a site of this model; allowed: "
+                          + (", ".join(repr(s) for s in sites if s) or "none (the model has no named site)"))
+    return Robot(name=spec.modelname or path.stem, mjcf_path=path, joints=tuple(joints),
+                 actuators=tuple(by_joint[j] for j in range(len(joints))), links=tuple(links), site=tool_site)
+
+
+def not_a_torque_motor(model: mujoco.MjModel, a: int) -> str:
+    """Why actuator ``a`` of ``model`` does not turn ``ctrl`` into that joint torque (N m) one for
+    one, or ``""``.  The controllers' torque is written to ``ctrl`` and saturated at the
+    ctrlrange, so a position servo (biastype affine, as Menagerie's arms ship), a gain or gear
+    other than 1 or an unlimited or lopsided ctrlrange would make the plant apply another torque
+    than the one logged."""
+    gain, bias = model.actuator_gainprm[a], model.actuator_biasprm[a]
+    lo, hi = (float(x) for x in model.actuator_ctrlrange[a])
+    if model.actuator_dyntype[a] != mujoco.mjtDyn.mjDYN_NONE:
+        return f"it has activation dynamics ({mujoco.mjtDyn(model.actuator_dyntype[a]).name})"
+    if model.actuator_biastype[a] != mujoco.mjtBias.mjBIAS_NONE and np.any(bias[:3] != 0):
+        return f"it has a bias force (biastype {mujoco.mjtBias(model.actuator_biastype[a]).name}, " \
+               f"biasprm {bias[:3].tolist()}: a servo)"
+    if model.actuator_gaintype[a] != mujoco.mjtGain.mjGAIN_FIXED or gain[0] != 1.0 or np.any(gain[1:3] != 0):
+        return f"its gain is not 1 (gaintype {mujoco.mjtGain(model.actuator_gaintype[a]).name}, " \
+               f"gainprm {gain[:3].tolist()})"
+    if model.actuator_gear[a, 0] != 1.0:
+        return f"its gear is {float(model.actuator_gear[a, 0])!r}"
+    if not model.actuator_ctrllimited[a] or not hi > 0:
+        return "it has no ctrlrange (the torque limit, N m, is read from it)"
+    if lo != -hi:
+        return f"its ctrlrange [{lo!r}, {hi!r}] is not symmetric"
+    if model.actuator_forcelimited[a] and (model.actuator_forcerange[a, 0] > lo
+                                           or model.actuator_forcerange[a, 1] < hi):
+        return f"its forcerange {model.actuator_forcerange[a].tolist()} is narrower than its ctrlrange"
+    return ""
+
+
+def build_spec(robot: Robot, options) -> mujoco.MjSpec:
+    """``robot``'s MjSpec with the variants of ``options`` (a :class:`~afismc.sim.plant.PlantOptions`)
+    applied; no XML text is edited."""
+    spec = parsed(str(robot.mjcf_path)).copy()   # parsed once per process (a copy is 25x cheaper)
+    links, joints = robot.links, robot.joints
+    mass = per_joint(options.mass_scale, len(links), "plant.mass_scale")
+    inertia = per_joint(options.inertia_scale, len(links), "plant.inertia_scale")
+    compiled = None
+    for name, km, ki in zip(links, mass, inertia):
+        body = spec.body(name)
+        if not body.explicitinertial:            # inertia inferred from geoms: made explicit to scale it
+            compiled = compiled or parsed(str(robot.mjcf_path)).copy().compile()
+            b = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_BODY, name)
+            body.mass, body.ipos, body.iquat = compiled.body_mass[b], compiled.body_ipos[b], compiled.body_iquat[b]
+            body.inertia, body.explicitinertial = compiled.body_inertia[b], True
+        body.mass = body.mass * km
+        body.inertia = np.asarray(body.inertia) * ki
+        if np.isfinite(body.fullinertia[0]):     # unset fullinertia is [nan, 0, 0, 0, 0, 0]
+            body.fullinertia = np.asarray(body.fullinertia) * ki
+    for key in ("damping_nm_s_per_rad", "frictionloss_nm", "armature_kg_m2"):
+        value = getattr(options, key)
+        if value is None:
+            continue
+        values = per_joint(value, len(joints), f"plant.{key}")
+        for name, v in zip(joints, values):
+            joint = spec.joint(name)
+            if key == "damping_nm_s_per_rad":
+                joint.damping = [float(v), 0.0, 0.0]  # MuJoCo 4: [linear, higher-order terms]
+            elif key == "frictionloss_nm":
+                joint.frictionloss = float(v)
+            else:
+                joint.armature = float(v)
+    weld(spec, robot, options.weld, options.weld_rad)
+    # MuJoCo resets a diverging simulation to its start unless told not to: afismc stops it loudly
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+    if options.timestep_s is not None:
+        spec.option.timestep = options.timestep_s
+    if options.integrator != "file":
+        spec.option.integrator = _INTEGRATORS[options.integrator]
+    return spec
+
+
+def weld(spec: mujoco.MjSpec, robot: Robot, names: tuple[str, ...], angles_rad: tuple[float, ...]) -> None:
+    """Remove the welded joints (and their motors); fix their bodies at the weld angles (rad; m for a
+    slide joint)."""
+    if len(names) != len(angles_rad):
+        raise ConfigError(f"plant.weld names {len(names)} joints but plant.weld_rad has "
+                          f"{len(angles_rad)} angles; give one angle per welded joint")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"plant.weld names a joint twice: {list(names)}")
+    joints = robot.joints
+    if len(set(names)) >= len(joints):
+        raise ConfigError(f"plant.weld welds every joint of {robot.name} ({', '.join(joints)}); allowed: at "
+                          "most all but one")
+    for name, angle in zip(names, angles_rad):
+        if name not in joints:
+            raise ConfigError(f"plant.weld: model {robot.name} has no joint {name!r}; allowed: " + ", ".join(joints))
+        joint = spec.joint(name)
+        lo, hi = (float(x) for x in joint.range)
+        if lo < hi and not lo <= angle <= hi:
+            raise ConfigError(f"plant.weld_rad: {name} = {angle} rad is outside its range [{lo}, {hi}] rad")
+        if np.any(np.asarray(joint.pos) != 0.0):
+            raise ConfigError(f"plant.weld: joint {name} is not at its body's origin; cannot weld it")
+        body = joint.parent
+        axis = np.asarray(joint.axis, dtype=float)
+        axis = axis / np.linalg.norm(axis)
+        if joint.type == mujoco.mjtJoint.mjJNT_SLIDE:      # a slide: the body moved along its axis (m)
+            along = np.empty(3)
+            mujoco.mju_rotVecQuat(along, axis, np.asarray(body.quat, dtype=float))
+            body.pos = np.asarray(body.pos, dtype=float) + angle * along
+        else:
+            turn = np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis])
+            q = np.empty(4)
+            mujoco.mju_mulQuat(q, np.asarray(body.quat, dtype=float), turn)
+            body.quat = q
+        act = robot.actuators[joints.index(name)]
+        spec.delete(spec.actuator(act))
+        spec.delete(joint)

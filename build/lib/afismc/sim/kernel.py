@@ -1,0 +1,154 @@
+"""The control tick, compiled: measure, belief, law, saturate, actuate, record, step.
+
+:func:`run_ticks` advances one simulation by ticks k0..k1 in one compiled call (numba, the GIL
+released), calling MuJoCo's C ``mj_kinematics`` and ``mj_step`` on the plant's own
+``MjModel``/``MjData`` (:class:`afismc.sim.plant.PlantView`).  One tick k:
+
+1. measure: q, dq of the plant's joints (recorded), plus the drawn encoder noise (what the
+   controller sees);
+2. belief: M0, N0 or g0 at the measured state, if the controller's law reads them;
+3. law: the controller's compiled law, one row (:mod:`afismc.controllers.base`);
+4. saturate to the motor limits, actuate: the motors deliver ``input_gain`` x the command; the
+   external disturbance d(t_k) acts at the joints;
+5. record (when recording): the state, torques, tool point, body poses and the controller's
+   signals; accumulate the online metrics (:func:`afismc.sim.metrics.accumulate`) unless the
+   run computes them from its record;
+6. step: ``n_substeps`` physics steps; a MuJoCo warning or a joint faster than the plant's bound
+   ends the call early so that :meth:`afismc.sim.plant.Plant.check` can diagnose it.
+
+Every run (a single case, each run of a study) goes through this function; the Python loop in
+:mod:`afismc.sim.simulate` is the oracle the tests hold it to, bit for bit.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from afismc.robots.mjc import mj_kinematics as _mj_kinematics
+from afismc.robots.mjc import mj_step as _mj_step
+from afismc.sim.metrics import accumulate
+
+#: which belief terms a law reads (Controller.MODEL) as the tick's flag
+MODEL_FLAGS = {"none": 0, "gravity": 1, "full": 2}
+
+
+class CaseInputs(NamedTuple):
+    """What a run feeds the tick besides the plant and the law (tick-indexed arrays are (N, ...))."""
+    q_des_rad: np.ndarray
+    dq_des_rad_s: np.ndarray
+    ddq_des_rad_s2: np.ndarray
+    tip_des_m: np.ndarray                 # (N, 3)
+    noise_q_rad: np.ndarray               # (N, n), or (0, n): no angle noise
+    noise_dq_rad_s: np.ndarray            # (N, n), or (0, n)
+    disturbance_amplitude_nm: np.ndarray  # (n,)
+    disturbance_wave: np.ndarray          # (N,): d(t_k) = amplitude x wave[k]
+    input_gain: float                     # delivered / commanded torque, 1
+    torque_limit_nm: np.ndarray           # (n,)
+    dt_s: float                           # control tick, s
+
+
+class Recording(NamedTuple):
+    """The arrays a recorded run fills, one row per tick (all with 0 rows: nothing recorded)."""
+    q_rad: np.ndarray                     # (N, n)
+    dq_rad_s: np.ndarray
+    tau_cmd_nm: np.ndarray
+    tau_applied_nm: np.ndarray
+    tip_m: np.ndarray                     # (N, 3)
+    body_pos_m: np.ndarray                # (N, nb, 3)
+    body_quat_wxyz: np.ndarray            # (N, nb, 4)
+    ctrl: np.ndarray                      # (n_signals, N, n)
+
+
+def no_recording(n_joints: int, n_bodies: int, n_signals: int) -> Recording:
+    """A :class:`Recording` of zero rows (a study's runs keep only their metric sums)."""
+    z = np.zeros
+    return Recording(z((0, n_joints)), z((0, n_joints)), z((0, n_joints)), z((0, n_joints)), z((0, 3)),
+                     z((0, n_bodies, 3)), z((0, n_bodies, 4)), z((n_signals, 0, n_joints)))
+
+
+@numba.njit(nogil=True)
+def run_ticks(k0, k1, pv, warning_count, inp, rec, sums, law, params, state, out, model,
+              terms, gravity, belief_floats, belief_ints):
+    """Ticks k0..k1 of one simulation (see the module docstring).
+
+    Returns (ticks done, check): ``check`` is True when the last tick left a MuJoCo warning or a
+    joint speed beyond the bound, for :meth:`Plant.check` to diagnose.
+    """
+    n = inp.q_des_rad.shape[1]
+    nb = rec.body_pos_m.shape[1]
+    n_sig = out.shape[0] - 1
+    record = rec.q_rad.shape[0] > 0
+    online = sums.joint.shape[1] > 0                          # metric sums of no joint: none kept
+    noisy_q = inp.noise_q_rad.shape[0] > 0
+    noisy_dq = inp.noise_dq_rad_s.shape[0] > 0
+    M0 = np.zeros((1, n, n))
+    N0 = np.zeros((1, n))
+    g0 = np.zeros((1, n))
+    qm = np.empty((1, n))
+    dqm = np.empty((1, n))
+    q_true = np.empty(n)
+    tau_cmd = np.empty(n)
+    tip = np.empty(3)
+    for k in range(k0, k1):
+        for i in range(n):                                   # 1. measure
+            q = pv.qpos[pv.q_address[i]]
+            dq = pv.qvel[pv.dq_address[i]]
+            q_true[i] = q
+            if record:
+                rec.q_rad[k, i] = q
+                rec.dq_rad_s[k, i] = dq
+            qm[0, i] = q + inp.noise_q_rad[k, i] if noisy_q else q
+            dqm[0, i] = dq + inp.noise_dq_rad_s[k, i] if noisy_dq else dq
+        if model == 2:                                       # 2. belief
+            terms(belief_floats, belief_ints, qm, dqm, M0, N0)
+        elif model == 1:
+            gravity(belief_floats, belief_ints, qm, g0)
+        law(0, 1, k, qm, dqm, inp.q_des_rad[k:k + 1], inp.dq_des_rad_s[k:k + 1],   # 3. law
+            inp.ddq_des_rad_s2[k:k + 1], M0, N0, g0, params, state, out)
+        for i in range(n):                                   # 4. saturate, actuate
+            tau = out[0, 0, i]
+            lim = inp.torque_limit_nm[i]
+            if tau > lim:
+                tau = lim
+            if tau < -lim:
+                tau = -lim
+            applied = tau * inp.input_gain
+            tau_cmd[i] = tau
+            pv.ctrl[pv.actuator[i]] = applied
+            pv.qfrc_applied[pv.dq_address[i]] = inp.disturbance_amplitude_nm[i] * inp.disturbance_wave[k]
+            if record:
+                rec.tau_cmd_nm[k, i] = tau
+                rec.tau_applied_nm[k, i] = applied
+        _mj_kinematics(pv.model_address, pv.data_address)    # 5. record the poses of this state
+        for j in range(3):
+            tip[j] = pv.site_xpos[pv.site, j] if pv.site >= 0 else np.nan   # no tool site: no tool point
+        if record:
+            for j in range(3):
+                rec.tip_m[k, j] = tip[j]
+            for b in range(nb):
+                for j in range(3):
+                    rec.body_pos_m[k, b, j] = pv.xpos[b + 1, j]
+                for j in range(4):
+                    rec.body_quat_wxyz[k, b, j] = pv.xquat[b + 1, j]
+            for s in range(n_sig):
+                for i in range(n):
+                    rec.ctrl[s, k, i] = out[1 + s, 0, i]
+        if online:
+            accumulate(sums, k * inp.dt_s, q_true, inp.q_des_rad[k], tau_cmd, tip, inp.tip_des_m[k],
+                       inp.torque_limit_nm)
+        for _ in range(pv.n_substeps):                       # 6. step
+            _mj_step(pv.model_address, pv.data_address)
+        total = 0
+        for w in range(pv.warning_numbers.shape[0]):
+            total += pv.warning_numbers[w]
+        vmax = 0.0
+        for i in range(n):
+            v = abs(pv.qvel[pv.dq_address[i]])
+            if not v <= vmax:
+                vmax = v
+        if total != warning_count or not vmax <= pv.max_joint_speed_rad_s:
+            return k + 1, True
+    return k1, False

@@ -1,0 +1,222 @@
+"""A claims matrix read out: one controller against a baseline in every cell of a sweep, fairly.
+
+An experiment file's ``[claims]`` table names the sweep axis that holds the controllers, the
+subject (AFISMC), the baseline (ISMC), ablations and context controllers.  From the study's
+table, per cell of the other axes (reference x start x uncertainty):
+
+* each controller's RMS error, max |e|, chattering (total variation of the torque per second)
+  and saturation fraction;
+* the subject/baseline ratios of RMS and chattering; the cell is *fair* when neither the
+  subject nor the baseline saturates the motors more than ``max_saturation`` of the time, and
+  only fair cells are counted: a *win* is subject RMS <= baseline RMS, *calm* is subject
+  chattering <= ``max_chattering_ratio`` x the baseline's;
+* cells that run the same case are counted once: a reference that starts at rest (a step, a
+  quintic, a straight line) gives the same run from either start.
+
+Writes ``claims.json`` (every cell, the counts, the ablation), ``claims.md`` (the tables) and
+``claims.png`` (heat maps of the two ratios) next to the study's table.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from afismc.config import build, param, to_dict
+from afismc.errors import ConfigError
+from afismc.files import write_text
+from afismc.plots import save_png
+from afismc.sim.case import initial_state, reference_arrays
+from afismc.sim.plant import active_joints
+from afismc.studies import table as tbl
+from afismc.studies.sweep import StudyPlan
+
+
+@dataclass(frozen=True)
+class ClaimsConfig:
+    """The ``[claims]`` table of a sweep: who is compared with whom, and what counts."""
+    axis: str = param("controller", doc="the sweep axis whose levels are the controllers")
+    subject: str = param("AFISMC", doc="the level whose claim is tested")
+    baseline: str = param("ISMC", doc="the level it is compared with")
+    ablations: tuple[str, ...] = param((), empty_ok=True, doc="levels compared with the baseline too")
+    context: tuple[str, ...] = param((), empty_ok=True, doc="levels shown beside them, not counted")
+    max_saturation: float = param(0.05, ge=0.0, le=1.0, doc="a cell where the subject or the baseline "
+                                  "saturates more than this fraction of samples is unfair, 1")
+    max_chattering_ratio: float = param(1.5, gt=0.0, doc="calm: subject chattering <= this x the baseline's, 1")
+
+
+def claims_from_dict(data: dict, plan: StudyPlan | None, where: str) -> ClaimsConfig:
+    """The ``[claims]`` table, checked against the sweep's axes and levels."""
+    cfg = build(ClaimsConfig, data, where=where, prefix="claims.")
+    if plan is None or plan.kind != "sweep":
+        raise ConfigError(f"{where}: a [claims] table needs a [sweep] to read")
+    axes = {a.name: a for a in plan.axes}
+    if cfg.axis not in axes:
+        raise ConfigError(f"{where}: key 'claims.axis' = {cfg.axis!r} is not a sweep axis; allowed: "
+                          + ", ".join(repr(a) for a in axes))
+    labels = axes[cfg.axis].labels
+    for key in ("subject", "baseline"):
+        if getattr(cfg, key) not in labels:
+            raise ConfigError(f"{where}: key 'claims.{key}' = {getattr(cfg, key)!r} is not a level of axis "
+                              f"{cfg.axis!r}; allowed: " + ", ".join(repr(x) for x in labels))
+    for key in ("ablations", "context"):
+        for v in getattr(cfg, key):
+            if v not in labels:
+                raise ConfigError(f"{where}: key 'claims.{key}' names {v!r}, not a level of axis {cfg.axis!r}; "
+                                  "allowed: " + ", ".join(repr(x) for x in labels))
+    return cfg
+
+
+METRICS = ("rms_rad", "max_abs_error_rad", "chattering_nm_per_s", "saturation_fraction")
+
+
+def same_run_key(case) -> str:
+    """What decides a run, but its name: cells with equal keys run the same case (a step's
+    two starts, for one)."""
+    n = len(active_joints(case.plant))
+    q, dq, _ = reference_arrays(case.reference, case.n_steps, case.control_period_s, n)
+    q0, dq0 = initial_state(case, q, dq)
+    d = to_dict(dataclasses.replace(case, name="", start="on_reference"))
+    state = [(np.asarray(x, dtype=float) + 0.0).tolist() for x in (q0, dq0)]       # + 0.0: -0.0 is 0.0
+    return json.dumps([d, state], sort_keys=True)
+
+
+def judge(s: dict | None, b: dict | None, max_saturation: float, max_chattering_ratio: float) -> dict:
+    """One cell's verdict from the subject's and the baseline's metrics (``rms_rad``,
+    ``chattering_nm_per_s``, ``saturation_fraction``, ``ok``): ``fair`` (both ran and neither
+    saturates more than ``max_saturation``) and, where both ran, the ratios, ``win`` (subject RMS
+    <= baseline RMS) and ``calm`` (subject chattering <= ``max_chattering_ratio`` x baseline's)."""
+    valid = bool(s and b and s["ok"] and b["ok"] and None not in (s["rms_rad"], b["rms_rad"]))
+    out = {"fair": bool(valid and s["saturation_fraction"] <= max_saturation
+                        and b["saturation_fraction"] <= max_saturation)}
+    if valid:
+        out["rms_ratio"] = s["rms_rad"] / b["rms_rad"]
+        out["chattering_ratio"] = s["chattering_nm_per_s"] / max(b["chattering_nm_per_s"], 1e-300)
+        out["win"] = s["rms_rad"] <= b["rms_rad"]
+        out["calm"] = s["chattering_nm_per_s"] <= max_chattering_ratio * b["chattering_nm_per_s"]
+    return out
+
+
+def analyse(plan: StudyPlan, cfg: ClaimsConfig, out: Path) -> dict:
+    """Read the study table in ``out``; write and return the claims (see the module docstring)."""
+    t = tbl.read(out).to_pydict()
+    t |= {a.name: t[a.label_column] for a in plan.axes}          # each axis by name, as its labels
+    other = [a.name for a in plan.axes if a.name != cfg.axis]
+    rows: dict[tuple, dict] = {}
+    seen: dict[str, tuple] = {}
+    for i in range(len(t["run"])):
+        if t["k"][i] != 0:
+            continue                       # one seed per cell is the matrix; more seeds: see the table
+        key = tuple(t[a][i] for a in other)
+        ctrl = t[cfg.axis][i]
+        rows.setdefault(key, {})[ctrl] = {m: t[m][i] for m in METRICS} | {"ok": t["ok"][i]}
+        if ctrl == cfg.subject:
+            same = same_run_key(plan.case(t["run"][i]))
+            rows[key]["_duplicate_of"] = seen.get(same)
+            seen.setdefault(same, key)
+    cells, counts = [], {"cells": 0, "duplicates": 0, "fair": 0, "wins": 0, "calm": 0,
+                         "ablation": {a: {"wins_vs_baseline": 0, "subject_beats": 0} for a in cfg.ablations}}
+    for key, by in rows.items():
+        dup = by.pop("_duplicate_of", None)
+        s, b = by.get(cfg.subject), by.get(cfg.baseline)
+        cell = {"levels": dict(zip(other, key)), "by_controller": by,
+                "duplicate_of": dict(zip(other, dup)) if dup else None}
+        counts["cells"] += 1
+        if dup:
+            counts["duplicates"] += 1
+            cells.append(cell)
+            continue
+        cell |= judge(s, b, cfg.max_saturation, cfg.max_chattering_ratio)
+        fair = cell["fair"]
+        if fair:
+            counts["fair"] += 1
+            counts["wins"] += cell["win"]
+            counts["calm"] += cell["calm"]
+            for a in cfg.ablations:
+                ab = by.get(a)
+                if ab and ab["ok"] and ab["rms_rad"] is not None:
+                    counts["ablation"][a]["wins_vs_baseline"] += ab["rms_rad"] <= b["rms_rad"]
+                    counts["ablation"][a]["subject_beats"] += s["rms_rad"] <= ab["rms_rad"]
+        cells.append(cell)
+    reading = {}
+    for c, case in enumerate(plan.cells):
+        reading.setdefault(plan.labels(c * plan.runs)[cfg.axis], to_dict(case.controller_params))
+    result = {"config": to_dict(cfg), "axes": {a.name: list(a.labels) for a in plan.axes}, "counts": counts,
+              "reading": reading, "cells": cells}
+    write_text(out / "claims.json", json.dumps(result, indent=2, allow_nan=False))
+    write_text(out / "claims.md", markdown(result))
+    heatmaps(result, out / "claims.png")
+    return result
+
+
+def _g(x, d=3):
+    return "—" if x is None else f"{x:.{d}g}"
+
+
+def markdown(result: dict) -> str:
+    """The claims as markdown: the counts, the ablation, and one row per cell."""
+    cfg, c = result["config"], result["counts"]
+    subj, base = cfg["subject"], cfg["baseline"]
+    fair = max(c["fair"], 1)
+    lines = [f"{c['cells']} cells ({c['duplicates']} run the same case as another and are counted once), "
+             f"{c['fair']} fair (neither {subj} nor {base} saturates more than {cfg['max_saturation']:.0%}).", "",
+             f"- {subj} RMS ≤ {base} RMS: **{c['wins']} of {c['fair']}** ({c['wins'] / fair:.0%})",
+             f"- {subj} chattering ≤ {cfg['max_chattering_ratio']:g} × {base}'s: **{c['calm']} of {c['fair']}** "
+             f"({c['calm'] / fair:.0%})"]
+    for a, v in c["ablation"].items():
+        lines.append(f"- {a} RMS ≤ {base} RMS: {v['wins_vs_baseline']} of {c['fair']}; {subj} ≤ {a}: "
+                     f"{v['subject_beats']} of {c['fair']}")
+    names = [base, subj] + list(cfg["ablations"]) + list(cfg["context"])
+    axes = [a for a in result["axes"] if a != cfg["axis"]]
+    lines += ["", "| " + " | ".join(axes) + " | " + " | ".join(f"{n} RMS (rad)" for n in names)
+              + f" | RMS ratio | chattering {base} (N·m/s) | chattering {subj} | ratio | max sat. | fair |",
+              "|" + "---|" * (len(axes) + len(names) + 6)]
+    for cell in result["cells"]:
+        if cell["duplicate_of"]:
+            continue
+        by = cell["by_controller"]
+        sat = max((by[n]["saturation_fraction"] or 0.0) for n in (subj, base) if n in by)
+        lines.append("| " + " | ".join(cell["levels"][a] for a in axes) + " | "
+                     + " | ".join(_g(by.get(n, {}).get("rms_rad")) for n in names)
+                     + f" | {_g(cell.get('rms_ratio'))} | {_g(by[base]['chattering_nm_per_s'])} | "
+                       f"{_g(by[subj]['chattering_nm_per_s'])} | {_g(cell.get('chattering_ratio'))} | "
+                       f"{sat:.1%} | {'yes' if cell.get('fair') else '**no**'} |")
+    return "\n".join(lines) + "\n"
+
+
+def heatmaps(result: dict, path: Path) -> Path:
+    """Two heat maps, log2 of the subject/baseline RMS ratio and chattering ratio; unfair cells grey."""
+    import matplotlib
+
+    from afismc.plots import subplots
+
+    cfg = result["config"]
+    axes = [a for a in result["axes"] if a != cfg["axis"]]
+    col_axis, row_axes = axes[-1], axes[:-1]
+    cols = result["axes"][col_axis]
+    cells = [c for c in result["cells"] if not c["duplicate_of"]]
+    row_keys = sorted({tuple(c["levels"][a] for a in row_axes) for c in cells},
+                      key=lambda k: [result["axes"][a].index(v) for a, v in zip(row_axes, k)])
+    fig, panels = subplots(1, 2, figsize=(15, 0.32 * len(row_keys) + 2.5))
+    for ax, key, title in ((panels[0], "rms_ratio", f"log2 RMS {cfg['subject']} / {cfg['baseline']}"),
+                           (panels[1], "chattering_ratio", f"log2 chattering {cfg['subject']} / {cfg['baseline']}")):
+        grid = np.full((len(row_keys), len(cols)), np.nan)
+        for c in cells:
+            r = row_keys.index(tuple(c["levels"][a] for a in row_axes))
+            j = cols.index(c["levels"][col_axis])
+            if c.get("fair") and c.get(key):
+                grid[r, j] = np.log2(c[key])
+        lim = max(1.0, float(np.nanmax(np.abs(grid))) if np.isfinite(grid).any() else 1.0)
+        cmap = matplotlib.colormaps["RdBu_r"].copy()
+        cmap = cmap.with_extremes(bad="#bbbbbb")
+        im = ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=-lim, vmax=lim, aspect="auto")
+        ax.set_xticks(range(len(cols)), cols, rotation=30, ha="right", fontsize=8)
+        ax.set_yticks(range(len(row_keys)), [", ".join(k) for k in row_keys], fontsize=7)
+        ax.set_title(title + " (blue: lower; grey: unfair or duplicate)", fontsize=9)
+        fig.colorbar(im, ax=ax, shrink=0.6)
+    fig.tight_layout()
+    return save_png(fig, path, 90)
