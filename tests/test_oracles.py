@@ -34,15 +34,6 @@ def test_fuzzy_kernel_equals_point_by_point_reference(system):
     assert np.abs(fast - ref).max() <= 1e-13 * max(1.0, abs(hi))
 
 
-def test_fuzzy_parallel_kernel_equals_serial():
-    system = fuzzy.fis2()
-    rng = np.random.default_rng(2)
-    e, de = rng.uniform(-0.012, 0.012, (2, fuzzy.PARALLEL_MIN * 3 + 7))
-    big = np.stack(system(e, de), -1)                      # parallel path
-    one = np.array([np.stack(system(e[i:i + 1], de[i:i + 1]), -1)[0] for i in range(0, len(e), 97)])
-    assert np.array_equal(big[::97], one)
-
-
 @pytest.mark.parametrize("model, name", [("planar3", "corrected"), ("planar3", "as_printed"),
                                          ("puma560", "nominal")])
 def test_belief_compiled_calls_give_the_public_methods(model, name):

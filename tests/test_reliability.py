@@ -468,9 +468,11 @@ def test_a_record_whose_mjcf_does_not_compile_is_a_record_error(record, tmp_path
         write_rrd(broken, tmp_path / "x.rrd")
 
 
-def test_numba_caches_one_folder_per_version_of_the_sources(tmp_path):
-    """A cached law compiled against an older fuzzy kernel is never reused: the cache folder is
-    named by a hash of every source file, so an edit of one file moves every cache entry."""
+def test_numba_caches_each_kernel_module_by_the_sources_it_calls(tmp_path):
+    """A cached law compiled against an older fuzzy kernel is never reused: each kernel module's
+    cache folder is named by a hash of its source and of the afismc modules it imports, so an
+    edit of fuzzy.py moves pid.py's and ismc.py's folders; an edit of plots.py (no kernel imports
+    it) moves none."""
     import os
     import shutil
     import subprocess
@@ -480,21 +482,53 @@ def test_numba_caches_one_folder_per_version_of_the_sources(tmp_path):
 
     pkg = tmp_path / "tree" / "afismc"
     shutil.copytree(os.path.dirname(afismc.__file__), pkg, ignore=shutil.ignore_patterns("__pycache__"))
-    probe = "import afismc, os, numba; print(os.environ['NUMBA_CACHE_DIR']); print(numba.config.CACHE_DIR)"
+    kernels = ["controllers/pid.py", "controllers/ismc.py", "controllers/ctc.py", "sim/metrics.py",
+               "robots/planar3.py"]
+    probe = ("import sys; from pathlib import Path; from afismc.jit import module_digest, cache_root; "
+             "print(cache_root()); [print(module_digest(Path(sys.argv[1]) / k)) for k in sys.argv[2:]]")
 
-    def cache_dir(**env):
-        full = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"} | env | {"PYTHONPATH": str(pkg.parent)}
-        out = subprocess.run([sys.executable, "-c", probe], env=full, cwd=tmp_path, capture_output=True, text=True,
-                             check=True).stdout.split()
-        assert out[0] == out[1]                      # numba itself reads it
-        return out[0]
+    def digests():
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"} | {"PYTHONPATH": str(pkg.parent)}
+        out = subprocess.run([sys.executable, "-c", probe, str(pkg), *kernels], env=env, cwd=tmp_path,
+                             capture_output=True, text=True, check=True).stdout.split()
+        assert out[0] == str(pkg / "__pycache__" / "numba")
+        return dict(zip(kernels, out[1:]))
 
-    first = cache_dir()
-    assert first.startswith(str(pkg / "__pycache__" / "afismc-numba-"))
-    assert cache_dir() == first                      # same sources, same folder
+    first = digests()
+    assert digests() == first                            # same sources, same folders
+    plots = pkg / "plots.py"
+    plots.write_text(plots.read_text().replace('"""PNG plots', '"""PNG plots (an edited docstring)', 1))
+    assert digests() == first
     fuzzy = pkg / "controllers" / "fuzzy.py"
     fuzzy.write_text(fuzzy.read_text() + "\n# an edit\n")
-    second = cache_dir()
-    assert second != first and second.startswith(str(pkg / "__pycache__" / "afismc-numba-"))
-    assert cache_dir(NUMBA_CACHE_DIR=first) == second                          # another version's: replaced
-    assert cache_dir(NUMBA_CACHE_DIR=str(tmp_path / "mine")) == str(tmp_path / "mine")   # the user's: kept
+    second = digests()
+    moved = {k for k in kernels if second[k] != first[k]}
+    assert moved == {"controllers/pid.py", "controllers/ismc.py"}
+
+
+def test_a_fresh_process_loads_the_tick_from_the_cache(tmp_path):
+    """The tick with its law and belief compiled in is a generated module whose run_ticks numba
+    caches: a second process compiles nothing (numba's own cache statistics say so)."""
+    import subprocess
+    import sys
+
+    probe = ("from afismc.sim.case import case_from_dict; from afismc.sim.simulate import run_case; "
+             "from afismc.sim import kernel; "
+             "r = run_case(case_from_dict({}, {'name': 'x', 'controller': 'ismc', 'duration_s': 0.01})); "
+             "(tick,) = kernel._ticks_made.values(); s = tick.stats; "
+             "print(len(s.cache_hits), len(s.cache_misses))")
+    runs = [subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, capture_output=True, text=True,
+                           check=True).stdout.split() for _ in range(2)]
+    assert runs[1] == ["1", "0"], runs
+
+
+def test_a_law_loaded_from_a_file_runs_the_uncached_tick():
+    from afismc.sim import kernel
+
+    @kernel.numba.njit
+    def closure_law(*args):
+        pass
+
+    assert kernel._importable(closure_law) is None
+    from afismc.controllers.ismc import ismc_law
+    assert kernel._importable(ismc_law) == ("afismc.controllers.ismc", "ismc_law")

@@ -32,9 +32,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal, NamedTuple
 
-import numba
 import numpy as np
 
+from afismc.jit import numba
 from afismc.robots import Belief
 
 

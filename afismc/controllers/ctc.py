@@ -10,11 +10,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
-import numba
 import numpy as np
 
 from afismc.config import param, per_joint
 from afismc.controllers.base import Controller, mass_times
+from afismc.jit import numba
 from afismc.signals import TAU_NOMINAL
 
 

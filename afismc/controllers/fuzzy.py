@@ -32,11 +32,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from afismc.config import param
 from afismc.errors import ConfigError
+from afismc.jit import numba
 
 FIS1_INPUT_SETS = ("NB", "NM", "NS", "Z", "PS", "PM", "PB")
 FIS1_OUTPUT_SETS = ("LL", "LM", "LS", "Z", "SR", "MR", "LR")
@@ -223,10 +223,7 @@ class FuzzySystem:
 
         No allocation and no checks beyond numba's: the call for hot loops.
         """
-        if x0.size >= PARALLEL_MIN:
-            _fis_kernel_parallel(x0, x1, self._k_f, self._k_i, out, numba.get_num_threads())
-        else:
-            _fis_kernel(x0, x1, self._k_f, self._k_i, out)
+        _fis_kernel(x0, x1, self._k_f, self._k_i, out)
 
 
 def _centroid(x: np.ndarray, abc: np.ndarray, cut: np.ndarray) -> np.ndarray:
@@ -249,8 +246,6 @@ def _centroid(x: np.ndarray, abc: np.ndarray, cut: np.ndarray) -> np.ndarray:
 
 # --- the compiled kernel ----------------------------------------------------------------------
 
-#: elements from which the kernel runs on all cores
-PARALLEL_MIN = 512
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -419,15 +414,6 @@ def _fis_kernel(x0, x1, kf, ki, out):
     mu0, mu1, cut, q, _ = scratch_arrays()
     for n in range(x0.shape[0]):
         eval_one(x0[n], x1[n], kf, ki, mu0, mu1, cut, q, out, n)
-
-
-@numba.njit(cache=True, parallel=True)
-def _fis_kernel_parallel(x0, x1, kf, ki, out, n_chunks):
-    size = (x0.shape[0] + n_chunks - 1) // n_chunks
-    for c in numba.prange(n_chunks):
-        mu0, mu1, cut, q, _ = scratch_arrays()
-        for n in range(c * size, min((c + 1) * size, x0.shape[0])):
-            eval_one(x0[n], x1[n], kf, ki, mu0, mu1, cut, q, out, n)
 
 
 @numba.njit(cache=True, nogil=True)

@@ -23,13 +23,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
-import numba
 import numpy as np
 
 from afismc.config import param, per_joint
 from afismc.controllers import fuzzy
 from afismc.controllers.base import Controller, sat
 from afismc.controllers.schedule import UNUSED_FIS2, scheduled_gain
+from afismc.jit import numba
 from afismc.signals import KI, KP, PHI, TAU_NOMINAL, TAU_SWITCHING, S
 
 #: switching functions of the compiled law

@@ -11,13 +11,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
-import numba
 import numpy as np
 
 from afismc.config import param, per_joint
 from afismc.controllers import fuzzy
 from afismc.controllers.base import Controller
 from afismc.controllers.schedule import GainSchedule, no_schedule, scheduled_gains
+from afismc.jit import numba
 from afismc.signals import KI, KP, TAU_NOMINAL
 
 

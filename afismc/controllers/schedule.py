@@ -14,11 +14,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
-import numba
 import numpy as np
 
 from afismc.config import param, per_joint
 from afismc.controllers import fuzzy
+from afismc.jit import numba
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

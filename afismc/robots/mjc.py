@@ -2,8 +2,13 @@
 
 Written by hand because MuJoCo's Python bindings are Python functions, which compiled code cannot
 call without the GIL; the shared library next to the ``mujoco`` package exports the same C API
-(``mujoco/include/mujoco/mujoco.h``), called here through ctypes pointers, which numba calls
-directly.  Pointers (``mjModel*``, ``mjData*``, ``mjtNum*``) pass as addresses (``size_t``).
+(``mujoco/include/mujoco/mujoco.h``).  Each function is declared to numba by its symbol name
+(:class:`numba.types.ExternalFunction`), after the library is loaded into LLVM's symbol table
+(``llvmlite.binding.load_library_permanently``): compiled code then refers to the symbol, not to a
+process's address, so the functions that call it can be cached by numba (``cache=True``) and load
+in a fresh process without compiling (ctypes pointers are addresses of one process, and numba
+refuses to cache a function holding one).  Pointers (``mjModel*``, ``mjData*``, ``mjtNum*``) pass
+as pointer-sized integers (``intp``: the same registers as a pointer in the C calling convention).
 """
 
 from __future__ import annotations
@@ -14,41 +19,40 @@ import glob
 import os
 import threading
 
+import llvmlite.binding as _llvm
 import mujoco
+from numba import types as _t
 
 
-def _library() -> ctypes.CDLL:
+def _library_path() -> str:
     here = os.path.dirname(mujoco.__file__)
     paths = sorted(glob.glob(os.path.join(here, "libmujoco.so*"))) + sorted(
         glob.glob(os.path.join(here, "libmujoco*.dylib")))
     for path in paths:
         try:
-            return ctypes.CDLL(path)
+            ctypes.CDLL(path)
+            return path
         except OSError:
             continue
     raise ImportError(f"afismc.robots.mjc: MuJoCo's shared library is not next to the mujoco package "
                       f"({here}; looked for libmujoco.so*, libmujoco*.dylib)")
 
 
-_LIB = _library()
-_SZ = ctypes.c_size_t
-_MD = ctypes.CFUNCTYPE(None, _SZ, _SZ)                       # f(const mjModel*, mjData*)
+_PATH = _library_path()
+_LIB = ctypes.CDLL(_PATH)
+_llvm.load_library_permanently(_PATH)
+_MD = _t.void(_t.intp, _t.intp)                               # f(const mjModel*, mjData*)
 
-
-def _fn(name: str, proto=_MD):
-    return proto(ctypes.cast(getattr(_LIB, name), ctypes.c_void_p).value)
-
-
-mj_step = _fn("mj_step")
-mj_kinematics = _fn("mj_kinematics")
-mj_comPos = _fn("mj_comPos")
-mj_makeM = _fn("mj_makeM")
-mj_comVel = _fn("mj_comVel")
-mj_passive = _fn("mj_passive")
+mj_step = _t.ExternalFunction("mj_step", _MD)
+mj_kinematics = _t.ExternalFunction("mj_kinematics", _MD)
+mj_comPos = _t.ExternalFunction("mj_comPos", _MD)
+mj_makeM = _t.ExternalFunction("mj_makeM", _MD)
+mj_comVel = _t.ExternalFunction("mj_comVel", _MD)
+mj_passive = _t.ExternalFunction("mj_passive", _MD)
 #: mj_fullM(const mjModel* m, const mjData* d, mjtNum* dst): the dense mass matrix (MuJoCo >= 3.3)
-mj_fullM = _fn("mj_fullM", ctypes.CFUNCTYPE(None, _SZ, _SZ, _SZ))
+mj_fullM = _t.ExternalFunction("mj_fullM", _t.void(_t.intp, _t.intp, _t.intp))
 #: mj_rne(const mjModel* m, mjData* d, int flg_acc, mjtNum* result): C(q, dq) dq + g(q) with flg_acc = 0
-mj_rne = _fn("mj_rne", ctypes.CFUNCTYPE(None, _SZ, _SZ, ctypes.c_int, _SZ))
+mj_rne = _t.ExternalFunction("mj_rne", _t.void(_t.intp, _t.intp, _t.int32, _t.intp))
 
 
 # MuJoCo's global callbacks (``mjcb_time``, ``mjcb_control``, ``mjcb_passive``, ...) act on every

@@ -24,11 +24,11 @@ from pathlib import Path
 from typing import NamedTuple
 
 import mujoco
-import numba
 import numpy as np
 
 from afismc.config import param
 from afismc.errors import ConfigError
+from afismc.jit import numba
 from afismc.robots.beliefs import BeliefKernels
 from afismc.robots.mjc import callbacks_off, mj_comPos, mj_comVel, mj_fullM, mj_kinematics, mj_makeM, mj_passive, mj_rne
 from afismc.robots.robot import Robot, build_spec, robot_from_mjcf
@@ -74,14 +74,14 @@ class MjBeliefView(NamedTuple):
     zero: np.ndarray              # (n,) zeros: the dq of g(q), allocated once, not per tick
 
 
-@numba.njit(nogil=True)
+@numba.njit(cache=True, nogil=True)
 def _set_state(v, q, dq):
     for i in range(q.shape[0]):
         v.qpos[v.q_address[i]] = q[i]
         v.qvel[v.dq_address[i]] = dq[i]
 
 
-@numba.njit(nogil=True)
+@numba.njit(cache=True, nogil=True)
 def _terms(v, unused, q, dq, M, N):
     """M(q) (B, n, n) and N(q, dq) (B, n), row by row, by MuJoCo's C functions."""
     m, d = v.model_address, v.data_address
@@ -103,7 +103,7 @@ def _terms(v, unused, q, dq, M, N):
                 M[r, i, j] = v.dense[a, v.dq_address[j]]
 
 
-@numba.njit(nogil=True)
+@numba.njit(cache=True, nogil=True)
 def _gravity(v, unused, q, g):
     """g(q) (B, n): N at dq = 0 without passive forces."""
     m, d = v.model_address, v.data_address

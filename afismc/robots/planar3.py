@@ -24,10 +24,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from afismc.config import param
+from afismc.jit import numba
 from afismc.robots.beliefs import BeliefKernels
 from afismc.robots.robot import MODELS_DIR, Robot
 

@@ -20,9 +20,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
+from afismc.jit import numba
 from afismc.robots.beliefs import BeliefKernels
 from afismc.robots.robot import MODELS_DIR, Robot
 

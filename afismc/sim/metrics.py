@@ -12,8 +12,9 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import numba
 import numpy as np
+
+from afismc.jit import numba
 
 #: keys of :func:`tracking_metrics`, with units
 TRACKING = {

@@ -38,7 +38,7 @@ from afismc.signals import (
 from afismc.signals import units as signals_units
 from afismc.sim import metrics, references
 from afismc.sim.case import Assembled, CaseConfig, assemble, check_record_size
-from afismc.sim.kernel import MODEL_FLAGS, CaseInputs, Recording, no_recording, run_ticks
+from afismc.sim.kernel import MODEL_FLAGS, CaseInputs, Recording, no_recording, tick_for
 from afismc.sim.plant import DivergenceError
 from afismc.sim.results import BatchResult, RunResult, compute_metrics
 from afismc.sim.sinks import Sink, SinkWriter
@@ -105,9 +105,10 @@ class Run:
         while self.k < k_end:
             if engine == "compiled" and self._law is not None:
                 b, law = self._kernels, self._law
-                done, check = run_ticks(self.k, k_end, self._view, plant.warning_count, self.inputs, self.rec,
-                                        self.sums, law.law, law.params, law.state, law.out,
-                                        MODEL_FLAGS[law.model], b.terms, b.gravity, b.floats, b.ints)
+                tick = tick_for(law.law, b.terms, b.gravity)
+                done, check = tick(self.k, k_end, self._view, plant.warning_count, self.inputs, self.rec,
+                                   self.sums, law.params, law.state, law.out, MODEL_FLAGS[law.model], b.floats,
+                                   b.ints)
                 plant.invalidate_derived()
                 self.a.controller.ticks += done - self.k
                 self.k = done

@@ -1,0 +1,132 @@
+"""numba for afismc's compiled kernels, and where they are cached.
+
+Every afismc module that compiles a kernel imports ``numba`` from here (``from afismc.jit import
+numba``), so the cache locator below is in place before the first ``@numba.njit(cache=True)``.
+
+Why a locator of its own (written here because numba keys a cached function by its own file's
+contents only): a kernel compiled with ``cache=True`` holds the machine code of every kernel it
+calls, so a cached ``pid.py`` law kept running an older ``fuzzy.py`` kernel after ``fuzzy.py``
+changed (measured here once: a nondeterministic torque).  :class:`KernelLocator` puts each afismc
+kernel module's cache in a folder named by a hash of the sources of that module and of every
+afismc module it imports, directly or not: a change to ``fuzzy.py`` moves ``pid.py``'s cache to a
+new folder, while a docstring edit in ``plots.py`` (imported by no kernel module) moves none.
+It is registered through numba's ``CACHE_LOCATOR_CLASSES`` setting, ahead of numba's own
+locators, which keep serving every file outside afismc (a user's own kernels) as before.
+
+The folders are under ``__pycache__/numba`` in the package, or, when that cannot be written (a
+read-only install), under the user's cache folder (``$XDG_CACHE_HOME/afismc``).  A folder that no
+module points to any more is left (a process of another version may be using it); ``make clean``
+removes them.
+"""
+
+from __future__ import annotations
+
+import ast
+import functools
+import hashlib
+import os
+from pathlib import Path
+
+import numba
+from numba.core import caching, config
+
+__all__ = ["numba", "KernelLocator", "cache_root", "module_digest"]
+
+_PACKAGE = Path(__file__).resolve().parent
+
+
+@functools.lru_cache(maxsize=1)
+def cache_root() -> Path:
+    """The folder the kernel caches are kept in (see the module docstring)."""
+    inside = _PACKAGE / "__pycache__" / "numba"
+    try:
+        inside.mkdir(parents=True, exist_ok=True)
+        if os.access(inside, os.W_OK):
+            return inside
+    except OSError:
+        pass
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "afismc" / "numba"
+    base.mkdir(parents=True, exist_ok=True)
+    return base
+
+
+def _module_file(name: str) -> Path | None:
+    """The source file of afismc module ``name`` (a package's ``__init__.py``), or None."""
+    parts = name.split(".")
+    if parts[0] != "afismc":
+        return None
+    base = _PACKAGE.joinpath(*parts[1:])
+    for path in (base.with_suffix(".py"), base / "__init__.py"):
+        if path.is_file():
+            return path
+    return None
+
+
+@functools.lru_cache(maxsize=None)
+def _imports(path: Path) -> tuple[Path, ...]:
+    """The afismc source files whose code ``path`` can call: ``import afismc.x.y`` names
+    ``afismc/x/y.py``; ``from afismc.x import y`` names ``afismc/x/y.py`` when ``y`` is a module,
+    else ``afismc/x/__init__.py`` (a package's ``__init__`` is not counted for the modules
+    imported through it: their kernels do not call its code)."""
+    found: set[Path] = set()
+    for node in ast.walk(ast.parse(path.read_bytes())):
+        if isinstance(node, ast.Import):
+            files = [_module_file(a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            files = [_module_file(f"{node.module}.{a.name}") or _module_file(node.module) for a in node.names]
+        else:
+            continue
+        found.update(f for f in files if f is not None)
+    return tuple(sorted(found))
+
+
+@functools.lru_cache(maxsize=None)
+def module_digest(path: Path) -> str:
+    """A hash of ``path``'s source and of every afismc module it imports, directly or not."""
+    seen: set[Path] = set()
+    todo = [Path(path).resolve()]
+    while todo:
+        p = todo.pop()
+        if p in seen:
+            continue
+        seen.add(p)
+        todo.extend(_imports(p))
+    digest = hashlib.sha256()
+    for p in sorted(seen):
+        digest.update(str(p.relative_to(_PACKAGE) if p.is_relative_to(_PACKAGE) else p.name).encode() + b"\0")
+        digest.update(p.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]
+
+
+class KernelLocator(caching.UserProvidedCacheLocator):
+    """numba's cache locator for afismc's kernel modules and generated ticks (see the module
+    docstring); None for any other file, which numba's own locators then serve."""
+
+    def __init__(self, py_func, py_file):
+        self._py_file = py_file
+        self._lineno = py_func.__code__.co_firstlineno
+        path = Path(py_file).resolve()
+        stem = path.stem if path.parent.parent == cache_root() else \
+            path.relative_to(_PACKAGE).with_suffix("").as_posix().replace("/", ".")
+        self._cache_path = str(cache_root() / f"{stem}-{module_digest(path)}")
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        path = Path(py_file).resolve()
+        ours = path.is_relative_to(_PACKAGE) or path.parent.parent == cache_root()
+        if not ours or not path.is_file():
+            return None
+        self = cls(py_func, py_file)
+        try:
+            self.ensure_cache_path()
+        except OSError:
+            return None
+        return self
+
+
+_DEFAULT_LOCATORS = ("UserProvidedCacheLocator", "InTreeCacheLocator", "UserWideCacheLocator",
+                     "IPythonCacheLocator", "ZipCacheLocator")
+_OURS = f"{__name__}.KernelLocator"
+if _OURS not in (config.CACHE_LOCATOR_CLASSES or ""):
+    config.CACHE_LOCATOR_CLASSES = ",".join([_OURS, *((config.CACHE_LOCATOR_CLASSES or "").split(",")
+                                                       if config.CACHE_LOCATOR_CLASSES else _DEFAULT_LOCATORS)])
