@@ -562,3 +562,42 @@ def test_a_cell_whose_every_run_diverged_is_in_the_printed_table(tmp_path):
     r = CliRunner().invoke(main, ["run", str(study_file(tmp_path, text, "wild.toml")), "--out", str(tmp_path / "r")])
     assert "every one of its 2 runs diverged" in r.output, r.output
     assert "plant.max_joint_speed_rad_s=0.01" in r.output
+
+
+def test_a_table_written_before_a_metric_was_added_still_reads_resumes_and_grows(tmp_path):
+    """A chunk an older version wrote lacks a metric added since: it is read with the columns it has
+    (the new metric null in its rows), the study resumes and grows around it, and study.json says
+    which version wrote each chunk."""
+    text = STUDY.replace("runs = 6", "runs = 4\nchunk_runs = 2")
+    exp = load_experiment(study_file(tmp_path, text))
+    out = tmp_path / "runs" / "study"
+    mc.run_study(exp.study, tmp_path / "runs")
+    first = tbl.chunk_path(out / "table", 0)
+    old = pq.read_table(first)
+    meta = json.loads(old.schema.metadata[b"afismc.studies.study"])
+    meta["provenance"] = dict(meta["provenance"], afismc_version="0.0.9", git_commit="old")
+    dropped = "itae_rad_s2"
+    assert dropped in old.column_names
+    older = old.drop_columns([dropped]).replace_schema_metadata({b"afismc.studies.study": json.dumps(meta)})
+    pq.write_table(older, first, write_page_checksum=True)
+    table = tbl.read(out)
+    assert table.column_names == tbl.read(out).column_names and dropped in table.column_names
+    values = table.column(dropped).to_pylist()
+    assert values[:2] == [None, None] and all(v is not None for v in values[2:])
+    assert tbl.read(out, [dropped, "rms_rad"]).column(dropped).to_pylist()[:2] == [None, None]
+    # resume (nothing to do) and growth (4 -> 6 runs) across the versions
+    s = mc.run_study(exp.study, tmp_path / "runs")
+    assert s["study"]["runs_resumed"] == 4
+    man = json.loads((out / "study.json").read_text())
+    assert man["chunks"]["chunk-000000.parquet"]["afismc_version"] == "0.0.9"
+    assert man["chunks"]["chunk-000001.parquet"]["afismc_version"] != "0.0.9"
+    bigger = dataclasses.replace(exp.study, runs=6)
+    s = mc.run_study(bigger, tmp_path / "runs")
+    assert s["study"]["runs_resumed"] == 4 and s["study"]["runs"] == 6
+    grown = tbl.read(out)
+    assert grown.num_rows == 6 and grown.column(dropped).to_pylist()[:2] == [None, None]
+    assert json.loads((out / "study.json").read_text())["chunks"]["chunk-000000.parquet"]["git_commit"] == "old"
+    # real damage is still damage: a core column missing
+    pq.write_table(pq.read_table(first).drop_columns(["ok"]), first, write_page_checksum=True)
+    with pytest.raises(ConfigError, match="column 'ok' missing"):
+        tbl.read(out)

@@ -52,7 +52,8 @@ def run_plan(plan: StudyPlan, out: Path, *, fresh: bool = False, progress=None, 
     table_dir = out / "table"
     done, n_files = tbl.done_runs(out, plan, fresh)
     table_dir.mkdir(parents=True, exist_ok=True)
-    strict_json(out / "study.json", tbl.manifest(plan))
+    versions = tbl.chunk_versions(table_dir)          # chunks kept from earlier runs, maybe another version's
+    strict_json(out / "study.json", tbl.manifest(plan, versions))
     pending = [i for i in range(plan.n_runs) if i not in done]      # chunked as plan.chunks() when fresh
     c = plan.chunk_runs
     chunks = [(n_files + m, pending[a:a + c]) for m, a in enumerate(range(0, len(pending), c))]
@@ -63,7 +64,10 @@ def run_plan(plan: StudyPlan, out: Path, *, fresh: bool = False, progress=None, 
     t0 = time.perf_counter()
 
     def on_chunk(j, res) -> None:
-        tbl.write_chunk(tbl.chunk_table(plan, runs_of[j], res), tbl.chunk_path(table_dir, j))
+        path = tbl.chunk_path(table_dir, j)
+        tbl.write_chunk(tbl.chunk_table(plan, runs_of[j], res), path)
+        versions[path.name] = tbl.chunk_version(path)
+        strict_json(out / "study.json", tbl.manifest(plan, versions))
         finished[0] += sum(steps[i // plan.runs] for i in runs_of[j])
         if progress is not None:
             progress(finished[0], total)

@@ -21,6 +21,11 @@ every metric of :data:`afismc.sim.metrics.ONLINE`   a number, or a list per join
 ``ok``, ``failed_at_s``, ``error``      outcome: diverged runs have ok false, the time, the reason
 ======================================  ====================================================
 
+A table survives an upgrade of afismc: a chunk written by an older version, before a metric was
+added, is read with the columns it has (the new metric null in its rows; run the study with
+``--fresh`` to compute it for every run), and a study resumes or grows around it.
+``study.json``'s ``chunks`` names the version (and commit) that wrote each chunk.
+
 Every file carries the study's fingerprint (of the whole plan, which ``study.json`` holds), its
 kind, template, seeds per cell, cell count and versions in its schema metadata (``afismc.studies.study``).
 Query it with DuckDB::
@@ -96,7 +101,9 @@ def base_fields() -> list[pa.Field]:
         [pa.field("ok", pa.bool_()), pa.field("failed_at_s", pa.float64()), pa.field("error", pa.string())]
 
 
-def schema(plan: StudyPlan) -> pa.Schema:
+def schema(plan: StudyPlan, writer: dict | None = None) -> pa.Schema:
+    """The chunks' schema; its metadata names the plan and ``writer``, the provenance of the
+    version that computed the rows (this one by default)."""
     base = {f.name: f for f in base_fields()}
     fields = [base[k] for k in ("run", "cell", "k", "seed")]
     for a in plan.axes:
@@ -108,8 +115,14 @@ def schema(plan: StudyPlan) -> pa.Schema:
     plan_data = plan.fingerprint_data()                  # the whole plan is in study.json; a chunk names it
     meta = {"afismc.studies.study": json.dumps({"experiment": plan.experiment, "fingerprint": plan.fingerprint(),
                                         "plan": {k: plan_data[k] for k in ("kind", "template", "runs", "seed")}
-                                        | {"cells": len(plan.cells)}, "provenance": provenance()})}
+                                        | {"cells": len(plan.cells)},
+                                        "provenance": provenance() if writer is None else writer})}
     return pa.schema(fields, metadata=meta)
+
+
+def plan_axes(plan: StudyPlan) -> tuple[str, ...]:
+    """The axis columns of ``plan``'s chunks (values and labels)."""
+    return tuple(c for a in plan.axes for c in (a.column, a.label_column) if c)
 
 
 def run_columns(plan: StudyPlan, runs) -> dict:
@@ -153,27 +166,68 @@ def write_chunk(table: pa.Table, path: Path) -> None:
         pq.write_table(table, tmp, write_page_checksum=True)
 
 
-def read_chunk(path: Path, columns: list[str] | None = None) -> pa.Table:
+#: the columns every chunk of every version has; the metric columns may be fewer in a chunk an older
+#: version wrote (a metric added since is null in its rows)
+CORE = ("run", "cell", "k", "seed", "link_scales", "disturbance_amplitude_nm", "ok", "failed_at_s", "error")
+METRICS = SCALARS + PER_JOINT
+
+
+def read_chunk(path: Path, columns: list[str] | None = None, axes: tuple[str, ...] = ()) -> pa.Table:
     """A chunk's rows, its page checksums verified; a damaged, cut or empty file is a ConfigError
-    naming it (its runs run again once it is removed)."""
+    naming it (its runs run again once it is removed).  ``axes``: the plan's axis columns.  A chunk
+    an older version wrote, without a metric added since, is not damaged: that metric's column is
+    null in its rows.  Every other column must be there with its type, and no column may be one the
+    study does not know (a name changed by a flipped bit, say)."""
     try:
-        table = pq.read_table(path, columns=columns, page_checksum_verification=True)
+        present = pq.read_schema(path).names
+        want = None if columns is None else [c for c in columns if c in present]
+        table = pq.read_table(path, columns=want, page_checksum_verification=True)
     except (OSError, pa.ArrowException) as exc:
         table, why = None, str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     else:
         wrong = [f.name for f in base_fields() if (columns is None or f.name in columns)
-                 and (f.name not in table.schema.names or table.schema.field(f.name).type != f.type)]
-        why = f"column {wrong[0]!r} missing or of another type" if wrong else None
+                 and ((f.name not in table.schema.names and f.name in CORE)
+                      or (f.name in table.schema.names and table.schema.field(f.name).type != f.type))]
+        known = {f.name for f in base_fields()} | set(axes)
+        wrong += [c for c in present if c not in known] + [c for c in axes if c not in present]
+        why = f"column {wrong[0]!r} missing, unknown or of another type" if wrong else None
     if why:
         raise ConfigError(f"{path}: a damaged study chunk ({why}); remove it and run the study again to rerun its "
                           "runs, or run with --fresh")
+    return _with_metrics(table, columns)
+
+
+def _with_metrics(table: pa.Table, columns: list[str] | None) -> pa.Table:
+    """``table`` with a null column for each metric it lacks (of those asked for), in schema order."""
+    fields = {f.name: f for f in base_fields()}
+    for name in METRICS:
+        if name not in table.schema.names and (columns is None or name in columns):
+            table = table.append_column(fields[name], pa.nulls(table.num_rows, fields[name].type))
     return table
 
 
-def manifest(plan: StudyPlan) -> dict:
+def chunk_version(path: Path) -> dict:
+    """Who wrote a chunk (its schema metadata's provenance): afismc's version and git commit."""
+    try:
+        meta = pq.read_schema(path).metadata or {}
+        prov = json.loads(meta[b"afismc.studies.study"]).get("provenance", {})
+    except (OSError, KeyError, ValueError, pa.ArrowException):
+        prov = {}
+    return {"afismc_version": prov.get("afismc_version", "unknown"), "git_commit": prov.get("git_commit", "unknown")}
+
+
+def manifest(plan: StudyPlan, chunks: dict[str, dict] | None = None) -> dict:
+    """``study.json``: the plan, its fingerprint and columns, the provenance of the version writing
+    it, and ``chunks``: each chunk file's writer (:func:`chunk_version`; chunks of several versions
+    may make one table)."""
     return {"experiment": plan.experiment, "fingerprint": plan.fingerprint(), "n_runs": plan.n_runs,
             "chunk_runs": plan.chunk_runs, "n_chunks": len(plan.chunks()), "columns": axis_columns(plan),
-            "plan": plan.fingerprint_data(), "provenance": provenance()}
+            "plan": plan.fingerprint_data(), "provenance": provenance(), "chunks": dict(sorted((chunks or {}).items()))}
+
+
+def chunk_versions(table_dir: Path) -> dict[str, dict]:
+    """file name -> :func:`chunk_version` of every chunk in ``table_dir``."""
+    return {f.name: chunk_version(f) for f in sorted(Path(table_dir).glob("chunk-*.parquet"))}
 
 
 def _differences(old: dict, new: dict, path: str = "") -> list[str]:
@@ -235,7 +289,7 @@ def done_runs(out: Path, plan: StudyPlan, fresh: bool) -> tuple[set[int], int]:
     fp, done = plan.fingerprint(), set()
     files = sorted(table_dir.glob("chunk-*.parquet"))
     for f in files:
-        runs = read_chunk(f).column("run").to_pylist() if chunk_fingerprint(f) == fp else None
+        runs = read_chunk(f, axes=plan_axes(plan)).column("run").to_pylist() if chunk_fingerprint(f) == fp else None
         if runs is None or not runs or done & set(runs) or not all(0 <= i < plan.n_runs for i in runs):
             raise ConfigError(f"{f}: not a chunk of this study (another study's, a stray copy, or damaged); allowed "
                               f"in {table_dir}: the chunks of plan {fp[:12]}, each run once; remove it, or run with "
@@ -263,7 +317,8 @@ def grow(out: Path, plan: StudyPlan, old: dict) -> bool:
     shutil.rmtree(new_dir, ignore_errors=True)
     new_dir.mkdir()
     for f in files:
-        rows = read_chunk(f)
+        rows = read_chunk(f, axes=tuple(c for a in old.get("columns", {}).values()
+                                        for c in (a["column"], a["label_column"]) if c))
         runs = []
         for run in rows.column("run").to_pylist():
             cell, k = divmod(run, old_runs)
@@ -274,20 +329,21 @@ def grow(out: Path, plan: StudyPlan, old: dict) -> bool:
             runs.append(new_cell * plan.runs + k)
         write_chunk(_renumbered(plan, runs, rows), new_dir / f.name)
     (new_dir / "READY").write_text(plan.fingerprint())
-    write_manifest(out, plan)
+    write_manifest(out, plan, {f.name: chunk_version(f) for f in files})
     _finish_grow(out, out / "study.json")
     return True
 
 
 def _renumbered(plan: StudyPlan, runs: list[int], old: pa.Table) -> pa.Table:
     """Old rows as the rows of ``runs`` of ``plan``: its run, cell, k and axis columns, its schema."""
-    sch = schema(plan)
+    meta = json.loads((old.schema.metadata or {}).get(b"afismc.studies.study", b"{}"))
+    sch = schema(plan, meta.get("provenance"))          # the rows keep the version that computed them
     fresh = run_columns(plan, runs)
     return pa.table({f.name: fresh[f.name] if f.name in fresh else old.column(f.name) for f in sch}, schema=sch)
 
 
-def write_manifest(out: Path, plan: StudyPlan) -> None:
-    strict_json(out / "study.json", manifest(plan))
+def write_manifest(out: Path, plan: StudyPlan, chunks: dict[str, dict] | None = None) -> None:
+    strict_json(out / "study.json", manifest(plan, chunks))
 
 
 def _finish_grow(out: Path, manifest_path: Path) -> None:
@@ -335,8 +391,10 @@ def read(out: Path, columns: list[str] | None = None) -> pa.Table:
         if chunk_fingerprint(f) != man["fingerprint"]:
             raise ConfigError(f"{f}: not a chunk of the study {out / 'study.json'} describes (plan "
                               f"{man['fingerprint'][:12]}): another study's, a stray copy or damaged; remove it")
-    table = pa.concat_tables([read_chunk(f, None if columns is None else sorted({"run", *columns}))
-                              for f in files]).sort_by("run")
+    axes = tuple(c for a in man.get("columns", {}).values() for c in (a["column"], a["label_column"]) if c)
+    parts = [read_chunk(f, None if columns is None else sorted({"run", *columns}), axes) for f in files]
+    order = parts[0].schema.names
+    table = pa.concat_tables([t.select(order) for t in parts]).sort_by("run")
     runs = table.column("run").to_numpy()
     if len(np.unique(runs)) != len(runs) or runs.min() < 0 or runs.max() >= int(man.get("n_runs", 0)):
         raise ConfigError(f"{out / 'table'}: its chunks hold a run twice or a run the manifest does not plan "
