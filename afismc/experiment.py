@@ -176,7 +176,7 @@ def write_case_data(result: RunResult, path: Path) -> Path:
     """All recorded arrays of a case as a compressed .npz (t_s plus every signal), whole or absent."""
     with atomic(path) as tmp:
         with open(tmp, "wb") as f:
-            np.savez_compressed(f, t_s=result.t_s, **result.signals)
+            np.savez_compressed(f, t_s=result.t_s, **result.signals)  # type: ignore[arg-type]  # (names -> arrays)
     return path
 
 
@@ -234,7 +234,7 @@ def run_experiment(exp: Experiment, out_root: Path = Path("runs"), *, sinks_for=
 
 
 def _write_summary(exp: Experiment, out: Path, results, statuses, plots: bool, interrupted: str | None = None) -> dict:
-    summary = {"experiment": exp.name, "description": exp.description,
+    summary: dict = {"experiment": exp.name, "description": exp.description,
                "status": "interrupted" if interrupted else "complete",
                "cases": [case_summary(r, s) for r, s in zip(results, statuses)]}
     if interrupted:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import signal
 import threading
+from typing import Any
 
 
 class Interrupted(BaseException):
@@ -25,7 +26,9 @@ class Interrupted(BaseException):
         self.signum = int(signum)
         self.signal_name = signal.Signals(self.signum).name
         #: the result of the run cut off, as far as it got (set by afismc.sim.simulate.run_case)
-        self.partial = None
+        self.partial: Any = None
+        #: what the command keeps of the interrupted work (set by the command line), for its message
+        self.what: str | None = None
         super().__init__(f"interrupted by {self.signal_name}")
 
     @property

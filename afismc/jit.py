@@ -127,6 +127,7 @@ class KernelLocator(caching.UserProvidedCacheLocator):
 _DEFAULT_LOCATORS = ("UserProvidedCacheLocator", "InTreeCacheLocator", "UserWideCacheLocator",
                      "IPythonCacheLocator", "ZipCacheLocator")
 _OURS = f"{__name__}.KernelLocator"
-if _OURS not in (config.CACHE_LOCATOR_CLASSES or ""):
-    config.CACHE_LOCATOR_CLASSES = ",".join([_OURS, *((config.CACHE_LOCATOR_CLASSES or "").split(",")
-                                                       if config.CACHE_LOCATOR_CLASSES else _DEFAULT_LOCATORS)])
+_theirs = getattr(config, "CACHE_LOCATOR_CLASSES", "") or ""     # numba's config module is untyped
+if _OURS not in _theirs:
+    setattr(config, "CACHE_LOCATOR_CLASSES",
+            ",".join([_OURS, *(_theirs.split(",") if _theirs else _DEFAULT_LOCATORS)]))

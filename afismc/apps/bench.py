@@ -182,7 +182,7 @@ def bench_step(duration_s: float = 10.0, repeats: int = 5) -> tuple[dict, str]:
 
 
 #: the robots ``make bench`` times: name -> (plant table, belief, q0_rad of the sine reference)
-ROBOT_CASES = {
+ROBOT_CASES: dict[str, tuple[dict, str, list[float]]] = {
     "planar3": ({"model": "planar3"}, "corrected", [0.0, 0.3, -0.3]),
     "puma560_wrist_welded": ({"model": "puma560", "weld": ["j4", "j5", "j6"], "weld_rad": [0.0, 0.0, 0.0]},
                              "nominal", [0.0, -0.7854, 1.5708]),
@@ -338,7 +338,7 @@ def bench_against(commit: str, mc_runs: int, quick: bool, log=print) -> dict:
                           "(git log --oneline)")
     sha = found.stdout.strip()
     duration, repeats, runs = (0.5, 1, 8) if quick else (10.0, 5, mc_runs)
-    out = {"commit": sha, "step": {"old": [], "new": []}, "montecarlo": {"old": [], "new": []}}
+    out: dict = {"commit": sha, "step": {"old": [], "new": []}, "montecarlo": {"old": [], "new": []}}
     with tempfile.TemporaryDirectory(prefix="afismc-bench-") as tmp:
         old = Path(tmp) / "old"
         old.mkdir()
@@ -390,7 +390,7 @@ def machine() -> dict:
     import numba
 
     return {"cpu": cpu, "cores": os.cpu_count(), "memory_gb": mem_gb, "numba": numba.__version__,
-            "numba_threading_layer": numba.config.THREADING_LAYER,
+            "numba_threading_layer": getattr(numba.config, "THREADING_LAYER", "unknown"),
             "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
             **provenance()}
 

@@ -113,7 +113,7 @@ def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool, fr
         console.print(escape(f"look at it: afismc view {out}"))
     failed = [r for r in results if not r.ok]
     for r in failed:
-        console.print(f"[red]case {escape(r.case.name)} failed:[/red] {escape(r.error)}")
+        console.print(f"[red]case {escape(r.case.name)} failed:[/red] {escape(r.error or '')}")
     sys.exit(1 if failed else 0)
 
 

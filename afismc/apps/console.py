@@ -44,7 +44,7 @@ def progress_bar(unit: str | None, total: float = 1, description: str = ""):
         return
     st = {"t0": time.monotonic(), "last": -math.inf, "total": total, "what": description}
 
-    def update(done, total=None, description=None):
+    def update_lines(done, total=None, description=None):   # (the display without a terminal)
         st["total"] = st["total"] if total is None else total
         st["what"] = st["what"] if description is None else description
         now = time.monotonic()
@@ -58,7 +58,7 @@ def progress_bar(unit: str | None, total: float = 1, description: str = ""):
         left = f"{(st['total'] - done) / rate:.0f} s left" if rate > 0 else "time left unknown"
         click.echo(f"{st['what']}: {done:.0f}/{st['total']:.0f} {unit} ({100 * done / max(st['total'], 1e-300):.0f} %),"
                    f" {rate:.3g} {unit}/s, {left}", err=True)
-    yield update
+    yield update_lines
 
 
 def table_of(title: str):

@@ -13,6 +13,7 @@ its torques can be checked against the compiled tick's (to 1e-6 N m, tested).
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -48,7 +49,7 @@ def peer_run(case: CaseConfig, n_ticks: int) -> tuple[np.ndarray, float]:
     ``case`` (AFISMC of the planar arm, corrected belief, no uncertainty, the default reading)."""
     from skfuzzy import control as ctrl
 
-    c = case.controller_params
+    c: Any = case.controller_params               # AFISMC's Config
     if (case.controller, case.plant.model, case.belief, c.fis2_sign, c.sliding_surface, c.gain_filter,
             c.phi_rule, c.fis2_targets) != ("afismc", "planar3", "corrected", "project", "integrated", "loop",
                                             "discrete_stability", "as_named"):

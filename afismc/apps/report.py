@@ -13,6 +13,7 @@ import numpy as np
 from afismc import plots, shipped
 from afismc.apps import report_claims as rc
 from afismc.config import to_dict
+from afismc.errors import ConfigError
 from afismc.experiment import experiment_from_data, load_experiment, run_experiment, safe_name
 from afismc.files import write_text
 from afismc.sim.simulate import run_batch
@@ -191,7 +192,7 @@ def puma_sections(t42: dict, cmp: dict) -> list[str]:
         lines.append(f"| {k} | {r.case.name} | {_g(m['rms_rad'])} | {_g(q)} | {_g(m['max_abs_error_rad'])} | "
                      f"{_g(m['itae_rad_s2'])} | {_g(m['control_energy_nm2_s'])} |")
     order_ours = [r.case.name for r in ours if r.case.name in quoted]
-    order_quoted = sorted(quoted, key=quoted.get)
+    order_quoted = sorted(quoted, key=lambda name: quoted[name])
     lines += ["", f"Ranking of the PID family, ours: {' < '.join(order_ours)}; quoted: "
               f"{' < '.join(order_quoted)} "
               f"({'the same order' if order_ours == order_quoted else 'a different order'}). "
@@ -241,6 +242,8 @@ def tuning_section(path: Path) -> list[str]:
     untuned = experiment_from_data(data, path, text)
     shipped = {c.name: c for c in load_experiment(path).cases}
     cfg = untuned.tuning
+    if cfg is None:
+        raise ConfigError(f"{path}: no [tuning] table")
     best = {}
     with tempfile.TemporaryDirectory(prefix="afismc-report-tuning-") as work:
         for sampler in ("random", "tpe"):

@@ -13,11 +13,13 @@ from __future__ import annotations
 import os
 import shutil
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from afismc.controllers import Context, make_controller
 from afismc.controllers.afismc import READING_2019_LITERAL, READING_BASELINE, READING_DEFAULT
+from afismc.errors import ConfigError
 from afismc.experiment import load_experiment
 from afismc.robots import make_belief
 from afismc.signals import DQ_DES_RAD_S, DQ_RAD_S, KI, KP, Q_DES_RAD, Q_RAD, TAU_NOMINAL, TAU_SWITCHING, ctrl
@@ -36,13 +38,16 @@ def run_claims(experiments_dir: Path, runs_dir: Path, name: str = "claims") -> d
     """The matrix under the default reading, the readings map's baseline (the previous default) and
     the 2019-literal reading: {reading: claims}."""
     exp = load_experiment(experiments_dir / f"{name}.toml")
+    study, claims = exp.study, exp.claims
+    if study is None or claims is None:
+        raise ConfigError(f"{exp.path}: not a claims study (a [sweep] with a [claims] table)")
     out = {}
-    for reading, plan in (("default", exp.study),
-                          ("baseline", exp.study.with_controller_params(READING_BASELINE, f"{name}_baseline")),
-                          ("2019-literal", exp.study.with_controller_params(READING_2019_LITERAL,
-                                                                            f"{name}_2019_literal"))):
+    for reading, plan in (("default", study),
+                          ("baseline", study.with_controller_params(READING_BASELINE, f"{name}_baseline")),
+                          ("2019-literal", study.with_controller_params(READING_2019_LITERAL,
+                                                                        f"{name}_2019_literal"))):
         run_study(plan, runs_dir, fresh=True, description=exp.description)
-        out[reading] = claims_mod.analyse(plan, exp.claims, runs_dir / plan.experiment)
+        out[reading] = claims_mod.analyse(plan, claims, runs_dir / plan.experiment)
     return out
 
 
@@ -146,7 +151,7 @@ def mechanism_section() -> list[str]:
     for label, law, params in MECHANISM_STEPS:
         r = run_case(case_from_dict({}, dict(MECHANISM_CELL, controller=law, controller_params=params)))
         s, T = r.signals, r.case.duration_s
-        c = r.case.controller_params
+        c: Any = r.case.controller_params        # AFISMC's or ISMC's Config
         e = np.abs(s[Q_RAD] - s[Q_DES_RAD])
         de = np.abs(s[DQ_RAD_S] - s[DQ_DES_RAD_S])
         clipped = (float(np.mean((e > np.asarray(c.e_scale_rad)) | (de > np.asarray(c.de_scale_rad_s))))
@@ -324,6 +329,8 @@ def run_readings(experiments_dir: Path, runs_dir: Path, name: str = "readings") 
     from afismc.studies.readings import analyse as analyse_readings
 
     exp = load_experiment(experiments_dir / f"{name}.toml")
+    if exp.study is None or exp.readings is None:
+        raise ConfigError(f"{exp.path}: not a readings study (a [sweep] with a [readings] table)")
     summary = run_study(exp.study, runs_dir, description=exp.description)
     res = analyse_readings(exp.study, exp.readings, runs_dir / exp.name)       # (written there too)
     st = summary["study"]

@@ -88,7 +88,7 @@ def _study_records(folder: Path, runs: list[str] | None) -> list:
     try:
         chosen = [int(r) for r in runs] if runs else list(range(min(STUDY_VIEW_DEFAULT, n_runs)))
     except ValueError:
-        raise ConfigError(f"--cases: a study's runs are numbers 0..{n_runs - 1}, got {','.join(runs)}") from None
+        raise ConfigError(f"--cases: a study's runs are numbers 0..{n_runs - 1}, got {','.join(runs or [])}") from None
     records = []
     for i in chosen:
         if not 0 <= i < n_runs:
@@ -97,7 +97,7 @@ def _study_records(folder: Path, runs: list[str] | None) -> list:
         case = dataclasses.replace(case, name=f"run {i}: {case.name}")
         result = run_case(case)
         # the table's RMS is the online sum's, a recorded run's the arrays': equal to rounding (1e-15)
-        if table_rms.get(i) is not None and not math.isclose(table_rms[i], result.metrics.get("rms_rad"),
+        if table_rms.get(i) is not None and not math.isclose(table_rms[i], result.metrics.get("rms_rad", math.nan),
                                                              rel_tol=1e-12):
             raise RecordError(f"{folder}: run {i} gives RMS {result.metrics.get('rms_rad')!r} rad here but "
                               f"{table_rms[i]!r} in the table: the study's table and manifest disagree")

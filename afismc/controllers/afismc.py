@@ -140,7 +140,7 @@ class AFISMC(ISMC):
 #: eq. 3.53 with each tick's scheduled gains, phi fixed, FIS-2 reading (e, de) in the project's
 #: sign with e at 0.01 rad and de at 0.1 rad/s at its universe's edge, gains unfiltered.  It
 #: chatters whenever a run has a transient (the report measures why).
-READING_2019_LITERAL = {
+READING_2019_LITERAL: dict[str, dict] = {
     "ismc": {"sliding_surface": "eq3.53", "phi_rule": "fixed"},
     "afismc": {"sliding_surface": "eq3.53", "phi_rule": "fixed", "fis2_sign": "project", "gain_filter": "none",
                "e_scale_rad": (0.01,), "de_scale_rad_s": (0.1,)},
@@ -148,7 +148,7 @@ READING_2019_LITERAL = {
 #: The readings map's baseline, the default of the release before it (experiments/readings.toml):
 #: eq. 3.52's integrated surface, the per-tick phi rule, FIS-2 reading |e| and whether it grows at
 #: 0.01 rad and 0.1 rad/s, the scheduled gains filtered at the loop's time constant.
-READING_BASELINE = {
+READING_BASELINE: dict[str, dict] = {
     "ismc": {"sliding_surface": "integrated", "phi_rule": "discrete_stability"},
     "afismc": {"sliding_surface": "integrated", "phi_rule": "discrete_stability", "fis2_sign": "magnitude",
                "gain_filter": "loop", "e_scale_rad": (0.01,), "de_scale_rad_s": (0.1,)},
@@ -156,7 +156,7 @@ READING_BASELINE = {
 #: The default reading, picked by the rule stated in experiments/readings.toml (on the design set
 #: only): the baseline with FIS-2's inputs scaled to the motion (0.1 rad, 1 rad/s at the universe's
 #: edge) and read in the project's sign, (e, de) with e = q - q_d.
-READING_DEFAULT = {
+READING_DEFAULT: dict[str, dict] = {
     "ismc": {"sliding_surface": "integrated", "phi_rule": "discrete_stability"},
     "afismc": {"sliding_surface": "integrated", "phi_rule": "discrete_stability", "fis2_sign": "project",
                "gain_filter": "loop", "e_scale_rad": (0.1,), "de_scale_rad_s": (1.0,)},

@@ -92,7 +92,8 @@ class Controller:
     def __init__(self, config, context: Context):
         if not isinstance(config, self.Config):
             raise TypeError(f"{type(self).__name__} needs a {self.Config.__name__}, got {type(config).__name__}")
-        self.config = config
+        #: the law's frozen Config (its class is the law's own: typed by it, not here)
+        self.config: Any = config
         self.ctx = context
         self.n = context.n_joints
         self.dt_s = float(context.dt_s)
@@ -100,7 +101,7 @@ class Controller:
         if self.torque_limit_nm.shape != (self.n,):
             raise ValueError(f"torque_limit_nm must have shape ({self.n},)")
         #: the law's parameters, a pure function of (config, context)
-        self.params_tuple = self.params(config, context)
+        self.params_tuple: Any = self.params(config, context)
         self.reset(1)
 
     # -- what a subclass provides ------------------------------------------------------------

@@ -16,7 +16,7 @@ Gamma(p + 1) / Gamma(p + 1 - a) t^(p - a).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 
@@ -129,7 +129,7 @@ def fopid_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
 class FOPID(Controller):
     """Fractional-order PID (Gruenwald-Letnikov); signals tau_nominal (N m) and the gains in use."""
     name = "fopid"
-    Config = FOPIDConfig
+    Config: ClassVar[type] = FOPIDConfig
     SIGNAL_UNITS = {TAU_NOMINAL: "N m", KP: "N m/rad", KI: "N m/(rad s^lambda)"}
     MODEL = "gravity"
     law = staticmethod(fopid_law)

@@ -16,6 +16,7 @@ the base gains.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from afismc.controllers import fuzzy
 from afismc.controllers.fopid import FOPID, FOPIDConfig, fopid_params
@@ -26,6 +27,8 @@ from afismc.signals import KI, KP, TAU_NOMINAL
 
 class _FuzzyGains:
     """The numpy oracle's gain schedule (the compiled law reads the same from its params)."""
+    config: Any                                # (the Controller's, which this mixes into)
+    params_tuple: Any
 
     def gains(self, e, de):
         c, sch = self.config, self.params_tuple.schedule

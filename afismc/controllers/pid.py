@@ -9,7 +9,7 @@ with e = q - q_d (so the gains are positive).  A baseline: it knows no dynamics 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 
@@ -77,7 +77,7 @@ def pid_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
 class PID(Controller):
     """Independent-joint PID with gravity compensation (a baseline); signal tau_nominal (N m)."""
     name = "pid"
-    Config = PIDConfig
+    Config: ClassVar[type] = PIDConfig
     SIGNAL_UNITS = {TAU_NOMINAL: "N m"}
     MODEL = "gravity"
     law = staticmethod(pid_law)

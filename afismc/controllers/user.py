@@ -38,6 +38,7 @@ import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -76,6 +77,8 @@ def _load_file(path: Path, attr: str, spec: str) -> type:
     module = sys.modules.get(key)
     if module is None:
         loader_spec = importlib.util.spec_from_file_location(key, path)
+        if loader_spec is None or loader_spec.loader is None:
+            raise ConfigError(f"controller {spec!r}: {path} cannot be imported as a Python module")
         module = importlib.util.module_from_spec(loader_spec)
         sys.modules[key] = module
         try:
@@ -176,7 +179,7 @@ def numpy_law(cls: type, spec: str) -> type[Controller]:
         "SIGNAL_UNITS": dict(signals)})
 
 
-def law_params(cls: type[Controller], data: Mapping | None, where: str) -> LawParams:
+def law_params(cls: Any, data: Mapping | None, where: str) -> LawParams:
     """A numpy law's :class:`LawParams` from ``controller_params`` (checked against its PARAMS)."""
     data = dict(data or {})
     unknown = sorted(set(data) - set(cls.PARAMS))
@@ -209,7 +212,7 @@ class NumpyLaw(Controller):
     def __init__(self, config: LawParams, context: Context):
         warnings.warn(f"controller {self.name}: a numpy law, not compiled; it runs through the Python tick",
                       NotCompiledWarning, stacklevel=2)
-        self.user = None
+        self.user: Any = None
         super().__init__(config, context)
         try:
             self.user = self.user_class(config.as_dict(), context)
@@ -234,7 +237,7 @@ class NumpyLaw(Controller):
         """Torque (B, n), N m: the user's law, saturated; its declared signals copied out.  A law that
         fails, or returns the wrong shape, is a ConfigError naming it, the tick and its own line."""
         try:
-            tau = np.asarray(self.user(q, dq, q_d, dq_d, ddq_d), dtype=float)
+            tau = np.asarray(self.user(q, dq, q_d, dq_d, ddq_d), dtype=np.float64)
         except Exception as exc:
             frames = [f for f in traceback.extract_tb(exc.__traceback__) if f.filename != __file__]
             at = f" ({frames[-1].filename}:{frames[-1].lineno})" if frames else ""

@@ -41,6 +41,7 @@ import time
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import foxglove
 import numpy as np
@@ -192,7 +193,7 @@ class McapSink:
             been handed).
     """
 
-    def __init__(self, path: Path, experiment_name: str = "", experiment_path: str = "",
+    def __init__(self, path: Path, experiment_name: str = "", experiment_path: str | Path = "",
                  experiment_text: str = "", chunk_s: float = 1.0):
         self.path = Path(path)
         self.experiment_name = experiment_name
@@ -200,7 +201,7 @@ class McapSink:
         self.experiment_text = experiment_text
         self.chunk_s = float(chunk_s)
         self.write_s = 0.0          #: wall time spent in this sink, s
-        self._writer = None
+        self._writer: Any = None                 # foxglove's MCAPWriter while open
 
     def open(self, case, plant, signal_names, context) -> None:
         t0 = time.perf_counter()
@@ -393,6 +394,8 @@ def _indexed(f, path: Path) -> _Records:
     if reader.get_summary() is None:
         raise ValueError(f"{path}: no summary (the writer did not finish); read it with streaming=True")
     for schema, channel, msg in reader.iter_messages(log_time_order=True):
+        if schema is None:
+            raise ValueError(f"{path}: channel {channel.topic!r} has no schema (not an afismc record)")
         out.schemas[schema.id] = schema
         out.channels[channel.id] = channel
         out.rows.setdefault(channel.topic, []).append(msg)

@@ -271,7 +271,7 @@ def digest_path(rrd: Path) -> Path:
 
 def write_rrd(record: RunRecord, path: str | Path) -> Path:
     """Write the recording of ``record`` to ``path`` (no viewer needed)."""
-    return _write(path, record.recording_id, record.title, blueprint(record),
+    return _write(Path(path), record.recording_id, record.title, blueprint(record),
                   lambda rr, rec: _log_run(rr, rec, record))
 
 
@@ -328,7 +328,7 @@ def write_rrd_many(records: list[RunRecord], path: str | Path, title: str) -> Pa
     def log(rr, rec):
         for i, r in enumerate(records):
             _log_run(rr, rec, r, case_root(r), r.title.split("/", 1)[-1], CASE_COLOURS[i % len(CASE_COLOURS)])
-    return _write(path, rid, title, blueprint_many(records), log)
+    return _write(Path(path), rid, title, blueprint_many(records), log)
 
 
 def rrd_from_mcap(mcap_path: str | Path, rrd_path: str | Path | None = None) -> tuple[Path, str]:

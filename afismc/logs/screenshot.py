@@ -43,7 +43,7 @@ def screenshot(rrd: str | Path, png: str | Path, time_s: float | None = None, se
         time.sleep(settle_s)                 # the first chunks arrive before the rest
         state = viewer.get_state()
         tl = state.recordings[0].timelines[0]
-        t_ns = tl.end if time_s is None else int(round(time_s * 1e9))
+        t_ns = (tl.end or 0) if time_s is None else int(round(time_s * 1e9))
         viewer.set_time(tl.name, duration=t_ns * 1e-9, play_state="paused")
         time.sleep(settle_s)
         viewer.save_screenshot(str(png.resolve()))

@@ -250,8 +250,8 @@ def with_files_resolved(table: dict, base: Path, where: str) -> dict:
             raise ConfigError(f"{where}: key '{outer}.{key}' = {value!r} must be the path of an MJCF file (a string)")
         if outer == "plant" and "model" in sub:
             raise ConfigError(f"{where}: keys 'plant.model' and 'plant.mjcf' both name the arm; allowed: one of them")
-        file = Path(value).expanduser()
-        out[outer] = dict(sub, **{key: str((file if file.is_absolute() else base / file).resolve())})
+        path = Path(value).expanduser()
+        out[outer] = dict(sub, **{key: str((path if path.is_absolute() else base / path).resolve())})
     return out
 
 

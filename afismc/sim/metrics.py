@@ -73,7 +73,7 @@ def step_metrics(t_s, q_rad, q_initial_rad, q_final_rad, step_time_s: float) -> 
     q = np.asarray(q_rad)
     q0 = np.asarray(q_initial_rad)
     q1 = np.asarray(q_final_rad)
-    out = {k: [] for k in STEP}
+    out: dict[str, list] = {k: [] for k in STEP}
     after = t >= step_time_s
     for j in range(q.shape[1]):
         h = q1[j] - q0[j]
@@ -234,7 +234,7 @@ def finish_sums(sums: MetricSums, dt_s: float) -> dict:
 def _finish_step(S: np.ndarray) -> dict:
     """The step figures from the step sums, as :func:`step_metrics` gives them (None where a
     joint does not step, never reached 90 % or ends outside the band)."""
-    out = {k: [] for k in STEP}
+    out: dict[str, list] = {k: [] for k in STEP}
     for i in range(S.shape[1]):
         if S[S_H, i] == 0.0 or not np.isfinite(S[S_Y_MIN, i]):
             for k in STEP:

@@ -106,7 +106,7 @@ class CircleRef:
 
 
 ReferenceConfig = Union[RampRef, SineRef, StepRef, QuinticRef, LineRef, CircleRef]
-REFERENCE_KINDS: dict[str, type] = {c.__dataclass_fields__["kind"].default: c
+REFERENCE_KINDS: dict[str, type] = {str(c.__dataclass_fields__["kind"].default): c
                                     for c in (RampRef, SineRef, StepRef, QuinticRef, LineRef, CircleRef)}
 
 

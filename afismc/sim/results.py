@@ -8,10 +8,14 @@ number (or a per-joint list), a batch's an array with the runs along the first a
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from afismc.signals import Q_DES_RAD, Q_RAD, TAU_CMD_NM, TIP_DES_M, TIP_M
+
+if TYPE_CHECKING:                        # a type only: afismc.sim.case builds results, not the reverse
+    from afismc.sim.case import CaseConfig
 from afismc.sim import metrics, references
 
 
@@ -21,7 +25,7 @@ class RunResult:
 
     Arrays have one row per control tick (``t_s``, s); joints along the last axis.
     """
-    case: object                             # the CaseConfig
+    case: CaseConfig                         # the case that ran
     plant_info: dict                         # Plant.describe() of the plant that ran
     t_s: np.ndarray
     signals: dict[str, np.ndarray]           # name -> (n_ticks, ...); see afismc.signals

@@ -67,8 +67,8 @@ class Run:
         n_sig = len(ctrl.SIGNALS)
         if record:
             shape = {s.name: s.shape(N, n, nb) for s in MEASURED}
-            self.rec = Recording(*(np.full(shape[f], np.nan) for f in Recording._fields[:-1]),
-                                 np.full((n_sig, N, n), np.nan))
+            arrays = {f: np.full(shape[f], np.nan) for f in Recording._fields[:-1]}
+            self.rec = Recording(**arrays, ctrl=np.full((n_sig, N, n), np.nan))
         else:
             self.rec = no_recording(n, nb, n_sig)
         ref = a.case.reference
@@ -162,7 +162,9 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None, flus
     for s in sinks:
         s.open(case, plant, list(signals), context)
     writer = SinkWriter(sinks)
-    error, raised, flushed = None, None, 0
+    error: str | None = None
+    raised: BaseException | None = None
+    flushed = 0
     try:
         while run.k < N:
             interrupts.check()

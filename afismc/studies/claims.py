@@ -91,9 +91,9 @@ def judge(s: dict | None, b: dict | None, max_saturation: float, max_chattering_
     saturates more than ``max_saturation``) and, where both ran, the ratios, ``win`` (subject RMS
     <= baseline RMS) and ``calm`` (subject chattering <= ``max_chattering_ratio`` x baseline's)."""
     valid = bool(s and b and s["ok"] and b["ok"] and None not in (s["rms_rad"], b["rms_rad"]))
-    out = {"fair": bool(valid and s["saturation_fraction"] <= max_saturation
-                        and b["saturation_fraction"] <= max_saturation)}
-    if valid:
+    out: dict = {"fair": False}
+    if s is not None and b is not None and valid:
+        out["fair"] = s["saturation_fraction"] <= max_saturation and b["saturation_fraction"] <= max_saturation
         out["rms_ratio"] = s["rms_rad"] / b["rms_rad"]
         out["chattering_ratio"] = s["chattering_nm_per_s"] / max(b["chattering_nm_per_s"], 1e-300)
         out["win"] = s["rms_rad"] <= b["rms_rad"]
@@ -118,7 +118,8 @@ def analyse(plan: StudyPlan, cfg: ClaimsConfig, out: Path) -> dict:
             same = same_run_key(plan.case(t["run"][i]))
             rows[key]["_duplicate_of"] = seen.get(same)
             seen.setdefault(same, key)
-    cells, counts = [], {"cells": 0, "duplicates": 0, "fair": 0, "wins": 0, "calm": 0,
+    cells: list[dict] = []
+    counts: dict = {"cells": 0, "duplicates": 0, "fair": 0, "wins": 0, "calm": 0,
                          "ablation": {a: {"wins_vs_baseline": 0, "subject_beats": 0} for a in cfg.ablations}}
     for key, by in rows.items():
         dup = by.pop("_duplicate_of", None)
@@ -138,11 +139,11 @@ def analyse(plan: StudyPlan, cfg: ClaimsConfig, out: Path) -> dict:
             counts["calm"] += cell["calm"]
             for a in cfg.ablations:
                 ab = by.get(a)
-                if ab and ab["ok"] and ab["rms_rad"] is not None:
+                if ab and ab["ok"] and ab["rms_rad"] is not None and s is not None and b is not None:
                     counts["ablation"][a]["wins_vs_baseline"] += ab["rms_rad"] <= b["rms_rad"]
                     counts["ablation"][a]["subject_beats"] += s["rms_rad"] <= ab["rms_rad"]
         cells.append(cell)
-    reading = {}
+    reading: dict[str, dict] = {}
     for c, case in enumerate(plan.cells):
         reading.setdefault(plan.labels(c * plan.runs)[cfg.axis], to_dict(case.controller_params))
     result = {"config": to_dict(cfg), "axes": {a.name: list(a.labels) for a in plan.axes}, "counts": counts,

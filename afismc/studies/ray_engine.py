@@ -208,7 +208,7 @@ class RayRunner:
         try:
             check_nodes(plan)
             self.startup_s = time.perf_counter() - t0
-            progress = _Progress.remote()
+            progress = _Progress.remote()  # type: ignore[attr-defined]  # (ray.remote adds it)
             plan_ref = ray.put(plan)
             refs = {_run_chunk.remote(plan_ref, list(runs), progress, self.pid_log): j for j, runs in chunks}
             pending = list(refs)

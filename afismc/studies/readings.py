@@ -478,7 +478,7 @@ def analyse(plan: StudyPlan, cfg: ReadingsConfig, out: Path) -> dict:
                 t41[row] = m["rms_rad"] if ok else None
                 t41_chat[row] = m["chattering_nm_per_s"] if ok else None
                 t41_sat[row] = m["saturation_fraction"] if ok else None
-        score = (max(abs(math.log2(t41[r] / THESIS_41[r])) for r in THESIS_41)
+        score = (max(abs(math.log2(float(t41[r] or 0.0) / THESIS_41[r])) for r in THESIS_41)
                  if all(t41[r] for r in THESIS_41) else None)
         steps = {}
         for w in runs:

@@ -171,8 +171,8 @@ class StudyPlan:
     def with_controller_params(self, overrides: dict[str, dict], experiment: str) -> "StudyPlan":
         """The same study with ``overrides`` (controller name -> config keys) applied to every cell
         of that controller, under another experiment name (its own runs/ folder)."""
-        cells = tuple(dataclasses.replace(c, controller_params=dataclasses.replace(c.controller_params,
-                                                                                   **overrides[c.controller]))
+        cells = tuple(dataclasses.replace(c, controller_params=dataclasses.replace(
+                          c.controller_params, **overrides[c.controller]))  # type: ignore[type-var]  # (a built Config)
                       if c.controller in overrides else c for c in self.cells)
         return dataclasses.replace(self, cells=cells, experiment=experiment)
 

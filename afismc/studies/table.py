@@ -129,7 +129,7 @@ def run_columns(plan: StudyPlan, runs) -> dict:
     """The columns that say which runs these are: ``run``, ``cell``, ``k`` and every axis' (its
     labels, and a grid axis' typed values)."""
     idx = np.asarray(list(runs), dtype=np.int64)
-    cols = {"run": idx, "cell": idx // plan.runs, "k": idx % plan.runs}
+    cols: dict[str, object] = {"run": idx, "cell": idx // plan.runs, "k": idx % plan.runs}
     levels = [plan.cell_levels[i // plan.runs] for i in idx]
     for n, a in enumerate(plan.axes):
         cols[a.label_column] = [a.labels[lv[n]] for lv in levels]
@@ -190,7 +190,7 @@ def read_chunk(path: Path, columns: list[str] | None = None, axes: tuple[str, ..
                       or (f.name in table.schema.names and table.schema.field(f.name).type != f.type))]
         known = {f.name for f in base_fields()} | set(axes)
         wrong += [c for c in present if c not in known] + [c for c in axes if c not in present]
-        why = f"column {wrong[0]!r} missing, unknown or of another type" if wrong else None
+        why = f"column {wrong[0]!r} missing, unknown or of another type" if wrong else ""
     if why:
         raise ConfigError(f"{path}: a damaged study chunk ({why}); remove it and run the study again to rerun its "
                           "runs, or run with --fresh")
@@ -230,7 +230,7 @@ def chunk_versions(table_dir: Path) -> dict[str, dict]:
     return {f.name: chunk_version(f) for f in sorted(Path(table_dir).glob("chunk-*.parquet"))}
 
 
-def _differences(old: dict, new: dict, path: str = "") -> list[str]:
+def _differences(old, new, path: str = "") -> list[str]:
     if isinstance(old, dict) and isinstance(new, dict):
         out = []
         for k in sorted(set(old) | set(new)):
@@ -286,7 +286,7 @@ def done_runs(out: Path, plan: StudyPlan, fresh: bool) -> tuple[set[int], int]:
         raise ConfigError(f"{out}: holds a study made by another config, which this one does not extend (more "
                           f"seeds or more levels would grow it); it differs in {len(diffs)} place(s), first "
                           f"{'; '.join(diffs[:3])}. Run with --fresh to replace it, or --out elsewhere")
-    fp, done = plan.fingerprint(), set()
+    fp, done = plan.fingerprint(), set[int]()
     files = sorted(table_dir.glob("chunk-*.parquet"))
     for f in files:
         runs = read_chunk(f, axes=plan_axes(plan)).column("run").to_pylist() if chunk_fingerprint(f) == fp else None

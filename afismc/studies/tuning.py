@@ -146,7 +146,7 @@ def _range(d: Dim, start: float, spread: float) -> tuple[float, float, bool] | N
     """(low, high, log) of a searched number, or None for a gain whose start is not positive."""
     if d.how == "order":
         return 0.5, 1.5, False
-    if d.how == "gain":
+    if isinstance(d.how, str):                 # "gain"
         return (start / spread, start * spread, True) if start > 0.0 else None
     lo, hi, scale = d.how
     return float(lo), float(hi), scale == "log"
@@ -209,6 +209,8 @@ def _tuned(controller: str, params) -> dict:
 
 def tune_case(case: CaseConfig, cfg: TuningConfig, progress=None, journal_dir: Path | None = None) -> dict:
     """Tune one case (see the module docstring); returns the best parameters and the trace."""
+    if cfg.reference is None:                     # refused at load (TuningConfig.validate)
+        raise ConfigError(f"tuning {case.name}: no tuning reference")
     trial_case = dataclasses.replace(case, reference=cfg.reference, duration_s=cfg.duration_s, thesis=None)
     if not search_space(case.controller, case.controller_params):
         raise ConfigError(f"tuning {case.name}: controller {case.controller} declares nothing tunable (its TUNABLE "
@@ -299,7 +301,7 @@ def _open_study(case, cfg, journal_dir, seed: int, pruner):
         note = repair_journal(journal)
         if note:
             print(f"note: {note}", file=sys.stderr)
-        storage = JournalStorage(JournalFileBackend(str(journal)))
+        storage = JournalStorage(JournalFileBackend(str(journal)))  # type: ignore[assignment]  # (a BaseStorage)
     fp = _fingerprint(case, cfg)
     try:
         study = optuna.create_study(study_name=case.name, storage=storage, direction="minimize", load_if_exists=True,
@@ -361,7 +363,7 @@ def _optuna_search(case, trial_case, cfg, progress, journal_dir) -> dict:
         try:
             s.optimize(objective, n_trials=cfg.budget, callbacks=[stop])
         except _Stopped as exc:
-            failures.append(exc.__cause__)
+            failures.append(exc.__cause__ or exc)
         except BaseException as exc:           # raised again in the caller's thread below
             disk = _os_error(exc)               # the journal's disk is full, say (Optuna may wrap it)
             failures.append(exc if disk is None else OutputError(
