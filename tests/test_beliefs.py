@@ -1,4 +1,4 @@
-"""The planar belief against MuJoCo (the plant), and every erratum of REFERENCE §1."""
+"""The planar belief against MuJoCo (the plant), and every erratum of Appendix 1 (docs/errata.md)."""
 
 import numpy as np
 import pytest
@@ -107,7 +107,7 @@ def test_erratum_b_lacks_velocity_factors(states):
     dq1 = np.array([1.0, 0.5, 0.0])
     assert np.allclose(true.coriolis(q0, dq1), 0.0, atol=1e-15)
     assert abs(printed.coriolis(q0, dq1)[1]) > 0.05
-    # And against MuJoCo: the printed bias misses by the order REFERENCE §1 states (~1 N m at 2 rad/s).
+    # And against MuJoCo: the printed bias misses by the order docs/errata.md states (~1 N m at 2 rad/s).
     g = printed.gravity(q)
     err = np.abs(printed.coriolis(q, dq) + g - b).max()
     assert 0.5 < err < 2.0
@@ -117,7 +117,7 @@ def test_erratum_b_lacks_velocity_factors(states):
 def test_as_printed_mass_matrix_error_size(states):
     q, _, M, _ = states
     err = np.abs(Planar3AsPrinted().mass_matrix(q) - M).max()
-    assert 1.0 < err < 1.3   # REFERENCE §1: up to 1.17 kg m^2
+    assert 1.0 < err < 1.3   # docs/errata.md: up to 1.17 kg m^2
 
 
 def test_unknown_belief_lists_known():

@@ -8,6 +8,7 @@ from __future__ import annotations
 import ast
 import json
 import os
+import shutil
 import site
 import subprocess
 import sys
@@ -21,8 +22,17 @@ from helpers import ROOT
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
+    """The wheel, built from a copy of the tracked sources (setuptools builds in the source tree's
+    build/, which a test must not write into the checkout)."""
+    src = tmp_path_factory.mktemp("src")
+    files = subprocess.run(["git", "-C", str(ROOT), "ls-files", "-co", "--exclude-standard", "afismc", "models",
+                            "experiments", "pyproject.toml", "README.md"], capture_output=True, text=True,
+                           check=True).stdout.split()
+    for f in files:
+        (src / f).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / f, src / f)
     out = tmp_path_factory.mktemp("wheel")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(ROOT)],
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(src)],
                    check=True, capture_output=True)
     (path,) = out.glob("afismc-*.whl")
     return path

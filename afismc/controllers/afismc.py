@@ -1,7 +1,7 @@
 """Adaptive fuzzy integral sliding mode control (AFISMC), thesis §3.2.2, Figs. 3.5-3.7.
 
 ISMC (see :mod:`afismc.controllers.ismc`) with two fuzzy blocks per joint.  The thesis does not
-say how the fuzzy outputs enter the law; this is the reading used (REFERENCE §2), every scale
+say how the fuzzy outputs enter the law; this is the reading used (the docs' *Readings* page), every scale
 being configuration:
 
 FIS-1 (Table 3.3) shapes the switching action.  Its input is s scaled so that |s| = phi reaches

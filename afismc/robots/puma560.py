@@ -360,7 +360,7 @@ def _gravity_packed(pf, active, q, g):
     _rne_batch(links, active, pf[60:66], q, zero, zero, pf[66 + 2 * n], g)
 
 
-#: the PUMA 560 of Corke and Armstrong (REFERENCE §8, models/puma560.xml)
+#: the PUMA 560 of Corke and Armstrong-Hélouvry (ICRA 1994; thesis §4.2 uses it, models/puma560.xml)
 ROBOT = Robot(name="puma560", mjcf_path=MODELS_DIR / "puma560.xml", joints=tuple(f"j{i}" for i in range(1, 7)),
               actuators=tuple(f"m{i}" for i in range(1, 7)), links=tuple(f"link{i}" for i in range(1, 7)),
               site="tool", beliefs={name: (lambda weld, weld_rad, name=name: Puma560Belief(name, weld, weld_rad))

@@ -194,7 +194,7 @@ AXES: tuple[ReadingAxis, ...] = (
     )),
     ReadingAxis("belief", "setup", "the controllers' model of the arm", (
         Level("as_file", "as each work's file says (corrected: Appendix 1 with its errata fixed)", {},
-              "Appendix 1 (printed with errors; REFERENCE §1)"),
+              "Appendix 1 (printed with errors: the docs' Errata page)"),
         Level("as_printed", "Appendix 1 exactly as printed", {"case": {"belief": "as_printed"}},
               "Appendix 1: a11 ... b3 as printed"),
     )),

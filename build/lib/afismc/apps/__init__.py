@@ -1,1 +1,0 @@
-"""What a user runs: the command line, the viewers, the report, the bench and the peer."""

@@ -1,1 +1,0 @@
-"""Logs of a run: the MCAP record and the Rerun recording."""
