@@ -49,7 +49,8 @@ _NO_INTS = np.zeros(1, dtype=np.int64)
 
 
 class Planar3Corrected:
-    """The corrected Lagrangian model (thesis §3.1.2, Appendix 1 with the errata of the docs' Errata page): M(q) + C(q, dq) dq + g(q) = tau.
+    """The corrected Lagrangian model: M(q) + C(q, dq) dq + g(q) = tau (thesis §3.1.2 and Appendix 1,
+    with the errata listed on the docs' Errata page).
 
     With the defaults, M11 = 1.65 + 0.12 cos q2 + 0.04 cos(q2+q3) + 0.04 cos q3, and so on.
     """
