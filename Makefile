@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 NAME   ?= ramp
 export MPLBACKEND := Agg
 
-.PHONY: test test-slow test-long experiment report bench screenshot web-screenshot vulkan chromium clean distclean venv
+.PHONY: test test-quick test-slow test-long experiment report report-check docs wheel-check bench screenshot web-screenshot vulkan chromium clean distclean venv
 
 venv: $(STAMP)
 
@@ -17,9 +17,19 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
+# ruff, mypy, then the suite on both cores (pytest-xdist); the slow oracles are behind markers (test-long)
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q
+	$(BIN)/mypy
+	$(BIN)/python -m pytest -q -n 2
+
+# the fast, wide part: configs, the controllers' oracles, one run per robot, the CLI's refusals (< 1 min)
+test-quick: $(STAMP)
+	$(BIN)/python -m pytest -q -n 2 -m quick
+
+# the Sphinx site, warnings as errors
+docs: $(STAMP)
+	$(BIN)/sphinx-build -q -W --keep-going -b html docs docs/_build/html
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
@@ -33,6 +43,10 @@ experiment: $(STAMP)
 
 report: $(STAMP)
 	$(BIN)/afismc report
+
+# the committed reports/thesis.md against what the code prints now (cheap: the sections' inputs)
+report-check: $(STAMP)
+	$(BIN)/afismc report --check
 
 # Mesa's software Vulkan driver (Debian mesa-vulkan-drivers), for the headless Rerun viewer.
 VULKAN_ICD := /usr/share/vulkan/icd.d/lvp_icd.x86_64.json
@@ -59,7 +73,7 @@ bench: $(STAMP)
 
 # runs/ and caches only: reports/ and bench/ hold committed results (make report / make bench redo them)
 clean:
-	rm -rf runs .pytest_cache
+	rm -rf runs .pytest_cache docs/_build docs/generated build dist
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +
 
 distclean: clean

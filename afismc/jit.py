@@ -30,9 +30,16 @@ from pathlib import Path
 import numba
 from numba.core import caching, config
 
-__all__ = ["numba", "KernelLocator", "cache_root", "module_digest"]
+__all__ = ["numba", "KernelLocator", "cache_root", "compiled_source", "module_digest"]
 
 _PACKAGE = Path(__file__).resolve().parent
+
+
+def compiled_source(fn):
+    """Marks a Python function whose source numba compiles elsewhere (the tick's body, which
+    :func:`afismc.sim.kernel.tick_for` compiles into each generated module); returns it unchanged."""
+    fn.__afismc_compiled_source__ = True
+    return fn
 
 
 @functools.lru_cache(maxsize=1)

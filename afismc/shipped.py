@@ -22,6 +22,11 @@ def _shipped(name: str) -> Path:
     return _PACKAGE.parent / name
 
 
+def package_dir() -> Path:
+    """The installed package's own folder (``afismc/``)."""
+    return _PACKAGE
+
+
 def models_dir() -> Path:
     """The shipped robots' MJCF files (``models/``)."""
     return _shipped("models")

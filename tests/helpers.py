@@ -25,10 +25,25 @@ def ramp_uncertain_case(duration_s=2.5, **over):
     return exp, dataclasses.replace(case, duration_s=duration_s, **over)
 
 
+def docs_pages() -> dict[str, str]:
+    """The README and every page of the docs written by hand (docs/**/*.md, not the generated ones),
+    by path relative to the repository: what a user reads, which the tests run as written."""
+    pages = {"README.md": (ROOT / "README.md").read_text()}
+    for p in sorted((ROOT / "docs").rglob("*.md")):
+        rel = p.relative_to(ROOT).as_posix()
+        if not rel.startswith(("docs/_build/", "docs/generated/")):
+            pages[rel] = p.read_text()
+    return pages
+
+
+def docs_page(rel: str) -> str:
+    return (ROOT / rel).read_text()
+
+
 def readme_duckdb_example(which: str = "runs/claims/table") -> str:
-    """The README's DuckDB query of a study's table that reads ``which`` (tests/test_study.py runs
+    """The docs' DuckDB query of a study's table that reads ``which`` (tests/test_study.py runs
     each on a sweep)."""
-    text = (ROOT / "README.md").read_text()
+    text = "\n".join(docs_pages().values())
     blocks = [b for b in re.findall(r"```python\n(.*?)```", text, re.S) if "duckdb" in b and which in b]
-    assert len(blocks) == 1, f"README has no DuckDB example reading {which}"
+    assert len(blocks) == 1, f"the docs have no DuckDB example reading {which}"
     return blocks[0]

@@ -94,8 +94,8 @@ def test_no_import_cycles():
 #: the package's layers, bottom up, by module prefix: a module imports only from its own layer or
 #: the ones below (the data flow of the README: robots -> controllers -> sim -> logs -> studies ->
 #: experiment -> apps; config, errors, files, interrupts and plots serve everyone)
-LAYERS = (("afismc.config", "afismc.errors", "afismc.files", "afismc.interrupts", "afismc.plots", "afismc.shipped",
-           "afismc.signals"),
+LAYERS = (("afismc.config", "afismc.errors", "afismc.files", "afismc.interrupts", "afismc.jit", "afismc.plots",
+           "afismc.shipped", "afismc.signals"),
           ("afismc.robots",), ("afismc.controllers",), ("afismc.sim",), ("afismc.logs",), ("afismc.studies",),
           ("afismc.experiment",), ("afismc.apps",))
 
@@ -175,7 +175,7 @@ def test_no_access_to_another_modules_private_names():
 
 
 def _is_kernel(fn: ast.FunctionDef) -> bool:
-    return any("njit" in ast.unparse(d) or "numba" in ast.unparse(d) for d in fn.decorator_list)
+    return any(k in ast.unparse(d) for d in fn.decorator_list for k in ("njit", "numba", "compiled_source"))
 
 
 def test_no_function_over_80_lines_outside_compiled_kernels():

@@ -91,9 +91,8 @@ def test_the_2019_literal_reading_chatters_and_the_default_does_not(matrix):
 
 
 def test_the_documented_default_reading_is_the_one_the_matrix_ran():
-    """README's table, the config defaults, READING_DEFAULT and the committed matrix agree."""
-    readme = (ROOT / "README.md").read_text()
-    section = readme.split("## How AFISMC reads the thesis", 1)[1].split("\n## ", 1)[0]
+    """The docs' readings table, the config defaults, READING_DEFAULT and the committed matrix agree."""
+    section = (ROOT / "docs" / "thesis" / "readings.md").read_text().split("\n## ", 1)[0]
     documented = dict(re.findall(r"^\| `(\w+)` \| `\"?([\w.]+)\"?` \|", section, flags=re.M))
     defaults = {f.name: f.default for f in dataclasses.fields(AFISMCConfig)}
     reading = READING_DEFAULT["afismc"]

@@ -1,17 +1,17 @@
-"""The README's API example runs as written, and its commands exist in the Makefile."""
+"""The README's and the docs' examples run as written, and their commands exist in the Makefile and
+the command line."""
 
 import re
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from helpers import ROOT, docs_page, docs_pages
 
 
 def test_readme_python_example_runs():
-    text = (ROOT / "README.md").read_text()
+    text = docs_page("docs/reference/api.md")
     blocks = [b for b in re.findall(r"```python\n(.*?)```", text, re.S) if "run_case(case)" in b]
-    assert len(blocks) == 1, "README has no python API example"
+    assert len(blocks) == 1, "the API page has no python example"
     namespace: dict = {}
-    exec(compile(blocks[0], "README.md", "exec"), namespace)
+    exec(compile(blocks[0], "docs/reference/api.md", "exec"), namespace)
     assert namespace["tau"].shape == (4, 3)
     assert namespace["result"].ok
     assert namespace["err"] < 1e-9
@@ -19,7 +19,7 @@ def test_readme_python_example_runs():
 
 
 def test_readme_commands_are_make_targets():
-    text = (ROOT / "README.md").read_text()
+    text = "\n".join(docs_pages().values())
     makefile = (ROOT / "Makefile").read_text()
     for target in re.findall(r"^make (\w[\w-]*)", text, re.M):
         assert re.search(rf"^{target}:", makefile, re.M), target
@@ -28,9 +28,9 @@ def test_readme_commands_are_make_targets():
 
 
 def test_readme_commands_exist_with_their_options():
-    """Every `afismc <command> --option` the README shows is a command the CLI has, with that option."""
+    """Every `afismc <command> --option` the docs show is a command the CLI has, with that option."""
     from afismc.apps.cli import main
-    text = (ROOT / "README.md").read_text()
+    text = "\n".join(docs_pages().values())
     shown = re.findall(r"^afismc (\w[\w-]*)([^#\n]*)", text, re.M)
     assert len(shown) >= 8
     for name, rest in shown:
@@ -40,22 +40,20 @@ def test_readme_commands_exist_with_their_options():
             assert opt in options, f"afismc {name} {opt}"
 
 
-def _own_files(section: str) -> dict[str, str]:
-    text = (ROOT / "README.md").read_text()
-    body = text[text.index(f"## {section}"):]
-    body = body[:body.index("\n## ", 3)]
+def _own_files(page: str) -> dict[str, str]:
+    body = docs_page(page)
     return {b.splitlines()[0].strip("<!-#> ").strip(): b for _, b in re.findall(r"```(xml|toml|python)\n(.*?)```",
                                                                                body, re.S)}
 
 
 def test_readme_your_own_arm_and_law_run_as_written(tmp_path):
-    """The README's "Your own arm" and "Your own law": each file under 30 lines, run through the CLI
+    """The docs' "Your own arm" and "Your own law": each file under 30 lines, run through the CLI
     from a folder of the user's own."""
     import json
     import subprocess
     import sys
 
-    files = _own_files("Your own arm") | _own_files("Your own law")
+    files = _own_files("docs/guide/own_arm.md") | _own_files("docs/guide/own_law.md")
     assert set(files) == {"arm2.xml", "arm2.toml", "laws.py", "mylaw.toml"}
     for name, body in files.items():
         assert len(body.splitlines()) < 30, name
@@ -69,3 +67,12 @@ def test_readme_your_own_arm_and_law_run_as_written(tmp_path):
     rms = {c["name"]: c["metrics"]["rms_rad"]
            for c in json.loads((tmp_path / "runs" / "arm2" / "summary.json").read_text())["cases"]}
     assert rms["afismc"] < 1e-5 < rms["afismc, model 30 % light"]
+
+
+def test_the_readme_is_short_and_copies_no_measured_figure():
+    """The README says what afismc is, the two commands, one picture and where the docs are; its
+    figures live in the files that measure them (reports/, bench/), which it links."""
+    text = docs_page("README.md")
+    assert len(text.splitlines()) <= 60
+    assert "make test" in text and "make experiment NAME=ramp" in text and "](reports/" in text
+    assert not re.search(r"\d+(\.\d+)? ?(s|ms|µs|us|MB|min|minutes|x|×)\b", text), "a measured figure in README"

@@ -136,7 +136,7 @@ def test_a_full_disk_ends_the_run_with_a_clear_error_and_no_hang(tmp_path, limit
 
 def test_two_runs_into_one_folder_the_second_refuses(tmp_path):
     exp = tmp_path / "long.toml"
-    exp.write_text(textwrap.dedent(LONG.format(duration=30.0)))
+    exp.write_text(textwrap.dedent(LONG.format(duration=300.0)))   # the first run holds the folder until killed
     first = afismc("run", exp, "--out", tmp_path / "runs", "--no-plots", "--no-logs")
     wait_for(tmp_path / "runs" / "long" / ".afismc.lock")
     second = afismc("run", exp, "--out", tmp_path / "runs", "--no-plots", "--no-logs")
@@ -366,21 +366,26 @@ def test_an_interrupted_tuning_exits_with_the_signal_and_writes_nothing_tuned(tm
     tuning.json presents the start as tuned, the cut trial is failed (not RUNNING) and a resumed
     tuning finishes its budget with the start's value finite."""
     exp = tmp_path / "tune.toml"
-    exp.write_text(TUNE.format(budget=6, duration=3.0))
+    exp.write_text(TUNE.format(budget=400, duration=3.0))       # far more trials than run before the signal
     p = afismc("tune", exp, "--out", tmp_path / "runs")
     journal = tmp_path / "runs" / "tune" / "tuning" / "pid.journal"
     wait_for(journal)
-    time.sleep(1.5)
+    t0 = time.monotonic()                                      # the signal comes once a trial has finished
+    while not _journal_states(journal).get("COMPLETE"):
+        assert time.monotonic() - t0 < 120 and p.poll() is None, "no trial finished"
+        time.sleep(0.05)
     p.send_signal(sig)
     out, _ = p.communicate(timeout=180)
     assert p.returncode == code, out
     assert "Traceback" not in out and not (tmp_path / "runs" / "tune" / "tuning.json").exists()
-    assert "RUNNING" not in _journal_states(journal)
-    again = afismc("tune", exp, "--out", tmp_path / "runs")
+    states = _journal_states(journal)
+    assert "RUNNING" not in states
+    budget = sum(states.values()) + 2                          # the resumed tuning runs two trials more
+    again = afismc("tune", exp, "--out", tmp_path / "runs", "--budget", budget)
     out, _ = again.communicate(timeout=600)
     assert again.returncode == 0, out
     result = json.loads((tmp_path / "runs" / "tune" / "tuning.json").read_text())["results"][0]
-    assert len(result["trace"]) == 6 and result["start_value"] is not None and result["trace"][0] is not None
+    assert len(result["trace"]) == budget and result["start_value"] is not None and result["trace"][0] is not None
 
 
 def test_a_torn_journal_is_repaired_and_a_garbage_one_refused(tmp_path):

@@ -50,7 +50,7 @@ def guarded(fn):
                 console.print(f"[red]error:[/red] {escape(str(exc))}")
                 sys.exit(3)
             except interrupts.Interrupted as exc:
-                console.print(f"[yellow]{escape(str(exc))}[/yellow]: {escape(getattr(exc, 'what', 'stopped'))}")
+                console.print(f"[yellow]{escape(str(exc))}[/yellow]: {escape(exc.what or 'stopped')}")
                 sys.exit(exc.exit_code)
     return wrapper
 
@@ -228,11 +228,22 @@ def bench(out_dir: Path, runs: int, quick: bool, against: str | None):
 
 @main.command()
 @click.option("--out", "out_dir", default="reports", show_default=True, type=click.Path(path_type=Path))
+@click.option("--check", is_flag=True, help="run nothing: exit 1 if the report's inputs (sources, models, "
+              "experiments) changed since it was written")
 @guarded
-def report(out_dir: Path):
+def report(out_dir: Path, check: bool):
     """Run the thesis's experiments and write reports/thesis.md with plots."""
-    from afismc.apps.report import write_report
+    from afismc.apps.report import check_report, write_report
 
+    if check:
+        changed = check_report(out_dir)
+        if changed:
+            console.print(escape(f"{out_dir / 'thesis.md'} was written from other inputs; run make report. "
+                                 f"{len(changed)} changed: " + ", ".join(changed[:12])
+                                 + (" ..." if len(changed) > 12 else "")))
+            sys.exit(1)
+        console.print(escape(f"{out_dir / 'thesis.md'} is up to date with its inputs"))
+        return
     with progress_bar(None, 1, "report") as update:
         path = write_report(out_dir=out_dir, progress=lambda n: update(0, description=f"report: running {n}"))
     console.print(escape(f"wrote {path}"))

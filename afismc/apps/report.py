@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import shutil
 import tempfile
 import tomllib
@@ -15,7 +17,7 @@ from afismc.apps import report_claims as rc
 from afismc.config import to_dict
 from afismc.errors import ConfigError
 from afismc.experiment import experiment_from_data, load_experiment, run_experiment, safe_name
-from afismc.files import write_text
+from afismc.files import strict_json, write_text
 from afismc.sim.simulate import run_batch
 from afismc.studies.tuning import toml_snippet, tune_experiment
 
@@ -30,11 +32,47 @@ def _g(x, d=4):
     return f"{x:.{d}g}"
 
 
+#: the file beside thesis.md that names the report's inputs, each with its SHA-256
+INPUTS_FILE = "thesis.inputs.json"
+
+
+def report_inputs(experiments_dir: Path | None = None) -> dict[str, str]:
+    """Everything the report's numbers are computed from, each file by its SHA-256: the package's
+    sources, the robots' MJCF files and the experiment files.  Any change may change what the
+    report prints, so the committed report is checked against these (:func:`check_report`)."""
+    experiments_dir = shipped.experiments_dir() if experiments_dir is None else experiments_dir
+    package = shipped.package_dir()
+    groups = {"afismc": (package, "**/*.py"), "models": (shipped.models_dir(), "**/*.xml"),
+              "experiments": (experiments_dir, "*.toml")}
+    out = {}
+    for name, (root, pattern) in groups.items():
+        for f in sorted(root.glob(pattern)):
+            if "__pycache__" not in f.parts:
+                out[f"{name}/{f.relative_to(root).as_posix()}"] = hashlib.sha256(f.read_bytes()).hexdigest()
+    return out
+
+
+def check_report(out_dir: Path = Path("reports"), experiments_dir: Path | None = None) -> list[str]:
+    """What changed since ``out_dir/thesis.md`` was written: the inputs added, removed or edited
+    (empty: the report is what the code prints, up to a rerun's bit-identical numbers)."""
+    path = Path(out_dir) / INPUTS_FILE
+    try:
+        written = json.loads(path.read_text())["inputs"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return [f"{path}: missing or unreadable (the report was not written by this version's make report)"]
+    now = report_inputs(experiments_dir)
+    changed = [f"{k} (edited)" for k in sorted(set(now) & set(written)) if now[k] != written[k]]
+    return changed + [f"{k} (new)" for k in sorted(set(now) - set(written))] + \
+        [f"{k} (removed)" for k in sorted(set(written) - set(now))]
+
+
 def write_report(experiments_dir: Path | None = None, runs_dir: Path = Path("runs"),
                  out_dir: Path = Path("reports"), progress=None) -> Path:
     """Run :data:`EXPERIMENTS` (from ``experiments_dir``, the shipped experiments by default), then
-    write the markdown report; returns its path."""
+    write the markdown report and, beside it, its inputs (:func:`report_inputs`, taken before
+    anything runs, so an edit during the run makes the check fail); returns its path."""
     experiments_dir = shipped.experiments_dir() if experiments_dir is None else experiments_dir
+    inputs = report_inputs(experiments_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     res = {}
     for name in EXPERIMENTS:
@@ -80,6 +118,7 @@ def write_report(experiments_dir: Path | None = None, runs_dir: Path = Path("run
         src = runs_dir / "table4_1" / f"{safe_name(name)}.png"
         if src.exists():
             shutil.copy(src, out_dir / f"table4_1_{safe_name(name)}.png")
+    strict_json(out_dir / INPUTS_FILE, {"report": "thesis.md", "inputs": inputs})
     return path
 
 

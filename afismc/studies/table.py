@@ -6,20 +6,22 @@ into place when complete, so a file that exists is whole.  ``runs/<study>/study.
 manifest) names the plan's fingerprint, chunking and versions; a study is resumed only into a
 table whose manifest matches.  Columns:
 
-======================================  ====================================================
-``run``, ``cell``, ``k``, ``seed``      run index, cell index, seed index in the cell, seed
-a column per sweep axis                 the run's level: an axis of named levels (e.g. ``reference``) its
-                                        label; a grid axis (a dotted key) its value, typed (float64, int64,
-                                        bool, string, list of float64), named with dots as ``__``
-                                        (``uncertainty__param_delta``), and its label in ``<column>_label``;
-                                        ``study.json``'s ``columns`` says which is which
-``link_scales``                         list: the drawn factor on each link's mass and inertia
-``disturbance_amplitude_nm``            list: the drawn d(t) amplitude per joint, N m
-every metric of :data:`afismc.sim.metrics.ONLINE`   a number, or a list per joint (``*_per_joint_*`` and a
-                                        step's ``rise_time_s`` ... ``undershoot_pct``, null where a joint does
-                                        not step)
-``ok``, ``failed_at_s``, ``error``      outcome: diverged runs have ok false, the time, the reason
-======================================  ====================================================
+=================================================  ==========================================================
+``run``, ``cell``, ``k``, ``seed``                 run index, cell index, seed index in the cell, seed
+a column per sweep axis                            the run's level: an axis of named levels (e.g.
+                                                   ``reference``) its label; a grid axis (a dotted key) its
+                                                   value, typed (float64, int64, bool, string, list of
+                                                   float64), named with dots as ``__``
+                                                   (``uncertainty__param_delta``), and its label in
+                                                   ``<column>_label``; ``study.json``'s ``columns`` says
+                                                   which is which
+``link_scales``                                    list: the drawn factor on each link's mass and inertia
+``disturbance_amplitude_nm``                       list: the drawn d(t) amplitude per joint, N m
+every metric of :data:`afismc.sim.metrics.ONLINE`  a number, or a list per joint (``*_per_joint_*`` and a
+                                                   step's ``rise_time_s`` ... ``undershoot_pct``, null where
+                                                   a joint does not step)
+``ok``, ``failed_at_s``, ``error``                 outcome: diverged runs have ok false, the time, the reason
+=================================================  ==========================================================
 
 A table survives an upgrade of afismc: a chunk written by an older version, before a metric was
 added, is read with the columns it has (the new metric null in its rows; run the study with
