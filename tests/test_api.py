@@ -16,8 +16,6 @@ import re
 import typing
 from pathlib import Path
 
-import pytest
-
 import afismc
 
 PACKAGE = Path(afismc.__file__).resolve().parent
@@ -374,9 +372,45 @@ def test_no_public_function_takes_arbitrary_keywords():
     assert offenders == []
 
 
-@pytest.mark.parametrize("module", MODULES)
-def test_every_module_imports_alone(module):
-    importlib.import_module(module)
+_IMPORT_EACH_ALONE = """
+import importlib, sys
+failed, package = [], sys.argv[1]
+for name in sys.argv[2:]:
+    for k in [k for k in sys.modules if k == package or k.startswith(package + ".")]:
+        del sys.modules[k]                     # nothing of afismc imported before this module
+    try:
+        importlib.import_module(name)
+    except Exception as exc:
+        failed.append(f"{name}: {type(exc).__name__}: {exc}")
+print("\\n".join(failed))
+"""
+
+
+def test_every_module_imports_alone():
+    """Each module imports in a process where no other afismc module was imported before it (one
+    fresh interpreter, afismc's modules removed from sys.modules before each): a module that works
+    only after another has run fails here."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _IMPORT_EACH_ALONE, "afismc", *MODULES], capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0 and out.stdout.strip() == "", out.stdout + out.stderr[-2000:]
+
+
+def test_the_import_check_catches_a_module_that_needs_another_first(tmp_path):
+    import subprocess
+    import sys
+
+    pkg = tmp_path / "pkg_under_test"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "needs.py").write_text("import pkg_under_test\nVALUE = pkg_under_test.other.VALUE\n")   # unimported
+    (pkg / "other.py").write_text("VALUE = 1\n")
+    out = subprocess.run([sys.executable, "-c", _IMPORT_EACH_ALONE, "pkg_under_test", "pkg_under_test.other",
+                          "pkg_under_test.needs"],
+                         capture_output=True, text=True, env={"PYTHONPATH": str(tmp_path), "PATH": "/usr/bin:/bin"})
+    assert "pkg_under_test.needs: AttributeError" in out.stdout
 
 
 def test_no_test_module_imports_conftest_or_another_test_module():

@@ -362,15 +362,14 @@ study.run_study(exp.study, Path({out!r}))
 """
 
 
-def test_a_killed_study_resumes_to_the_same_table(tmp_path):
-    import random
+@pytest.mark.parametrize("kill", [0, 2], ids=["first-chunk", "third-chunk"])
+def test_a_killed_study_resumes_to_the_same_table(tmp_path, kill):
     import subprocess
     import sys
     from pathlib import Path
 
     root = str(Path(__file__).resolve().parent.parent)
     path = study_file(tmp_path, SWEEP, "sweep.toml")
-    kill = random.Random().randrange(0, 3)                    # a random chunk of the first three
     proc = subprocess.run([sys.executable, "-c", _KILL.format(root=root, kill=kill, path=str(path),
                                                               out=str(tmp_path / "killed"))],
                           capture_output=True, text=True, timeout=300)
