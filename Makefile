@@ -44,6 +44,20 @@ experiment: $(STAMP)
 report: $(STAMP)
 	$(BIN)/afismc report
 
+# the wheel as a user installs it: built, installed with its dependencies from the registry into a
+# bare venv, then run from a folder outside the checkout (a shipped experiment by name, the listing)
+WHEEL_TMP ?= /tmp/afismc-wheel-check
+wheel-check: $(STAMP)
+	rm -rf $(WHEEL_TMP) && mkdir -p $(WHEEL_TMP)/src $(WHEEL_TMP)/user
+	git ls-files -co --exclude-standard afismc models experiments pyproject.toml README.md | \
+		xargs -I{} cp --parents {} $(WHEEL_TMP)/src
+	$(BIN)/python -m pip wheel --no-deps -q -w $(WHEEL_TMP)/dist $(WHEEL_TMP)/src
+	$(PYTHON) -m venv $(WHEEL_TMP)/venv
+	$(WHEEL_TMP)/venv/bin/python -m pip install -q $(WHEEL_TMP)/dist/afismc-*.whl
+	cd $(WHEEL_TMP)/user && $(WHEEL_TMP)/venv/bin/afismc list
+	cd $(WHEEL_TMP)/user && $(WHEEL_TMP)/venv/bin/afismc run ramp --no-plots --out out
+	test -s $(WHEEL_TMP)/user/out/ramp/summary.json
+
 # the committed reports/thesis.md against what the code prints now (cheap: the sections' inputs)
 report-check: $(STAMP)
 	$(BIN)/afismc report --check

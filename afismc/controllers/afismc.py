@@ -19,8 +19,11 @@ on the normalised universe, y = (out - lo) / (hi - lo) in [0, 1]:
     Ki = Ki_base * (1 - spread_ki + 2 spread_ki y_ki)
 
 so e = de = 0 (rule Z/Z -> PM, y = 0.5) gives exactly the ISMC base gains, shared with ISMC.
-The scheduled gains enter tau_0 (3.51) and s (3.53) at every tick; since s uses the current
-gains, ds/dt gains terms in dKp/dt and dKi/dt that the switching part must absorb.
+The scheduled gains enter tau_0 (3.51) and s at every tick.  With the default surface
+(``sliding_surface = "integrated"``, eq. 3.52's integral term integrated at each tick's gains)
+ds/dt = de/dt + Kp de + Ki e holds for any schedule; with ``"eq3.53"`` (the closed form, which
+uses the current gains) ds/dt gains terms in dKp/dt and dKi/dt that the switching part must
+absorb (the report's mechanism section measures the chattering that makes).
 With ``fuzzy_switching = false`` and ``fuzzy_gains = false`` AFISMC is ISMC exactly.
 """
 

@@ -1,7 +1,7 @@
 """What the thesis leaves open, as data: every open choice an axis of named levels, each level with
 the passage of the thesis that allows it; a study of readings x work; the rule that picks the default.
 
-A *reading* is one level on every axis of :data:`AXES`.  Its overrides reach a case in three
+A *reading* is one level on every axis of :data:`AXES`.  Its overrides reach a case in four
 places: ``ismc`` (controller keys of both laws: AFISMC's config extends ISMC's), ``afismc``
 (AFISMC's own keys), ``case`` (case keys: the control period, the start) and ``plus20`` (what
 "+20 %" is, applied to the work that carries the thesis's +20 % only).  The first level of each
