@@ -1,8 +1,8 @@
 """The control tick, compiled: measure, belief, law, saturate, actuate, record, step.
 
 :func:`run_ticks` advances one simulation by ticks k0..k1 in one compiled call (numba, the GIL
-released), calling MuJoCo's C ``mj_kinematics`` and ``mj_step`` on the plant's own
-``MjModel``/``MjData`` (:class:`afismc.sim.plant.PlantView`).  One tick k:
+released; :func:`tick_for` gives it with the law and the belief compiled in, cached on disk),
+calling MuJoCo's C ``mj_kinematics`` and ``mj_step`` on the plant's own ``MjModel``/``MjData`` (:class:`afismc.sim.plant.PlantView`).  One tick k:
 
 1. measure: q, dq of the plant's joints (recorded), plus the drawn encoder noise (what the
    controller sees);
