@@ -2,7 +2,8 @@
 
 :func:`run_ticks` advances one simulation by ticks k0..k1 in one compiled call (numba, the GIL
 released; :func:`tick_for` gives it with the law and the belief compiled in, cached on disk),
-calling MuJoCo's C ``mj_kinematics`` and ``mj_step`` on the plant's own ``MjModel``/``MjData`` (:class:`afismc.sim.plant.PlantView`).  One tick k:
+calling MuJoCo's C ``mj_kinematics`` and ``mj_step`` on the plant's own ``MjModel``/``MjData``
+(:class:`afismc.sim.plant.PlantView`).  One tick k:
 
 1. measure: q, dq of the plant's joints (recorded), plus the drawn encoder noise (what the
    controller sees);
