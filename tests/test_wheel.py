@@ -83,13 +83,20 @@ def test_the_installed_wheel_runs_an_experiment_from_any_folder(installed, tmp_p
                              capture_output=True, text=True)
     assert listing.returncode == 0, listing.stderr
     assert "ramp" in listing.stdout and "ur5e" in listing.stdout
-    # a shipped experiment by its name, and the Menagerie arm (an MJCF found through a relative path)
-    for name in ("ramp", "ur5e"):
-        proc = subprocess.run([str(installed.parent / "afismc"), "run", name, "--no-plots", "--no-logs",
-                               "--out", "out"], cwd=tmp_path, env=env, capture_output=True, text=True)
-        assert proc.returncode == 0, proc.stdout + proc.stderr
-        summary = json.loads((tmp_path / "out" / name / "summary.json").read_text())
-        assert all(c["status"] == "ok" for c in summary["cases"])
+    # a shipped experiment by its name (make wheel-check, in CI, runs it with its logs and plots too)
+    proc = subprocess.run([str(installed.parent / "afismc"), "run", "ramp", "--no-plots", "--no-logs",
+                           "--out", "out"], cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    summary = json.loads((tmp_path / "out" / "ramp" / "summary.json").read_text())
+    assert all(c["status"] == "ok" for c in summary["cases"])
+    # every shipped experiment loads from the installed package (the Menagerie arm's MJCF is found
+    # through its relative path, ../models/...), and its plant compiles
+    probe = ("from afismc.shipped import shipped_experiments; from afismc.experiment import load_experiment; "
+             "from afismc.sim.plant import Plant; "
+             "exps = [load_experiment(p) for p in shipped_experiments()]; "
+             "[Plant(c.plant, c.control_period_s) for e in exps for c in e.cases[:1]]; print(len(exps))")
+    loaded = subprocess.run([str(installed), "-c", probe], cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert loaded.returncode == 0 and int(loaded.stdout) >= 18, loaded.stderr
     assert not (pkg / "__pycache__").exists() or os.access(pkg / "__pycache__", os.W_OK)
 
 
