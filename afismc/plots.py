@@ -25,6 +25,46 @@ def other_signals(sig: dict) -> list[str]:
     return sorted(k for k in sig if is_ctrl(k) and k not in DRAWN_SIGNALS)
 
 
+#: points per drawn line at most: a figure panel is a few hundred pixels wide, and a 10 s run at
+#: 1 kHz has 10,000 samples a signal (drawing them all was most of a small experiment's time)
+MAX_POINTS = 2000
+
+
+def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, y)`` cut to at most about ``max_points`` points that keep each bucket's smallest and
+    largest sample, in time order: a line drawn from them covers the same pixels as the full one
+    (chattering and spikes stay visible, unlike plain subsampling).  NaN samples are kept as NaN."""
+    t, y = np.asarray(t), np.asarray(y, dtype=float)
+    n = len(y)
+    buckets = max(1, max_points // 2)
+    if n <= 2 * buckets:
+        return t, y
+    size = n // buckets
+    m = size * buckets
+    yb = y[:m].reshape(buckets, size)
+    filled = np.where(np.isnan(yb), np.inf, yb)
+    lo = np.argmin(filled, axis=1)
+    hi = np.argmax(np.where(np.isnan(yb), -np.inf, yb), axis=1)
+    first, second = np.minimum(lo, hi), np.maximum(lo, hi)
+    base = np.arange(buckets) * size
+    idx = np.stack([base + first, base + second], axis=1).ravel()
+    idx = np.concatenate([idx, np.arange(m, n)])         # the samples after the last whole bucket
+    return t[idx], y[idx]
+
+
+def _line(ax, t, y, *args, **kwargs):
+    ax.plot(*envelope(t, y), *args, **kwargs)
+
+
+def _margins(fig, left_in: float = 0.85, right_in: float = 0.75, top_in: float = 0.8, bottom_in: float = 0.5,
+             hspace: float = 0.3, wspace: float = 0.45) -> None:
+    """Fixed margins, in inches (the labels' room), instead of ``tight_layout``, which measured
+    every text of a figure of many panels (half of a case figure's time)."""
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(left=left_in / w, right=1 - right_in / w, top=1 - top_in / h, bottom=bottom_in / h,
+                        hspace=hspace, wspace=wspace)
+
+
 def case_figure(result, path: Path) -> Path:
     """theta_d and theta per joint, e, tau (with nominal and switching parts), s, scheduled gains,
     and a row for each other signal the law records."""
@@ -41,25 +81,25 @@ def case_figure(result, path: Path) -> Path:
         for r, (key, label) in enumerate(rows):
             ax = axes[r, j]
             if key == "q":
-                ax.plot(t, sig[Q_DES_RAD][:, j], "k--", lw=1, label="q_d")
-                ax.plot(t, sig[Q_RAD][:, j], lw=1.2, label="q")
+                _line(ax, t, sig[Q_DES_RAD][:, j], "k--", lw=1, label="q_d")
+                _line(ax, t, sig[Q_RAD][:, j], lw=1.2, label="q")
             elif key == "e":
-                ax.plot(t, sig[Q_RAD][:, j] - sig[Q_DES_RAD][:, j], lw=1)
+                _line(ax, t, sig[Q_RAD][:, j] - sig[Q_DES_RAD][:, j], lw=1)
             elif key == "tau":
-                ax.plot(t, sig[TAU_CMD_NM][:, j], lw=1.2, label="tau")
+                _line(ax, t, sig[TAU_CMD_NM][:, j], lw=1.2, label="tau")
                 if ctrl(TAU_NOMINAL) in sig:
-                    ax.plot(t, sig[ctrl(TAU_NOMINAL)][:, j], lw=0.8, label="tau_0 (nominal)")
+                    _line(ax, t, sig[ctrl(TAU_NOMINAL)][:, j], lw=0.8, label="tau_0 (nominal)")
                 if ctrl(TAU_SWITCHING) in sig:
-                    ax.plot(t, sig[ctrl(TAU_SWITCHING)][:, j], lw=0.8, label="tau_1 (switching)")
+                    _line(ax, t, sig[ctrl(TAU_SWITCHING)][:, j], lw=0.8, label="tau_1 (switching)")
             elif key == "s":
-                ax.plot(t, sig[ctrl(S)][:, j], lw=1)
+                _line(ax, t, sig[ctrl(S)][:, j], lw=1)
             elif key == "gains":
-                ax.plot(t, sig[ctrl(KP)][:, j], lw=1, label="Kp (1/s)")
+                _line(ax, t, sig[ctrl(KP)][:, j], lw=1, label="Kp (1/s)")
                 ax2 = ax.twinx()
-                ax2.plot(t, sig[ctrl(KI)][:, j], "C1", lw=1, label="Ki (1/s^2)")
+                _line(ax2, t, sig[ctrl(KI)][:, j], "C1", lw=1, label="Ki (1/s^2)")
                 ax2.set_ylabel("Ki (1/s^2)", color="C1")
             elif is_ctrl(key):
-                ax.plot(t, sig[key][:, j], lw=1)
+                _line(ax, t, sig[key][:, j], lw=1)
             if j == 0:
                 ax.set_ylabel(label)
             if r == 0:
@@ -76,7 +116,7 @@ def case_figure(result, path: Path) -> Path:
     if result.error:
         title += f"  -  FAILED: {result.error}"
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    _margins(fig)
     save_png(fig, path, 90)
     return path
 
@@ -88,14 +128,14 @@ def compare_figure(results, path: Path, title: str) -> Path:
     for res in results:
         e = res.e_rad()
         for j in range(n):
-            axes[0, j].plot(res.t_s, e[:, j], lw=1, label=res.case.name)
+            _line(axes[0, j], res.t_s, e[:, j], lw=1, label=res.case.name)
     for j in range(n):
         axes[0, j].set_title(f"joint {j + 1}: e = q - q_d (rad)")
         axes[0, j].set_xlabel("t (s)")
         axes[0, j].grid(alpha=0.3)
     axes[0, -1].legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    _margins(fig, right_in=0.3, top_in=0.55, bottom_in=0.55, wspace=0.3)
     save_png(fig, path, 90)
     return path
 

@@ -20,7 +20,7 @@ def rng():
 # Every test of these modules is in it but the slow ones named below (they stay in `make test`).
 QUICK_MODULES = {"test_api", "test_beliefs", "test_controllers", "test_experiment", "test_fuzzy",
                  "test_kinematics", "test_metrics", "test_plant", "test_references", "test_robots", "test_simulate",
-                 "test_puma560", "test_import_effects", "test_oracles"}
+                 "test_puma560", "test_import_effects", "test_oracles", "test_plots"}
 NOT_QUICK = {"test_exact_against_skfuzzy", "test_exact_on_other_universe",
              "test_a_two_link_arm_runs_from_its_mjcf_through_the_cli",
              "test_compiled_tick_equals_python_tick_bit_for_bit",

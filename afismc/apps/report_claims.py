@@ -10,7 +10,6 @@
 
 from __future__ import annotations
 
-import os
 import shutil
 from pathlib import Path
 from typing import Any
@@ -335,9 +334,6 @@ def run_readings(experiments_dir: Path, runs_dir: Path, name: str = "readings") 
     res = analyse_readings(exp.study, exp.readings, runs_dir / exp.name)       # (written there too)
     st = summary["study"]
     res["runs"] = st["runs"]
-    res["timing"] = (f"{st['wall_seconds']:.0f} s on this machine's {os.cpu_count()} cores"
-                     if st["chunks_run"] == st["chunks"] else "resumed here from its finished table; a fresh run "
-                     "takes about 3 minutes on 2 cores")
     return res
 
 
@@ -370,7 +366,7 @@ def readings_section(res: dict, runs_dir: Path, out_dir: Path) -> list[str]:
                      f"{' (default)' if row['default'] else ''} | {cell['meaning']} | {cell['passage']} |")
     n_axes = len(AXES)
     lines += ["", f"`experiments/readings.toml` (`make experiment NAME=readings`, {res['runs']} runs, "
-              f"{res['timing']}) runs {len(res['readings'])} readings of these {n_axes} axes "
+              f"its time in `runs/readings/summary.json`) runs {len(res['readings'])} readings of these {n_axes} axes "
               "(the baseline, the grid of FIS-2's scales × sign × targets × the gain filter, every other level of "
               "every axis alone, and the 2019-literal reading), each with ISMC and AFISMC on the design set's "
               "cells, Table 4.1's rows and Fig. 4.24's steps (0.05 and 0.1 rad, on all joints at once and on each "
