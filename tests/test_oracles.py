@@ -175,7 +175,7 @@ def test_inverse_mass_norm_equals_numpys_norm_of_the_inverse():
     corrected and PUMA ones symmetric, the as-printed one not), to 1e-11; on random matrices with
     condition numbers up to ~1e6 the closed form keeps five digits (a cubic's roots lose digits as
     they cluster), which is more than a stability rule with a margin of 1 needs."""
-    from afismc.controllers.ismc import inverse_mass_norm
+    from afismc.controllers.phi_rule import inverse_mass_norm
     from afismc.sim.plant import PlantOptions
     rng = np.random.default_rng(5)
 
@@ -215,7 +215,7 @@ def test_the_phi_rules_cholesky_screen_never_skips_a_binding_norm():
     matrices, with bounds drawn around each true norm (within 1e-9 of it too); and it does skip
     where the norm is clearly below (else it would save nothing).  The law's inverse_mass_norm
     returns 0.0 exactly where the screen holds, else the norm."""
-    from afismc.controllers.ismc import inverse_mass_norm, surely_below
+    from afismc.controllers.phi_rule import inverse_mass_norm, surely_below
 
     def screen(M, bound):
         n = len(M)

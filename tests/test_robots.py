@@ -182,7 +182,9 @@ def test_a_geom_inertia_is_scaled_like_an_explicit_one(tmp_path):
     (('<motor name="m3" joint="q3" ctrlrange="-20 20"/>', '<motor name="m3" joint="q3" ctrlrange="-20 20" '
       'forcerange="-5 5"/>'), "'m3' .* narrower than its ctrlrange"),
     (('<motor name="m3" joint="q3" ctrlrange="-20 20"/>', '<general name="m3" joint="q3" ctrlrange="-20 20" '
-      'dyntype="filter" dynprm="0.01"/>'), "'m3' .* activation dynamics"),
+      'dyntype="integrator" dynprm="0.01"/>'), "'m3' .* activation dynamics other than a first-order filter"),
+    (('<motor name="m3" joint="q3" ctrlrange="-20 20"/>', '<general name="m3" joint="q3" ctrlrange="-20 20" '
+      'dyntype="filter" dynprm="0"/>'), "'m3' .* time constant .* is not positive"),
 ])
 def test_what_the_simulator_cannot_drive_is_refused_naming_it(tmp_path, edit, message):
     path = tmp_path / "bad.xml"
@@ -349,3 +351,24 @@ def test_mujoco_belief_equals_pinocchio_on_the_menagerie_ur5e():
         M = np.triu(M) + np.triu(M, 1).T
         np.testing.assert_allclose(b.mass_matrix(qi), M, rtol=0, atol=1e-9)
         np.testing.assert_allclose(b.bias(qi, dqi), pin.rnea(model, data, qi, dqi, np.zeros(6)), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("dyntype", ["filter", "filterexact"])
+def test_a_motor_with_a_first_order_filter_is_accepted_and_lags(tmp_path, dyntype):
+    """An MJCF motor with MuJoCo's own first-order dynamics is a motor lag (afismc.sim.realism): the
+    torque it delivers follows a step of the command as 1 - exp(-t / T) (to MuJoCo's integration of
+    the activation under RK4: within 5 % here)."""
+    from afismc.sim.plant import Plant
+    path = tmp_path / "lag.xml"
+    path.write_text(ARM3.replace('<motor name="m3" joint="q3" ctrlrange="-20 20"/>',
+                                 f'<general name="m3" joint="q3" ctrlrange="-20 20" dyntype="{dyntype}" '
+                                 'dynprm="0.02"/>'))
+    assert robot_from_mjcf(path).actuators[2] == "m3"
+    plant = Plant(PlantOptions(mjcf=str(path)), 0.001)
+    plant.reset()
+    force = []
+    for _ in range(40):
+        plant.step(np.array([0.0, 0.0, 10.0]))
+        force.append(float(plant.data.act[0]))
+    t = (np.arange(40) + 1) * 0.001
+    assert np.allclose(force, 10.0 * (1 - np.exp(-t / 0.02)), rtol=0.05) and force[-1] < 9.0

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from afismc.controllers import Context, make_controller
+from afismc.controllers import Context, make_controller, phi_rule
 from afismc.controllers.afismc import READING_2019_LITERAL, READING_BASELINE, READING_DEFAULT
 from afismc.errors import ConfigError
 from afismc.experiment import load_experiment
@@ -223,17 +223,25 @@ def stability_section() -> list[str]:
         p = make_controller(name, {}, ctx).params_tuple
         prod = 0.001 * inv * float(p.gamma_nm.max()) * p.switch_slope / float(p.phi0_rad_s.min())
         rows.append(f"| {name.upper()} | {p.switch_slope:.2f} | {prod:.3f} |")
-    return ["## The switching loop is stable on any reference", "",
+    limits = ", ".join(f"{phi_rule.delay_limit(d):.3f} at d = {d}" for d in (1, 2, 3))
+    return ["## The switching loop without delay is stable on any reference; with delay it is not", "",
             "Inside the boundary layer the switching loop is s_k+1 ≈ (1 − p) s_k with the loop product "
             "p = dt ‖M0⁻¹(q)‖ Γ u'(0) / φ; it is stable for p < 2 and keeps its sign (no tick-to-tick "
-            "alternation) for p ≤ 1. Both laws now apply that rule at every tick from the belief's M0(q) "
+            "alternation) for p ≤ 1. Both laws apply that rule at every tick from the belief's M0(q) "
             "(`phi_rule = \"discrete_stability\"`, `loop_gain_max = 1`): φ is raised where p would exceed 1. "
             f"On the planar arm the largest ‖M0⁻¹‖ over every configuration (q2, q3 on a 2° grid) is "
             f"{inv:.3f} kg⁻¹m⁻², so with the matrix's Γ = 20 N·m and φ = 0.25 rad/s:", "",
             "| law | u'(0) | largest loop product |", "|---|---|---|", *rows, "",
-            "below 1 for every state, so on this arm the fixed φ = 0.25 suffices for any reference and the rule "
-            "never binds in the matrix; it binds where gains are larger than the loop allows (the tuned PUMA "
-            "comparison), and makes those loops monotone.", ""]
+            "below 1 for every state, so on this arm, **with no loop delay**, the fixed φ = 0.25 suffices for any "
+            "reference and the rule never binds in the matrix. That holds only for a loop that measures, "
+            "computes and applies in one tick: with d ticks of transport delay the loop is "
+            "s_k+1 = s_k − p s_k−d, stable only for p < 2 sin(π / (2(2d + 1))) "
+            f"({limits}; `afismc.controllers.phi_rule`, checked against the roots of its characteristic "
+            "polynomial). AFISMC's steeper FIS-1 puts its product above the d = 2 limit where ISMC's stays "
+            "below it: with 2 ms of delay (`actuator.delay_s`) AFISMC limit-cycles on a fast circle from rest "
+            "while ISMC does not, and at 3 ms both do (`tests/test_realism.py`). Declaring the delay to the "
+            "controllers (`controller_params.believed_delay_s`) shrinks the rule's product to that limit "
+            "and calms both.", ""]
 
 
 def table41_section(search: dict, thesis_setup: dict) -> list[str]:

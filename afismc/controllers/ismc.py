@@ -26,7 +26,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 
 from afismc.config import param, per_joint
-from afismc.controllers import fuzzy
+from afismc.controllers import fuzzy, phi_rule
 from afismc.controllers.base import Controller, sat
 from afismc.controllers.schedule import UNUSED_FIS2, scheduled_gain
 from afismc.jit import numba
@@ -52,7 +52,10 @@ class ISMCConfig:
                                   "loop_gain_max "
                      "where that exceeds phi_rad_s; fixed: phi_rad_s")
     loop_gain_max: float = param(1.0, gt=0.0, lt=2.0, doc="the switching loop's largest discrete loop product "
-                                 "the phi rule allows, 1 (the loop is stable below 2)")
+                                 "the phi rule allows without delay, 1 (the loop is stable below 2)")
+    believed_delay_s: float = param(0.0, ge=0.0, le=1.0, doc="the loop delay the phi rule allows for, s (rounded "
+                                    "to control ticks d): the allowed product shrinks by sin(pi / (2 (2d + 1))), "
+                                    "keeping it below the delayed loop's limit 2 sin(pi / (2 (2d + 1)))")
 
 
 class ISMCParams(NamedTuple):
@@ -143,9 +146,8 @@ def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = No
     f2, f1 = (fis2 or UNUSED_FIS2).tables, (fis1 or _UNUSED_FIS1).tables
     filtered = gain_time_constant_s is not None
     gamma = per_joint(config.gamma_nm, n, "gamma_nm")
-    # the phi rule raises joint i's phi where dt ||M0^-1|| Gamma_i u'(0) / loop_gain_max > phi_i
-    rate = context.dt_s * gamma * slope / float(config.loop_gain_max)
-    bound = float(np.min(np.divide(phi, rate, out=np.full(n, np.inf), where=rate > 0)))
+    loop_max = phi_rule.loop_product_max(config.loop_gain_max, config.believed_delay_s, context.dt_s)
+    bound = phi_rule.no_raise_bound(phi, context.dt_s * gamma * slope / loop_max)
     return ISMCParams(
         kp0_per_s=per_joint(config.kp_per_s, n, "kp_per_s"), ki0_per_s2=per_joint(config.ki_per_s2, n, "ki_per_s2"),
         gamma_nm=gamma, s_gain=s_gain, e_gain=e_gain, de_gain=de_gain,
@@ -153,7 +155,7 @@ def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = No
         universe_hi=float(hi), f1_max=f1_max, fuzzy_gains=fis2 is not None, fis2_swapped=bool(fis2_swapped),
         switch_mode=switch_mode, fis2_sign=float(fis2_sign), integrated=config.sliding_surface == "integrated",
         phi_rule=config.phi_rule == "discrete_stability" and switch_mode != SWITCH_SIGN,
-        loop_gain_max=float(config.loop_gain_max), switch_slope=slope, phi0_rad_s=phi, phi_rule_bound=bound,
+        loop_gain_max=loop_max, switch_slope=slope, phi0_rad_s=phi, phi_rule_bound=bound,
         gain_filtered=filtered,
         gain_alpha=context.dt_s / (gain_time_constant_s + context.dt_s) if filtered else ones,
         fis2_floats=f2[0], fis2_ints=f2[1], fis1_floats=f1[0], fis1_ints=f1[1])
@@ -170,84 +172,6 @@ def fis2_inputs(e, de, mode):
     if mode == FIS2_MAGNITUDE:
         return (e, de) if e >= 0.0 else (-e, -de)
     return mode * e, mode * de
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def smallest_eigenvalue_3x3(a00, a01, a02, a11, a12, a22):
-    """The smallest eigenvalue of a symmetric 3x3 matrix in closed form (Smith 1961: the
-    characteristic cubic solved trigonometrically); no allocation, no LAPACK call."""
-    p1 = a01 * a01 + a02 * a02 + a12 * a12
-    if p1 == 0.0:
-        return min(a00, min(a11, a22))
-    q = (a00 + a11 + a22) / 3.0
-    b00, b11, b22 = a00 - q, a11 - q, a22 - q
-    p = np.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1) / 6.0)
-    det = (b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02) + a02 * (a01 * a12 - b11 * a02))
-    r = det / (2.0 * p * p * p)
-    r = min(1.0, max(-1.0, r))
-    return q + 2.0 * p * np.cos(np.arccos(r) / 3.0 + 2.0 * np.pi / 3.0)
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _col_dot(M0, r, i, j):
-    """(M0^T M0)[i, j] of row r."""
-    acc = 0.0
-    for k in range(M0.shape[1]):
-        acc += M0[r, k, i] * M0[r, k, j]
-    return acc
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def inverse_mass_norm(M0, r, n, bound, G, L):
-    """||M0^-1||_2 of row r, kg^-1 m^-2: 1 / the smallest singular value of M0, the square root of
-    the smallest eigenvalue of M0^T M0 (M0 need not be symmetric: the as-printed belief's is not).
-    Three joints: in closed form (:func:`smallest_eigenvalue_3x3`, 8x cheaper than LAPACK here);
-    other counts: LAPACK's eigvalsh of M0^T M0 (built in the work matrix ``G``), unless
-    :func:`surely_below` proves the norm at most ``bound`` (the phi rule's: then no phi rises),
-    which returns 0.0 instead (``bound`` 0 always computes; ``L`` is its work matrix).  Tested
-    against numpy's norm of the inverse."""
-    if n == 3:
-        return 1.0 / np.sqrt(smallest_eigenvalue_3x3(_col_dot(M0, r, 0, 0), _col_dot(M0, r, 0, 1),
-                                                     _col_dot(M0, r, 0, 2), _col_dot(M0, r, 1, 1),
-                                                     _col_dot(M0, r, 1, 2), _col_dot(M0, r, 2, 2)))
-    for i in range(n):
-        for j in range(n):
-            G[i, j] = _col_dot(M0, r, i, j)
-    if surely_below(G, n, bound, L):
-        return 0.0
-    return 1.0 / np.sqrt(np.linalg.eigvalsh(G)[0])
-
-
-@numba.njit(cache=True, nogil=True)
-def surely_below(G, n, bound, L):
-    """True when the smallest eigenvalue of the symmetric positive semi-definite ``G`` (here
-    M0^T M0; its lower triangle is read) certainly exceeds 1 / bound^2, i.e. ||M0^-1||_2 is at most
-    ``bound`` (kg^-1 m^-2), proved without an eigenvalue: the Cholesky factorisation (into ``L``)
-    of G - t I with t = (1 + 1e-6) / bound^2 plus 64 n eps trace(G) (more than its rounding
-    errors) succeeds only then.  False means "compute it".  Six joints: about 0.2 us against
-    LAPACK's 2 us."""
-    if bound == np.inf:                                      # no joint's phi can be raised
-        return True
-    if not bound > 0.0:
-        return False
-    trace = 0.0
-    for i in range(n):
-        trace += G[i, i]
-    shift = (1.0 + 1e-6) / (bound * bound) + 64.0 * n * 2.220446049250313e-16 * trace
-    for j in range(n):                                       # G - shift I = L L^T
-        d = G[j, j] - shift
-        for k in range(j):
-            d -= L[j, k] * L[j, k]
-        if not d > 0.0:
-            return False
-        d = np.sqrt(d)
-        L[j, j] = d
-        for i in range(j + 1, n):
-            x = G[i, j]
-            for k in range(j):
-                x -= L[i, k] * L[j, k]
-            L[i, j] = x / d
-    return True
 
 
 @numba.njit(cache=True, nogil=True)
@@ -308,7 +232,7 @@ def ismc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
             for j in range(n):
                 t0 += M0[r, i, j] * tau1_out[r, j]
             tau0_out[r, i] = t0                                                          # (3.51)
-        inv_norm = inverse_mass_norm(M0, r, n, p.phi_rule_bound, st.gram, st.chol) if p.phi_rule else 0.0
+        inv_norm = phi_rule.inverse_mass_norm(M0, r, n, p.phi_rule_bound, st.gram, st.chol) if p.phi_rule else 0.0
         for i in range(n):
             s_gain, phi = p.s_gain[i], p.phi0_rad_s[i]
             if p.phi_rule:                                       # discrete stability of the switching loop

@@ -110,7 +110,8 @@ def robot_from_mjcf(path: str | Path, tool_site: str | None = None) -> Robot:
         if why:
             raise ConfigError(f"{where}: actuator {name!r} (joint {joints[j]!r}) is not a torque motor: {why}; "
                               "allowed: <motor joint=... ctrlrange=\"-L L\"> (gain 1, no bias, no activation "
-                              "dynamics, gear 1, a symmetric ctrlrange in N m, no narrower forcerange)")
+                              "dynamics but a first-order filter, gear 1, a symmetric ctrlrange in N m, no narrower "
+                              "forcerange)")
         by_joint[j] = name
     missing = [joints[j] for j in range(len(joints)) if j not in by_joint]
     if missing:
@@ -131,11 +132,16 @@ def not_a_torque_motor(model: mujoco.MjModel, a: int) -> str:
     one, or ``""``.  The controllers' torque is written to ``ctrl`` and saturated at the
     ctrlrange, so a position servo (biastype affine, as Menagerie's arms ship), a gain or gear
     other than 1 or an unlimited or lopsided ctrlrange would make the plant apply another torque
-    than the one logged."""
+    than the one logged.  A first-order filter (``dyntype="filter"`` or ``"filterexact"``) is a
+    motor lag MuJoCo integrates (afismc.sim.realism): accepted, its time constant the file's."""
     gain, bias = model.actuator_gainprm[a], model.actuator_biasprm[a]
     lo, hi = (float(x) for x in model.actuator_ctrlrange[a])
-    if model.actuator_dyntype[a] != mujoco.mjtDyn.mjDYN_NONE:
-        return f"it has activation dynamics ({mujoco.mjtDyn(model.actuator_dyntype[a]).name})"
+    dyn = int(model.actuator_dyntype[a])
+    filters = (int(mujoco.mjtDyn.mjDYN_FILTER), int(mujoco.mjtDyn.mjDYN_FILTEREXACT))
+    if dyn != int(mujoco.mjtDyn.mjDYN_NONE) and dyn not in filters:
+        return f"it has activation dynamics other than a first-order filter ({mujoco.mjtDyn(dyn).name})"
+    if dyn != int(mujoco.mjtDyn.mjDYN_NONE) and not model.actuator_dynprm[a, 0] > 0:
+        return f"its filter's time constant (dynprm[0] = {float(model.actuator_dynprm[a, 0])!r} s) is not positive"
     if model.actuator_biastype[a] != mujoco.mjtBias.mjBIAS_NONE and np.any(bias[:3] != 0):
         return f"it has a bias force (biastype {mujoco.mjtBias(model.actuator_biastype[a]).name}, " \
                f"biasprm {bias[:3].tolist()}: a servo)"

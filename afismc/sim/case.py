@@ -28,6 +28,7 @@ from afismc.robots import MujocoBeliefOptions, make_belief, robot_of
 from afismc.robots.kinematics import SiteKinematics
 from afismc.sim import metrics, references, uncertainty
 from afismc.sim.plant import Plant, PlantOptions, active_joints
+from afismc.sim.realism import ActuatorConfig, SensorConfig
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,10 @@ class CaseConfig:
                                                   doc="the reference trajectory (a table with its kind)")
     uncertainty: uncertainty.UncertaintyConfig = param(uncertainty.UncertaintyConfig(),
                                                        doc="parameter, actuator, disturbance and noise uncertainty")
+    actuator: ActuatorConfig = param(ActuatorConfig(), doc="the loop's actuator: transport delay, slew limit, "
+                                     "motor lag (afismc.sim.realism; default: an ideal torque source)")
+    sensor: SensorConfig = param(SensorConfig(), doc="the loop's sensor: encoder quantization, velocity estimate "
+                                 "(afismc.sim.realism; default: q and dq exact)")
     duration_s: float = param(10.0, gt=0.0, le=3600.0, doc="simulated time, s")
     control_period_s: float = param(0.001, gt=0.0, le=1.0, doc="control tick, s (a multiple of the timestep)")
     seed: int = param(0, ge=0, doc="seed of the case's random draws")

@@ -77,9 +77,24 @@ def no_recording(n_joints: int, n_bodies: int, n_signals: int) -> Recording:
                      z((0, n_bodies, 3)), z((0, n_bodies, 4)), z((n_signals, 0, n_joints)))
 
 
+@numba.njit(cache=True, nogil=True)
+def actuate_step(lp, ls, step, substeps):
+    """The motors' output over physics step ``step`` of the run (afismc.sim.realism): the command
+    issued ``lp.delay_steps`` physics steps ago (zero before the first), slew-limited, lagged;
+    written to ``ls.motor``."""
+    m = (step - lp.delay_steps) // substeps               # the tick whose command arrives now
+    for i in range(ls.motor.shape[0]):
+        u = ls.ring[m % ls.ring.shape[0], i] if m >= 0 else 0.0
+        if lp.rate_step_nm < np.inf:
+            lo, hi = ls.work[i] - lp.rate_step_nm, ls.work[i] + lp.rate_step_nm
+            u = lo if u < lo else (hi if u > hi else u)
+        ls.work[i] = u
+        ls.motor[i] = ls.motor[i] + lp.lag_beta * (u - ls.motor[i]) if lp.lag_beta > 0.0 else u
+
+
 @compiled_source
 def _ticks(k0, k1, pv, warning_count, inp, rec, sums, law, params, state, out, model,
-           terms, gravity, belief_floats, belief_ints):
+           terms, gravity, belief_floats, belief_ints, lp, ls):
     """Ticks k0..k1 of one simulation (see the module docstring).
 
     Returns (ticks done, check): ``check`` is True when the last tick left a MuJoCo warning or a
@@ -108,8 +123,19 @@ def _ticks(k0, k1, pv, warning_count, inp, rec, sums, law, params, state, out, m
             if record:
                 rec.q_rad[k, i] = q
                 rec.dq_rad_s[k, i] = dq
-            qm[0, i] = q + inp.noise_q_rad[k, i] if noisy_q else q
-            dqm[0, i] = dq + inp.noise_dq_rad_s[k, i] if noisy_dq else dq
+            qn = q + inp.noise_q_rad[k, i] if noisy_q else q
+            if lp.q_resolution_rad > 0.0:                    # the encoder's count (afismc.sim.realism)
+                qn = lp.q_resolution_rad * np.floor(qn / lp.q_resolution_rad + 0.5)
+            qm[0, i] = qn
+            if lp.velocity_mode == 0:
+                dqm[0, i] = dq + inp.noise_dq_rad_s[k, i] if noisy_dq else dq
+            else:                                            # estimated from the measured angles
+                v = 0.0 if k == 0 else (qn - ls.q_prev[i]) / inp.dt_s
+                ls.q_prev[i] = qn
+                if lp.velocity_mode == 2:
+                    ls.v_filt[i] = ls.v_filt[i] + lp.velocity_alpha * (v - ls.v_filt[i])
+                    v = ls.v_filt[i]
+                dqm[0, i] = v
         if model == 2:                                       # 2. belief
             terms(belief_floats, belief_ints, qm, dqm, M0, N0)
         elif model == 1:
@@ -125,11 +151,15 @@ def _ticks(k0, k1, pv, warning_count, inp, rec, sums, law, params, state, out, m
                 tau = -lim
             applied = tau * inp.input_gain
             tau_cmd[i] = tau
-            pv.ctrl[pv.actuator[i]] = applied
             pv.qfrc_applied[pv.dq_address[i]] = inp.disturbance_amplitude_nm[i] * inp.disturbance_wave[k]
+            if lp.plain:
+                pv.ctrl[pv.actuator[i]] = applied
+            else:                                            # issued now, acts later (actuate_step)
+                ls.ring[k % ls.ring.shape[0], i] = applied
             if record:
                 rec.tau_cmd_nm[k, i] = tau
-                rec.tau_applied_nm[k, i] = applied
+                if lp.plain:
+                    rec.tau_applied_nm[k, i] = applied
         _mj_kinematics(pv.model_address, pv.data_address)    # 5. record the poses of this state
         for j in range(3):
             tip[j] = pv.site_xpos[pv.site, j] if pv.site >= 0 else np.nan   # no tool site: no tool point
@@ -147,7 +177,13 @@ def _ticks(k0, k1, pv, warning_count, inp, rec, sums, law, params, state, out, m
         if online:
             accumulate(sums, k * inp.dt_s, q_true, inp.q_des_rad[k], tau_cmd, tip, inp.tip_des_m[k],
                        inp.torque_limit_nm)
-        for _ in range(pv.n_substeps):                       # 6. step
+        for j in range(pv.n_substeps):                       # 6. step
+            if not lp.plain:
+                actuate_step(lp, ls, k * pv.n_substeps + j, pv.n_substeps)
+                for i in range(n):
+                    pv.ctrl[pv.actuator[i]] = ls.motor[i]
+                    if record and j == 0:
+                        rec.tau_applied_nm[k, i] = ls.motor[i]
             _mj_step(pv.model_address, pv.data_address)
         total = 0
         for w in range(pv.warning_numbers.shape[0]):
@@ -171,7 +207,7 @@ _TICK_SOURCE = inspect.getsource(_ticks)
 _GENERATED = "afismc_tick_"
 _ticks_made: dict[tuple, object] = {}
 _TICK_ARGS = ("k0, k1, pv, warning_count, inp, rec, sums, params, state, out, model, belief_floats, "
-              "belief_ints")
+              "belief_ints, lp, ls")
 
 
 def _importable(fn) -> tuple[str, str] | None:
@@ -211,9 +247,9 @@ def tick_for(law, terms, gravity):
     names = [_importable(f) for f in key]
     if any(n is None for n in names):
         def bound(k0, k1, pv, warning_count, inp, rec, sums, params, state, out, model, belief_floats,
-                  belief_ints):
+                  belief_ints, lp, ls):
             return run_ticks(k0, k1, pv, warning_count, inp, rec, sums, law, params, state, out, model, terms,
-                             gravity, belief_floats, belief_ints)
+                             gravity, belief_floats, belief_ints, lp, ls)
         _ticks_made[key] = bound
         return bound
     source = _TICK_SOURCE
@@ -222,7 +258,8 @@ def tick_for(law, terms, gravity):
     header = ["# generated by afismc.sim.kernel.tick_for: the tick with its law and belief compiled in",
               "import numpy as np", "", "from afismc.jit import numba",
               "from afismc.robots.mjc import mj_kinematics as _mj_kinematics",
-              "from afismc.robots.mjc import mj_step as _mj_step", "from afismc.sim.metrics import accumulate"]
+              "from afismc.robots.mjc import mj_step as _mj_step", "from afismc.sim.metrics import accumulate",
+              "from afismc.sim.kernel import actuate_step"]
     for (module, name), alias in zip(names, ("law", "terms", "gravity")):
         header.append(f"from {module} import {name} as {alias}")
         origin = sys.modules[module].__spec__.origin

@@ -262,19 +262,27 @@ class Plant:
         return x
 
     @callbacks_off()
-    def step(self, tau_nm: np.ndarray, external_nm: np.ndarray | None = None) -> None:
-        """Hold actuator torques ``tau_nm`` (N m, shape (n_joints,)) for one control period.
+    def step(self, tau_nm, external_nm: np.ndarray | None = None) -> None:
+        """Hold actuator torques ``tau_nm`` (N m, shape (n_joints,)) for one control period, or, given
+        a function ``tau_nm(j)``, apply its torques over each physics step j of the period.
 
         ``external_nm`` (N m, shape (n_joints,)) is an external joint torque (a disturbance), held
         over the same period; it bypasses the actuators and their limits.
         """
-        if self._contiguous:
+        if callable(tau_nm):
+            pass
+        elif self._contiguous:
             self._ctrl[: self.n_joints] = tau_nm
         else:
             self._ctrl[self._aid] = tau_nm
         if external_nm is not None:
             self._qfrc_applied[self._dadr] = external_nm
-        mujoco.mj_step(self.model, self.data, self.n_substeps)
+        if callable(tau_nm):
+            for j in range(self.n_substeps):      # a torque per physics step (afismc.sim.realism)
+                self._ctrl[self._aid] = tau_nm(j)
+                mujoco.mj_step(self.model, self.data)
+        else:
+            mujoco.mj_step(self.model, self.data, self.n_substeps)
         self._fresh = ""
         # the cheap test every step (NaN fails the comparison); the diagnosis only on a failure
         dq = self._dq_view if self._dq_view is not None else self._qvel[self._dadr]

@@ -36,7 +36,7 @@ from afismc.signals import (
     TIP_DES_M,
 )
 from afismc.signals import units as signals_units
-from afismc.sim import metrics, references
+from afismc.sim import metrics, realism, references
 from afismc.sim.case import Assembled, CaseConfig, assemble, check_record_size
 from afismc.sim.kernel import MODEL_FLAGS, CaseInputs, Recording, no_recording, tick_for
 from afismc.sim.plant import DivergenceError
@@ -80,6 +80,10 @@ class Run:
         self._law = ctrl.compiled() if ctrl.is_compiled() else None     # a numpy law: the Python tick
         self._view = plant.kernel_view()
         self._kernels = ctrl.ctx.belief.kernels()
+        c = a.case
+        self.loop = realism.loop_params(c.actuator, c.sensor, plant.timestep_s, plant.control_period_s,
+                                        f"case {c.name!r}")
+        self.loop_state = realism.loop_state(self.loop, n, plant.n_substeps)
 
     @property
     def n_steps(self) -> int:
@@ -108,7 +112,7 @@ class Run:
                 tick = tick_for(law.law, b.terms, b.gravity)
                 done, check = tick(self.k, k_end, self._view, plant.warning_count, self.inputs, self.rec,
                                    self.sums, law.params, law.state, law.out, MODEL_FLAGS[law.model], b.floats,
-                                   b.ints)
+                                   b.ints, self.loop, self.loop_state)
                 plant.invalidate_derived()
                 self.a.controller.ticks += done - self.k
                 self.k = done
@@ -124,17 +128,30 @@ class Run:
         n = plant.n_joints
         record = rec.q_rad.shape[0] > 0
         q, dq = np.empty(n), np.empty(n)
+        lp, ls, S = self.loop, self.loop_state, plant.n_substeps
         for k in range(self.k, k_end):
             plant.joint_state_into(q, dq)                                   # 1. measure
             qm = q + inp.noise_q_rad[k] if inp.noise_q_rad.shape[0] else q.copy()
-            dqm = dq + inp.noise_dq_rad_s[k] if inp.noise_dq_rad_s.shape[0] else dq.copy()
+            if lp.q_resolution_rad > 0.0:                                   # (afismc.sim.realism)
+                qm = lp.q_resolution_rad * np.floor(qm / lp.q_resolution_rad + 0.5)
+            if lp.velocity_mode == 0:
+                dqm = dq + inp.noise_dq_rad_s[k] if inp.noise_dq_rad_s.shape[0] else dq.copy()
+            else:
+                dqm = np.zeros(n) if k == 0 else (qm - ls.q_prev) / inp.dt_s
+                ls.q_prev[:] = qm
+                if lp.velocity_mode == 2:
+                    ls.v_filt[:] = ls.v_filt + lp.velocity_alpha * (dqm - ls.v_filt)
+                    dqm = ls.v_filt.copy()
             tau = ctrl(qm[None], dqm[None], inp.q_des_rad[k:k + 1], inp.dq_des_rad_s[k:k + 1],  # 2-3.
                        inp.ddq_des_rad_s2[k:k + 1])[0]                       # 4. saturated
             applied = tau * inp.input_gain
+            if not lp.plain:
+                ls.ring[k % ls.ring.shape[0]] = applied
+                motor = [realism.motor_output(lp, ls, k * S + j, S) for j in range(S)]
             tip = plant.tip_position()                                       # 5. record
             if record:
                 rec.q_rad[k], rec.dq_rad_s[k] = q, dq
-                rec.tau_cmd_nm[k], rec.tau_applied_nm[k] = tau, applied
+                rec.tau_cmd_nm[k], rec.tau_applied_nm[k] = tau, applied if lp.plain else motor[0]
                 rec.tip_m[k] = tip
                 plant.body_poses_into(rec.body_pos_m[k], rec.body_quat_wxyz[k])
                 rec.ctrl[:, k] = ctrl.signal_block[:, 0]
@@ -142,7 +159,11 @@ class Run:
                 metrics.accumulate(self.sums, k * inp.dt_s, q, inp.q_des_rad[k], tau, tip, inp.tip_des_m[k],
                                    inp.torque_limit_nm)
             self.k = k + 1
-            plant.step(applied, inp.disturbance_amplitude_nm * inp.disturbance_wave[k])   # 6. step
+            external = inp.disturbance_amplitude_nm * inp.disturbance_wave[k]
+            if lp.plain:
+                plant.step(applied, external)                                # 6. step
+            else:
+                plant.step(lambda j: motor[j], external)
 
 
 def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None, flush_every: int = 500,
