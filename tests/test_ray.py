@@ -8,6 +8,7 @@ import signal
 import textwrap
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -237,3 +238,25 @@ def test_a_sigkilled_driver_leaves_no_ray_process_behind(tmp_path):
         time.sleep(0.5)
     left = [rp for rp in ray_procs if _alive(*rp)]
     assert left == [], f"{len(left)} of Ray's {len(ray_procs)} processes outlived the killed driver"
+
+
+@pytest.mark.slow
+def test_without_an_address_a_stale_cluster_file_is_not_joined(tmp_path):
+    """Ray's ray_current_cluster file naming a cluster that is gone made ray.init(address=None) retry
+    for ever; without --address afismc starts a local instance of its own."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    ray_tmp = Path(tempfile.mkdtemp(prefix="r", dir="/tmp"))          # Ray's socket paths must be short
+    (ray_tmp / "ray_current_cluster").write_text("127.0.0.1:1\n")        # nothing listens there
+    path = tmp_path / "raysweep.toml"
+    path.write_text(textwrap.dedent(SWEEP.replace("duration_s = 1.0", "duration_s = 0.1")))
+    r = subprocess.run([sys.executable, "-m", "afismc.apps.cli", "run", str(path), "--engine", "ray", "--out",
+                        str(tmp_path / "runs")], capture_output=True, text=True, timeout=240,
+                       env=dict(os.environ, RAY_TMPDIR=str(ray_tmp)))
+    import shutil
+    shutil.rmtree(ray_tmp, ignore_errors=True)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    assert (tmp_path / "runs" / "raysweep" / "summary.json").exists()

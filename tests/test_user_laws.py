@@ -175,6 +175,26 @@ def test_a_wrong_torque_shape_is_an_error_naming_the_law(tmp_path):
         law(z, z, z, z, z)
 
 
+@pytest.mark.parametrize("body, message", [
+    ("import sys; sys.exit(0)", r"its __call__ failed at tick 0 .*SystemExit"),
+    ("raise KeyboardInterrupt", r"its __call__ failed at tick 0 .*KeyboardInterrupt"),
+    ("return np.full(q.shape, np.inf)", r"returned a torque of inf N m \(joint 1\) at tick 0; allowed: finite"),
+    ("return np.full(q.shape, 1.0 + 2.0j)", r"returned torques of dtype complex128 .* allowed: real numbers"),
+    ("return np.full(q.shape, 'x')", r"returned torques of dtype <U1 .* allowed: real numbers"),
+], ids=["sys.exit", "KeyboardInterrupt", "inf", "complex", "strings"])
+def test_what_a_law_returns_or_raises_is_its_own_error(tmp_path, body, message):
+    """A law's sys.exit(), its own KeyboardInterrupt, and a non-finite or non-real torque are the
+    law's failure (ConfigError naming it, exit 2), never afismc's exit status or a saturated run."""
+    path = tmp_path / "odd.py"
+    path.write_text(LAW.replace("        return g - self.kp", f"        {body}\n        return g - self.kp"))
+    ctx = Context(make_belief("planar3", "corrected"), 3, 0.001, np.full(3, 50.0))
+    with pytest.warns(NotCompiledWarning):
+        law = make_controller(f"{path}:PDGravity", {}, ctx)
+    z = np.zeros((1, 3))
+    with pytest.raises(ConfigError, match=rf"controller .*odd\.py:PDGravity.*: {message}"):
+        law(z, z, z, z, z)
+
+
 def test_tuning_searches_what_a_law_declares_per_joint_and_lambda():
     smc = controller_config("smc", {"lambda_per_s": [10.0, 20.0, 30.0]})
     keys = [d.key for d in search_space("smc", smc)]

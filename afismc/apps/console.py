@@ -17,17 +17,35 @@ import click
 from rich.console import Console
 from rich.markup import escape
 
+from afismc.errors import ConfigError
+
 console = Console(width=None if sys.stdout.isatty() else 170)
 
-#: seconds between two plain progress lines when stdout is not a terminal
-PLAIN_EVERY_S = float(os.environ.get("AFISMC_PROGRESS_EVERY_S", "5"))
+#: seconds between two plain progress lines when stdout is not a terminal (AFISMC_PROGRESS_EVERY_S)
+PLAIN_EVERY_S = 5.0
+
+
+def plain_every_s() -> float:
+    """``AFISMC_PROGRESS_EVERY_S`` (s, 0 or more, finite), read when a progress display starts, so a
+    bad value fails the command that shows progress, naming the variable, and never ``--help``."""
+    raw = os.environ.get("AFISMC_PROGRESS_EVERY_S")
+    if raw is None:
+        return PLAIN_EVERY_S
+    try:
+        value = float(raw)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0.0):
+        raise ConfigError(f"environment variable AFISMC_PROGRESS_EVERY_S = {raw!r}; allowed: a number of seconds "
+                          "between progress lines, 0 or more (0: every update)")
+    return value
 
 
 @contextlib.contextmanager
 def progress_bar(unit: str | None, total: float = 1, description: str = ""):
     """The one progress display of every long command; yields ``update(done, total=None,
     description=None)``.  On a terminal: rich's bar.  Elsewhere (a CI log, nohup, a notebook's
-    ``!afismc``): a plain line to stderr every :data:`PLAIN_EVERY_S` seconds and at the end, with
+    ``!afismc``): a plain line to stderr every :func:`plain_every_s` seconds and at the end, with
     done / total, the rate and the time left (``unit`` None: the stage and the time since the start),
     so that no long command is silent."""
     if console.is_terminal:
@@ -42,13 +60,14 @@ def progress_bar(unit: str | None, total: float = 1, description: str = ""):
                            **({} if description is None else {"description": escape(description)}))
             yield update
         return
+    every_s = plain_every_s()
     st = {"t0": time.monotonic(), "last": -math.inf, "total": total, "what": description}
 
     def update_lines(done, total=None, description=None):   # (the display without a terminal)
         st["total"] = st["total"] if total is None else total
         st["what"] = st["what"] if description is None else description
         now = time.monotonic()
-        if now - st["last"] < PLAIN_EVERY_S and done < st["total"]:
+        if now - st["last"] < every_s and done < st["total"]:
             return
         st["last"] = now
         if unit is None:                       # stages without a count: what runs, and since when

@@ -235,18 +235,30 @@ class NumpyLaw(Controller):
 
     def __call__(self, q, dq, q_d, dq_d, ddq_d) -> np.ndarray:
         """Torque (B, n), N m: the user's law, saturated; its declared signals copied out.  A law that
-        fails, or returns the wrong shape, is a ConfigError naming it, the tick and its own line."""
+        fails (any exception, ``sys.exit`` and ``KeyboardInterrupt`` included), returns the wrong
+        shape, complex numbers, or a torque that is not finite, is a ConfigError naming it, the tick
+        and its own line (exit 2)."""
         try:
-            tau = np.asarray(self.user(q, dq, q_d, dq_d, ddq_d), dtype=np.float64)
-        except Exception as exc:
+            raw = np.asarray(self.user(q, dq, q_d, dq_d, ddq_d))
+        except (Exception, SystemExit, KeyboardInterrupt, GeneratorExit) as exc:
+            # a law's sys.exit() or its own KeyboardInterrupt is the law's failure, not afismc's exit
             frames = [f for f in traceback.extract_tb(exc.__traceback__) if f.filename != __file__]
             at = f" ({frames[-1].filename}:{frames[-1].lineno})" if frames else ""
             raise ConfigError(f"controller {self.name}: its __call__ failed at tick {self.ticks}{at}: "
                               f"{type(exc).__name__}: {exc}") from None
         shape = (self.batch, self.n)
-        if tau.shape != shape:
-            raise ConfigError(f"controller {self.name}: returned torques of shape {tau.shape}; allowed: {shape} "
+        if raw.shape != shape:
+            raise ConfigError(f"controller {self.name}: returned torques of shape {raw.shape}; allowed: {shape} "
                               "(B, n)")
+        if not np.isrealobj(raw) or raw.dtype.kind not in "fiub":
+            raise ConfigError(f"controller {self.name}: returned torques of dtype {raw.dtype} at tick {self.ticks}; "
+                              "allowed: real numbers (N m)")
+        tau = raw.astype(np.float64)
+        if not np.isfinite(tau).all():
+            bad = np.argwhere(~np.isfinite(tau))[0]
+            raise ConfigError(f"controller {self.name}: returned a torque of {float(tau[tuple(bad)])!r} N m (joint "
+                              f"{int(bad[-1]) + 1}) at tick {self.ticks}; allowed: finite numbers (the motors "
+                              "saturate a large one, not an infinite one)")
         self.out[0] = tau
         own = getattr(self.user, "signals", {})
         for i, name in enumerate(self.SIGNALS):

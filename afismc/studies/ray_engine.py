@@ -198,10 +198,14 @@ class RayRunner:
         if started_here:
             check_address(self.address)
             try:
-                ray.init(address=self.address, num_cpus=None if self.address else self.num_cpus,
+                # without --address: a new local instance of our own ("local"), never a cluster named in
+                # Ray's ray_current_cluster file (a stale one made ray.init(address=None) retry for ever)
+                ray.init(address=self.address or "local", num_cpus=None if self.address else self.num_cpus,
                          include_dashboard=False, log_to_driver=False, configure_logging=False)
             except Exception as exc:            # Ray's errors for an address it cannot use
-                raise ConfigError(f"--address {self.address}: Ray cannot connect: {type(exc).__name__}: "
+                what = f"--address {self.address}: Ray cannot connect" if self.address else \
+                    "--engine ray: Ray cannot start a local instance"
+                raise ConfigError(f"{what}: {type(exc).__name__}: "
                                   f"{str(exc).splitlines()[0] if str(exc) else ''}") from None
             if self.address is None:
                 _watch_local_instance()
