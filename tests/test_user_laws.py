@@ -273,3 +273,45 @@ def test_a_law_written_to_the_compiled_protocol_runs_compiled(tmp_path, recwarn)
                                    "duration_s": 0.5})
     a, b = run_case(fast), run_case(slow)
     np.testing.assert_allclose(a.signals["q_rad"], b.signals["q_rad"], rtol=0, atol=1e-9)
+
+
+STATEFUL = '''
+import numpy as np
+
+
+class Integrating:
+    """A PI law whose integral lives from __init__ on (reset does not clear it)."""
+    PARAMS = {}
+    SIGNALS = {}
+
+    def __init__(self, params, context):
+        self.belief, self.dt = context.belief, context.dt_s
+        self.integral = 0.0
+
+    def reset(self, batch):
+        self.signals = {}
+
+    def __call__(self, q, dq, q_d, dq_d, ddq_d):
+        self.integral = self.integral + (q - q_d) * self.dt
+        return self.belief.gravity(q) - 300.0 * (q - q_d) - 30.0 * (dq - dq_d) - 500.0 * self.integral
+'''
+
+
+def test_a_laws_state_does_not_leak_between_a_studys_runs(tmp_path):
+    """Every run gets a fresh instance of the law: a batch's results do not depend on its thread
+    count, nor a run on the runs before it on the same worker."""
+    import dataclasses
+
+    from afismc.sim.case import case_from_dict
+    from afismc.sim.simulate import run_batch, run_case
+    from afismc.studies.study import run_seed
+
+    (tmp_path / "stateful.py").write_text(STATEFUL)
+    base = case_from_dict({}, {"name": "pi", "controller": f"{tmp_path / 'stateful.py'}:Integrating",
+                               "duration_s": 0.2, "uncertainty": {"param_spread": 0.2}})
+    cases = [dataclasses.replace(base, seed=run_seed(3, k)) for k in range(6)]
+    with pytest.warns(NotCompiledWarning):
+        one, two = run_batch(cases, threads=1), run_batch(cases, threads=2)
+        alone = [run_case(c).metrics["rms_rad"] for c in cases]
+    assert np.array_equal(one.metrics["rms_rad"], two.metrics["rms_rad"])
+    assert np.allclose(one.metrics["rms_rad"], alone, rtol=1e-12, atol=0)

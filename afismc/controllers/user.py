@@ -214,21 +214,25 @@ class NumpyLaw(Controller):
                       NotCompiledWarning, stacklevel=2)
         self.user: Any = None
         super().__init__(config, context)
+
+    def _new_user(self) -> Any:
         try:
-            self.user = self.user_class(config.as_dict(), context)
+            return self.user_class(self.config.as_dict(), self.ctx)
         except Exception as exc:
             raise ConfigError(f"controller {self.name}: {self.user_class.__name__}(params, context) failed: "
                               f"{type(exc).__name__}: {exc}") from None
-        self.reset(1)
 
     @staticmethod
     def params(config, context):
         return ()
 
     def reset(self, batch: int = 1) -> None:
+        """A new run: a fresh instance of the user's class, then its ``reset`` (state a law sets in
+        ``__init__`` cannot leak from one run of a study into the next, so results do not depend
+        on which worker thread ran which runs)."""
         super().reset(batch)
-        if self.user is not None:
-            self.user.reset(int(batch))
+        self.user = self._new_user()
+        self.user.reset(int(batch))
 
     def compiled(self):
         raise TypeError(f"controller {self.name} is a numpy law: it has no compiled form")
