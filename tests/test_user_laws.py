@@ -149,6 +149,17 @@ def test_a_law_from_a_module_and_from_an_entry_point(tmp_path, monkeypatch):
     np.testing.assert_allclose(tau, make_belief("planar3", "corrected").gravity(q) - 10.0 * q)
 
 
+def test_an_entry_point_named_like_a_built_in_law_is_refused(tmp_path, monkeypatch):
+    (tmp_path / "mylaws.py").write_text(LAW)
+    dist = tmp_path / "shadow-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: shadow\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text("[afismc.controllers]\nismc = mylaws:PDGravity\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(ConfigError, match=r"the entry point 'ismc' .*mylaws:PDGravity.* built-in law 'ismc'"):
+        controller_class("ismc")
+
+
 @pytest.mark.parametrize("law, params, message", [
     (LAW, {"kp": 1.0}, "unknown key 'controller_params.kp' for .*; allowed keys here: kd_nm_s_per_rad, kp_nm_per_rad"),
     (LAW, {"kp_nm_per_rad": "high"}, "controller_params.kp_nm_per_rad' = 'high'; allowed: a finite number"),
@@ -315,3 +326,15 @@ def test_a_laws_state_does_not_leak_between_a_studys_runs(tmp_path):
         alone = [run_case(c).metrics["rms_rad"] for c in cases]
     assert np.array_equal(one.metrics["rms_rad"], two.metrics["rms_rad"])
     assert np.allclose(one.metrics["rms_rad"], alone, rtol=1e-12, atol=0)
+
+
+def test_a_gain_that_starts_at_zero_is_refused_before_tuning(tmp_path):
+    """A TUNABLE 'gain' searched around a start of 0 would give the same trial budget times: refused."""
+    from afismc.sim.case import case_from_dict
+    from afismc.studies.tuning import TuningConfig, tune_case
+
+    (tmp_path / "law.py").write_text(LAW.replace('"kp_nm_per_rad": 300.0', '"kp_nm_per_rad": 0.0'))
+    case = case_from_dict({}, {"name": "zero", "controller": f"{tmp_path / 'law.py'}:PDGravity", "duration_s": 0.1})
+    cfg = TuningConfig(cases=("zero",), budget=3, reference=case.reference, duration_s=0.1)
+    with pytest.raises(ConfigError, match=r"controller_params.kp_nm_per_rad starts at 0; .* a positive start"):
+        tune_case(case, cfg)

@@ -390,6 +390,10 @@ def list_cmd(params: str | None, show_readings: bool):
     for p in shipped_experiments():
         console.print(f"  {p.stem}")
     console.print("controllers: " + ", ".join(sorted(REGISTRY)))
+    from afismc.controllers.user import entry_point_names
+    installed = entry_point_names()
+    console.print("controllers installed by packages (entry points, group afismc.controllers): "
+                  + (", ".join(installed) if installed else "none"))
     console.print("config keys of any of them: afismc list --params NAME")
 
 

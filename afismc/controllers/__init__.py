@@ -27,6 +27,11 @@ REGISTRY: dict[str, type[Controller]] = {c.name: c for c in (PID, CTC, SMC, ISMC
 
 def controller_class(name: str) -> type[Controller]:
     """The law ``name``: registered, ``file.py:Class``, ``package.module:Class`` or an entry point."""
+    clash = user.shadowed(set(REGISTRY))
+    if clash:
+        k, v = next(iter(sorted(clash.items())))
+        raise ConfigError(f"the entry point {k!r} (group {user.ENTRY_POINT_GROUP}, {v}) has the name of the "
+                          f"built-in law {k!r}, which would hide it; allowed: another name for the entry point")
     if name in REGISTRY:
         return REGISTRY[name]
     cls = user.load(name)

@@ -28,6 +28,7 @@ value per joint), ``"order"`` (uniform 0.5 .. 1.5) or ``(low, high, "log" | "lin
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
 import importlib.metadata
@@ -130,7 +131,19 @@ def load(spec: str) -> type | None:
 
 def entry_point_names() -> list[str]:
     """The laws installed packages register (group ``afismc.controllers``)."""
-    return sorted(e.name for e in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP))
+    return sorted(_entry_points(tuple(sys.path)))
+
+
+@functools.lru_cache(maxsize=8)
+def _entry_points(path: tuple[str, ...]) -> dict[str, str]:
+    """name -> ``module:attr`` of the group's entry points visible on ``path`` (sys.path: cached per
+    value, so a study's thousands of cells scan the installed packages once)."""
+    return {e.name: e.value for e in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def shadowed(builtin: set[str]) -> dict[str, str]:
+    """The entry points named like a built-in law (never loaded: the built-in wins), name -> value."""
+    return {k: v for k, v in _entry_points(tuple(sys.path)).items() if k in builtin}
 
 
 def _tunable_ok(how) -> bool:

@@ -212,6 +212,12 @@ def tune_case(case: CaseConfig, cfg: TuningConfig, progress=None, journal_dir: P
     if cfg.reference is None:                     # refused at load (TuningConfig.validate)
         raise ConfigError(f"tuning {case.name}: no tuning reference")
     trial_case = dataclasses.replace(case, reference=cfg.reference, duration_s=cfg.duration_s, thesis=None)
+    for d in search_space(case.controller, case.controller_params):
+        start = _start(case.controller_params, d)
+        if d.how == "gain" and not start > 0.0:
+            raise ConfigError(f"tuning {case.name}: controller_params.{d.key} starts at {start:g}; a TUNABLE "
+                              "'gain' is searched within start / spread .. start x spread: allowed: a positive "
+                              "start (or leave it out of TUNABLE)")
     if not search_space(case.controller, case.controller_params):
         raise ConfigError(f"tuning {case.name}: controller {case.controller} declares nothing tunable (its TUNABLE "
                           "names no parameter of its controller_params); nothing to search")
