@@ -372,3 +372,35 @@ def test_a_motor_with_a_first_order_filter_is_accepted_and_lags(tmp_path, dyntyp
         force.append(float(plant.data.act[0]))
     t = (np.arange(40) + 1) * 0.001
     assert np.allclose(force, 10.0 * (1 - np.exp(-t / 0.02)), rtol=0.05) and force[-1] < 9.0
+
+
+GRIPPER_ARM = """<mujoco model="gripper_arm">
+  <compiler inertiafromgeom="{fromgeom}"/>
+  <option timestep="0.001"><flag contact="disable"/></option>
+  <worldbody>
+    <body name="link">
+      <joint name="j" type="hinge" axis="0 1 0"/>
+      <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.02" mass="1.0"/>
+      <body name="gripper" pos="0.3 0 0">
+        <geom type="box" size="0.03 0.03 0.03" mass="2.0"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator><motor name="m" joint="j" ctrlrange="-50 50"/></actuator>
+</mujoco>"""
+
+
+@pytest.mark.parametrize("fromgeom", ["true", "auto"])
+def test_scales_act_on_the_compiled_masses_and_on_bodies_welded_to_a_link(tmp_path, fromgeom):
+    """mass_scale = 3 triples what MuJoCo compiles, the gripper welded to the link included (with
+    inertiafromgeom="true" MuJoCo recomputed the inertials from the geoms and the scale did nothing;
+    the gripper was never scaled)."""
+    from afismc.sim.plant import Plant
+
+    path = tmp_path / "arm.xml"
+    path.write_text(GRIPPER_ARM.format(fromgeom=fromgeom))
+    nominal = Plant(PlantOptions(mjcf=str(path)), 0.001).model
+    heavy = Plant(PlantOptions(mjcf=str(path), mass_scale=(3.0,), inertia_scale=(2.0,)), 0.001).model
+    assert np.allclose(heavy.body_mass[1:], 3.0 * nominal.body_mass[1:], rtol=1e-12)
+    assert np.allclose(heavy.body_inertia[1:], 2.0 * nominal.body_inertia[1:], rtol=1e-12)
+    assert nominal.body_mass[1:].tolist() == pytest.approx([1.0, 2.0])

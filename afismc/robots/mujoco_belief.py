@@ -39,8 +39,9 @@ class MujocoBeliefOptions:
     """How the controller's MuJoCo model differs from the plant's MJCF (the table ``belief_model``)."""
     mjcf: str | None = param(None, doc="another MJCF of the same joints (a path relative to the experiment "
                                        "file); None: the plant's own file")
-    mass_scale: tuple[float, ...] = param((1.0,), gt=0.0, doc="factor on each link's mass, 1 (one, or one per link)")
-    inertia_scale: tuple[float, ...] = param((1.0,), gt=0.0, doc="factor on each link's inertia, 1")
+    mass_scale: tuple[float, ...] = param((1.0,), gt=0.0, le=1e6,
+                                          doc="factor on each link's mass, 1 (one, or one per link)")
+    inertia_scale: tuple[float, ...] = param((1.0,), gt=0.0, le=1e6, doc="factor on each link's inertia, 1")
     friction: bool = param(True, doc="the file's viscous joint damping (and springs) in N(q, dq)")
     armature: bool = param(True, doc="the file's joint armature (rotor inertia, kg m^2) in M(q)")
 

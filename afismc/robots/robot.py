@@ -169,13 +169,41 @@ def build_spec(robot: Robot, options) -> mujoco.MjSpec:
     mass = per_joint(options.mass_scale, len(links), "plant.mass_scale")
     inertia = per_joint(options.inertia_scale, len(links), "plant.inertia_scale")
     compiled = None
-    for name, km, ki in zip(links, mass, inertia):
-        body = spec.body(name)
+
+    def source() -> mujoco.MjModel:              # the file's own model, compiled once if needed
+        nonlocal compiled
+        compiled = compiled or parsed(str(robot.mjcf_path)).copy().compile()
+        return compiled
+
+    def explicit(body, b: int) -> None:          # the body's compiled inertial, written into the spec
+        m = source()
+        body.mass, body.ipos, body.iquat = m.body_mass[b], m.body_ipos[b], m.body_iquat[b]
+        body.inertia, body.explicitinertial = m.body_inertia[b], True
+
+    bodies = list(spec.bodies)
+    if spec.compiler.inertiafromgeom == mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_TRUE:
+        # MuJoCo would recompute every inertial from the geoms and ignore the scales: every body's
+        # compiled inertial is made explicit, and the compiler told to keep them
+        for b, body in enumerate(bodies[1:], start=1):
+            explicit(body, b)
+        spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+    factors = dict(zip(links, zip(mass, inertia)))
+    for b, body in enumerate(bodies[1:], start=1):
+        owner = body.name if body.name in factors else None
+        if owner is None and not len(body.joints) and any(k != 1.0 for k in (*mass, *inertia)):
+            # a body welded to a link (a gripper, a tool) moves with it and is scaled with it
+            m, parent = source(), b
+            while parent > 0 and owner is None:
+                parent = int(m.body_parentid[parent])
+                name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, parent)
+                owner = name if name in factors else None
+                if parent > 0 and owner is None and m.body_jntnum[parent]:
+                    break                        # another joint's body: not this link's load
+        if owner is None:
+            continue
+        km, ki = factors[owner]
         if not body.explicitinertial:            # inertia inferred from geoms: made explicit to scale it
-            compiled = compiled or parsed(str(robot.mjcf_path)).copy().compile()
-            b = mujoco.mj_name2id(compiled, mujoco.mjtObj.mjOBJ_BODY, name)
-            body.mass, body.ipos, body.iquat = compiled.body_mass[b], compiled.body_ipos[b], compiled.body_iquat[b]
-            body.inertia, body.explicitinertial = compiled.body_inertia[b], True
+            explicit(body, mujoco.mj_name2id(source(), mujoco.mjtObj.mjOBJ_BODY, body.name) if body.name else b)
         body.mass = body.mass * km
         body.inertia = np.asarray(body.inertia) * ki
         if np.isfinite(body.fullinertia[0]):     # unset fullinertia is [nan, 0, 0, 0, 0, 0]
