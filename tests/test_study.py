@@ -542,6 +542,26 @@ def test_view_refuses_an_edited_manifest_before_it_simulates(small_study):
         prepare(small_study, ["0"], small_study / "view")
 
 
+@pytest.mark.parametrize("refingerprint", [False, True], ids=["edited", "edited-and-rehashed"])
+def test_view_imports_no_law_a_planted_manifest_names(small_study, tmp_path, monkeypatch, refingerprint):
+    """A shared study folder whose study.json names evil.py: refused before evil.py is imported,
+    whether the edit left the fingerprint stale or recomputed it (a relative law path is refused)."""
+    from afismc.apps.viewer import prepare
+    from afismc.studies.sweep import data_fingerprint
+
+    marker = tmp_path / "ran"
+    (tmp_path / "evil.py").write_text(f"open({str(marker)!r}, 'w').write('x')\nclass L:\n    pass\n")
+    monkeypatch.chdir(tmp_path)
+    man = json.loads((small_study / "study.json").read_text())
+    man["plan"]["cells"][0]["controller"] = "evil.py:L"
+    if refingerprint:
+        man["fingerprint"] = data_fingerprint(man["plan"])
+    (small_study / "study.json").write_text(json.dumps(man))
+    with pytest.raises(ConfigError, match="relative path" if refingerprint else "does not give its fingerprint"):
+        prepare(small_study, ["0"], small_study / "view")
+    assert not marker.exists()
+
+
 def test_a_large_sweep_loads_without_building_a_plant_per_cell(tmp_path):
     """2,000 cells that differ in their gains load in a few seconds: one cell per kind is built whole."""
     import time

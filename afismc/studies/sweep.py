@@ -100,6 +100,12 @@ class Axis:
         return self.column if self.values is None else self.column + "_label"
 
 
+def data_fingerprint(data: dict) -> str:
+    """sha256 of a plan's :meth:`StudyPlan.fingerprint_data` as stored (checkable before anything
+    the data names is imported or built)."""
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+
+
 @dataclass(frozen=True)
 class StudyPlan:
     """Every run of a study, resolved: cells (validated cases), seeds per cell, chunking."""
@@ -166,7 +172,7 @@ class StudyPlan:
 
     @functools.cached_property
     def _fingerprint(self) -> str:
-        return hashlib.sha256(json.dumps(self.fingerprint_data(), sort_keys=True).encode()).hexdigest()
+        return data_fingerprint(self.fingerprint_data())
 
     def with_controller_params(self, overrides: dict[str, dict], experiment: str) -> "StudyPlan":
         """The same study with ``overrides`` (controller name -> config keys) applied to every cell
