@@ -620,3 +620,31 @@ def test_a_table_written_before_a_metric_was_added_still_reads_resumes_and_grows
     pq.write_table(pq.read_table(first).drop_columns(["ok"]), first, write_page_checksum=True)
     with pytest.raises(ConfigError, match="column 'ok' missing"):
         tbl.read(out)
+
+
+def test_a_table_written_before_a_config_key_was_added_resumes(tmp_path):
+    """A study made by a version whose cells lacked a key added since (here: the loop's actuator and
+    sensor tables) resumes into the same table, its rows kept, instead of 'another config'."""
+    from afismc.studies.sweep import data_fingerprint
+
+    exp = load_experiment(study_file(tmp_path, SWEEP, "sweep.toml"))
+    mc.run_study(exp.study, tmp_path / "runs")
+    out = tmp_path / "runs" / "sweep"
+    before = tbl.read(out)
+    man = json.loads((out / "study.json").read_text())
+    for cell in man["plan"]["cells"]:
+        cell.pop("actuator"), cell.pop("sensor")                   # as the older version wrote them
+    old_fp = data_fingerprint(man["plan"])
+    man["fingerprint"] = old_fp
+    (out / "study.json").write_text(json.dumps(man))
+    for f in (out / "table").glob("chunk-*.parquet"):
+        t = pq.read_table(f)
+        meta = json.loads(t.schema.metadata[b"afismc.studies.study"])
+        meta["fingerprint"] = old_fp
+        pq.write_table(t.replace_schema_metadata({b"afismc.studies.study": json.dumps(meta)}), f,
+                       write_page_checksum=True)
+    s = mc.run_study(exp.study, tmp_path / "runs")
+    assert s["study"]["runs_resumed"] == exp.study.n_runs and s["study"]["chunks_run"] == 0
+    after = tbl.read(out)
+    assert after.column("rms_rad").to_pylist() == before.column("rms_rad").to_pylist()
+    assert json.loads((out / "study.json").read_text())["fingerprint"] == exp.study.fingerprint()

@@ -302,7 +302,8 @@ def done_runs(out: Path, plan: StudyPlan, fresh: bool) -> tuple[set[int], int]:
 
 def grow(out: Path, plan: StudyPlan, old: dict) -> bool:
     """Grow a finished or partial table into ``plan`` when every run it holds is a run of ``plan``
-    (the same kind, template, study seed and cell configs; more seeds per cell or more cells): each
+    (the same kind, template, study seed and cell configs, a cell written by an older version read
+    as this version builds it; more seeds per cell or more cells, or none): each
     old chunk is rewritten as a chunk of the new plan, its rows renumbered (the same runs: run k of
     a cell has the same seed and config), and the missing runs are left to run.  The new table is
     built beside the old one and swapped in with its manifest, so an interrupted growth leaves the
@@ -312,6 +313,7 @@ def grow(out: Path, plan: StudyPlan, old: dict) -> bool:
         return False
     where = {json.dumps(c, sort_keys=True): i for i, c in enumerate(now["cells"])}
     old_runs = int(was["runs"])
+    cells_now = [_as_this_version(c) for c in was["cells"]]
     files = sorted((out / "table").glob("chunk-*.parquet"))
     if any(chunk_fingerprint(f) != old.get("fingerprint") for f in files):
         return False
@@ -324,7 +326,7 @@ def grow(out: Path, plan: StudyPlan, old: dict) -> bool:
         runs = []
         for run in rows.column("run").to_pylist():
             cell, k = divmod(run, old_runs)
-            new_cell = where.get(json.dumps(was["cells"][cell], sort_keys=True))
+            new_cell = where.get(cells_now[cell])
             if new_cell is None or k >= plan.runs:
                 shutil.rmtree(new_dir)
                 return False                                 # an old run the new plan does not have
@@ -334,6 +336,20 @@ def grow(out: Path, plan: StudyPlan, old: dict) -> bool:
     write_manifest(out, plan, {f.name: chunk_version(f) for f in files})
     _finish_grow(out, out / "study.json")
     return True
+
+
+def _as_this_version(cell: dict) -> str | None:
+    """An old plan's cell as this version writes it: built again (keys added since take their
+    defaults, which keep the old behaviour: the project's rule for a new key), as JSON; None when
+    this version cannot build it.  So a table made before a config key was added grows and resumes
+    into the same study, its rows kept."""
+    from afismc.config import to_dict
+    from afismc.sim.case import case_from_dict
+
+    try:
+        return json.dumps(to_dict(case_from_dict({}, cell)), sort_keys=True)
+    except ConfigError:
+        return None
 
 
 def _renumbered(plan: StudyPlan, runs: list[int], old: pa.Table) -> pa.Table:
