@@ -379,8 +379,8 @@ def readings_section(res: dict, runs_dir: Path, out_dir: Path) -> list[str]:
               "every axis alone, and the 2019-literal reading), each with ISMC and AFISMC on the design set's "
               "cells, Table 4.1's rows and Fig. 4.24's steps (0.05 and 0.1 rad, on all joints at once and on each "
               "joint alone).", "",
-              "**The rule**, written into `experiments/readings.toml` and the README before the study was first "
-              f"run: {RULE}", "",
+              "**The rule**, written into `experiments/readings.toml` (and the docs' Readings page) before the "
+              f"study was first run: {RULE}", "",
               f"**The rule's pick, now the default:** `{ch['reading']}` ({ch['kept']} of {ch['candidates']} "
               f"candidates passed its clauses): on the design set AFISMC wins {pick['design']['wins']} of "
               f"{pick['design']['fair']} fair cells, calm in {pick['design']['calm']}, geometric-mean RMS ratio "

@@ -6,9 +6,9 @@ on where it ran: the table equals the local engine's bit for bit (tested on a tw
 with a worker killed mid-study).  Progress crosses processes through a small actor the tasks add
 their simulated ticks to, so the command line shows one bar with an ETA as for local runs.
 
-When to use which (measured on this 2-core machine, README): the local engine is the default and
-as fast on one machine; Ray pays 3-4 s to start, about 250 MB per worker, and pays off when a study
-spans machines (``--address`` of a running cluster, e.g. ``ray start --head`` on one machine and
+When to use which (measured by ``make bench``, bench/results.md): the local engine is the default
+and as fast on one machine; Ray pays seconds to start and memory per worker, and pays off when a
+study spans machines (``--address`` of a running cluster, e.g. ``ray start --head`` on one machine and
 ``ray start --address HEAD:6379`` on the others, all with afismc installed in the same place).
 Before any chunk starts, one probe per node loads every controller of the study there
 (:func:`check_nodes`): a node without afismc or without a user's law file is refused by name, not
