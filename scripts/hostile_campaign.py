@@ -22,10 +22,11 @@ SW = BASE + '[sweep]\nruns = 1\n'
 def f(name, text):
     p = W / name; p.write_text(text); return p
 results = []
-def run(label, args, expect, cwd=W, timeout=120, check=None):
+def run(label, args, expect, cwd=W, timeout=120, check=None, env=None):
     t0 = time.monotonic()
     try:
-        r = subprocess.run([A, *map(str, args)], cwd=cwd, capture_output=True, text=True, timeout=timeout)
+        r = subprocess.run([A, *map(str, args)], cwd=cwd, capture_output=True, text=True, timeout=timeout,
+                           env=None if env is None else dict(__import__("os").environ, **env))
         code, out = r.returncode, r.stdout + r.stderr
     except subprocess.TimeoutExpired:
         code, out = "hang", ""
@@ -54,6 +55,16 @@ run("view edited study.json", ["view", "--print-only", W / "runs" / "mc"], 2)
 sj.write_text(""); run("empty study.json (resume)", ["run", "mc.toml", "--out", "runs"], 2)
 sj.write_bytes(b"\xff\xfe\x00"); run("non-UTF-8 study.json (view)", ["view", "--print-only", W / "runs" / "mc"], 2)
 sj.write_text(good[: len(good) // 2]); run("truncated study.json", ["run", "mc.toml", "--out", "runs"], 2)
+import hashlib  # noqa: E402
+
+f("evil.py", f"open({str(W / 'evil_ran')!r}, 'w').write('x')\nclass L:\n    pass\n")
+for rehash in (False, True):
+    m = json.loads(good); m["plan"]["cells"][0]["controller"] = "evil.py:L"
+    if rehash:
+        m["fingerprint"] = hashlib.sha256(json.dumps(m["plan"], sort_keys=True).encode()).hexdigest()
+    sj.write_text(json.dumps(m))
+    run(f"view a study.json naming evil.py ({'rehashed' if rehash else 'stale hash'})", ["view", "--print-only",
+        W / "runs" / "mc"], 2, check=lambda o: not (W / "evil_ran").exists())
 sj.write_text(good)
 chunks = sorted((W / "runs" / "mc" / "table").glob("chunk-*.parquet"))
 data0 = chunks[0].read_bytes()
@@ -92,7 +103,24 @@ run("user law raising in __init__", ["run", f("boom.toml", BASE.replace('"ismc"'
 f("shape.py", "import numpy as np\nclass L:\n    def __init__(self, p, c): pass\n    def reset(self, b): pass\n    def __call__(self, q, *a): return np.zeros((1, 2))\n")
 run("user law wrong torque shape", ["run", f("shape.toml", BASE.replace('"ismc"', '"shape.py:L"'))], 2)
 f("nan.py", "import numpy as np\nclass L:\n    def __init__(self, p, c): pass\n    def reset(self, b): pass\n    def __call__(self, q, *a): return np.full(q.shape, np.nan)\n")
-run("user law returning NaN", ["run", f("nan.toml", BASE.replace('"ismc"', '"nan.py:L"'))], 1)
+run("user law returning NaN", ["run", f("nan.toml", BASE.replace('"ismc"', '"nan.py:L"'))], 2)
+for name, body in (("exit0", "import sys; sys.exit(0)"), ("exit3", "import sys; sys.exit(3)"),
+                   ("kbint", "raise KeyboardInterrupt"), ("inf", "return np.full(q.shape, np.inf)"),
+                   ("cplx", "return np.full(q.shape, 1j)")):
+    f(f"{name}.py", "import numpy as np\nclass L:\n    def __init__(self, p, c): pass\n    def reset(self, b): pass\n"
+      f"    def __call__(self, q, *a):\n        {body}\n")
+    run(f"user law: {body}", ["run", f(f"{name}.toml", BASE.replace('"ismc"', f'"{name}.py:L"'))], 2,
+        check=lambda o, n=name: f"{n}.py:L" in o)
+f("zero.py", "import numpy as np\nclass L:\n    PARAMS = {'k': 0.0}\n    TUNABLE = {'k': 'gain'}\n"
+  "    def __init__(self, p, c): pass\n    def reset(self, b): pass\n    def __call__(self, q, *a): return 0 * q\n")
+run("TUNABLE gain starting at 0", ["tune", f("zero.toml", tune.replace('"pid"', '"zero.py:L"'))], 2)
+run("AFISMC_PROGRESS_EVERY_S=abc, --help", ["--help"], 0, env={"AFISMC_PROGRESS_EVERY_S": "abc"})
+run("AFISMC_PROGRESS_EVERY_S=nan, run", ["run", "short.toml", "--out", "envruns"], 2, env={"AFISMC_PROGRESS_EVERY_S": "nan"},
+    check=lambda o: "AFISMC_PROGRESS_EVERY_S" in o)
+run("belief_model.mass_scale 1e300", ["run", f("bmass.toml", BASE + 'belief = "mujoco"\n[defaults.belief_model]\nmass_scale = [1e300]\n')], 2)
+run("actuator.delay_s off the physics grid", ["run", f("delay.toml", BASE + '[defaults.actuator]\ndelay_s = 0.0015\n')], 2,
+    check=lambda o: "actuator.delay_s" in o)
+run("sensor.velocity unknown", ["run", f("vel.toml", BASE + '[defaults.sensor]\nvelocity = "psychic"\n')], 2)
 run("user law file missing", ["run", f("miss.toml", BASE.replace('"ismc"', '"nope.py:L"'))], 2)
 run("user law module missing", ["run", f("mod.toml", BASE.replace('"ismc"', '"no_such_pkg.mod:L"'))], 2)
 f("ball.xml", '<mujoco><option><flag autoreset="disable"/></option><worldbody><body><joint name="b" type="ball"/><geom size=".1"/></body></worldbody></mujoco>')
