@@ -131,3 +131,11 @@ def test_afismc_rms_at_or_below_ismc_in_the_cell(matrix, reported):
     by = cell["by_controller"]
     assert by["AFISMC"]["rms_rad"] <= by["ISMC"]["rms_rad"]
     assert np.isclose(cell["rms_ratio"], reported["rms_ratio"], rtol=1e-9)
+
+
+def test_a_cell_where_both_laws_are_exact_is_judged_not_divided_by_zero():
+    from afismc.studies.claims import judge
+
+    exact = {"rms_rad": 0.0, "chattering_nm_per_s": 0.0, "saturation_fraction": 0.0, "ok": True}
+    cell = judge(exact, dict(exact), 0.05, 1.5)
+    assert cell["fair"] and cell["rms_ratio"] == 1.0 and cell["win"] and cell["calm"]

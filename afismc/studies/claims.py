@@ -94,7 +94,7 @@ def judge(s: dict | None, b: dict | None, max_saturation: float, max_chattering_
     out: dict = {"fair": False}
     if s is not None and b is not None and valid:
         out["fair"] = s["saturation_fraction"] <= max_saturation and b["saturation_fraction"] <= max_saturation
-        out["rms_ratio"] = s["rms_rad"] / b["rms_rad"]
+        out["rms_ratio"] = max(s["rms_rad"], 1e-300) / max(b["rms_rad"], 1e-300)   # both exact (0): 1
         out["chattering_ratio"] = s["chattering_nm_per_s"] / max(b["chattering_nm_per_s"], 1e-300)
         out["win"] = s["rms_rad"] <= b["rms_rad"]
         out["calm"] = s["chattering_nm_per_s"] <= max_chattering_ratio * b["chattering_nm_per_s"]
