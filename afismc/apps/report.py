@@ -291,8 +291,8 @@ def tuning_section(path: Path) -> list[str]:
     lines = ["## Tuning the comparison: Optuna's TPE against the first release's random search", "",
              f"`afismc tune experiments/{path.name}` redone here from every controller's untuned defaults: "
              f"{cfg.budget} runs each ({cfg.duration_s:g} s on the file's [tuning] reference, not the evaluated one), "
-             "minimising the joint RMS error; trial 0 is the defaults. TPE: Optuna's multivariate TPE sampler, seeded per case; random: "
-             "the first release's search, its draws exactly.", "",
+             "minimising the joint RMS error; trial 0 is the defaults. TPE: Optuna's multivariate TPE sampler, "
+             "seeded per case; random: the first release's search, its draws exactly.", "",
              "| controller | untuned (rad) | random search (rad) | TPE (rad) | TPE / random | "
              "the file's gains are TPE's |",
              "|---|---|---|---|---|---|"]
