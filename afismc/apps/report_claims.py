@@ -357,7 +357,7 @@ def readings_section(res: dict, runs_dir: Path, out_dir: Path) -> list[str]:
     shutil.copy(runs_dir / "readings" / "readings.json", out_dir / "readings.json")
     rs = {r["reading"]: r for r in res["readings"]}
     ch = res["choice"]
-    pick = rs[ch["reading"]]
+    pick = rs[ch["reading"]] if ch["reading"] is not None else rs["baseline"]    # none kept: the baseline stays
     lines = ["", "## What the thesis leaves open: the claims as a map over readings", "",
              "Every choice the thesis leaves unstated is an axis of named levels, each level with the passage that "
              "allows it (`afismc list --readings`; `afismc/studies/readings.py`). The first level of each axis is the "
@@ -381,8 +381,10 @@ def readings_section(res: dict, runs_dir: Path, out_dir: Path) -> list[str]:
               "joint alone).", "",
               "**The rule**, written into `experiments/readings.toml` (and the docs' Readings page) before the "
               f"study was first run: {RULE}", "",
-              f"**The rule's pick, now the default:** `{ch['reading']}` ({ch['kept']} of {ch['candidates']} "
-              f"candidates passed its clauses): on the design set AFISMC wins {pick['design']['wins']} of "
+              (f"**The rule's pick, now the default:** `{ch['reading']}` ({ch['kept']} of {ch['candidates']} "
+               "candidates passed its clauses)" if ch["reading"] is not None else
+               f"**The rule kept none of its {ch['candidates']} candidates**: the baseline stays the default")
+              + f": on the design set AFISMC wins {pick['design']['wins']} of "
               f"{pick['design']['fair']} fair cells, calm in {pick['design']['calm']}, geometric-mean RMS ratio "
               f"{_g(pick['design']['geomean_rms_ratio'])}; the baseline {rs['baseline']['design']['wins']} of "
               f"{rs['baseline']['design']['fair']}. Next in the rule's order: "
