@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 NAME   ?= ramp
 export MPLBACKEND := Agg
 
-.PHONY: test test-quick test-slow test-long experiment report report-check docs wheel-check bench screenshot web-screenshot vulkan chromium clean distclean venv
+.PHONY: test test-quick test-report test-slow test-long experiment report report-check docs wheel-check bench screenshot web-screenshot vulkan chromium clean distclean venv
 
 venv: $(STAMP)
 
@@ -37,6 +37,10 @@ test-slow: $(STAMP)
 # the longer suites CI runs after make test: the full study, the bench's plumbing, the long fuzz campaign
 test-long: $(STAMP)
 	$(BIN)/python -m pytest -q -m "slow or fuzz"
+
+# every section of make report on small inputs (half an hour on 2 cores)
+test-report: $(STAMP)
+	$(BIN)/python -m pytest -q -m report_sections tests/test_report.py
 
 experiment: $(STAMP)
 	$(BIN)/afismc run experiments/$(NAME).toml

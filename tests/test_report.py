@@ -1,7 +1,8 @@
 """`make report` on small inputs: every section of reports/thesis.md runs and writes its lines, with
 every experiment's runs cut to a few ticks (the numbers are meaningless; the code paths are the
 report's own).  A section that raises (as the mechanism section once did, calling a loop's string)
-fails here.  Slow (a few minutes: the studies keep every cell), so in `make test-long`, which CI runs."""
+fails here.  Slow (half an hour on 2 cores: the studies keep every cell, 15,380 + 9,344 runs of the
+readings studies alone), so behind its own marker: `make test-report`."""
 
 from __future__ import annotations
 
@@ -29,7 +30,7 @@ def _short(exp):
     return dataclasses.replace(exp, cases=cases, study=study, tuning=tuning)
 
 
-@pytest.mark.slow
+@pytest.mark.report_sections
 def test_every_report_section_runs_on_small_inputs(tmp_path, monkeypatch):
     monkeypatch.setattr(report, "load_experiment", lambda p: _short(load_experiment(p)))
     monkeypatch.setattr(report, "experiment_from_data", lambda *a, **k: _short(experiment_from_data(*a, **k)))
