@@ -89,12 +89,14 @@ def test_the_installed_wheel_runs_an_experiment_from_any_folder(installed, tmp_p
     assert proc.returncode == 0, proc.stdout + proc.stderr
     summary = json.loads((tmp_path / "out" / "ramp" / "summary.json").read_text())
     assert all(c["status"] == "ok" for c in summary["cases"])
-    # every shipped experiment loads from the installed package (the Menagerie arm's MJCF is found
-    # through its relative path, ../models/...), and its plant compiles
+    # the shipped experiments of each robot load from the installed package (the Menagerie arm's MJCF
+    # is found through its relative path, ../models/...), and their plants compile; every shipped file
+    # is listed (the studies' thousands of cells are loaded by make wheel-check's runs, not here)
     probe = ("from afismc.shipped import shipped_experiments; from afismc.experiment import load_experiment; "
              "from afismc.sim.plant import Plant; "
-             "exps = [load_experiment(p) for p in shipped_experiments()]; "
-             "[Plant(c.plant, c.control_period_s) for e in exps for c in e.cases[:1]]; print(len(exps))")
+             "exps = [load_experiment(n) for n in ('ramp', 'puma560', 'ur5e')]; "
+             "[Plant(c.plant, c.control_period_s) for e in exps for c in e.cases[:1]]; "
+             "print(len(shipped_experiments()))")
     loaded = subprocess.run([str(installed), "-c", probe], cwd=tmp_path, env=env, capture_output=True, text=True)
     assert loaded.returncode == 0 and int(loaded.stdout) >= 18, loaded.stderr
     assert not (pkg / "__pycache__").exists() or os.access(pkg / "__pycache__", os.W_OK)
