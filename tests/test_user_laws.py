@@ -130,13 +130,19 @@ def test_a_numpy_law_runs_in_a_sweep_with_claims(folder):
     assert claims["counts"]["fair"] == 2 and claims["counts"]["wins"] == 0      # PD + gravity loses to ISMC
 
 
-def test_a_law_from_a_module_and_from_an_entry_point(tmp_path, monkeypatch):
+def _installed_law(tmp_path, monkeypatch, dist: str, entry: str) -> None:
+    """``mylaws.py`` (LAW) on sys.path, and a distribution ``dist`` registering ``entry`` as its
+    PDGravity in the group afismc.controllers (what pip installing a user's package leaves)."""
     (tmp_path / "mylaws.py").write_text(LAW)
-    dist = tmp_path / "mylaws-0.1.dist-info"
-    dist.mkdir()
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: mylaws\nVersion: 0.1\n")
-    (dist / "entry_points.txt").write_text("[afismc.controllers]\npdg = mylaws:PDGravity\n")
+    info = tmp_path / f"{dist}-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(f"[afismc.controllers]\n{entry} = mylaws:PDGravity\n")
     monkeypatch.syspath_prepend(str(tmp_path))
+
+
+def test_a_law_from_a_module_and_from_an_entry_point(tmp_path, monkeypatch):
+    _installed_law(tmp_path, monkeypatch, "mylaws", "pdg")
     by_module = controller_class("mylaws:PDGravity")
     by_entry = controller_class("pdg")
     assert by_module.user_class.__name__ == by_entry.user_class.__name__ == "PDGravity"
@@ -150,12 +156,7 @@ def test_a_law_from_a_module_and_from_an_entry_point(tmp_path, monkeypatch):
 
 
 def test_an_entry_point_named_like_a_built_in_law_is_refused(tmp_path, monkeypatch):
-    (tmp_path / "mylaws.py").write_text(LAW)
-    dist = tmp_path / "shadow-0.1.dist-info"
-    dist.mkdir()
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: shadow\nVersion: 0.1\n")
-    (dist / "entry_points.txt").write_text("[afismc.controllers]\nismc = mylaws:PDGravity\n")
-    monkeypatch.syspath_prepend(str(tmp_path))
+    _installed_law(tmp_path, monkeypatch, "shadow", "ismc")
     with pytest.raises(ConfigError, match=r"the entry point 'ismc' .*mylaws:PDGravity.* built-in law 'ismc'"):
         controller_class("ismc")
 
