@@ -42,7 +42,8 @@ def _fair(result):
 def test_the_matrix_is_the_documented_one(matrix):
     axes = matrix["axes"]
     assert len(axes["reference"]) == 12 and len(axes["start"]) == 2 and len(axes["uncertainty"]) == 6
-    assert axes["controller"] == ["ISMC", "AFISMC", "AFISMC FIS-1 only", "AFISMC FIS-2 only", "SMC", "CTC"]
+    assert axes["controller"] == ["ISMC", "AFISMC", "ISMC slope-matched", "AFISMC FIS-1 only", "AFISMC FIS-2 only",
+                                  "SMC", "CTC"]
     c = matrix["counts"]
     # a step, a quintic and a line start at rest either way: their two starts are one run
     assert c["cells"] == 144 and c["duplicates"] == 3 * 2 * 6
@@ -61,7 +62,7 @@ def test_afismc_chattering_within_1_5x_ismc_in_every_fair_cell(matrix):
     "FIS-2 alone 69. Numbers and cells: reports/thesis.md, reports/claims.md."))
 def test_afismc_rms_at_or_below_ismc_in_90_percent_of_fair_cells(matrix):
     c = matrix["counts"]
-    assert c["wins"] >= 0.9 * c["fair"]
+    assert c["at_or_below"] >= 0.9 * c["fair"]
 
 
 def test_fis1_alone_is_never_worse_than_ismc_by_more_than_one_percent(matrix):
@@ -70,6 +71,41 @@ def test_fis1_alone_is_never_worse_than_ismc_by_more_than_one_percent(matrix):
                 for c in _fair(matrix))
     assert worst <= 1.01
     assert matrix["counts"]["ablation"]["AFISMC FIS-1 only"]["wins_vs_baseline"] >= 0.8 * matrix["counts"]["fair"]
+
+
+def test_the_slope_matched_ismc_is_as_steep_as_fis1_at_zero():
+    """The equal-effort baseline's phi is ISMC's divided by FIS-1's slope u'(0), as the controller
+    computes it (the file holds a number; this holds the number to the law)."""
+    from types import SimpleNamespace
+
+    from afismc.controllers import fuzzy
+    from afismc.controllers.ismc import ismc_params
+
+    exp = load_experiment(ROOT / "experiments" / "claims.toml")
+    ismc = next(c for c in exp.study.cells if c.controller == "ismc" and c.controller_params.phi_rad_s == (0.25,))
+    matched = next(c for c in exp.study.cells if c.controller == "ismc" and c.controller_params.phi_rad_s != (0.25,))
+    ctx = SimpleNamespace(n_joints=3, dt_s=0.001)
+    slope = ismc_params(ismc.controller_params, ctx, fis1=fuzzy.fis1()).switch_slope
+    assert matched.controller_params.phi_rad_s[0] == pytest.approx(0.25 / slope, rel=1e-4)
+    assert dataclasses.replace(matched.controller_params, phi_rad_s=(0.25,)) == ismc.controller_params
+
+
+def test_every_baseline_gets_a_verdict_with_its_statistics(matrix):
+    """Against ISMC and the slope-matched ISMC, and each ablation against ISMC: W / T / L summing to
+    the pair's fair cells, a sign test and an interval that holds the geometric mean."""
+    v = matrix["counts"]["verdict"]
+    assert set(v) == {"AFISMC vs ISMC", "AFISMC vs ISMC slope-matched", "AFISMC FIS-1 only vs ISMC",
+                      "AFISMC FIS-2 only vs ISMC"}
+    assert v["AFISMC vs ISMC"]["n"] == matrix["counts"]["fair"]
+    for x in v.values():
+        assert x["wins"] + x["ties"] + x["losses"] == x["n"] > 90
+        assert 0.0 < x["sign_test_p"] <= 1.0 and x["groups"] == 12
+        assert x["ci"][0] <= x["geomean_ratio"] <= x["ci"][1]
+    fair = [c for c in matrix["cells"] if c.get("fair")]
+    assert sum(c["outcome"]["ISMC"] == "win" for c in fair) == v["AFISMC vs ISMC"]["wins"]
+    # ties are not wins: "at or below" counts them, the verdict does not (a loss is never at or below)
+    w = v["AFISMC vs ISMC"]
+    assert w["wins"] <= matrix["counts"]["at_or_below"] <= w["wins"] + w["ties"]
 
 
 def test_the_2019_literal_reading_chatters_and_the_default_does_not(matrix):

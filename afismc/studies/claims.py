@@ -8,8 +8,12 @@ table, per cell of the other axes (reference x start x uncertainty):
   and saturation fraction;
 * the subject/baseline ratios of RMS and chattering; the cell is *fair* when neither the
   subject nor the baseline saturates the motors more than ``max_saturation`` of the time, and
-  only fair cells are counted: a *win* is subject RMS <= baseline RMS, *calm* is subject
+  only fair cells are counted: *at or below* is subject RMS <= baseline RMS, *calm* is subject
   chattering <= ``max_chattering_ratio`` x the baseline's;
+* the verdict against the baseline and against each ``equal_effort`` baseline (and of each
+  ablation against the baseline): wins / ties / losses with the declared tie band and
+  resolution floor, the sign test and the geometric-mean RMS ratio with a bootstrap interval over
+  whole references (:mod:`afismc.studies.verdict`);
 * cells that run the same case are counted once: a reference that starts at rest (a step, a
   quintic, a straight line) gives the same run from either start.
 
@@ -33,6 +37,7 @@ from afismc.plots import save_png
 from afismc.sim.case import initial_state, reference_arrays
 from afismc.sim.plant import active_joints
 from afismc.studies import table as tbl
+from afismc.studies import verdict
 from afismc.studies.sweep import StudyPlan
 
 
@@ -47,6 +52,13 @@ class ClaimsConfig:
     max_saturation: float = param(0.05, ge=0.0, le=1.0, doc="a cell where the subject or the baseline "
                                   "saturates more than this fraction of samples is unfair, 1")
     max_chattering_ratio: float = param(1.5, gt=0.0, doc="calm: subject chattering <= this x the baseline's, 1")
+    equal_effort: tuple[str, ...] = param((), empty_ok=True, doc="further baselines the subject's verdict is "
+                                          "stated against (ISMC with the subject's switching slope, tuned ones)")
+    tie_band: float = param(verdict.TIE_BAND, ge=0.0, le=1.0, doc="a cell whose two RMS errors are within "
+                            "this fraction of each other is a tie, 1")
+    resolution_floor_rad: float = param(verdict.RESOLUTION_FLOOR_RAD, ge=0.0, doc="a cell whose two RMS errors "
+                                        "are both below this is a tie, rad")
+    group_axis: str = param("reference", doc="the sweep axis whose levels the bootstrap resamples whole")
 
 
 def claims_from_dict(data: dict, plan: StudyPlan | None, where: str) -> ClaimsConfig:
@@ -63,7 +75,10 @@ def claims_from_dict(data: dict, plan: StudyPlan | None, where: str) -> ClaimsCo
         if getattr(cfg, key) not in labels:
             raise ConfigError(f"{where}: key 'claims.{key}' = {getattr(cfg, key)!r} is not a level of axis "
                               f"{cfg.axis!r}; allowed: " + ", ".join(repr(x) for x in labels))
-    for key in ("ablations", "context"):
+    if cfg.group_axis not in axes or cfg.group_axis == cfg.axis:
+        raise ConfigError(f"{where}: key 'claims.group_axis' = {cfg.group_axis!r} is not a sweep axis other than "
+                          f"{cfg.axis!r}; allowed: " + ", ".join(repr(a) for a in axes if a != cfg.axis))
+    for key in ("ablations", "context", "equal_effort"):
         for v in getattr(cfg, key):
             if v not in labels:
                 raise ConfigError(f"{where}: key 'claims.{key}' names {v!r}, not a level of axis {cfg.axis!r}; "
@@ -89,7 +104,8 @@ def judge(s: dict | None, b: dict | None, max_saturation: float, max_chattering_
     """One cell's verdict from the subject's and the baseline's metrics (``rms_rad``,
     ``chattering_nm_per_s``, ``saturation_fraction``, ``ok``): ``fair`` (both ran and neither
     saturates more than ``max_saturation``) and, where both ran, the ratios, ``win`` (subject RMS
-    <= baseline RMS) and ``calm`` (subject chattering <= ``max_chattering_ratio`` x baseline's)."""
+    <= baseline RMS: *at or below*, ties included; :mod:`afismc.studies.verdict` separates them) and
+    ``calm`` (subject chattering <= ``max_chattering_ratio`` x baseline's)."""
     valid = bool(s and b and s["ok"] and b["ok"] and None not in (s["rms_rad"], b["rms_rad"]))
     out: dict = {"fair": False}
     if s is not None and b is not None and valid:
@@ -119,7 +135,7 @@ def analyse(plan: StudyPlan, cfg: ClaimsConfig, out: Path) -> dict:
             rows[key]["_duplicate_of"] = seen.get(same)
             seen.setdefault(same, key)
     cells: list[dict] = []
-    counts: dict = {"cells": 0, "duplicates": 0, "fair": 0, "wins": 0, "calm": 0,
+    counts: dict = {"cells": 0, "duplicates": 0, "fair": 0, "at_or_below": 0, "calm": 0,
                          "ablation": {a: {"wins_vs_baseline": 0, "subject_beats": 0} for a in cfg.ablations}}
     for key, by in rows.items():
         dup = by.pop("_duplicate_of", None)
@@ -135,7 +151,7 @@ def analyse(plan: StudyPlan, cfg: ClaimsConfig, out: Path) -> dict:
         fair = cell["fair"]
         if fair:
             counts["fair"] += 1
-            counts["wins"] += cell["win"]
+            counts["at_or_below"] += cell["win"]
             counts["calm"] += cell["calm"]
             for a in cfg.ablations:
                 ab = by.get(a)
@@ -143,6 +159,7 @@ def analyse(plan: StudyPlan, cfg: ClaimsConfig, out: Path) -> dict:
                     counts["ablation"][a]["wins_vs_baseline"] += ab["rms_rad"] <= b["rms_rad"]
                     counts["ablation"][a]["subject_beats"] += s["rms_rad"] <= ab["rms_rad"]
         cells.append(cell)
+    counts["verdict"] = verdicts(cells, cfg)
     reading: dict[str, dict] = {}
     for c, case in enumerate(plan.cells):
         reading.setdefault(plan.labels(c * plan.runs)[cfg.axis], to_dict(case.controller_params))
@@ -152,6 +169,31 @@ def analyse(plan: StudyPlan, cfg: ClaimsConfig, out: Path) -> dict:
     write_text(out / "claims.md", markdown(result))
     heatmaps(result, out / "claims.png")
     return result
+
+
+def verdicts(cells: list[dict], cfg: ClaimsConfig) -> dict:
+    """The subject's verdict against the baseline and each equal-effort baseline, and each
+    ablation's against the baseline, over the cells fair for that pair and run once; each cell's
+    outcome is written into it (``outcome``: {baseline: "win" | "tie" | "loss"})."""
+    pairs = [(cfg.subject, b) for b in (cfg.baseline, *cfg.equal_effort)] + [(a, cfg.baseline) for a in cfg.ablations]
+    out: dict = {}
+    for subj, base in pairs:
+        used, s, b, g = [], [], [], []
+        for cell in cells:
+            if cell["duplicate_of"]:
+                continue
+            x, y = cell["by_controller"].get(subj), cell["by_controller"].get(base)
+            if judge(x, y, cfg.max_saturation, cfg.max_chattering_ratio)["fair"]:
+                used.append(cell)
+                s.append(x["rms_rad"])
+                b.append(y["rms_rad"])
+                g.append(cell["levels"][cfg.group_axis])
+        v = verdict.compare(s, b, g, band=cfg.tie_band, floor=cfg.resolution_floor_rad)
+        for cell, o in zip(used, v.pop("outcomes")):
+            if subj == cfg.subject:
+                cell.setdefault("outcome", {})[base] = o
+        out[f"{subj} vs {base}"] = v | {"subject": subj, "baseline": base}
+    return out
 
 
 def _g(x, d=3):
@@ -165,7 +207,9 @@ def markdown(result: dict) -> str:
     fair = max(c["fair"], 1)
     lines = [f"{c['cells']} cells ({c['duplicates']} run the same case as another and are counted once), "
              f"{c['fair']} fair (neither {subj} nor {base} saturates more than {cfg['max_saturation']:.0%}).", "",
-             f"- {subj} RMS ≤ {base} RMS: **{c['wins']} of {c['fair']}** ({c['wins'] / fair:.0%})",
+             *(f"- {verdict.sentence(v, v['subject'], v['baseline'])}" for v in c["verdict"].values()),
+             f"- {subj} RMS ≤ {base} RMS (ties included): {c['at_or_below']} of {c['fair']} "
+             f"({c['at_or_below'] / fair:.0%})",
              f"- {subj} chattering ≤ {cfg['max_chattering_ratio']:g} × {base}'s: **{c['calm']} of {c['fair']}** "
              f"({c['calm'] / fair:.0%})"]
     for a, v in c["ablation"].items():
