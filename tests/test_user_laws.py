@@ -127,7 +127,10 @@ def test_a_numpy_law_runs_in_a_sweep_with_claims(folder):
     assert r.returncode == 0, r.stderr[-3000:]
     claims = json.loads((folder / "runs" / "sweep" / "claims.json").read_text())
     assert claims["config"]["subject"] == "MINE" and claims["counts"]["cells"] == 2
-    assert claims["counts"]["fair"] == 2 and claims["counts"]["wins"] == 0      # PD + gravity loses to ISMC
+    v = claims["counts"]["verdict"]["MINE vs ISMC"]
+    assert claims["counts"]["fair"] == 2 and claims["counts"]["at_or_below"] == 0   # PD + gravity loses to ISMC
+    assert v["wins"] == 0 and v["losses"] >= 1 and v["ties"] + v["losses"] == 2 and v["groups"] == 2
+    assert "MINE vs ISMC: wins / ties / losses" in r.stdout
 
 
 def _installed_law(tmp_path, monkeypatch, dist: str, entry: str) -> None:

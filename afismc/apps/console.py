@@ -143,10 +143,16 @@ def study_result(name: str, summary: dict) -> None:
 
 
 def claims_result(claims, res: dict, out: Path) -> None:
-    """One line: the claims matrix's counts."""
+    """The claims matrix's verdicts, one line each (wins / ties / losses, the ratio and its interval),
+    and its calm count."""
+    from afismc.studies.verdict import short
+
     c = res["counts"]
-    console.print(f"claims: {claims.subject} RMS <= {claims.baseline} in {c['wins']} of {c['fair']} "
-                  f"fair cells, chattering within {claims.max_chattering_ratio:g}x in {c['calm']}; "
+    for name, v in c["verdict"].items():
+        console.print(escape(f"claims: {name}: wins / ties / losses, geo-mean RMS ratio [95 % interval]: "
+                             f"{short(v)}"))
+    console.print(f"claims: {claims.subject} chattering within {claims.max_chattering_ratio:g}x "
+                  f"{claims.baseline}'s in {c['calm']} of {c['fair']} fair cells; "
                   f"wrote claims.json, claims.md, claims.png in {out}")
 
 

@@ -24,6 +24,7 @@ Writes ``claims.json`` (every cell, the counts, the ablation), ``claims.md`` (th
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -194,6 +195,65 @@ def verdicts(cells: list[dict], cfg: ClaimsConfig) -> dict:
                 cell.setdefault("outcome", {})[base] = o
         out[f"{subj} vs {base}"] = v | {"subject": subj, "baseline": base}
     return out
+
+
+def verdict_map(result: dict, cfg: ClaimsConfig, along: tuple[str, ...], ideal: dict[str, str],
+                chatter_factor: float = 10.0) -> list[dict]:
+    """The verdicts split by the levels of the axes ``along`` (a study of the plant's realism:
+    delay, lag, sensing): one row per combination, with
+
+    * ``verdict``: the subject's against the baseline and each equal-effort baseline, over that
+      combination's fair cells run once (:mod:`afismc.studies.verdict`);
+    * ``median_chattering_nm_per_s``: each law's median chattering over its fair cells (those
+      fair for the subject and it; the subject's: those fair with the baseline), N m/s;
+    * ``chatters``: per law, in how many of them it *chatters*: its chattering exceeds
+      ``chatter_factor`` x its own in the same cell of the ``ideal`` combination (``along`` axis ->
+      level, the plant without the added dynamics); ``calm``: per law, whether it chatters in none.
+    """
+    for a in along:
+        if a not in result["axes"] or ideal.get(a) not in result["axes"][a]:
+            raise ValueError(f"axis {a!r} or its ideal level {ideal.get(a)!r} is not in the study "
+                             f"(axes: {sorted(result['axes'])})")
+    laws = (cfg.subject, cfg.baseline, *cfg.equal_effort)
+    cells = [c for c in result["cells"] if not c["duplicate_of"]]
+    index = {tuple(c["levels"][a] for a in result["axes"] if a != cfg.axis): c for c in result["cells"]}
+
+    def ideal_of(cell: dict) -> dict | None:
+        levels = cell["levels"] | ideal
+        c = index.get(tuple(levels[a] for a in result["axes"] if a != cfg.axis))
+        while c is not None and c["duplicate_of"]:
+            d = c["duplicate_of"]
+            c = index.get(tuple(d[a] for a in result["axes"] if a != cfg.axis))
+        return c
+
+    rows = []
+    for combo in itertools.product(*(result["axes"][a] for a in along)):
+        mine = [c for c in cells if all(c["levels"][a] == v for a, v in zip(along, combo))]
+        row: dict = {"levels": dict(zip(along, combo)), "verdict": {}, "median_chattering_nm_per_s": {},
+                     "chatters": {}, "calm": {}}
+        for base in laws[1:]:
+            pairs = [(c["by_controller"].get(cfg.subject), c["by_controller"].get(base), c) for c in mine]
+            fair = [(x, y, c) for x, y, c in pairs if judge(x, y, cfg.max_saturation, cfg.max_chattering_ratio)["fair"]]
+            v = verdict.compare([x["rms_rad"] for x, _, _ in fair], [y["rms_rad"] for _, y, _ in fair],
+                                [c["levels"][cfg.group_axis] for _, _, c in fair],
+                                band=cfg.tie_band, floor=cfg.resolution_floor_rad)
+            v.pop("outcomes")
+            row["verdict"][base] = v
+        for law in laws:
+            versus = cfg.baseline if law == cfg.subject else law          # a law's fair cells: its pair's
+            ran = [c for c in mine if judge(c["by_controller"].get(cfg.subject), c["by_controller"].get(versus),
+                                            cfg.max_saturation, cfg.max_chattering_ratio)["fair"]]
+            chat = [c["by_controller"][law]["chattering_nm_per_s"] for c in ran]
+            row["median_chattering_nm_per_s"][law] = float(np.median(chat)) if chat else None
+            n = 0
+            for c in ran:
+                ref = ideal_of(c)
+                own = ((ref or {}).get("by_controller", {}).get(law) or {}).get("chattering_nm_per_s")
+                n += own is not None and c["by_controller"][law]["chattering_nm_per_s"] > chatter_factor * own
+            row["chatters"][law] = n
+            row["calm"][law] = n == 0
+        rows.append(row)
+    return rows
 
 
 def _g(x, d=3):
