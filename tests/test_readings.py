@@ -61,10 +61,19 @@ def test_afismc_list_readings_prints_every_axis_and_the_rule():
     assert "Fig. 4.11" in r.output and "eq. 3.55" in r.output and "The rule" in r.output
 
 
-def _r(name, scope, wins, fair=10, calm=None, diverged=0, unfair=0, departs=0, geo=0.9):
+def _r(name, scope, wins, fair=10, calm=None, diverged=0, unfair=0, departs=0, geo=0.9, strict=None):
     return {"reading": name, "scope": scope, "choice": {}, "departures_from_print": departs,
             "design": {"cells": fair, "fair": fair, "wins": wins, "calm": fair if calm is None else calm,
-                       "diverged": diverged, "afismc_unfair_alone": unfair, "geomean_rms_ratio": geo}}
+                       "diverged": diverged, "afismc_unfair_alone": unfair, "geomean_rms_ratio": geo,
+                       "verdict": {"wins": wins if strict is None else strict}}}
+
+
+def test_the_rule_counts_at_or_below_and_says_what_strict_wins_would_pick():
+    """The committed rule counts RMS at or below (ties included); the choice also names the reading
+    that counting only wins beyond the tie band would pick, so the report can say so."""
+    got = rd.choose({"readings": [_r("baseline", ["baseline"], 5), _r("a", ["afismc"], 8, strict=3),
+                                  _r("b", ["afismc"], 7, strict=6)]})
+    assert (got["reading"], got["by_strict_wins"]) == ("a", "b")
 
 
 def test_the_rule_on_made_up_figures():

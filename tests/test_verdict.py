@@ -60,3 +60,50 @@ def test_the_sentence_states_everything():
         assert part in text, part
     with pytest.raises(ValueError, match="one length"):
         verdict.compare([1.0], [1.0, 2.0], ["a"])
+
+
+def _cell(levels, by, dup=None):
+    return {"levels": levels, "by_controller": by, "duplicate_of": dup}
+
+
+def _m(rms, chat, sat=0.0):
+    return {"rms_rad": rms, "chattering_nm_per_s": chat, "saturation_fraction": sat, "ok": True}
+
+
+def test_the_realism_map_splits_by_plant_and_counts_chattering_against_the_ideal_plant():
+    from afismc.studies.claims import ClaimsConfig, verdict_map
+
+    cfg = ClaimsConfig(equal_effort=("M",))
+    cells = []
+    for delay in ("0 ms", "2 ms"):
+        for ref in ("a", "b", "c"):
+            hot = delay == "2 ms"
+            cells.append(_cell({"delay": delay, "reference": ref},
+                               {"AFISMC": _m(1e-3 * (2 if hot else 0.9), 5e3 if hot else 20.0),
+                                "ISMC": _m(1e-3, 30.0), "M": _m(1e-3, 30.0 * (11 if hot and ref == "a" else 1))}))
+    result = {"axes": {"controller": ["ISMC", "AFISMC", "M"], "delay": ["0 ms", "2 ms"], "reference": ["a", "b", "c"]},
+              "cells": cells}
+    rows = verdict_map(result, cfg, ("delay",), {"delay": "0 ms"})
+    ideal, hot = rows
+    assert ideal["levels"] == {"delay": "0 ms"} and ideal["verdict"]["ISMC"]["wins"] == 3
+    assert hot["verdict"]["ISMC"]["losses"] == 3 and hot["verdict"]["M"]["groups"] == 3
+    assert ideal["chatters"] == {"AFISMC": 0, "ISMC": 0, "M": 0}
+    assert hot["chatters"] == {"AFISMC": 3, "ISMC": 0, "M": 1}          # 5e3 > 10 x 20; 330 > 10 x 30
+    assert hot["calm"] == {"AFISMC": False, "ISMC": True, "M": False}
+    assert hot["median_chattering_nm_per_s"]["AFISMC"] == 5e3
+    with pytest.raises(ValueError, match="ideal level"):
+        verdict_map(result, cfg, ("delay",), {"delay": "9 ms"})
+
+
+def test_the_realism_study_is_the_committed_grid():
+    from pathlib import Path
+
+    from afismc.experiment import load_experiment
+
+    exp = load_experiment(Path(__file__).resolve().parent.parent / "experiments" / "realism.toml")
+    axes = {a.name: a.labels for a in exp.study.axes}
+    assert axes["delay"] == ("0 ms", "1 ms", "2 ms", "3 ms") and axes["lag"] == ("0 ms", "5 ms", "10 ms", "20 ms")
+    assert len(axes["sensing"]) == 3 and len(axes["reference"]) == 12 and exp.claims.equal_effort == ("ISMC slope-matched",)
+    delays = sorted({c.actuator.delay_s for c in exp.study.cells})
+    assert delays == [0.0, 0.001, 0.002, 0.003]
+    assert {c.controller_params.believed_delay_s for c in exp.study.cells if c.controller == "ismc"} == {0.0}

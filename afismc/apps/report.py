@@ -19,6 +19,7 @@ from afismc.errors import ConfigError
 from afismc.experiment import experiment_from_data, load_experiment, run_experiment, safe_name
 from afismc.files import strict_json, write_text
 from afismc.sim.simulate import run_batch
+from afismc.studies import verdict
 from afismc.studies.tuning import toml_snippet, tune_experiment
 
 EXPERIMENTS = ("table4_1", "table4_1_thesis_setup", "itae", "step_compare", "baselines", "puma560",
@@ -103,6 +104,10 @@ def write_report(experiments_dir: Path | None = None, runs_dir: Path = Path("run
     claims = rc.run_claims(experiments_dir, runs_dir)
     design = rc.run_claims(experiments_dir, runs_dir, "design_set")
     lines += rc.claims_section(claims, design, runs_dir, out_dir)
+    if progress is not None:
+        progress("realism")
+    realism, realism_rows = rc.run_realism(experiments_dir, runs_dir)
+    lines += rc.realism_section(realism, realism_rows, out_dir)
     lines += rc.mechanism_section()
     lines += rc.stability_section()
     if progress is not None:
@@ -113,6 +118,7 @@ def write_report(experiments_dir: Path | None = None, runs_dir: Path = Path("run
         progress("tuning")
     lines += tuning_section(experiments_dir / "puma560_compare.toml")
     lines += ["", "Per-case plots and data: `runs/<experiment>/<case>.png|.npz`."]
+    lines[2:2] = summary_section(res, claims, design, realism, realism_rows)
     path = write_text(out_dir / "thesis.md", "\n".join(lines) + "\n")
     for name in ("AFISM", "ISM"):
         src = runs_dir / "table4_1" / f"{safe_name(name)}.png"
@@ -120,6 +126,49 @@ def write_report(experiments_dir: Path | None = None, runs_dir: Path = Path("run
             shutil.copy(src, out_dir / f"table4_1_{safe_name(name)}.png")
     strict_json(out_dir / INPUTS_FILE, {"report": "thesis.md", "inputs": inputs})
     return path
+
+
+def summary_section(res: dict, claims: dict, design: dict, realism: dict, realism_rows: list[dict]) -> list[str]:
+    """The report's verdicts at the top, each with its plant, its baseline and its statistics."""
+    t41 = res["table4_1"]
+    outs = [verdict.outcome(t41[f"AFISM{u}{p}"].metrics["rms_rad"], t41[f"ISM{u}{p}"].metrics["rms_rad"])
+            for p in ("", " (as printed)") for u in ("", "+20%")]
+    st = res["step_compare"]
+    step = [verdict.outcome(st["AFISM"].metrics[k][j], st["ISM"].metrics[k][j], floor=0.0)
+            for k in ("rise_time_s", "settling_time_s", "undershoot_pct") for j in range(3)
+            if st["AFISM"].metrics[k][j] is not None and st["ISM"].metrics[k][j] is not None]
+    cv, dv = claims["default"]["counts"]["verdict"], design["default"]["counts"]["verdict"]
+    cfg = realism["config"]
+    bases = [cfg["baseline"], *cfg["equal_effort"]]
+    lines = ["## Summary: each verdict, its plant, its baseline", "",
+             "Ideal plant = no loop delay, an ideal torque source, q̇ measured directly (every section but the "
+             "realism map). ISMC = the thesis's gains (φ = 0.25 rad/s); slope-matched ISMC = φ / 1.70, as steep at "
+             f"s = 0 as AFISMC's FIS-1 (the equal-effort baseline). A tie: within {verdict.TIE_BAND:.0%}, or both "
+             f"RMS errors below {verdict.RESOLUTION_FLOOR_RAD:g} rad. Ratios are geometric means AFISMC / baseline "
+             "with 95 % bootstrap intervals over whole references. The default reading throughout.", "",
+             f"- **Table 4.1's four orderings** (ideal plant, its setup, against ISMC, one run each): AFISM wins "
+             f"{outs.count('win')}, ties {outs.count('tie')}, loses {outs.count('loss')}. A tie here is two hold "
+             "residues below the floor or within 1 %: not evidence of an ordering.",
+             f"- **Fig. 4.24's step** (ideal plant, against ISMC, one run): of {len(step)} rise, settling and "
+             f"undershoot comparisons AFISM wins {step.count('win')}, ties {step.count('tie')}, loses "
+             f"{step.count('loss')}.",
+             f"- **PUMA 560 comparison** (ideal plant, wrist welded, AFISMC and ISMC each tuned with the same "
+             f"Optuna budget, one run): {puma_outcome(res['puma560_compare'])}.",
+             "- **Claims matrix** (ideal plant, work nobody tuned on): "
+             f"{verdict.sentence(cv['AFISMC vs ISMC'], 'AFISMC', 'ISMC')}.",
+             f"  {verdict.sentence(cv['AFISMC vs ISMC slope-matched'], 'AFISMC', 'the slope-matched ISMC')}.",
+             f"- **Design set** (ideal plant; the default reading was chosen here): against ISMC "
+             f"{verdict.short(dv['AFISMC vs ISMC'])}; against the slope-matched ISMC "
+             f"{verdict.short(dv['AFISMC vs ISMC slope-matched'])} (wins / ties / losses, ratio [interval]).",
+             f"- **Realism map** ({len(realism_rows)} plants: delay × motor lag × sensing, +20 %, nothing believed):"]
+    for b in bases:
+        calls = [rc.call(r["verdict"][b]) for r in realism_rows]
+        lines.append(f"  against {b}, AFISMC is better on {calls.count('better')}, worse on {calls.count('worse')}, "
+                     f"not separated on {calls.count('not separated')};")
+    calm = {law: sum(r["calm"][law] for r in realism_rows) for law in (cfg["subject"], *bases)}
+    lines += ["  calm (chattering nowhere above 10 × its ideal-plant own) on " +
+              ", ".join(f"{n} plants for {law}" for law, n in calm.items()) + ".", ""]
+    return lines
 
 
 def table41_section(t41: dict, runs_dir: Path, out_dir: Path) -> list[str]:
@@ -134,17 +183,23 @@ def table41_section(t41: dict, runs_dir: Path, out_dir: Path) -> list[str]:
     claims = []
     for sfx in ("", " (as printed)"):
         for unc in ("", "+20%"):
-            a, i = t41[f"AFISM{unc}{sfx}"], t41[f"ISM{unc}{sfx}"]
-            ok = a.metrics["rms_rad"] < i.metrics["rms_rad"]
-            claims.append(f"- under the default reading, AFISM{unc} < ISM{unc}{sfx}: "
-                          f"**{'reproduced' if ok else 'NOT reproduced'}** "
-                          f"({_g(a.metrics['rms_rad'])} vs {_g(i.metrics['rms_rad'])} rad)")
-    lines += ["", "Claims (Table 4.1's setup: started on the reference, 1 ms, every link +20 % and the motors −20 %):",
+            a, i = t41[f"AFISM{unc}{sfx}"].metrics["rms_rad"], t41[f"ISM{unc}{sfx}"].metrics["rms_rad"]
+            out = verdict.outcome(a, i)
+            why = {"win": "AFISM lower: **reproduced**", "loss": "ISM lower: **NOT reproduced**",
+                   "tie": ("both below the resolution floor: **a tie**, not an ordering"
+                           if max(a, i) < verdict.RESOLUTION_FLOOR_RAD else "within 1 %: **a tie**")}[out]
+            claims.append(f"- AFISM{unc} < ISM{unc}{sfx}: {why} ({_g(a)} vs {_g(i)} rad)")
+    below = all(r.metrics["rms_rad"] <= r.case.thesis["rms_rad"] for r in t41.values())
+    lines += ["", "Claims, under the default reading on Table 4.1's setup (started on the reference, 1 ms, every "
+              "link +20 % and the motors −20 %), one run each (no interval: n = 1), each judged by the report's "
+              f"rule: a tie within {verdict.TIE_BAND:.0%} or with both errors below "
+              f"{verdict.RESOLUTION_FLOOR_RAD:g} rad RMS (a third of a 16-bit encoder's quantization noise):",
               *claims,
-              "- under every reading of the map, every row at or below the thesis's figure: **"
-              + ("yes" if all(r.metrics["rms_rad"] <= r.case.thesis["rms_rad"] for r in t41.values()) else "no")
-              + "**. On the exact (corrected) belief the nominal computed-torque part cancels the "
-                "plant to ~1e-15, so what remains is the zero-order hold and the uncertainty.", ""]
+              f"- the eight rows of `experiments/table4_1.toml` at or below the thesis's figures: "
+              f"**{'yes' if below else 'no'}**. That is this one setup, not every reading: the readings section "
+              "and the search above give other readings' rows, several far above the thesis's figures. On "
+              "the exact (corrected) belief the nominal computed-torque part cancels the plant to ~1e-15, so "
+              "what remains is the zero-order hold and the uncertainty.", ""]
     shutil.copy(runs_dir / "table4_1" / "compare.png", out_dir / "table4_1_errors.png")
     return lines + ["![Table 4.1 tracking errors](table4_1_errors.png)", ""]
 
@@ -166,18 +221,22 @@ def step_section(st: dict, out_dir: Path) -> list[str]:
               "or joint: the per-link steps and every reading are in the readings section.", "",
               "| metric | joint | AFISM | ISM | AFISM lower? |", "|---|---|---|---|---|"]
     a, i = st["AFISM"].metrics, st["ISM"].metrics
-    verdict = True
+    holds = True
+    outs: list[str] = []
     for key, label in (("rise_time_s", "rise time 10–90 % (s)"), ("settling_time_s", "settling time 2 % (s)"),
                        ("overshoot_pct", "overshoot (%)"), ("undershoot_pct", "undershoot (%)")):
         for j in range(3):
             lower = a[key][j] is not None and i[key][j] is not None and a[key][j] <= i[key][j]
             if key != "overshoot_pct":
-                verdict &= lower
+                holds &= lower
+                if a[key][j] is not None and i[key][j] is not None:
+                    outs.append(verdict.outcome(a[key][j], i[key][j], floor=0.0))
             lines.append(f"| {label} | {j + 1} | {_g(a[key][j])} | {_g(i[key][j])} | {'yes' if lower else 'no'} |")
     lines += ["", f"Claim (lower rise time, settling time and undershoot on every joint), under the default reading "
-              f"on this step: **{'reproduced' if verdict else 'NOT reproduced'}**"
-              + ("" if verdict else "; `tests/test_thesis_tables.py` marks it as a strict expected failure with these "
-                 "numbers") + ".", ""]
+              f"on this step, one run (no interval): **{'reproduced' if holds else 'NOT reproduced'}**"
+              + ("" if holds else "; `tests/test_thesis_tables.py` marks it as a strict expected failure with these "
+                 "numbers") + f". Of its {len(outs)} comparisons AFISM wins {outs.count('win')}, ties "
+              f"{outs.count('tie')} (within {verdict.TIE_BAND:.0%}) and loses {outs.count('loss')}.", ""]
     plots.step_figure(list(st.values()), out_dir / "step_compare.png", 0, "Fig. 4.24 on MuJoCo: joint 1")
     return lines + ["![step comparison](step_compare.png)", ""]
 
@@ -236,9 +295,16 @@ def puma_sections(t42: dict, cmp: dict) -> list[str]:
               f"{' < '.join(order_quoted)} "
               f"({'the same order' if order_ours == order_quoted else 'a different order'}). "
               "ISMC and AFISMC, given the same tuning budget, are two orders of magnitude below the PID "
-              "family here because they cancel the modelled dynamics; AFISMC ranks "
-              f"{'above' if cmp['AFISMC'].metrics['rms_rad'] < cmp['ISMC'].metrics['rms_rad'] else 'below'} ISMC.", ""]
+              "family here because they cancel the modelled dynamics. AFISMC against ISMC, each tuned with the "
+              f"same budget (an equal-effort comparison), one run, no interval: **{puma_outcome(cmp)}** "
+              f"({_g(cmp['AFISMC'].metrics['rms_rad'])} vs {_g(cmp['ISMC'].metrics['rms_rad'])} rad; a tie within "
+              f"{verdict.TIE_BAND:.0%} or both below {verdict.RESOLUTION_FLOOR_RAD:g} rad).", ""]
     return lines
+
+
+def puma_outcome(cmp: dict) -> str:
+    """AFISMC's outcome against ISMC on the PUMA comparison (both tuned with one budget)."""
+    return verdict.outcome(cmp["AFISMC"].metrics["rms_rad"], cmp["ISMC"].metrics["rms_rad"])
 
 
 def montecarlo_section(exp, runs: int, out_dir: Path) -> list[str]:

@@ -25,6 +25,7 @@ from afismc.signals import DQ_DES_RAD_S, DQ_RAD_S, KI, KP, Q_DES_RAD, Q_RAD, TAU
 from afismc.sim.case import case_from_dict
 from afismc.sim.simulate import run_case
 from afismc.studies import claims as claims_mod
+from afismc.studies import verdict
 from afismc.studies.readings import THESIS_41
 from afismc.studies.study import run_study
 
@@ -50,10 +51,16 @@ def run_claims(experiments_dir: Path, runs_dir: Path, name: str = "claims") -> d
     return out
 
 
-def _counts_line(c: dict, label: str) -> str:
-    fair = max(c["fair"], 1)
-    return (f"| {label} | {c['fair']} | {c['wins']} ({c['wins'] / fair:.0%}) | {c['calm']} ({c['calm'] / fair:.0%}) | "
-            + " | ".join(f"{v['wins_vs_baseline']}" for v in c["ablation"].values()) + " |")
+def _verdict_rows(res: dict, label: str) -> list[str]:
+    rows = []
+    for name, v in res["counts"]["verdict"].items():
+        rows.append(f"| {label} | {name} | {v['n']} | {v['wins']} / {v['ties']} / {v['losses']} | "
+                    f"{v['sign_test_p']:.2g} | {verdict.short(v).split(', ', 1)[1]} |")
+    return rows
+
+
+VERDICT_HEAD = ["| reading | comparison | fair cells | wins / ties / losses | sign test p | "
+                "geo-mean RMS ratio [95 % interval] |", "|---|---|---|---|---|---|"]
 
 
 def claims_section(res: dict, design: dict, runs_dir: Path, out_dir: Path) -> list[str]:
@@ -62,60 +69,170 @@ def claims_section(res: dict, design: dict, runs_dir: Path, out_dir: Path) -> li
     fair = [c for c in d["cells"] if c.get("fair")]
     rms = np.array([c["rms_ratio"] for c in fair])
     chat = np.array([c["chattering_ratio"] for c in fair])
-    ties = int(np.sum(np.abs(rms - 1) <= 0.01))
     shutil.copy(runs_dir / "claims" / "claims.png", out_dir / "claims_heatmaps.png")
     shutil.copy(runs_dir / "claims" / "claims.md", out_dir / "claims.md")
     shutil.copy(runs_dir / "claims" / "claims.json", out_dir / "claims.json")
-    abl = list(d["counts"]["ablation"])
     c = d["counts"]
-    share = c["wins"] / max(c["fair"], 1)
-    lines = ["## AFISMC beyond the thesis's setup: the claims matrix", "",
+    v, m = c["verdict"]["AFISMC vs ISMC"], c["verdict"]["AFISMC vs ISMC slope-matched"]
+    f1, f2 = c["verdict"]["AFISMC FIS-1 only vs ISMC"], c["verdict"]["AFISMC FIS-2 only vs ISMC"]
+    share = c["at_or_below"] / max(c["fair"], 1)
+    dv, dm = (design["default"]["counts"]["verdict"][k] for k in ("AFISMC vs ISMC", "AFISMC vs ISMC slope-matched"))
+    lines = ["## AFISMC beyond the thesis's setup: the claims matrix (ideal plant)", "",
              "`experiments/claims.toml` (a sweep; `afismc run experiments/claims.toml`): 12 references (ramp, sine, "
              "step, quintic, straight line and circle through IK, each at two speeds), 2 starts (on the reference, "
              "at rest on it), 6 uncertainties (none, the thesis's +20 %, link 3 +50 %, a 1 Hz sine disturbance of "
-             "1.5 N·m, encoder noise, joint friction), 4 s each, corrected belief; ISMC, AFISMC, AFISMC with FIS-1 "
-             "only and with FIS-2 only, SMC and CTC. One parameter set for all (Table 4.1's base gains), nothing "
-             f"tuned per cell. A cell is fair when neither AFISMC nor ISMC saturates more than "
+             "1.5 N·m, encoder noise, joint friction), 4 s each, corrected belief, on the **ideal plant** (no loop "
+             "delay, an ideal torque source, q̇ measured directly); ISMC, AFISMC, the **slope-matched ISMC** (φ = "
+             "0.25 / 1.70 rad/s: sat(s/φ) as steep at s = 0 as AFISMC's FIS-1, the equal-effort baseline), AFISMC "
+             "with FIS-1 only and with FIS-2 only, SMC and CTC. One parameter set for all (Table 4.1's base gains), "
+             f"nothing tuned per cell. A cell is fair when neither law of a comparison saturates more than "
              f"{cfg['max_saturation']:.0%} of the time; a reference that starts at rest (step, quintic, line) gives "
              "the same run from either start, counted once. It was run once per reading, after the rule had "
-             "chosen the default on the design set (previous section).", "",
-             "| reading | fair cells | AFISMC RMS ≤ ISMC | AFISMC chattering ≤ 1.5 × ISMC | "
-             + " | ".join(f"{a} RMS ≤ ISMC" for a in abl) + " |", "|---|---|---|---|" + "---|" * len(abl),
-             _counts_line(lit["counts"], "2019-literal"),
-             _counts_line(base["counts"], "baseline (the previous default)"),
-             _counts_line(c, "**default** (the rule's pick)"), "",
-             f"Under the default reading AFISMC's chattering stays within {chat.max():.2f} × ISMC's in "
-             f"{c['calm']} of {c['fair']} fair cells (the goal: 1.5 × in all). Its RMS is at or below ISMC's in "
-             f"**{c['wins']} of {c['fair']}** fair cells ({share:.0%}; the goal: 90 %, "
-             + ("**met**" if share >= 0.9 else "**not met**") + f"); in {ties} cells the two are within 1 % of each "
-             f"other. The RMS ratio AFISMC / ISMC has a geometric mean of {np.exp(np.mean(np.log(rms))):.3f}, median "
-             f"{np.median(rms):.3f}, worst {rms.max():.3f}. Under the baseline it won {base['counts']['wins']} of "
-             f"{base['counts']['fair']}, under the 2019-literal reading {lit['counts']['wins']} of "
-             f"{lit['counts']['fair']} while calm in only {lit['counts']['calm']}.", ""]
-    f1, f2 = (d["counts"]["ablation"].get(a) for a in abl[:2])
-    b1, b2 = (base["counts"]["ablation"].get(a) for a in abl[:2])
-    lines += [f"- **FIS-1** (FIS-2 off) is at or below ISMC in {f1['wins_vs_baseline']} of {c['fair']} fair cells: "
-              "a switching function 1.70 × steeper than sat(s/φ) at s = 0 rejects model error and disturbance "
-              "harder inside the boundary layer; where nothing but the nominal dynamics acts it ties with ISMC.",
-              f"- **FIS-2** (FIS-1 off) is at or below ISMC in {f2['wins_vs_baseline']} of {c['fair']} cells under the "
-              f"default reading (baseline: {b2['wins_vs_baseline']}), and full AFISMC is at or below FIS-1-only "
-              f"AFISMC in {f1['subject_beats']} (baseline: {b1['subject_beats']}). The previous report explained the "
-              "baseline's losses by ∫e² dt = ė(0)² / (2 Kp Ki) for the nominal loop e'' + Kp e' + Ki e = 0 and said "
-              "the schedule lengthens transients *in every reading*: that was wrong. The formula holds only for "
-              "e(0) = 0; a step of height h from rest gives ∫e² dt = (h²/2)(Kp/Ki + 1/Kp), which a schedule that "
-              "starts with Kp low and Ki high (Tables 3.4/3.5 at large e) shortens, and which reading of FIS-2's "
-              "inputs puts the errors in that part of the tables decides the sign of the effect (the readings "
-              "map).",
-              f"- The default was chosen on the design set only (`experiments/design_set.toml`: other references, "
-              f"speeds, uncertainties and duration), by the rule: there it wins "
-              f"{design['default']['counts']['wins']} of {design['default']['counts']['fair']} and is calm in "
-              f"{design['default']['counts']['calm']}; the baseline {design['baseline']['counts']['wins']} and "
-              f"{design['baseline']['counts']['calm']}, the 2019-literal reading "
-              f"{design['2019-literal']['counts']['wins']}"
-              f" and {design['2019-literal']['counts']['calm']}.", "",
-              "![claims heat maps](claims_heatmaps.png)", "",
-              "Every cell, every controller: [`reports/claims.md`](claims.md) (and `claims.json`).", ""]
+             "chosen the default on the design set (previous section). Every verdict: wins / ties / losses (a tie "
+             f"within {cfg['tie_band']:.0%}, or both RMS errors below {cfg['resolution_floor_rad']:g} rad), the "
+             "sign test of wins against losses, and the geometric-mean RMS ratio (below 1: the first law lower) "
+             "with a 95 % bootstrap interval resampling the 12 references whole.", "",
+             *VERDICT_HEAD, *_verdict_rows(lit, "2019-literal"),
+             *_verdict_rows(base, "baseline (the previous default)"),
+             *_verdict_rows(d, "**default** (the rule's pick)"), "",
+             f"**Against the ISMC of the thesis's gains** AFISMC wins {v['wins']}, ties {v['ties']} and loses "
+             f"{v['losses']} of {v['n']} fair cells (ratio {v['geomean_ratio']:.3f}, interval [{v['ci'][0]:.3f}, "
+             f"{v['ci'][1]:.3f}]). **Against the slope-matched ISMC it wins {m['wins']}, ties {m['ties']} and loses "
+             f"{m['losses']}** (ratio {m['geomean_ratio']:.3f}, [{m['ci'][0]:.3f}, {m['ci'][1]:.3f}]): "
+             + ("the claim does not survive an equal-effort baseline; AFISMC's lead over ISMC is the switching "
+                "function's slope at s = 0, which an ISMC gets by a smaller φ."
+                if m["ci"][0] > 1.0 else "the claim survives an equal-effort baseline."
+                if m["ci"][1] < 1.0 else "an equal-effort baseline and AFISMC are not separated."),
+             f"Counted the old way (RMS at or below ISMC's, ties included) it is {c['at_or_below']} of {c['fair']} "
+             f"({share:.0%}; the goal: 90 %, " + ("**met**" if share >= 0.9 else "**not met**") + "). AFISMC's "
+             f"chattering stays within {chat.max():.2f} × ISMC's in {c['calm']} of {c['fair']} fair cells (the goal: "
+             f"1.5 × in all; on this ideal plant: the realism section says what a delay does). The RMS ratio AFISMC "
+             f"/ ISMC: median {np.median(rms):.3f}, worst {rms.max():.3f}.", "",
+             f"- **FIS-1** (FIS-2 off) against ISMC: {f1['wins']} / {f1['ties']} / {f1['losses']}, ratio "
+             f"{f1['geomean_ratio']:.3f} [{f1['ci'][0]:.3f}, {f1['ci'][1]:.3f}]: a switching function 1.70 × steeper "
+             "than sat(s/φ) at s = 0 rejects model error and disturbance harder inside the boundary layer; where "
+             "nothing but the nominal dynamics acts it ties with ISMC.",
+             f"- **FIS-2** (FIS-1 off) against ISMC: {f2['wins']} / {f2['ties']} / {f2['losses']}, ratio "
+             f"{f2['geomean_ratio']:.3f} [{f2['ci'][0]:.3f}, {f2['ci'][1]:.3f}] under the default reading. The "
+             "previous report explained the baseline's losses by ∫e² dt = ė(0)² / (2 Kp Ki) for the nominal loop "
+             "e'' + Kp e' + Ki e = 0 and said the schedule lengthens transients *in every reading*: that was wrong. "
+             "The formula holds only for e(0) = 0; a step of height h from rest gives ∫e² dt = (h²/2)(Kp/Ki + "
+             "1/Kp), which a schedule that starts with Kp low and Ki high (Tables 3.4/3.5 at large e) shortens, and "
+             "which reading of FIS-2's inputs puts the errors in that part of the tables decides the sign of the "
+             "effect (the readings map).",
+             f"- The default was chosen on the design set only (`experiments/design_set.toml`: other references, "
+             f"speeds, uncertainties and duration; a validation split, not a held-out test: it shares the arm, the "
+             f"gains, the starts and the kinds of reference with the matrix). There, against ISMC: "
+             f"{verdict.short(dv)}; against the slope-matched ISMC: {verdict.short(dm)} (wins / ties / losses, "
+             f"ratio [interval]). The baseline reading there is at or below ISMC in "
+             f"{design['baseline']['counts']['at_or_below']} of {design['baseline']['counts']['fair']}, the "
+             f"2019-literal in {design['2019-literal']['counts']['at_or_below']} and calm in "
+             f"{design['2019-literal']['counts']['calm']}.", "",
+             "![claims heat maps](claims_heatmaps.png)", "",
+             "Every cell, every controller: [`reports/claims.md`](claims.md) (and `claims.json`).", ""]
     return lines
+
+
+REALISM_IDEAL = {"delay": "0 ms", "lag": "0 ms", "sensing": "exact"}
+
+
+def call(v: dict) -> str:
+    """A plant's call from AFISMC's verdict against a baseline: ``better`` when the ratio's interval
+    lies below 1, ``worse`` above 1, else ``not separated`` (``—`` without an interval)."""
+    if v["ci"] is None:
+        return "—"
+    return "better" if v["ci"][1] < 1.0 else "worse" if v["ci"][0] > 1.0 else "not separated"
+
+
+def _call(v: dict) -> str:
+    c = call(v)
+    return f"**{c}**" if c in ("better", "worse") else c
+
+
+def run_realism(experiments_dir: Path, runs_dir: Path) -> tuple[dict, list[dict]]:
+    """The realism study (``experiments/realism.toml``) run (or resumed) and split by plant."""
+    exp = load_experiment(experiments_dir / "realism.toml")
+    if exp.study is None or exp.claims is None:
+        raise ConfigError(f"{exp.path}: not a claims study (a [sweep] with a [claims] table)")
+    run_study(exp.study, runs_dir, fresh=True, description=exp.description)
+    res = claims_mod.analyse(exp.study, exp.claims, runs_dir / exp.study.experiment)
+    return res, claims_mod.verdict_map(res, exp.claims, tuple(REALISM_IDEAL), REALISM_IDEAL)
+
+
+def realism_section(res: dict, rows: list[dict], out_dir: Path) -> list[str]:
+    """The second map: the verdicts per plant (delay x lag x sensing), absolute chattering beside."""
+    cfg = res["config"]
+    subj, bases = cfg["subject"], [cfg["baseline"], *cfg["equal_effort"]]
+    laws = [subj, *bases]
+    realism_figure(rows, bases, out_dir / "realism_map.png")
+    calls = {b: [_call(r["verdict"][b]) for r in rows] for b in bases}
+    calm = {law: sum(r["calm"][law] for r in rows) for law in laws}
+    lines = ["## The verdicts on a plant with a real loop: delay, motor lag, quantized sensing", "",
+             "`experiments/realism.toml`, committed with its verdict criteria before its first run: ISMC, AFISMC "
+             "and the slope-matched ISMC on the claims matrix's 12 references, both starts, under +20 % (links "
+             "+20 %, motors −20 %), 4 s, over transport delay {0, 1, 2, 3 ms} × first-order motor lag {0, 5, 10, "
+             "20 ms} × sensing {exact; a 16-bit encoder with q̇ by backward difference; the same with q̇ filtered at "
+             "200 Hz} (48 plants, `afismc/sim/realism.py`). The controllers believe none of it (believed delay 0). "
+             "Per plant: AFISMC's verdict against each baseline (as in the claims matrix) and its call: **better** "
+             "when the ratio's interval lies below 1, **worse** above 1, else not separated; a law *chatters* in a "
+             "cell when its chattering exceeds 10 × its own on the ideal plant in that cell.", ""]
+    for b in bases:
+        lines.append(f"- Against {b}: AFISMC better on {calls[b].count('**better**')} of {len(rows)} plants, worse "
+                     f"on {calls[b].count('**worse**')}, not separated on {calls[b].count('not separated')}.")
+    lines += [f"- Calm (chatters in no fair cell): {', '.join(f'{law} on {calm[law]}' for law in laws)} of "
+              f"{len(rows)} plants.", "",
+              "![realism map](realism_map.png)", "",
+              "| delay | lag | sensing | " + " | ".join(f"vs {b}: W / T / L, ratio [interval] | call" for b in bases)
+              + " | median chattering (N·m/s) " + " / ".join(laws) + " | cells chattering " + " / ".join(laws) + " |",
+              "|---|---|---|" + "---|---|" * len(bases) + "---|---|"]
+    for r in rows:
+        lv = r["levels"]
+        lines.append(f"| {lv['delay']} | {lv['lag']} | {lv['sensing']} | "
+                     + " | ".join(f"{verdict.short(r['verdict'][b])} | {_call(r['verdict'][b])}" for b in bases)
+                     + " | " + " / ".join(_g(r["median_chattering_nm_per_s"][law]) for law in laws)
+                     + " | " + " / ".join(str(r["chatters"][law]) for law in laws) + " |")
+    return lines + [""]
+
+
+def realism_figure(rows: list[dict], bases: list[str], path: Path) -> Path:
+    """log2 of AFISMC's geometric-mean RMS ratio against each baseline, per plant (rows: delay x
+    lag, columns: sensing), the call written in each square; and each law's median chattering."""
+    import matplotlib
+
+    from afismc.plots import save_png, subplots
+
+    keys = sorted({(r["levels"]["delay"], r["levels"]["lag"]) for r in rows},
+                  key=lambda k: [float(x.split()[0]) for x in k])
+    cols = list(dict.fromkeys(r["levels"]["sensing"] for r in rows))
+    fig, panels = subplots(1, len(bases) + 1, figsize=(6 * (len(bases) + 1), 0.35 * len(keys) + 2.5))
+    for ax, b in zip(panels, bases):
+        grid = np.full((len(keys), len(cols)), np.nan)
+        for r in rows:
+            i, j = keys.index((r["levels"]["delay"], r["levels"]["lag"])), cols.index(r["levels"]["sensing"])
+            g = r["verdict"][b]["geomean_ratio"]
+            grid[i, j] = np.log2(g) if g else np.nan
+            ax.text(j, i, {"**better**": "better", "**worse**": "worse"}.get(_call(r["verdict"][b]), ""),
+                    ha="center", va="center", fontsize=7)
+        lim = max(0.5, float(np.nanmax(np.abs(grid))) if np.isfinite(grid).any() else 0.5)
+        im = ax.imshow(grid, cmap=matplotlib.colormaps["RdBu_r"], vmin=-lim, vmax=lim, aspect="auto")
+        ax.set_title(f"log2 geo-mean RMS AFISMC / {b} (blue: AFISMC lower)", fontsize=9)
+        fig.colorbar(im, ax=ax, shrink=0.6)
+    ax = panels[-1]
+    laws = list(rows[0]["median_chattering_nm_per_s"])
+    grid = np.array([[np.log10(max(next(r for r in rows if (r["levels"]["delay"], r["levels"]["lag"]) == k
+                                        and r["levels"]["sensing"] == c)["median_chattering_nm_per_s"][law] or 1.0,
+                                   1.0)) for c in cols for law in laws] for k in keys])
+    im = ax.imshow(grid, cmap="viridis", aspect="auto")
+    ax.set_title("log10 median chattering (N·m/s), per sensing: " + " | ".join(laws), fontsize=8)
+    fig.colorbar(im, ax=ax, shrink=0.6)
+    ax.set_xticks(range(len(cols) * len(laws)), [f"{c[:10]}: {law}" for c in cols for law in laws],
+                  rotation=60, ha="right", fontsize=6)
+    for a in panels[:-1]:
+        a.set_xticks(range(len(cols)), cols, rotation=20, ha="right", fontsize=8)
+    for a in panels:
+        a.set_yticks(range(len(keys)), [f"delay {d}, lag {g}" for d, g in keys], fontsize=7)
+    fig.tight_layout()
+    return save_png(fig, path, 90)
 
 
 MECHANISM_CELL = {"name": "mechanism", "duration_s": 4.0, "start": "at_rest_on_reference",
@@ -384,22 +501,30 @@ def readings_section(res: dict, runs_dir: Path, out_dir: Path) -> list[str]:
               (f"**The rule's pick, now the default:** `{ch['reading']}` ({ch['kept']} of {ch['candidates']} "
                "candidates passed its clauses)" if ch["reading"] is not None else
                f"**The rule kept none of its {ch['candidates']} candidates**: the baseline stays the default")
-              + f": on the design set AFISMC wins {pick['design']['wins']} of "
+              + f": on the design set AFISMC is at or below ISMC in {pick['design']['wins']} of "
               f"{pick['design']['fair']} fair cells, calm in {pick['design']['calm']}, geometric-mean RMS ratio "
               f"{_g(pick['design']['geomean_rms_ratio'])}; the baseline {rs['baseline']['design']['wins']} of "
               f"{rs['baseline']['design']['fair']}. Next in the rule's order: "
-              + ", ".join(f"`{r}`" for r in ch["runner_up"]) + ".", "",
+              + ", ".join(f"`{r}`" for r in ch["runner_up"]) + ". The rule counts ties as wins (it was "
+              f"committed so); counting only wins beyond the {verdict.TIE_BAND:.0%} tie band and the "
+              f"{verdict.RESOLUTION_FLOOR_RAD:g} rad floor, the same clauses would pick `{ch.get('by_strict_wins')}`"
+              + (" too." if ch.get("by_strict_wins") == ch["reading"] else
+                 ": the default is not robust to how a tie is counted.") + " Against ISMC on the design set the "
+              f"default's verdict is {verdict.sentence(pick['design']['verdict'], 'AFISMC', 'ISMC')}, the "
+              "interval resampling cells (the map's works carry no reference group).", "",
               "![the readings map](readings_map.png)", "",
               "The map: one row per reading (► the default), its design-set win and calm shares, the log2 of its "
               "geometric-mean RMS ratio, its Table 4.1 score (worst |log2(ours / thesis)| over the four rows) and "
               "where Fig. 4.24's claim holds. Every figure: [`reports/readings.json`](readings.json).", ""]
     lines += ["### AFISMC against ISMC on the design set, by reading", "",
-              "| reading | wins / fair | calm | geo-mean RMS ratio | worst ratio |", "|---|---|---|---|---|"]
+              "| reading | at or below / fair | wins / ties / losses | sign test p | calm | geo-mean RMS ratio "
+              "[95 % interval] | worst ratio |", "|---|---|---|---|---|---|---|"]
     top = sorted(res["readings"], key=lambda r: (-r["design"]["wins"], r["reading"]))
     for r in top[:8] + [rs["baseline"], rs["2019-literal"]]:
-        d = r["design"]
+        d, v = r["design"], r["design"]["verdict"]
         lines.append(f"| `{r['reading']}`{' (default)' if r is pick else ''} | {d['wins']} / {d['fair']} | "
-                     f"{d['calm']} | {_g(d['geomean_rms_ratio'])} | {_g(d['worst_rms_ratio'])} |")
+                     f"{v['wins']} / {v['ties']} / {v['losses']} | {v['sign_test_p']:.2g} | {d['calm']} | "
+                     f"{verdict.short(v).split(', ', 1)[1]} | {_g(d['worst_rms_ratio'])} |")
     steps = list(pick["fig4_24"])
     hold_all = [r["reading"] for r in res["readings"] if r["fig4_24"] and all(r["fig4_24_holds"].values())]
     lines += ["", "### Fig. 4.24 by reading", "",

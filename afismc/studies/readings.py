@@ -45,6 +45,7 @@ from afismc.plots import save_png
 from afismc.sim.case import case_from_dict, merge
 from afismc.sim.plant import active_joints
 from afismc.studies import table as tbl
+from afismc.studies import verdict
 from afismc.studies.claims import judge, same_run_key
 from afismc.studies.sweep import Axis, StudyPlan, chunk_runs_for
 
@@ -470,6 +471,9 @@ def analyse(plan: StudyPlan, cfg: ReadingsConfig, out: Path) -> dict:
                   for w in runs if kinds[w] == "design"]
         fair = [c for c in design if c["fair"]]
         ratios = [c["rms_ratio"] for c in fair]
+        wtl = verdict.compare([runs[c["work"]]["AFISMC"]["rms_rad"] for c in fair],
+                              [runs[c["work"]]["ISMC"]["rms_rad"] for c in fair], [str(c["work"]) for c in fair])
+        del wtl["outcomes"]
         t41, t41_chat, t41_sat = {}, {}, {}
         for w, row_a, row_i in (("Table 4.1", "AFISM", "ISM"), ("Table 4.1 +20 %", "AFISM+20%", "ISM+20%")):
             for row, ctrl in ((row_a, "AFISMC"), (row_i, "ISMC")):
@@ -493,7 +497,8 @@ def analyse(plan: StudyPlan, cfg: ReadingsConfig, out: Path) -> dict:
             "design": {"cells": len(design), "fair": len(fair), "wins": sum(c["win"] for c in fair),
                        "calm": sum(c["calm"] for c in fair), "diverged": sum(c["diverged"] for c in design),
                        "afismc_unfair_alone": sum(c["afismc_unfair_alone"] for c in design),
-                       "geomean_rms_ratio": _geo(ratios), "worst_rms_ratio": max(ratios) if ratios else None},
+                       "geomean_rms_ratio": _geo(ratios), "worst_rms_ratio": max(ratios) if ratios else None,
+                       "verdict": wtl},
             "table4_1": {"rms_rad": t41, "chattering_nm_per_s": t41_chat, "saturation_fraction": t41_sat,
                          "score": score},
             "fig4_24": steps,
@@ -522,7 +527,10 @@ def choose(result: dict) -> dict:
         return {"reading": None, "candidates": len(cand), "kept": 0}
     best = min(kept, key=lambda r: (-r["design"]["wins"], r["departures_from_print"],
                                     r["design"]["geomean_rms_ratio"] or math.inf))
+    strict = min(kept, key=lambda r: (-r["design"]["verdict"]["wins"], r["departures_from_print"],
+                                      r["design"]["geomean_rms_ratio"] or math.inf))
     return {"reading": best["reading"], "choice": best["choice"], "candidates": len(cand), "kept": len(kept),
+            "by_strict_wins": strict["reading"],
             "design": best["design"], "runner_up": [r["reading"] for r in sorted(
                 kept, key=lambda r: (-r["design"]["wins"], r["departures_from_print"],
                                      r["design"]["geomean_rms_ratio"] or math.inf))[1:4]]}
@@ -554,12 +562,14 @@ def markdown(result: dict) -> str:
     c = result["choice"]
     lines = ["# The thesis's claims as a map over readings", "", f"Rule: {result['rule']}", "",
              f"Chosen by the rule: **{c['reading']}** ({c['kept']} of {c['candidates']} candidates kept).", "",
-             "| reading | design wins / fair | calm | geo-mean RMS ratio | worst | Table 4.1 score | "
-             "Fig. 4.24 holds on |", "|---|---|---|---|---|---|---|"]
+             "| reading | design at or below / fair | wins / ties / losses | calm | geo-mean RMS ratio | worst | "
+             "Table 4.1 score | Fig. 4.24 holds on |", "|---|---|---|---|---|---|---|---|"]
     for r in result["readings"]:
         d = r["design"]
+        v = d.get("verdict") or {"wins": "—", "ties": "—", "losses": "—"}
         held = [w for w, v in r["fig4_24_holds"].items() if v]
-        lines.append(f"| {r['reading']} | {d['wins']} / {d['fair']} | {d['calm']} | {_g(d['geomean_rms_ratio'])} | "
+        lines.append(f"| {r['reading']} | {d['wins']} / {d['fair']} | {v['wins']} / {v['ties']} / {v['losses']} | "
+                     f"{d['calm']} | {_g(d['geomean_rms_ratio'])} | "
                      f"{_g(d['worst_rms_ratio'])} | {_g(r['table4_1']['score'])} | "
                      f"{len(held)} of {len(r['fig4_24_holds'])} steps |")
     return "\n".join(lines) + "\n"
