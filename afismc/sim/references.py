@@ -1,8 +1,8 @@
 """Reference trajectories q_d(t), dq_d(t), ddq_d(t) in closed form, vectorised over time.
 
-Joint-space kinds (``ramp``, ``sine``, ``step``, ``quintic``) act on the joints listed in
-``joints`` (1-based; default all); the other joints hold ``q0_rad``.  Cartesian kinds (``line``,
-``circle``) move an arm's tool point:
+Joint-space kinds (``ramp``, ``sine``, ``chirp``, ``step``, ``quintic``) act on the joints listed
+in ``joints`` (1-based; default all); the other joints hold ``q0_rad``.  Cartesian kinds
+(``line``, ``circle``, ``lemniscate``) move an arm's tool point:
 
 * given in two coordinates, (X, Y) in the planar arm's plane, at a constant orientation
   ``phi_rad``, through the planar arm's closed-form inverse kinematics (eqs. 3.17-3.22):
@@ -51,6 +51,19 @@ class SineRef:
     amplitude_rad: tuple[float, ...] = param((0.5,), doc="amplitude A of each moving joint, rad")
     frequency_hz: tuple[float, ...] = param((0.25,), ge=0.0, doc="frequency f, Hz")
     phase_rad: tuple[float, ...] = param((0.0,), doc="phase at t = 0, rad")
+
+
+@dataclass(frozen=True)
+class ChirpRef:
+    """q_d = q0 + A sin(theta(t)), a linear frequency sweep from f0 to f1 over ``sweep_time_s``,
+    then at f1: theta = 2 pi (f0 t + (f1 - f0) t^2 / (2 T)) for t <= T, continued at f1 after."""
+    kind: Literal["chirp"] = "chirp"
+    joints: tuple[int, ...] = param((0,), ge=0, doc="1-based joints that move; 0 = all")
+    q0_rad: tuple[float, ...] = param((0.0,), doc="centre per joint, rad")
+    amplitude_rad: tuple[float, ...] = param((0.2,), doc="amplitude A of each moving joint, rad")
+    f0_hz: tuple[float, ...] = param((0.1,), ge=0.0, doc="frequency at t = 0, Hz")
+    f1_hz: tuple[float, ...] = param((1.0,), ge=0.0, doc="frequency at the end of the sweep, Hz")
+    sweep_time_s: float = param(4.0, gt=0.0, doc="duration T of the sweep, s")
 
 
 @dataclass(frozen=True)
@@ -105,9 +118,40 @@ class CircleRef:
     q0_rad: tuple[float, ...] = param((0.0,), doc="where a 3D path's inverse kinematics starts, rad per joint")
 
 
-ReferenceConfig = Union[RampRef, SineRef, StepRef, QuinticRef, LineRef, CircleRef]
+@dataclass(frozen=True)
+class LemniscateRef:
+    """Tool point on a figure eight (Gerono's lemniscate) at constant parameter speed:
+    p = c + a sin(theta) u + (a / 2) sin(2 theta) v, theta = start + 2 pi t / period; (u, v) the
+    plane's axes (the planar arm's X and Y; for a 3D path, as a circle's)."""
+    kind: Literal["lemniscate"] = "lemniscate"
+    center_m: tuple[float, ...] = param((0.3, 0.1), doc="centre (the crossing), m: (X, Y) in the planar arm's "
+                                                        "plane, or world (x, y, z) for any arm with a tool site")
+    normal: tuple[float, float, float] = param((0.0, 0.0, 1.0), doc="normal of a 3D path's plane (world, any "
+                                               "length, 1)")
+    half_width_m: float = param(0.08, gt=0.0, doc="a: half the figure's width along u, m (its height is a)")
+    period_s: float = param(4.0, gt=0.0, doc="time of one figure eight, s")
+    start_angle_rad: float = param(0.0, doc="theta at t = 0, rad")
+    phi_rad: float = param(0.0, doc="tool orientation q1 + q2 + q3 along a planar path, rad")
+    elbow: Literal["up", "down"] = param("up", doc="inverse-kinematics branch of a planar path")
+    min_abs_det: float = param(1e-3, gt=0.0, doc="smallest |det J| allowed along a planar path, m^2 (J in m/rad)")
+    q0_rad: tuple[float, ...] = param((0.0,), doc="where a 3D path's inverse kinematics starts, rad per joint")
+
+
+ReferenceConfig = Union[RampRef, SineRef, ChirpRef, StepRef, QuinticRef, LineRef, CircleRef, LemniscateRef]
 REFERENCE_KINDS: dict[str, type] = {str(c.__dataclass_fields__["kind"].default): c
-                                    for c in (RampRef, SineRef, StepRef, QuinticRef, LineRef, CircleRef)}
+                                    for c in (RampRef, SineRef, ChirpRef, StepRef, QuinticRef, LineRef, CircleRef,
+                                              LemniscateRef)}
+
+
+def _lemniscate(cfg: "LemniscateRef", t: np.ndarray):
+    """(a sin th, (a/2) sin 2th) and its first two time derivatives, each (N, 2), m, m/s, m/s^2."""
+    w = 2 * np.pi / cfg.period_s
+    th = cfg.start_angle_rad + w * t
+    a = cfg.half_width_m
+    pos = np.stack([a * np.sin(th), 0.5 * a * np.sin(2 * th)], axis=-1)
+    vel = np.stack([a * w * np.cos(th), a * w * np.cos(2 * th)], axis=-1)
+    acc = np.stack([-a * w**2 * np.sin(th), -2 * a * w**2 * np.sin(2 * th)], axis=-1)
+    return pos, vel, acc
 
 
 def _moving(cfg, n: int) -> np.ndarray:
@@ -134,7 +178,7 @@ def sample(cfg: ReferenceConfig, t_s: np.ndarray, n_joints: int, plant=None):
     """(q_d rad, dq_d rad/s, ddq_d rad/s^2), each of shape (len(t_s), n_joints).  A Cartesian
     kind needs ``plant`` (the plant's options: whose kinematics, welded how)."""
     t = np.asarray(t_s, dtype=float)[:, None]
-    if isinstance(cfg, (LineRef, CircleRef)):
+    if isinstance(cfg, (LineRef, CircleRef, LemniscateRef)):
         return _cartesian(cfg, t[:, 0], n_joints, plant)
     n = n_joints
     q0 = per_joint(cfg.q0_rad, n, "reference.q0_rad")
@@ -149,6 +193,18 @@ def sample(cfg: ReferenceConfig, t_s: np.ndarray, n_joints: int, plant=None):
         ph = per_joint(cfg.phase_rad, n, "reference.phase_rad")
         arg = w * t + ph
         return q0 + A * np.sin(arg), A * w * np.cos(arg), -A * w**2 * np.sin(arg)
+    if isinstance(cfg, ChirpRef):
+        A = per_joint(cfg.amplitude_rad, n, "reference.amplitude_rad") * move
+        f0 = per_joint(cfg.f0_hz, n, "reference.f0_hz")
+        f1 = per_joint(cfg.f1_hz, n, "reference.f1_hz")
+        T = cfg.sweep_time_s
+        k = (f1 - f0) / T                                   # Hz/s
+        tc = np.minimum(t, T)
+        arg = 2 * np.pi * (f0 * tc + 0.5 * k * tc**2 + f1 * (t - tc))
+        w = 2 * np.pi * np.where(t <= T, f0 + k * t, f1)    # d(arg)/dt, rad/s
+        dw = 2 * np.pi * np.where(t <= T, k, 0.0)           # rad/s^2
+        return (q0 + A * np.sin(arg), A * w * np.cos(arg),
+                -A * w**2 * np.sin(arg) + A * dw * np.cos(arg))
     if isinstance(cfg, StepRef):
         h = per_joint(cfg.height_rad, n, "reference.height_rad") * move
         on = (t >= cfg.step_time_s).astype(float)
@@ -190,6 +246,9 @@ def _cartesian(cfg, t: np.ndarray, n_joints: int, plant):
         pos = a + (b - a) * p[:, None]
         vel = (b - a) * (dp / T)[:, None]
         acc = (b - a) * (ddp / T**2)[:, None]
+    elif isinstance(cfg, LemniscateRef):
+        pos, vel, acc = _lemniscate(cfg, t)
+        pos = pos + np.asarray(cfg.center_m)
     else:
         w = 2 * np.pi / cfg.period_s
         ang = cfg.start_angle_rad + w * t
@@ -226,13 +285,16 @@ def _path_points(cfg, t: np.ndarray) -> np.ndarray:
         return a + (b - a) * _quintic(t / cfg.move_time_s)[0][:, None]
     nrm = np.asarray(cfg.normal, dtype=float)
     if not np.linalg.norm(nrm) > 0:
-        raise ConfigError(f"reference (circle): normal = {list(cfg.normal)} has no direction; allowed: a non-zero "
+        raise ConfigError(f"reference ({cfg.kind}): normal = {list(cfg.normal)} has no direction; allowed: a non-zero "
                           "vector")
     nrm = nrm / np.linalg.norm(nrm)
     axis = np.eye(3)[0] if abs(nrm[0]) < 0.9 else np.eye(3)[1]
     u = axis - (axis @ nrm) * nrm
     u = u / np.linalg.norm(u)
     v = np.cross(nrm, u)
+    if isinstance(cfg, LemniscateRef):
+        pos = _lemniscate(cfg, t)[0]
+        return np.asarray(cfg.center_m, dtype=float) + pos[:, :1] * u + pos[:, 1:] * v
     ang = cfg.start_angle_rad + 2 * np.pi / cfg.period_s * t
     return np.asarray(cfg.center_m, dtype=float) + cfg.radius_m * (np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v)
 

@@ -35,7 +35,8 @@ class UncertaintyConfig:
     param_spread: float = param(0.0, ge=0.0, lt=1.0, doc="half-width of a uniform draw around delta, 1")
     param_links: tuple[int, ...] = param((0,), ge=0, doc="1-based links affected; 0 = all")
     input_gain_error: float = param(0.0, gt=-1.0, le=1.0, doc="delivered = (1 + this) * commanded, 1")
-    disturbance: Literal["none", "constant", "sine"] = param("none", doc="the external joint torque's shape")
+    disturbance: Literal["none", "constant", "sine", "square"] = param(
+        "none", doc="the external joint torque's shape: constant, sin(2 pi f t), or its sign (a load that switches)")
     disturbance_nm: tuple[float, ...] = param((0.0,), ge=-1e6, le=1e6, doc="amplitude of d(t) per joint")
     disturbance_hz: float = param(1.0, ge=0.0, doc="frequency of a sine disturbance, Hz")
     disturbance_spread: float = param(0.0, ge=0.0, le=1.0,
@@ -105,13 +106,17 @@ def disturbance_amplitude_nm(unc: UncertaintyConfig, n: int, rng: np.random.Gene
 
 
 def disturbance_wave(unc: UncertaintyConfig, t_s: np.ndarray) -> np.ndarray:
-    """d(t) / amplitude at times ``t_s`` (s), (N,): 0 (none), 1 (constant) or sin(2 pi f t)."""
+    """d(t) / amplitude at times ``t_s`` (s), (N,): 0 (none), 1 (constant), sin(2 pi f t) or its
+    sign (square; +1 at the sine's zeros, so the wave starts at +1)."""
     t = np.asarray(t_s, dtype=float)
     if unc.disturbance == "none":
         return np.zeros(t.shape)
     if unc.disturbance == "constant":
         return np.ones(t.shape)
-    return np.sin(2 * np.pi * unc.disturbance_hz * t)
+    wave = np.sin(2 * np.pi * unc.disturbance_hz * t)
+    if unc.disturbance == "square":
+        return np.where(wave >= 0.0, 1.0, -1.0)
+    return wave
 
 
 def disturbance_nm(unc: UncertaintyConfig, t_s: np.ndarray, n: int,
