@@ -139,6 +139,10 @@ def experiment_from_data(data: dict, path: Path, text: str = "") -> Experiment:
     tuning = None
     if table_of(data, "tuning", where) is not None:
         tuning = tuning_from_dict(data["tuning"], where)
+        if tuning.tuning_set and not (path.parent / tuning.tuning_set).is_file():
+            raise ConfigError(f"{where}: key 'tuning.tuning_set' = {tuning.tuning_set!r}: no such file "
+                              f"{path.parent / tuning.tuning_set}; allowed: a sweep experiment file, relative to "
+                              "this one")
         for name in tuning.cases:
             if name not in {c.name for c in cases}:
                 raise ConfigError(f"{where}: key 'tuning.cases' names {name!r}, not a case; allowed: {allowed}")

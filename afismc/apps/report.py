@@ -108,6 +108,10 @@ def write_report(experiments_dir: Path | None = None, runs_dir: Path = Path("run
         progress("realism")
     realism, realism_rows = rc.run_realism(experiments_dir, runs_dir)
     lines += rc.realism_section(realism, realism_rows, out_dir)
+    if progress is not None:
+        progress("held-out set")
+    heldout = rc.run_heldout(experiments_dir, runs_dir)
+    lines += rc.heldout_section(heldout)
     lines += rc.mechanism_section()
     lines += rc.stability_section()
     if progress is not None:
@@ -118,7 +122,7 @@ def write_report(experiments_dir: Path | None = None, runs_dir: Path = Path("run
         progress("tuning")
     lines += tuning_section(experiments_dir / "puma560_compare.toml")
     lines += ["", "Per-case plots and data: `runs/<experiment>/<case>.png|.npz`."]
-    lines[2:2] = summary_section(res, claims, design, realism, realism_rows)
+    lines[2:2] = summary_section(res, claims, design, realism, realism_rows, heldout)
     path = write_text(out_dir / "thesis.md", "\n".join(lines) + "\n")
     for name in ("AFISM", "ISM"):
         src = runs_dir / "table4_1" / f"{safe_name(name)}.png"
@@ -128,7 +132,8 @@ def write_report(experiments_dir: Path | None = None, runs_dir: Path = Path("run
     return path
 
 
-def summary_section(res: dict, claims: dict, design: dict, realism: dict, realism_rows: list[dict]) -> list[str]:
+def summary_section(res: dict, claims: dict, design: dict, realism: dict, realism_rows: list[dict],
+                    heldout: dict) -> list[str]:
     """The report's verdicts at the top, each with its plant, its baseline and its statistics."""
     t41 = res["table4_1"]
     outs = [verdict.outcome(t41[f"AFISM{u}{p}"].metrics["rms_rad"], t41[f"ISM{u}{p}"].metrics["rms_rad"])
@@ -160,6 +165,10 @@ def summary_section(res: dict, claims: dict, design: dict, realism: dict, realis
              f"- **Design set** (ideal plant; the default reading was chosen here): against ISMC "
              f"{verdict.short(dv['AFISMC vs ISMC'])}; against the slope-matched ISMC "
              f"{verdict.short(dv['AFISMC vs ISMC slope-matched'])} (wins / ties / losses, ratio [interval]).",
+             "- **Held-out set** (ideal plant, committed before it ran, run once): "
+             + "; ".join(f"{name}: against " + ", against ".join(
+                 f"{v['baseline']} {verdict.short(v)} ({rc.call(v)})"
+                 for v in heldout[name]["counts"]["verdict"].values()) for name, _ in rc.HELDOUT) + ".",
              f"- **Realism map** ({len(realism_rows)} plants: delay × motor lag × sensing, +20 %, nothing believed):"]
     for b in bases:
         calls = [rc.call(r["verdict"][b]) for r in realism_rows]

@@ -133,6 +133,43 @@ def claims_section(res: dict, design: dict, runs_dir: Path, out_dir: Path) -> li
     return lines
 
 
+HELDOUT = (("heldout", "planar arm: chirps, figure eights, lighter plant, square disturbance, link 2 +60 %"),
+           ("heldout_puma560", "PUMA 560, wrist welded: sine, chirp, quintic; none, +20 %, lighter −20 %"),
+           ("heldout_ur5e", "UR5e, six joints: sine, chirp, quintic; none, +20 %, lighter −20 %"))
+
+
+def run_heldout(experiments_dir: Path, runs_dir: Path) -> dict:
+    """The held-out studies (committed before anything ran on them), each run and read:
+    {name: claims}."""
+    out = {}
+    for name, _ in HELDOUT:
+        exp = load_experiment(experiments_dir / f"{name}.toml")
+        if exp.study is None or exp.claims is None:
+            raise ConfigError(f"{exp.path}: not a claims study (a [sweep] with a [claims] table)")
+        run_study(exp.study, runs_dir, fresh=True, description=exp.description)
+        out[name] = claims_mod.analyse(exp.study, exp.claims, runs_dir / exp.study.experiment)
+    return out
+
+
+def heldout_section(res: dict) -> list[str]:
+    """The out-of-distribution verdict: AFISMC against each baseline on each held-out study."""
+    lines = ["## The held-out set: the out-of-distribution verdict (ideal plant)", "",
+             "`experiments/heldout.toml`, `heldout_puma560.toml` and `heldout_ur5e.toml` were committed, with the "
+             "verdict they are read by, before anything ran on them, and were run once: reference families, arms, "
+             "a plant lighter than believed (which raises the switching loop's product p) and disturbances that "
+             "neither the design set nor the claims matrix has, under the claims matrix's gains and the default "
+             "reading. AFISMC's claim holds out of distribution against a baseline when the ratio's interval lies "
+             "below 1. On the arms the interval resamples only 3 references: read it as rough.", "",
+             "| held-out study | what | against | fair cells | wins / ties / losses | sign test p | "
+             "geo-mean RMS ratio [95 % interval] | call |", "|---|---|---|---|---|---|---|---|"]
+    for name, what in HELDOUT:
+        for v in res[name]["counts"]["verdict"].values():
+            lines.append(f"| `{name}` | {what} | {v['baseline']} | {v['n']} | {v['wins']} / {v['ties']} / "
+                         f"{v['losses']} | {v['sign_test_p']:.2g} | {verdict.short(v).split(', ', 1)[1]} | "
+                         f"{_call(v)} |")
+    return lines + [""]
+
+
 REALISM_IDEAL = {"delay": "0 ms", "lag": "0 ms", "sensing": "exact"}
 
 

@@ -71,8 +71,13 @@ class TuningConfig:
     objective: str = param("rms_rad", doc="the metric minimised (a key of afismc.sim.metrics.ALL_METRICS)")
     max_saturation: float = param(0.05, ge=0.0, le=1.0,
                                   doc="runs saturating more than this fraction of samples score inf, 1")
-    reference: ReferenceConfig | None = param(None, doc="the tuning reference (a reference table with its kind), "
-                                              "required")
+    reference: ReferenceConfig | None = param(None, doc="the tuning reference (a reference table with its kind); "
+                                              "required unless tuning_set is given")
+    tuning_set: str = param("", empty_ok=True, doc="a sweep experiment file (relative to this one) whose distinct "
+                            "cells are the tuning set: each trial runs the tuned controller with its gains on "
+                            "every cell (the cell's arm, belief, reference, start, uncertainty and duration) and "
+                            "scores the geometric mean of the objective (inf if any run diverges or saturates); "
+                            "empty: the tuning reference")
     sampler: Literal["tpe", "random"] = param("tpe", doc="tpe: Optuna's TPE, seeded; random: the first "
                                               "release's random search")
     workers: int = param(1, ge=1, le=64, doc="trials in parallel (threads), each sampler with its own seed")
@@ -81,10 +86,19 @@ class TuningConfig:
 
 def tuning_from_dict(data: dict, where: str) -> TuningConfig:
     ref = data.get("reference")
-    if not isinstance(ref, dict):
-        raise ConfigError(f"{where}: key 'tuning.reference' must be a reference table (the tuning reference)")
-    ref_cfg = references.reference_from_dict(ref, where, prefix="tuning.reference.")
     cfg = build(TuningConfig, {k: v for k, v in data.items() if k != "reference"}, where=where, prefix="tuning.")
+    if cfg.tuning_set:
+        if ref is not None:
+            raise ConfigError(f"{where}: keys 'tuning.reference' and 'tuning.tuning_set' are both given; allowed: "
+                              "one (a tuning reference, or a sweep whose cells are the tuning set)")
+        if cfg.pruning:
+            raise ConfigError(f"{where}: key 'tuning.pruning' = true is for one tuning reference; allowed with "
+                              "tuning_set: false (a set's runs are scored whole)")
+        return cfg
+    if not isinstance(ref, dict):
+        raise ConfigError(f"{where}: key 'tuning.reference' must be a reference table (the tuning reference), or "
+                          "give 'tuning.tuning_set' (a sweep file whose cells are the tuning set)")
+    ref_cfg = references.reference_from_dict(ref, where, prefix="tuning.reference.")
     if cfg.objective not in metrics.ONLINE or "per_joint" in cfg.objective:
         raise ConfigError(f"{where}: key 'tuning.objective' = {cfg.objective!r} is not a run metric; allowed: "
                           + ", ".join(k for k in metrics.ONLINE if "per_joint" not in k))
@@ -194,6 +208,39 @@ def score(case: CaseConfig, objective: str, max_saturation: float, report=None) 
     return _value(m, objective, max_saturation), m
 
 
+def set_cases(case: CaseConfig, cells, params) -> list[CaseConfig]:
+    """The tuning set's runs for ``case``'s controller with ``params``: every distinct cell of the
+    set (its arm, belief, reference, start, uncertainty, duration), in the set's order."""
+    from afismc.studies.claims import same_run_key
+
+    out, seen = [], set()
+    for i, cell in enumerate(cells):
+        c = dataclasses.replace(cell, name=f"{case.name} @ {i}", controller=case.controller, controller_params=params,
+                                thesis=None)
+        key = same_run_key(c)                        # a step's two starts are one run
+        if key not in seen:
+            seen.add(key)
+            out.append(c)
+    return out
+
+
+def score_set(cases: list[CaseConfig], objective: str, max_saturation: float) -> tuple[float, dict]:
+    """The geometric mean of the objective over ``cases`` (run as one batch), inf when any run
+    diverges or saturates more than ``max_saturation``; and the per-run values."""
+    from afismc.sim.simulate import run_batch
+
+    batch = run_batch(cases)
+    values = []
+    for i in range(len(cases)):
+        if not batch.ok[i]:
+            return math.inf, {"values": values}
+        m = {k: float(batch.metrics[k][i]) for k in (objective, "saturation_fraction")}
+        values.append(_value(m, objective, max_saturation))
+    if not all(math.isfinite(v) and v > 0 for v in values):
+        return math.inf, {"values": values}
+    return float(np.exp(np.mean(np.log(values)))), {"values": values}
+
+
 def _value(m: dict, objective: str, max_saturation: float) -> float:
     if m.get("saturation_fraction", 0.0) > max_saturation:
         return math.inf
@@ -207,11 +254,24 @@ def _tuned(controller: str, params) -> dict:
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in values.items() if k in fields}
 
 
-def tune_case(case: CaseConfig, cfg: TuningConfig, progress=None, journal_dir: Path | None = None) -> dict:
-    """Tune one case (see the module docstring); returns the best parameters and the trace."""
-    if cfg.reference is None:                     # refused at load (TuningConfig.validate)
+def tune_case(case: CaseConfig, cfg: TuningConfig, progress=None, journal_dir: Path | None = None,
+              tuning_set: tuple[CaseConfig, ...] = ()) -> dict:
+    """Tune one case (see the module docstring); returns the best parameters and the trace.
+    With ``cfg.tuning_set``, ``tuning_set`` is that sweep's cells."""
+    if cfg.tuning_set and not tuning_set:
+        raise ConfigError(f"tuning {case.name}: tuning_set {cfg.tuning_set!r} has no cells")
+    if cfg.reference is None and not cfg.tuning_set:       # refused at load (tuning_from_dict)
         raise ConfigError(f"tuning {case.name}: no tuning reference")
-    trial_case = dataclasses.replace(case, reference=cfg.reference, duration_s=cfg.duration_s, thesis=None)
+    trial_case = dataclasses.replace(case, reference=cfg.reference or case.reference, duration_s=cfg.duration_s,
+                                     thesis=None)
+
+    def evaluate(params, report=None) -> tuple[float, dict]:
+        """One trial's score: on the tuning set, or on the tuning reference (``report``: pruning)."""
+        if tuning_set:
+            return score_set(set_cases(case, tuning_set, params), cfg.objective, cfg.max_saturation)
+        return score(dataclasses.replace(trial_case, controller_params=params), cfg.objective, cfg.max_saturation,
+                     report)
+
     for d in search_space(case.controller, case.controller_params):
         start = _start(case.controller_params, d)
         if d.how == "gain" and not start > 0.0:
@@ -222,8 +282,15 @@ def tune_case(case: CaseConfig, cfg: TuningConfig, progress=None, journal_dir: P
         raise ConfigError(f"tuning {case.name}: controller {case.controller} declares nothing tunable (its TUNABLE "
                           "names no parameter of its controller_params); nothing to search")
     if cfg.sampler == "random":
-        return _random_search(case, trial_case, cfg, progress)
-    return _optuna_search(case, trial_case, cfg, progress, journal_dir)
+        return _random_search(case, evaluate, cfg, progress)
+    return _optuna_search(case, evaluate, cfg, progress, journal_dir, _set_digest(tuning_set))
+
+
+def _set_digest(cells) -> str:
+    """What a tuning set holds (its cells), for the journal's fingerprint ("" without one)."""
+    if not cells:
+        return ""
+    return hashlib.sha256(json.dumps([to_dict(c) for c in cells], sort_keys=True).encode()).hexdigest()
 
 
 def _result(case, cfg, trace, best_value, best_params, extra=None) -> dict:
@@ -234,12 +301,12 @@ def _result(case, cfg, trace, best_value, best_params, extra=None) -> dict:
             "tuned": _tuned(case.controller, best_params), "trace": trace} | (extra or {})
 
 
-def _random_search(case, trial_case, cfg, progress) -> dict:
+def _random_search(case, evaluate, cfg, progress) -> dict:
     rng = np.random.default_rng([cfg.seed, sum(map(ord, case.name))])        # the first release's draws
     best, trace = (math.inf, None), []
     for i, params in enumerate(candidates(case.controller, case.controller_params, cfg.budget, cfg.spread, rng)):
         interrupts.check()
-        value, _ = score(dataclasses.replace(trial_case, controller_params=params), cfg.objective, cfg.max_saturation)
+        value, _ = evaluate(params)
         trace.append(value)
         if value < best[0]:
             best = (value, params)
@@ -259,8 +326,10 @@ def _suggest(trial, controller: str, params) -> Any:
     return with_values(params, dims, values)
 
 
-def _fingerprint(case: CaseConfig, cfg: TuningConfig) -> str:
+def _fingerprint(case: CaseConfig, cfg: TuningConfig, set_digest: str = "") -> str:
     data = {"case": to_dict(case), "tuning": to_dict(dataclasses.replace(cfg, cases=(), workers=1, budget=1))}
+    if set_digest:                                   # (absent without a set: older journals keep their print)
+        data["tuning_set"] = set_digest
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
 
@@ -291,7 +360,7 @@ def repair_journal(path: Path) -> str | None:
     return f"{path}: its last record was cut off (a kill or a full disk); removed, {len(complete)} records kept"
 
 
-def _open_study(case, cfg, journal_dir, seed: int, pruner):
+def _open_study(case, cfg, journal_dir, seed: int, pruner, set_digest: str = ""):
     """The case's Optuna study, from its journal (repaired, or refused naming it), with the trials a
     kill left RUNNING failed and the start queued unless a finished trial holds it."""
     import optuna
@@ -308,7 +377,7 @@ def _open_study(case, cfg, journal_dir, seed: int, pruner):
         if note:
             print(f"note: {note}", file=sys.stderr)
         storage = JournalStorage(JournalFileBackend(str(journal)))  # type: ignore[assignment]  # (a BaseStorage)
-    fp = _fingerprint(case, cfg)
+    fp = _fingerprint(case, cfg, set_digest)
     try:
         study = optuna.create_study(study_name=case.name, storage=storage, direction="minimize", load_if_exists=True,
                                     sampler=_tpe(seed), pruner=pruner)
@@ -331,14 +400,14 @@ def _open_study(case, cfg, journal_dir, seed: int, pruner):
     return study, storage
 
 
-def _optuna_search(case, trial_case, cfg, progress, journal_dir) -> dict:
+def _optuna_search(case, evaluate, cfg, progress, journal_dir, set_digest: str = "") -> dict:
     import optuna
     from optuna.trial import TrialState
 
     optuna.logging.set_verbosity(optuna.logging.ERROR)     # a trial cut by an interrupt is no warning
     seed = _case_seed(cfg.seed, case.name)
     pruner = optuna.pruners.MedianPruner(n_startup_trials=5) if cfg.pruning else optuna.pruners.NopPruner()
-    study, storage = _open_study(case, cfg, journal_dir, seed, pruner)
+    study, storage = _open_study(case, cfg, journal_dir, seed, pruner, set_digest)
     dims = search_space(case.controller, case.controller_params)
     done = threading.Lock()
 
@@ -351,8 +420,7 @@ def _optuna_search(case, trial_case, cfg, progress, journal_dir) -> dict:
                 trial.report(value if math.isfinite(value) else 1e300, int(fraction * 4))
                 return trial.should_prune()
 
-            value, m = score(dataclasses.replace(trial_case, controller_params=params), cfg.objective,
-                             cfg.max_saturation, report if cfg.pruning else None)
+            value, m = evaluate(params, report if cfg.pruning else None)
         except interrupts.Interrupted as exc:
             raise _Stopped() from exc
         if m.get("pruned"):
@@ -467,8 +535,17 @@ def tune_experiment(exp, cfg: TuningConfig, out_root: Path = Path("runs"), progr
     path = Path(out_root) / exp.name
     path.mkdir(parents=True, exist_ok=True)
     results = []
+    cells: tuple = ()
+    if cfg.tuning_set:
+        from afismc.experiment import load_experiment
+
+        tset = load_experiment(Path(exp.path).parent / cfg.tuning_set)
+        if tset.study is None or tset.study.kind != "sweep":
+            raise ConfigError(f"{exp.path}: key 'tuning.tuning_set' = {cfg.tuning_set!r} is not a sweep; allowed: an "
+                              "experiment file with a [sweep]")
+        cells = tuple(tset.study.cells)
     for c in chosen:
-        r = tune_case(c, cfg, progress, journal_dir=path / "tuning")
+        r = tune_case(c, cfg, progress, journal_dir=path / "tuning", tuning_set=cells)
         r.pop("study", None)
         r["trace"] = [v if math.isfinite(v) else None for v in r["trace"]]
         r["history_png"] = str(_history_png(r, path / f"tuning-{safe_name(c.name)}.png"))

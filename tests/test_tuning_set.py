@@ -1,0 +1,118 @@
+"""Tuning on a set (``tuning.tuning_set``): the equal-effort baselines' procedure, from a user's
+folder through the CLI, its refusals, and its score against the set's runs done by hand."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from afismc.errors import ConfigError
+from afismc.experiment import experiment_from_data, load_experiment
+
+SET = """
+[sweep]
+runs = 1
+seed = 1
+[defaults]
+duration_s = 0.3
+control_period_s = 0.001
+belief = "corrected"
+[[cases]]
+name = "set"
+controller = "ismc"
+[[sweep.axes]]
+name = "controller"
+[[sweep.axes.levels]]
+label = "ISMC"
+controller = "ismc"
+[[sweep.axes.levels]]
+label = "AFISMC"
+controller = "afismc"
+[[sweep.axes]]
+name = "reference"
+[[sweep.axes.levels]]
+label = "ramp"
+reference = { kind = "ramp", rate_rad_s = [0.3] }
+[[sweep.axes.levels]]
+label = "step"
+reference = { kind = "step", height_rad = [0.05] }
+[[sweep.axes]]
+name = "start"
+[[sweep.axes.levels]]
+label = "on"
+start = "on_reference"
+[[sweep.axes.levels]]
+label = "rest"
+start = "at_rest_on_reference"
+"""
+
+TUNE = """
+[tuning]
+cases = ["ISMC"]
+budget = 3
+seed = 0
+tuning_set = "set.toml"
+[defaults]
+belief = "corrected"
+[[cases]]
+name = "ISMC"
+controller = "ismc"
+"""
+
+
+@pytest.fixture()
+def folder(tmp_path):
+    (tmp_path / "set.toml").write_text(SET)
+    (tmp_path / "tune.toml").write_text(TUNE)
+    return tmp_path
+
+
+def test_a_trial_scores_the_geometric_mean_over_the_distinct_cells(folder):
+    from afismc.sim.simulate import run_case
+    from afismc.studies.tuning import score_set, set_cases
+
+    exp, tset = load_experiment(folder / "tune.toml"), load_experiment(folder / "set.toml")
+    case = exp.cases[0]
+    runs = set_cases(case, tset.study.cells, case.controller_params)
+    # 2 controllers x 2 references x 2 starts, one controller now, a step's two starts one run: 3
+    assert len(runs) == 3 and {r.controller for r in runs} == {"ismc"}
+    value, got = score_set(runs, "rms_rad", 0.05)
+    by_hand = [run_case(r).metrics["rms_rad"] for r in runs]
+    assert got["values"] == pytest.approx(by_hand, rel=1e-12)
+    assert value == pytest.approx(math.exp(np.mean(np.log(by_hand))), rel=1e-12)
+
+
+def test_tune_on_a_set_through_the_cli_from_a_users_folder(folder):
+    r = subprocess.run([sys.executable, "-m", "afismc.apps.cli", "tune", "tune.toml", "--out", "runs"],
+                       cwd=folder, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = json.loads((folder / "runs" / "tune" / "tuning.json").read_text())
+    res = out["results"][0]
+    assert out["tuning"]["tuning_set"] == "set.toml" and len(res["trace"]) == 3
+    assert res["best_value"] <= res["start_value"] and set(res["tuned"]) == {"kp_per_s", "ki_per_s2", "gamma_nm"}
+    assert "kp_per_s = " in r.stdout
+
+
+@pytest.mark.parametrize("change, match", [
+    ('tuning_set = "set.toml"', "both given"),
+    ("budget = 3\n", "pruning"),
+    ("nothing", "no such file"),
+])
+def test_a_tuning_set_is_refused_with_its_key(folder, change, match):
+    text = TUNE
+    if match == "both given":
+        text = text.replace(change, change + '\nreference = { kind = "ramp" }')
+    elif match == "pruning":
+        text = text.replace(change, change + "pruning = true\n")
+    else:
+        text = text.replace('"set.toml"', '"nothing.toml"')
+    import tomllib
+
+    with pytest.raises(ConfigError, match=match) as err:
+        experiment_from_data(tomllib.loads(text), folder / "tune.toml", text)
+    assert "tuning." in str(err.value)
