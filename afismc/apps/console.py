@@ -169,7 +169,8 @@ def readings_result(res: dict, out: Path) -> None:
 def tuning_result(name: str, cfg, out: dict, snippet) -> None:
     """The start and best value of every tuned case, and each one's TOML snippet (``snippet(result)``)."""
     table = table_of(f"{name}: {cfg.sampler} search, {cfg.budget} runs each, seed {cfg.seed}, "
-                     f"{cfg.objective} on the tuning reference")
+                     f"{cfg.objective} " + (f"(geometric mean) on the tuning set {cfg.tuning_set}" if cfg.tuning_set
+                                            else "on the tuning reference"))
     for col in ("case", "start", "best", "best run"):
         table.add_column(col)
     for r in out["results"]:

@@ -11,9 +11,9 @@ table, per cell of the other axes (reference x start x uncertainty):
   only fair cells are counted: *at or below* is subject RMS <= baseline RMS, *calm* is subject
   chattering <= ``max_chattering_ratio`` x the baseline's;
 * the verdict against the baseline and against each ``equal_effort`` baseline (and of each
-  ablation against the baseline): wins / ties / losses with the declared tie band and
-  resolution floor, the sign test and the geometric-mean RMS ratio with a bootstrap interval over
-  whole references (:mod:`afismc.studies.verdict`);
+  ablation against the baseline, and of the ``equal_budget`` pair: both laws tuned alike): wins /
+  ties / losses with the declared tie band and resolution floor, the sign test and the
+  geometric-mean RMS ratio with a bootstrap interval over whole references (:mod:`afismc.studies.verdict`);
 * cells that run the same case are counted once: a reference that starts at rest (a step, a
   quintic, a straight line) gives the same run from either start.
 
@@ -55,6 +55,8 @@ class ClaimsConfig:
     max_chattering_ratio: float = param(1.5, gt=0.0, doc="calm: subject chattering <= this x the baseline's, 1")
     equal_effort: tuple[str, ...] = param((), empty_ok=True, doc="further baselines the subject's verdict is "
                                           "stated against (ISMC with the subject's switching slope, tuned ones)")
+    equal_budget: tuple[str, ...] = param((), empty_ok=True, doc="two levels, a subject and a baseline each "
+                                          "tuned with one budget (AFISMC tuned, ISMC tuned): their verdict too")
     tie_band: float = param(verdict.TIE_BAND, ge=0.0, le=1.0, doc="a cell whose two RMS errors are within "
                             "this fraction of each other is a tie, 1")
     resolution_floor_rad: float = param(verdict.RESOLUTION_FLOOR_RAD, ge=0.0, doc="a cell whose two RMS errors "
@@ -79,7 +81,10 @@ def claims_from_dict(data: dict, plan: StudyPlan | None, where: str) -> ClaimsCo
     if cfg.group_axis not in axes or cfg.group_axis == cfg.axis:
         raise ConfigError(f"{where}: key 'claims.group_axis' = {cfg.group_axis!r} is not a sweep axis other than "
                           f"{cfg.axis!r}; allowed: " + ", ".join(repr(a) for a in axes if a != cfg.axis))
-    for key in ("ablations", "context", "equal_effort"):
+    if len(cfg.equal_budget) not in (0, 2):
+        raise ConfigError(f"{where}: key 'claims.equal_budget' has {len(cfg.equal_budget)} levels; allowed: none, or "
+                          "two (the tuned subject, then the tuned baseline)")
+    for key in ("ablations", "context", "equal_effort", "equal_budget"):
         for v in getattr(cfg, key):
             if v not in labels:
                 raise ConfigError(f"{where}: key 'claims.{key}' names {v!r}, not a level of axis {cfg.axis!r}; "
@@ -176,7 +181,8 @@ def verdicts(cells: list[dict], cfg: ClaimsConfig) -> dict:
     """The subject's verdict against the baseline and each equal-effort baseline, and each
     ablation's against the baseline, over the cells fair for that pair and run once; each cell's
     outcome is written into it (``outcome``: {baseline: "win" | "tie" | "loss"})."""
-    pairs = [(cfg.subject, b) for b in (cfg.baseline, *cfg.equal_effort)] + [(a, cfg.baseline) for a in cfg.ablations]
+    pairs = ([(cfg.subject, b) for b in (cfg.baseline, *cfg.equal_effort)] + [(a, cfg.baseline) for a in cfg.ablations]
+             + ([tuple(cfg.equal_budget)] if cfg.equal_budget else []))
     out: dict = {}
     for subj, base in pairs:
         used, s, b, g = [], [], [], []
@@ -202,10 +208,12 @@ def verdict_map(result: dict, cfg: ClaimsConfig, along: tuple[str, ...], ideal: 
     """The verdicts split by the levels of the axes ``along`` (a study of the plant's realism:
     delay, lag, sensing): one row per combination, with
 
-    * ``verdict``: the subject's against the baseline and each equal-effort baseline, over that
-      combination's fair cells run once (:mod:`afismc.studies.verdict`);
+    * ``verdict``: the subject's against the baseline and each equal-effort baseline (keyed by the
+      baseline), and the equal-budget pair's (keyed "A vs B"), over that combination's fair cells
+      run once (:mod:`afismc.studies.verdict`);
     * ``median_chattering_nm_per_s``: each law's median chattering over its fair cells (those
-      fair for the subject and it; the subject's: those fair with the baseline), N m/s;
+      fair for the subject and it; the subject's: with the baseline; the tuned subject's: with
+      the tuned baseline), N m/s;
     * ``chatters``: per law, in how many of them it *chatters*: its chattering exceeds
       ``chatter_factor`` x its own in the same cell of the ``ideal`` combination (``along`` axis ->
       level, the plant without the added dynamics); ``calm``: per law, whether it chatters in none.
@@ -214,7 +222,14 @@ def verdict_map(result: dict, cfg: ClaimsConfig, along: tuple[str, ...], ideal: 
         if a not in result["axes"] or ideal.get(a) not in result["axes"][a]:
             raise ValueError(f"axis {a!r} or its ideal level {ideal.get(a)!r} is not in the study "
                              f"(axes: {sorted(result['axes'])})")
-    laws = (cfg.subject, cfg.baseline, *cfg.equal_effort)
+    bases = (cfg.baseline, *cfg.equal_effort)
+    pairs = {b: (cfg.subject, b) for b in bases}
+    own_pair = {cfg.subject: (cfg.subject, cfg.baseline)} | {b: (cfg.subject, b) for b in bases}
+    if cfg.equal_budget:
+        tuned_subject, tuned_base = cfg.equal_budget
+        pairs[f"{tuned_subject} vs {tuned_base}"] = (tuned_subject, tuned_base)
+        own_pair[tuned_subject] = (tuned_subject, tuned_base)
+    laws = tuple(own_pair)
     cells = [c for c in result["cells"] if not c["duplicate_of"]]
     index = {tuple(c["levels"][a] for a in result["axes"] if a != cfg.axis): c for c in result["cells"]}
 
@@ -231,17 +246,18 @@ def verdict_map(result: dict, cfg: ClaimsConfig, along: tuple[str, ...], ideal: 
         mine = [c for c in cells if all(c["levels"][a] == v for a, v in zip(along, combo))]
         row: dict = {"levels": dict(zip(along, combo)), "verdict": {}, "median_chattering_nm_per_s": {},
                      "chatters": {}, "calm": {}}
-        for base in laws[1:]:
-            pairs = [(c["by_controller"].get(cfg.subject), c["by_controller"].get(base), c) for c in mine]
-            fair = [(x, y, c) for x, y, c in pairs if judge(x, y, cfg.max_saturation, cfg.max_chattering_ratio)["fair"]]
-            v = verdict.compare([x["rms_rad"] for x, _, _ in fair], [y["rms_rad"] for _, y, _ in fair],
-                                [c["levels"][cfg.group_axis] for _, _, c in fair],
+        for key, (a, b) in pairs.items():
+            fair = [c for c in mine if judge(c["by_controller"].get(a), c["by_controller"].get(b),
+                                             cfg.max_saturation, cfg.max_chattering_ratio)["fair"]]
+            v = verdict.compare([c["by_controller"][a]["rms_rad"] for c in fair],
+                                [c["by_controller"][b]["rms_rad"] for c in fair],
+                                [c["levels"][cfg.group_axis] for c in fair],
                                 band=cfg.tie_band, floor=cfg.resolution_floor_rad)
             v.pop("outcomes")
-            row["verdict"][base] = v
+            row["verdict"][key] = v
         for law in laws:
-            versus = cfg.baseline if law == cfg.subject else law          # a law's fair cells: its pair's
-            ran = [c for c in mine if judge(c["by_controller"].get(cfg.subject), c["by_controller"].get(versus),
+            a, b = own_pair[law]                                      # a law's fair cells: its pair's
+            ran = [c for c in mine if judge(c["by_controller"].get(a), c["by_controller"].get(b),
                                             cfg.max_saturation, cfg.max_chattering_ratio)["fair"]]
             chat = [c["by_controller"][law]["chattering_nm_per_s"] for c in ran]
             row["median_chattering_nm_per_s"][law] = float(np.median(chat)) if chat else None

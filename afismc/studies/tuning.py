@@ -230,7 +230,7 @@ def score_set(cases: list[CaseConfig], objective: str, max_saturation: float) ->
     from afismc.sim.simulate import run_batch
 
     batch = run_batch(cases)
-    values = []
+    values: list[float] = []
     for i in range(len(cases)):
         if not batch.ok[i]:
             return math.inf, {"values": values}
