@@ -42,8 +42,8 @@ def _fair(result):
 def test_the_matrix_is_the_documented_one(matrix):
     axes = matrix["axes"]
     assert len(axes["reference"]) == 12 and len(axes["start"]) == 2 and len(axes["uncertainty"]) == 6
-    assert axes["controller"] == ["ISMC", "AFISMC", "ISMC slope-matched", "AFISMC FIS-1 only", "AFISMC FIS-2 only",
-                                  "SMC", "CTC"]
+    assert axes["controller"] == ["ISMC", "AFISMC", "ISMC slope-matched", "ISMC tuned", "AFISMC tuned",
+                                  "AFISMC FIS-1 only", "AFISMC FIS-2 only", "SMC", "CTC"]
     c = matrix["counts"]
     # a step, a quintic and a line start at rest either way: their two starts are one run
     assert c["cells"] == 144 and c["duplicates"] == 3 * 2 * 6
@@ -84,6 +84,9 @@ def test_the_slope_matched_ismc_is_as_steep_as_fis1_at_zero():
     exp = load_experiment(ROOT / "experiments" / "claims.toml")
     ismc = next(c for c in exp.study.cells if c.controller == "ismc" and c.controller_params.phi_rad_s == (0.25,))
     matched = next(c for c in exp.study.cells if c.controller == "ismc" and c.controller_params.phi_rad_s != (0.25,))
+    ismc = next(c for c in exp.study.cells if c.controller == "ismc" and c.controller_params.kp_per_s == (40.0,)
+                and c.reference == matched.reference and c.start == matched.start
+                and c.uncertainty == matched.uncertainty)
     ctx = SimpleNamespace(n_joints=3, dt_s=0.001)
     slope = ismc_params(ismc.controller_params, ctx, fis1=fuzzy.fis1()).switch_slope
     assert matched.controller_params.phi_rad_s[0] == pytest.approx(0.25 / slope, rel=1e-4)
@@ -94,8 +97,8 @@ def test_every_baseline_gets_a_verdict_with_its_statistics(matrix):
     """Against ISMC and the slope-matched ISMC, and each ablation against ISMC: W / T / L summing to
     the pair's fair cells, a sign test and an interval that holds the geometric mean."""
     v = matrix["counts"]["verdict"]
-    assert set(v) == {"AFISMC vs ISMC", "AFISMC vs ISMC slope-matched", "AFISMC FIS-1 only vs ISMC",
-                      "AFISMC FIS-2 only vs ISMC"}
+    assert set(v) == {"AFISMC vs ISMC", "AFISMC vs ISMC slope-matched", "AFISMC vs ISMC tuned",
+                      "AFISMC FIS-1 only vs ISMC", "AFISMC FIS-2 only vs ISMC", "AFISMC tuned vs ISMC tuned"}
     assert v["AFISMC vs ISMC"]["n"] == matrix["counts"]["fair"]
     for x in v.values():
         assert x["wins"] + x["ties"] + x["losses"] == x["n"] > 90

@@ -7,6 +7,7 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -116,3 +117,22 @@ def test_a_tuning_set_is_refused_with_its_key(folder, change, match):
     with pytest.raises(ConfigError, match=match) as err:
         experiment_from_data(tomllib.loads(text), folder / "tune.toml", text)
     assert "tuning." in str(err.value)
+
+
+@pytest.mark.slow
+def test_the_tuned_levels_of_the_claims_matrix_are_what_the_tuning_gives(tmp_path):
+    """experiments/tuned_baselines.toml tuned again (seeded TPE, one worker: the same trials) gives
+    the gains claims.toml, design_set.toml and realism.toml carry as "ISMC tuned" / "AFISMC tuned"
+    (about 3 minutes on 2 cores)."""
+    from afismc.studies.tuning import tune_experiment
+
+    root = Path(__file__).resolve().parent.parent / "experiments"
+    exp = load_experiment(root / "tuned_baselines.toml")
+    got = {r["case"]: r["tuned"] for r in tune_experiment(exp, exp.tuning, tmp_path)["results"]}
+    for name in ("claims", "design_set", "realism"):
+        cells = load_experiment(root / f"{name}.toml").study
+        for label, case in (("ISMC tuned", "ISMC"), ("AFISMC tuned", "AFISMC")):
+            i = next(c for c in range(len(cells.cells)) if cells.labels(c * cells.runs)["controller"] == label)
+            p = cells.cells[i].controller_params
+            for key, value in got[case].items():
+                assert getattr(p, key) == pytest.approx(tuple(value), rel=1e-5), (name, label, key)
