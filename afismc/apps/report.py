@@ -143,8 +143,7 @@ def summary_section(res: dict, claims: dict, design: dict, realism: dict, realis
             for k in ("rise_time_s", "settling_time_s", "undershoot_pct") for j in range(3)
             if st["AFISM"].metrics[k][j] is not None and st["ISM"].metrics[k][j] is not None]
     cv, dv = claims["default"]["counts"]["verdict"], design["default"]["counts"]["verdict"]
-    cfg = realism["config"]
-    bases = [cfg["baseline"], *cfg["equal_effort"]]
+    bases = list(realism_rows[0]["verdict"])
     lines = ["## Summary: each verdict, its plant, its baseline", "",
              "Ideal plant = no loop delay, an ideal torque source, q̇ measured directly (every section but the "
              "realism map). ISMC = the thesis's gains (φ = 0.25 rad/s); slope-matched ISMC = φ / 1.70, as steep at "
@@ -162,9 +161,13 @@ def summary_section(res: dict, claims: dict, design: dict, realism: dict, realis
              "- **Claims matrix** (ideal plant, work nobody tuned on): "
              f"{verdict.sentence(cv['AFISMC vs ISMC'], 'AFISMC', 'ISMC')}.",
              f"  {verdict.sentence(cv['AFISMC vs ISMC slope-matched'], 'AFISMC', 'the slope-matched ISMC')}.",
+             f"  {verdict.sentence(cv['AFISMC vs ISMC tuned'], 'AFISMC', 'ISMC tuned on the design set')}.",
+             f"  {verdict.sentence(cv['AFISMC tuned vs ISMC tuned'], 'AFISMC tuned', 'ISMC tuned (one budget each)')}.",
              f"- **Design set** (ideal plant; the default reading was chosen here): against ISMC "
              f"{verdict.short(dv['AFISMC vs ISMC'])}; against the slope-matched ISMC "
-             f"{verdict.short(dv['AFISMC vs ISMC slope-matched'])} (wins / ties / losses, ratio [interval]).",
+             f"{verdict.short(dv['AFISMC vs ISMC slope-matched'])}; AFISMC tuned against ISMC tuned "
+             f"{verdict.short(dv['AFISMC tuned vs ISMC tuned'])} (wins / ties / losses, ratio [interval]; both were "
+             "tuned here, so this one is in-sample).",
              "- **Held-out set** (ideal plant, committed before it ran, run once): "
              + "; ".join(f"{name}: against " + ", against ".join(
                  f"{v['baseline']} {verdict.short(v)} ({rc.call(v)})"
@@ -172,9 +175,9 @@ def summary_section(res: dict, claims: dict, design: dict, realism: dict, realis
              f"- **Realism map** ({len(realism_rows)} plants: delay × motor lag × sensing, +20 %, nothing believed):"]
     for b in bases:
         calls = [rc.call(r["verdict"][b]) for r in realism_rows]
-        lines.append(f"  against {b}, AFISMC is better on {calls.count('better')}, worse on {calls.count('worse')}, "
-                     f"not separated on {calls.count('not separated')};")
-    calm = {law: sum(r["calm"][law] for r in realism_rows) for law in (cfg["subject"], *bases)}
+        lines.append(f"  {rc.pair_label(b)}: the first better on {calls.count('better')}, worse on "
+                     f"{calls.count('worse')}, not separated on {calls.count('not separated')};")
+    calm = {law: sum(r["calm"][law] for r in realism_rows) for law in realism_rows[0]["calm"]}
     lines += ["  calm (chattering nowhere above 10 × its ideal-plant own) on " +
               ", ".join(f"{n} plants for {law}" for law, n in calm.items()) + ".", ""]
     return lines

@@ -83,7 +83,8 @@ def claims_section(res: dict, design: dict, runs_dir: Path, out_dir: Path) -> li
              "at rest on it), 6 uncertainties (none, the thesis's +20 %, link 3 +50 %, a 1 Hz sine disturbance of "
              "1.5 N·m, encoder noise, joint friction), 4 s each, corrected belief, on the **ideal plant** (no loop "
              "delay, an ideal torque source, q̇ measured directly); ISMC, AFISMC, the **slope-matched ISMC** (φ = "
-             "0.25 / 1.70 rad/s: sat(s/φ) as steep at s = 0 as AFISMC's FIS-1, the equal-effort baseline), AFISMC "
+             "0.25 / 1.70 rad/s: sat(s/φ) as steep at s = 0 as AFISMC's FIS-1, an equal-effort baseline), ISMC "
+             "and AFISMC **each tuned** once on the design set with one budget (the other equal-effort pair), AFISMC "
              "with FIS-1 only and with FIS-2 only, SMC and CTC. One parameter set for all (Table 4.1's base gains), "
              f"nothing tuned per cell. A cell is fair when neither law of a comparison saturates more than "
              f"{cfg['max_saturation']:.0%} of the time; a reference that starts at rest (step, quintic, line) gives "
@@ -103,6 +104,11 @@ def claims_section(res: dict, design: dict, runs_dir: Path, out_dir: Path) -> li
                 "function's slope at s = 0, which an ISMC gets by a smaller φ."
                 if m["ci"][0] > 1.0 else "the claim survives an equal-effort baseline."
                 if m["ci"][1] < 1.0 else "an equal-effort baseline and AFISMC are not separated."),
+             f"**Tuned alike** (each law tuned once on the design set with one Optuna budget, "
+             "`experiments/tuned_baselines.toml`), AFISMC tuned against ISMC tuned: "
+             f"{verdict.short(c['verdict']['AFISMC tuned vs ISMC tuned'])} "
+             f"({call(c['verdict']['AFISMC tuned vs ISMC tuned'])}); the thesis-gain AFISMC against ISMC tuned: "
+             f"{verdict.short(c['verdict']['AFISMC vs ISMC tuned'])} (wins / ties / losses, ratio [interval]).",
              f"Counted the old way (RMS at or below ISMC's, ties included) it is {c['at_or_below']} of {c['fair']} "
              f"({share:.0%}; the goal: 90 %, " + ("**met**" if share >= 0.9 else "**not met**") + "). AFISMC's "
              f"chattering stays within {chat.max():.2f} × ISMC's in {c['calm']} of {c['fair']} fair cells (the goal: "
@@ -198,15 +204,15 @@ def run_realism(experiments_dir: Path, runs_dir: Path) -> tuple[dict, list[dict]
 
 def realism_section(res: dict, rows: list[dict], out_dir: Path) -> list[str]:
     """The second map: the verdicts per plant (delay x lag x sensing), absolute chattering beside."""
-    cfg = res["config"]
-    subj, bases = cfg["subject"], [cfg["baseline"], *cfg["equal_effort"]]
-    laws = [subj, *bases]
+    bases = list(rows[0]["verdict"])                 # "ISMC", ..., and "AFISMC tuned vs ISMC tuned"
+    laws = list(rows[0]["median_chattering_nm_per_s"])
     realism_figure(rows, bases, out_dir / "realism_map.png")
     calls = {b: [_call(r["verdict"][b]) for r in rows] for b in bases}
     calm = {law: sum(r["calm"][law] for r in rows) for law in laws}
     lines = ["## The verdicts on a plant with a real loop: delay, motor lag, quantized sensing", "",
              "`experiments/realism.toml`, committed with its verdict criteria before its first run: ISMC, AFISMC "
-             "and the slope-matched ISMC on the claims matrix's 12 references, both starts, under +20 % (links "
+             "and the slope-matched ISMC (and, added after the first run, ISMC and AFISMC each tuned on the design "
+             "set) on the claims matrix's 12 references, both starts, under +20 % (links "
              "+20 %, motors −20 %), 4 s, over transport delay {0, 1, 2, 3 ms} × first-order motor lag {0, 5, 10, "
              "20 ms} × sensing {exact; a 16-bit encoder with q̇ by backward difference; the same with q̇ filtered at "
              "200 Hz} (48 plants, `afismc/sim/realism.py`). The controllers believe none of it (believed delay 0). "
@@ -214,12 +220,13 @@ def realism_section(res: dict, rows: list[dict], out_dir: Path) -> list[str]:
              "when the ratio's interval lies below 1, **worse** above 1, else not separated; a law *chatters* in a "
              "cell when its chattering exceeds 10 × its own on the ideal plant in that cell.", ""]
     for b in bases:
-        lines.append(f"- Against {b}: AFISMC better on {calls[b].count('**better**')} of {len(rows)} plants, worse "
+        lines.append(f"- {pair_label(b)}: better on {calls[b].count('**better**')} of {len(rows)} plants, worse "
                      f"on {calls[b].count('**worse**')}, not separated on {calls[b].count('not separated')}.")
     lines += [f"- Calm (chatters in no fair cell): {', '.join(f'{law} on {calm[law]}' for law in laws)} of "
               f"{len(rows)} plants.", "",
               "![realism map](realism_map.png)", "",
-              "| delay | lag | sensing | " + " | ".join(f"vs {b}: W / T / L, ratio [interval] | call" for b in bases)
+              "| delay | lag | sensing | "
+              + " | ".join(f"{pair_label(b)}: W / T / L, ratio [interval] | call" for b in bases)
               + " | median chattering (N·m/s) " + " / ".join(laws) + " | cells chattering " + " / ".join(laws) + " |",
               "|---|---|---|" + "---|---|" * len(bases) + "---|---|"]
     for r in rows:
@@ -229,6 +236,11 @@ def realism_section(res: dict, rows: list[dict], out_dir: Path) -> list[str]:
                      + " | " + " / ".join(_g(r["median_chattering_nm_per_s"][law]) for law in laws)
                      + " | " + " / ".join(str(r["chatters"][law]) for law in laws) + " |")
     return lines + [""]
+
+
+def pair_label(key: str) -> str:
+    """A verdict_map key in words: a baseline's name is AFISMC against it; "A vs B" is itself."""
+    return key if " vs " in key else f"AFISMC vs {key}"
 
 
 def realism_figure(rows: list[dict], bases: list[str], path: Path) -> Path:
@@ -252,7 +264,7 @@ def realism_figure(rows: list[dict], bases: list[str], path: Path) -> Path:
                     ha="center", va="center", fontsize=7)
         lim = max(0.5, float(np.nanmax(np.abs(grid))) if np.isfinite(grid).any() else 0.5)
         im = ax.imshow(grid, cmap=matplotlib.colormaps["RdBu_r"], vmin=-lim, vmax=lim, aspect="auto")
-        ax.set_title(f"log2 geo-mean RMS AFISMC / {b} (blue: AFISMC lower)", fontsize=9)
+        ax.set_title(f"log2 geo-mean RMS, {pair_label(b)} (blue: the first lower)", fontsize=9)
         fig.colorbar(im, ax=ax, shrink=0.6)
     ax = panels[-1]
     laws = list(rows[0]["median_chattering_nm_per_s"])
