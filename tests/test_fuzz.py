@@ -27,7 +27,7 @@ from afismc.sim.simulate import run_case
 
 ROOT = Path(__file__).resolve().parent.parent
 REGRESSIONS = Path(__file__).resolve().parent / "fuzz_regressions"
-SWEEPS = {"claims", "design_set", "table4_1_search"}          # too slow to load hundreds of times
+SWEEPS = {"claims", "design_set", "table4_1_search", "realism"}   # too slow to load hundreds of times
 BASES = [tomllib.loads(p.read_text()) for p in sorted((ROOT / "experiments").glob("*.toml")) if p.stem not in SWEEPS]
 BASES.append(tomllib.loads("""
 [sweep]
