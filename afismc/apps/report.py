@@ -122,7 +122,7 @@ def write_report(experiments_dir: Path | None = None, runs_dir: Path = Path("run
         progress("tuning")
     lines += tuning_section(experiments_dir / "puma560_compare.toml")
     lines += ["", "Per-case plots and data: `runs/<experiment>/<case>.png|.npz`."]
-    lines[2:2] = summary_section(res, claims, design, realism, realism_rows, heldout)
+    lines[4:4] = summary_section(res, claims, design, realism, realism_rows, heldout)
     path = write_text(out_dir / "thesis.md", "\n".join(lines) + "\n")
     for name in ("AFISM", "ISM"):
         src = runs_dir / "table4_1" / f"{safe_name(name)}.png"
@@ -147,7 +147,9 @@ def summary_section(res: dict, claims: dict, design: dict, realism: dict, realis
     lines = ["## Summary: each verdict, its plant, its baseline", "",
              "Ideal plant = no loop delay, an ideal torque source, q̇ measured directly (every section but the "
              "realism map). ISMC = the thesis's gains (φ = 0.25 rad/s); slope-matched ISMC = φ / 1.70, as steep at "
-             f"s = 0 as AFISMC's FIS-1 (the equal-effort baseline). A tie: within {verdict.TIE_BAND:.0%}, or both "
+             "s = 0 as AFISMC's FIS-1 (an equal-effort baseline); ISMC tuned and AFISMC tuned = each law tuned "
+             "once on the design set with one Optuna budget (the other). Neither baseline was chosen on the cells "
+             f"it is judged on. A tie: within {verdict.TIE_BAND:.0%}, or both "
              f"RMS errors below {verdict.RESOLUTION_FLOOR_RAD:g} rad. Ratios are geometric means AFISMC / baseline "
              "with 95 % bootstrap intervals over whole references. The default reading throughout.", "",
              f"- **Table 4.1's four orderings** (ideal plant, its setup, against ISMC, one run each): AFISM wins "

@@ -559,8 +559,9 @@ def readings_section(res: dict, runs_dir: Path, out_dir: Path) -> list[str]:
               f"{verdict.RESOLUTION_FLOOR_RAD:g} rad floor, the same clauses would pick `{ch.get('by_strict_wins')}`"
               + (" too." if ch.get("by_strict_wins") == ch["reading"] else
                  ": the default is not robust to how a tie is counted.") + " Against ISMC on the design set the "
-              f"default's verdict is {verdict.sentence(pick['design']['verdict'], 'AFISMC', 'ISMC')}, the "
-              "interval resampling cells (the map's works carry no reference group).", "",
+              f"default's verdict is {verdict.sentence(pick['design']['verdict'], 'AFISMC', 'ISMC', groups='cells')}"
+              " (the map's works carry no reference group, so its interval resamples cells: narrower than one "
+              "over references would be).", "",
               "![the readings map](readings_map.png)", "",
               "The map: one row per reading (► the default), its design-set win and calm shares, the log2 of its "
               "geometric-mean RMS ratio, its Table 4.1 score (worst |log2(ours / thesis)| over the four rows) and "

@@ -89,9 +89,9 @@ def compare(subject: Sequence[float], baseline: Sequence[float], groups: Sequenc
             "confidence": confidence, "groups": len(names), "outcomes": outs}
 
 
-def sentence(v: dict, subject: str, baseline: str, what: str = "RMS") -> str:
+def sentence(v: dict, subject: str, baseline: str, what: str = "RMS", groups: str = "references") -> str:
     """One verdict in words: wins / ties / losses, the band and floor, the sign test, the ratio
-    and its interval."""
+    and its interval (``groups``: what the bootstrap resampled whole)."""
     head = (f"{subject} against {baseline}: **{v['wins']} wins / {v['ties']} ties / {v['losses']} losses** of "
             f"{v['n']} (tie: within {v['tie_band']:.0%}, or both below {v['resolution_floor_rad']:g} rad)")
     if not v["n"]:
@@ -99,7 +99,7 @@ def sentence(v: dict, subject: str, baseline: str, what: str = "RMS") -> str:
     tail = f"; sign test p = {v['sign_test_p']:.2g}; geometric-mean {what} ratio {v['geomean_ratio']:.3f}"
     if v["ci"] is not None:
         tail += (f", {v['confidence']:.0%} interval [{v['ci'][0]:.3f}, {v['ci'][1]:.3f}] resampling "
-                 f"{v['groups']} references")
+                 f"{v['groups']} {groups}")
     else:
         tail += " (one reference: no interval)"
     return head + tail
