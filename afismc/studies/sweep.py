@@ -32,6 +32,7 @@ import itertools
 import json
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -100,6 +101,42 @@ class Axis:
         return self.column if self.values is None else self.column + "_label"
 
 
+def named_files(case: CaseConfig) -> list[Path]:
+    """The user's files a case reads, outside the package: the law's file (``file.py:Class``)
+    and each MJCF (``plant.mjcf``, ``belief_model.mjcf``) with what it includes and meshes."""
+    from afismc.robots.mjcf_files import mjcf_files
+    from afismc.shipped import models_dir, package_dir
+
+    out: list[Path] = []
+    if ".py:" in case.controller:
+        out.append(Path(case.controller.rpartition(":")[0]))
+    for sub in (case.plant, case.belief_model):
+        mjcf = getattr(sub, "mjcf", "") if sub is not None else ""
+        if mjcf:
+            out += mjcf_files(Path(mjcf))
+    ours = (package_dir().resolve(), models_dir().resolve())
+    return [p for p in out if not any(p.resolve().is_relative_to(o) for o in ours)]
+
+
+def file_digests(cells) -> dict[str, str]:
+    """{path: SHA-256 of its bytes ("missing" if it cannot be read)} of every file the cells name
+    (:func:`named_files`), each hashed once."""
+    out: dict[str, str] = {}
+    seen: set = set()
+    for c in cells:
+        key = (c.controller, getattr(c.plant, "mjcf", ""), getattr(c.belief_model, "mjcf", ""))
+        if key in seen:
+            continue
+        seen.add(key)
+        for p in named_files(c):
+            if str(p) not in out:
+                try:
+                    out[str(p)] = hashlib.sha256(p.read_bytes()).hexdigest()
+                except OSError:
+                    out[str(p)] = "missing"
+    return dict(sorted(out.items()))
+
+
 def data_fingerprint(data: dict) -> str:
     """sha256 of a plan's :meth:`StudyPlan.fingerprint_data` as stored (checkable before anything
     the data names is imported or built)."""
@@ -144,12 +181,18 @@ class StudyPlan:
         return [range(a, min(a + self.chunk_runs, self.n_runs)) for a in range(0, self.n_runs, self.chunk_runs)]
 
     def fingerprint_data(self) -> dict:
-        """Everything that decides the table's rows (compared before resuming)."""
-        return {"format": TABLE_FORMAT, "kind": self.kind, "template": self.template,
+        """Everything that decides the table's rows (compared before resuming): the plan, and
+        the contents of the user's files it names (``files``, :func:`file_digests`; absent when
+        it names none, so a study of the shipped arms keeps its fingerprint)."""
+        data = {"format": TABLE_FORMAT, "kind": self.kind, "template": self.template,
                 "axes": [[a.name, list(a.labels)] + ([] if a.values is None else [list(a.values)])
                          for a in self.axes],
                 "runs": self.runs, "seed": self.seed,
                 "chunk_runs": self.chunk_runs, "cells": [to_dict(c) for c in self.cells]}
+        files = file_digests(self.cells)
+        if files:
+            data["files"] = files
+        return data
 
     @classmethod
     def from_data(cls, data: dict, experiment: str, where: str = "study.json") -> "StudyPlan":
@@ -162,7 +205,14 @@ class StudyPlan:
                        0, int(data["chunk_runs"]))
         except (KeyError, TypeError, ValueError) as exc:
             raise ConfigError(f"{where}: key 'plan' is not a study plan ({type(exc).__name__}: {exc})") from None
-        if len(plan.cell_levels) != len(cells) or plan.fingerprint_data() != data:
+        now = plan.fingerprint_data()
+        changed = [f for f in sorted(set(now.get("files", {})) | set(data.get("files", {})))
+                   if now.get("files", {}).get(f) != data.get("files", {}).get(f)]
+        if changed:
+            raise ConfigError(f"{where}: the study was made with other contents of {changed[0]}"
+                              + (f" (and {len(changed) - 1} more files)" if len(changed) > 1 else "")
+                              + "; its runs would mix two versions. Run it again with --fresh, or restore the file")
+        if len(plan.cell_levels) != len(cells) or now != data:
             raise ConfigError(f"{where}: key 'plan' does not rebuild the same study (written by another version?)")
         return plan
 

@@ -247,7 +247,7 @@ def _differences(old, new, path: str = "") -> list[str]:
 
 
 #: what a user sets, before what follows from it (cells from the axes, chunking from the run count)
-_KEY_ORDER = ("runs", "seed", "axes", "template", "kind", "format", "cells", "chunk_runs")
+_KEY_ORDER = ("files", "runs", "seed", "axes", "template", "kind", "format", "cells", "chunk_runs")
 
 
 def _ordered(diffs: list[str]) -> list[str]:
@@ -285,6 +285,13 @@ def done_runs(out: Path, plan: StudyPlan, fresh: bool) -> tuple[set[int], int]:
     old = read_manifest(out)
     if old.get("fingerprint") != plan.fingerprint() and not grow(out, plan, old):
         diffs = _ordered(_differences(old.get("plan", {}), plan.fingerprint_data()))
+        changed = [d.split(":", 1)[0][len("files."):] for d in diffs if d.startswith("files.")]
+        if changed:
+            raise ConfigError(f"{out}: holds a study made with other contents of {changed[0]}"
+                              + (f" (and {len(changed) - 1} more files)" if len(changed) > 1 else "")
+                              + ": the file changed since (or was not hashed by the version that ran it), and "
+                              "one table would mix two versions of it. Run with --fresh to redo the study with "
+                              "the file as it is, restore the file, or --out elsewhere")
         raise ConfigError(f"{out}: holds a study made by another config, which this one does not extend (more "
                           f"seeds or more levels would grow it); it differs in {len(diffs)} place(s), first "
                           f"{'; '.join(diffs[:3])}. Run with --fresh to replace it, or --out elsewhere")
@@ -311,6 +318,9 @@ def grow(out: Path, plan: StudyPlan, old: dict) -> bool:
     was, now = old.get("plan", {}), plan.fingerprint_data()
     if any(was.get(k) != now[k] for k in ("format", "kind", "template", "seed")) or "cells" not in was:
         return False
+    had, has = was.get("files", {}), now.get("files", {})
+    if any(has.get(f) != d for f, d in had.items()) or (has and not had):
+        return False                   # a file the old runs read has changed (or was never hashed)
     where = {json.dumps(c, sort_keys=True): i for i, c in enumerate(now["cells"])}
     old_runs = int(was["runs"])
     cells_now = [_as_this_version(c) for c in was["cells"]]

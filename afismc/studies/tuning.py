@@ -330,6 +330,11 @@ def _fingerprint(case: CaseConfig, cfg: TuningConfig, set_digest: str = "") -> s
     data = {"case": to_dict(case), "tuning": to_dict(dataclasses.replace(cfg, cases=(), workers=1, budget=1))}
     if set_digest:                                   # (absent without a set: older journals keep their print)
         data["tuning_set"] = set_digest
+    from afismc.studies.sweep import file_digests
+
+    files = file_digests([case])                      # the user's arm and law, by contents
+    if files:
+        data["files"] = files
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
 
