@@ -3,6 +3,7 @@ gives the local engine's table bit for bit."""
 
 from __future__ import annotations
 
+import hashlib
 import os
 import signal
 import textwrap
@@ -175,6 +176,21 @@ def test_a_node_that_cannot_load_the_law_is_refused_before_any_chunk(cluster, tm
     with pytest.raises(ConfigError, match=r"cannot run on this Ray cluster: node .*laws\.py:Damped.*same path"):
         run_study(exp.study, tmp_path / "runs", runner=RayRunner())
     assert not list((tmp_path / "runs" / "gone" / "table").glob("*.parquet"))
+
+
+def test_a_node_whose_copy_of_a_file_differs_is_named(cluster, tmp_path):
+    """The probe each node runs before any chunk hashes the user's files the plan names: another
+    copy of the arm or the law at the same path is refused, naming the node and the file."""
+    import ray
+
+    from afismc.studies.ray_engine import _probe
+
+    f = tmp_path / "arm.xml"
+    f.write_text("<mujoco/>")
+    good = hashlib.sha256(f.read_bytes()).hexdigest()
+    assert ray.get(_probe.remote([], {str(f): good})) is None
+    why = ray.get(_probe.remote([], {str(f): "0" * 64}))
+    assert str(f) in why and "other contents" in why
 
 
 def _descendants(pid: int) -> set[tuple[int, str]]:

@@ -24,7 +24,7 @@ import ray
 from afismc import interrupts
 from afismc.errors import ConfigError
 from afismc.sim.simulate import run_batch
-from afismc.studies.sweep import StudyPlan
+from afismc.studies.sweep import StudyPlan, file_digests
 
 
 @ray.remote(num_cpus=0)
@@ -58,12 +58,23 @@ def _run_chunk(plan: StudyPlan, runs: list[int], progress, pid_log: str | None =
 
 
 @ray.remote(num_cpus=0, max_retries=0)
-def _probe(controllers: list[str]) -> str | None:
-    """Load every controller of a study on this node: None, or why one cannot be loaded here."""
+def _probe(controllers: list[str], files: dict[str, str] | None = None) -> str | None:
+    """Load every controller of a study on this node and hash the user's files it names: None, or
+    why one cannot be loaded here or a file here is not the one the study was planned with."""
+    import hashlib
     import socket
 
     from afismc.controllers import controller_class
 
+    for path, digest in (files or {}).items():
+        if digest == "missing":                        # not here either: the controller's load says why
+            continue
+        try:
+            here = hashlib.sha256(open(path, "rb").read()).hexdigest()
+        except OSError as exc:
+            return f"{socket.gethostname()}: file {path}: {exc.strerror or exc}"
+        if here != digest:
+            return f"{socket.gethostname()}: file {path} has other contents than the driver's"
     for name in controllers:
         try:
             controller_class(name)
@@ -73,7 +84,8 @@ def _probe(controllers: list[str]) -> str | None:
 
 
 def check_nodes(plan: StudyPlan, timeout_s: float = 120.0) -> None:
-    """Every controller of ``plan`` loads on every node of the cluster that can run a chunk, or a
+    """Every controller of ``plan`` loads on every node of the cluster that can run a chunk, and
+    every user file it names has there the contents it has here, or a
     ConfigError names the node and the reason before any chunk starts (a law named by a file is
     imported by its absolute path, so that file must be there on every machine)."""
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
@@ -81,7 +93,8 @@ def check_nodes(plan: StudyPlan, timeout_s: float = 120.0) -> None:
     names = sorted({c.controller for c in plan.cells})
     nodes = [n for n in ray.nodes() if n.get("Alive") and n.get("Resources", {}).get("CPU", 0) > 0]
     probes = {_probe.options(scheduling_strategy=NodeAffinitySchedulingStrategy(n["NodeID"], soft=False))
-              .remote(names): n.get("NodeManagerAddress", n["NodeID"]) for n in nodes}
+              .remote(names, file_digests(plan.cells)):  # type: ignore[call-arg]  # (ray's stubs: one argument)
+              n.get("NodeManagerAddress", n["NodeID"]) for n in nodes}
     for ref, node in probes.items():
         try:
             why = ray.get(ref, timeout=timeout_s)
