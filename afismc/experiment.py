@@ -41,6 +41,7 @@ from afismc.logs.mcap_log import McapSink
 from afismc.logs.rerun_log import RerunSink
 from afismc.shipped import experiment_path
 from afismc.sim.case import CaseConfig, case_from_dict, check_record_size, sweep_files_resolved, with_files_resolved
+from afismc.sim.metrics import run_status
 from afismc.sim.results import RunResult
 from afismc.sim.simulate import run_case
 from afismc.studies.claims import ClaimsConfig, claims_from_dict
@@ -156,7 +157,9 @@ def experiment_from_data(data: dict, path: Path, text: str = "") -> Experiment:
 def case_summary(result: RunResult, status: str | None = None) -> dict:
     """The summary.json entry of a case (public contract: fields may be added, none renamed).
 
-    ``status`` is ``ok``, ``failed`` (diverged: ``error`` says where) or ``interrupted``."""
+    ``status`` is ``ok``, ``saturated`` (ran, but held a motor at its limit more than
+    :data:`afismc.sim.metrics.SATURATED_FRACTION` of the time), ``failed`` (diverged: ``error``
+    says where) or ``interrupted``."""
     c = result.case
     return {
         "name": c.name,
@@ -168,7 +171,7 @@ def case_summary(result: RunResult, status: str | None = None) -> dict:
         "thesis": c.thesis,
         "files": dict(result.files),
         "ok": result.ok,
-        "status": status or ("ok" if result.ok else "failed"),
+        "status": status or run_status(result.ok, (result.metrics or {}).get("saturation_fraction")),
         "error": result.error,
         "steps_completed": len(result.t_s),
         "wall_s": result.wall_s,
@@ -229,7 +232,7 @@ def run_experiment(exp: Experiment, out_root: Path = Path("runs"), *, sinks_for=
                 if plots:
                     res.files["plots"] = [str(plotting.case_figure(res, out / f"{stem}.png"))]
                 results.append(res)
-                statuses.append("ok" if res.ok else "failed")
+                statuses.append(run_status(res.ok, res.metrics.get("saturation_fraction") if res.metrics else None))
         except interrupts.Interrupted as exc:
             _write_summary(exp, out, results, statuses, plots=False, interrupted=str(exc))
             raise

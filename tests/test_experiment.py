@@ -103,3 +103,58 @@ def test_summary_contract(tmp_path):
             assert (tmp_path / "runs" / "x").exists() and open(p, "rb").read(4) == b"\x89PNG"
     assert on_disk["cases"][0]["thesis"] is None
     assert on_disk["cases"][1]["thesis"] == {"rms_rad": 0.001}
+
+
+def test_a_run_that_saturates_is_marked_saturated_not_ok(tmp_path):
+    """A case at its torque limits 92 % of the time ran (no divergence) but is not plain "ok": the
+    summary's status, the printed table and a study's summary say "saturated"."""
+    from afismc.apps.console import results_table
+    from afismc.sim.metrics import SATURATED_FRACTION, run_status
+
+    path = tmp_path / "sat.toml"
+    path.write_text(textwrap.dedent('''
+        [defaults]
+        duration_s = 0.3
+        [defaults.reference]
+        kind = "step"
+        height_rad = [1.5]
+        [[cases]]
+        name = "big"
+        controller = "ismc"
+        [[cases]]
+        name = "small"
+        controller = "ismc"
+        reference = { kind = "step", height_rad = [0.01] }
+        '''))
+    results, summary = run_experiment(load_experiment(path), tmp_path / "runs", logs=False, plots=False)
+    by = {c["name"]: c for c in summary["cases"]}
+    assert by["big"]["metrics"]["saturation_fraction"] > SATURATED_FRACTION and by["big"]["status"] == "saturated"
+    assert by["big"]["ok"] and by["small"]["status"] == "ok"
+    from rich.console import Console
+
+    rec = Console(record=True, width=250)
+    rec.print(results_table("t", summary))
+    assert "SATURATED" in rec.export_text()
+    assert run_status(False, 0.0) == "failed" and run_status(True, None) == "ok"
+
+
+def test_a_study_summary_counts_saturated_runs(tmp_path):
+    from afismc.studies.study import run_study
+
+    path = tmp_path / "s.toml"
+    path.write_text(textwrap.dedent('''
+        [sweep]
+        runs = 1
+        [sweep.grid]
+        "reference.height_rad" = [[0.01], [1.5]]
+        [defaults]
+        duration_s = 0.3
+        [defaults.reference]
+        kind = "step"
+        [[cases]]
+        name = "s"
+        controller = "ismc"
+        '''))
+    exp = load_experiment(path)
+    summary = run_study(exp.study, tmp_path / "runs")
+    assert summary["study"]["saturated"] == 1 and [c["saturated"] for c in summary["cells"]] == [0, 1]

@@ -107,7 +107,8 @@ def results_table(title: str, summary: dict):
         ratio = f"{rms / th:.3g}" if th and rms is not None else "-"
         table.add_row(escape(c["name"]), c["controller"], c["belief"], c["uncertainty"], fmt(rms), fmt(th), ratio,
                       fmt(m.get("max_abs_error_rad")), fmt(m.get("itae_rad_s2")),
-                      fmt(m.get("saturation_fraction"), 3), "ok" if c["ok"] else "FAILED")
+                      fmt(m.get("saturation_fraction"), 3),
+                      {"ok": "ok", "failed": "FAILED", "saturated": "SATURATED"}.get(c["status"], c["status"]))
     return table
 
 
@@ -140,6 +141,9 @@ def study_result(name: str, summary: dict) -> None:
     if st["failed"]:
         console.print(f"[yellow]{st['failed']} of {st['runs']} runs diverged[/yellow] (ok = false in the table, with "
                       "the time and the reason)")
+    if st.get("saturated"):
+        console.print(f"[yellow]{st['saturated']} of {st['runs']} runs saturated[/yellow] (a motor at its limit more "
+                      "than 5 % of the time: saturation_fraction in the table; per cell in summary.json)")
 
 
 def claims_result(claims, res: dict, out: Path) -> None:

@@ -16,6 +16,19 @@ import numpy as np
 
 from afismc.jit import numba
 
+#: a run that holds a motor at its torque limit in more than this fraction of its (tick, joint)
+#: samples is marked ``saturated``, not plain ``ok``: it did not diverge, but what it tracked is the
+#: limit's doing as much as the law's (the claims matrix calls such a cell unfair at the same 5 %)
+SATURATED_FRACTION = 0.05
+
+
+def run_status(ok: bool, saturation_fraction: float | None) -> str:
+    """``"failed"`` (diverged), ``"saturated"`` (see :data:`SATURATED_FRACTION`) or ``"ok"``."""
+    if not ok:
+        return "failed"
+    return "saturated" if (saturation_fraction or 0.0) > SATURATED_FRACTION else "ok"
+
+
 #: keys of :func:`tracking_metrics`, with units
 TRACKING = {
     "rms_rad": "RMS of e over time and joints, rad",

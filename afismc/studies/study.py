@@ -20,7 +20,7 @@ from afismc import interrupts
 from afismc.config import to_dict
 from afismc.files import FolderLock, strict_json
 from afismc.plots import save_png
-from afismc.sim.metrics import ALL_METRICS
+from afismc.sim.metrics import ALL_METRICS, SATURATED_FRACTION
 from afismc.sim.simulate import run_batch
 from afismc.studies import table as tbl
 from afismc.studies.sweep import MonteCarloConfig, StudyPlan, SweepConfig, montecarlo_plan, run_seed, sweep_plan
@@ -125,16 +125,18 @@ def summarize(plan: StudyPlan, table, timing: dict, description: str = "") -> di
     cell = np.array(cols["cell"])
     metric = {k: np.array([np.nan if x is None else x for x in cols[k]], dtype=float) for k in RUN_METRICS}
     n = len(ok)
+    saturated = np.nan_to_num(metric["saturation_fraction"]) > SATURATED_FRACTION
     cells = []
     for c, case in enumerate(plan.cells):
         sel = cell == c
         cells.append({"cell": c, "name": case.name, "levels": plan.labels(c * plan.runs), "runs": int(sel.sum()),
-                      "failed": int((~ok & sel).sum()),
+                      "failed": int((~ok & sel).sum()), "saturated": int((ok & sel & saturated).sum()),
                       "percentiles": {k: _percentiles(metric[k][sel & ok]) for k in RUN_METRICS}})
     steps_total = sum(c.n_steps for c in plan.cells) * plan.runs
     out = {"experiment": plan.experiment, "description": description,
            "study": {"kind": plan.kind, "template_case": plan.template, "runs_per_cell": plan.runs, "seed": plan.seed,
                      "cells": len(plan.cells), "runs": n, "failed": int((~ok).sum()),
+                     "saturated": int((ok & saturated).sum()),
                      "axes": {a.name: list(a.labels) for a in plan.axes}, "peak_rss_mb": peak_rss_mb(), **timing,
                      "env_steps_per_s": steps_total * timing["chunks_run"] / max(timing["chunks"], 1)
                                         / max(timing["wall_seconds"], 1e-9)},
