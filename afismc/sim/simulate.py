@@ -122,48 +122,63 @@ class Run:
                 self._python_ticks(k_end)
 
     def _python_ticks(self, k_end: int) -> None:
-        """The tick in Python, step by step as :func:`afismc.sim.kernel.run_ticks` does it (the oracle)."""
-        a, inp, rec = self.a, self.inputs, self.rec
-        plant, ctrl = a.plant, a.controller
-        n = plant.n_joints
-        record = rec.q_rad.shape[0] > 0
-        q, dq = np.empty(n), np.empty(n)
-        lp, ls, S = self.loop, self.loop_state, plant.n_substeps
+        """The tick in Python, step by step as :func:`afismc.sim.kernel.run_ticks` does it (the oracle):
+        :meth:`measure`, the law, :meth:`apply`."""
+        inp, ctrl = self.inputs, self.a.controller
         for k in range(self.k, k_end):
-            plant.joint_state_into(q, dq)                                   # 1. measure
-            qm = q + inp.noise_q_rad[k] if inp.noise_q_rad.shape[0] else q.copy()
-            if lp.q_resolution_rad > 0.0:                                   # (afismc.sim.realism)
-                qm = lp.q_resolution_rad * np.floor(qm / lp.q_resolution_rad + 0.5)
-            if lp.velocity_mode == 0:
-                dqm = dq + inp.noise_dq_rad_s[k] if inp.noise_dq_rad_s.shape[0] else dq.copy()
-            else:
-                dqm = np.zeros(n) if k == 0 else (qm - ls.q_prev) / inp.dt_s
-                ls.q_prev[:] = qm
-                if lp.velocity_mode == 2:
-                    ls.v_filt[:] = ls.v_filt + lp.velocity_alpha * (dqm - ls.v_filt)
-                    dqm = ls.v_filt.copy()
+            qm, dqm = self.measure()                                         # 1. measure
             tau = ctrl(qm[None], dqm[None], inp.q_des_rad[k:k + 1], inp.dq_des_rad_s[k:k + 1],  # 2-3.
                        inp.ddq_des_rad_s2[k:k + 1])[0]                       # 4. saturated
-            applied = tau * inp.input_gain
-            if not lp.plain:
-                ls.ring[k % ls.ring.shape[0]] = applied
-                motor = [realism.motor_output(lp, ls, k * S + j, S) for j in range(S)]
-            tip = plant.tip_position()                                       # 5. record
-            if record:
-                rec.q_rad[k], rec.dq_rad_s[k] = q, dq
-                rec.tau_cmd_nm[k], rec.tau_applied_nm[k] = tau, applied if lp.plain else motor[0]
-                rec.tip_m[k] = tip
-                plant.body_poses_into(rec.body_pos_m[k], rec.body_quat_wxyz[k])
-                rec.ctrl[:, k] = ctrl.signal_block[:, 0]
-            if self.sums.joint.shape[1]:
-                metrics.accumulate(self.sums, k * inp.dt_s, q, inp.q_des_rad[k], tau, tip, inp.tip_des_m[k],
-                                   inp.torque_limit_nm)
-            self.k = k + 1
-            external = inp.disturbance_amplitude_nm * inp.disturbance_wave[k]
-            if lp.plain:
-                plant.step(applied, external)                                # 6. step
-            else:
-                plant.step(lambda j: motor[j], external)
+            self.apply(tau)
+
+    def measure(self) -> tuple[np.ndarray, np.ndarray]:
+        """What the controller sees at tick ``self.k``: (q rad, dq rad/s) measured (the encoder's
+        noise and quantization, the velocity as measured or estimated: :mod:`afismc.sim.realism`).
+        Call it once per tick, then :meth:`apply` (the estimator keeps the last angle)."""
+        inp, plant, lp, ls = self.inputs, self.a.plant, self.loop, self.loop_state
+        k, n = self.k, plant.n_joints
+        q, dq = self._true = (np.empty(n), np.empty(n))
+        plant.joint_state_into(q, dq)
+        qm = q + inp.noise_q_rad[k] if inp.noise_q_rad.shape[0] else q.copy()
+        if lp.q_resolution_rad > 0.0:
+            qm = lp.q_resolution_rad * np.floor(qm / lp.q_resolution_rad + 0.5)
+        if lp.velocity_mode == 0:
+            dqm = dq + inp.noise_dq_rad_s[k] if inp.noise_dq_rad_s.shape[0] else dq.copy()
+        else:
+            dqm = np.zeros(n) if k == 0 else (qm - ls.q_prev) / inp.dt_s
+            ls.q_prev[:] = qm
+            if lp.velocity_mode == 2:
+                ls.v_filt[:] = ls.v_filt + lp.velocity_alpha * (dqm - ls.v_filt)
+                dqm = ls.v_filt.copy()
+        return qm, dqm
+
+    def apply(self, tau: np.ndarray) -> None:
+        """Tick ``self.k`` with the commanded torque ``tau`` (N m, (n,), already saturated): the
+        motors' gain and dynamics, the record and metrics, the physics step; then ``self.k`` + 1."""
+        a, inp, rec = self.a, self.inputs, self.rec
+        plant, ctrl = a.plant, a.controller
+        k, (q, dq) = self.k, self._true
+        lp, ls, S = self.loop, self.loop_state, plant.n_substeps
+        applied = tau * inp.input_gain
+        if not lp.plain:
+            ls.ring[k % ls.ring.shape[0]] = applied
+            motor = [realism.motor_output(lp, ls, k * S + j, S) for j in range(S)]
+        tip = plant.tip_position()                                           # 5. record
+        if rec.q_rad.shape[0] > 0:
+            rec.q_rad[k], rec.dq_rad_s[k] = q, dq
+            rec.tau_cmd_nm[k], rec.tau_applied_nm[k] = tau, applied if lp.plain else motor[0]
+            rec.tip_m[k] = tip
+            plant.body_poses_into(rec.body_pos_m[k], rec.body_quat_wxyz[k])
+            rec.ctrl[:, k] = ctrl.signal_block[:, 0]
+        if self.sums.joint.shape[1]:
+            metrics.accumulate(self.sums, k * inp.dt_s, q, inp.q_des_rad[k], tau, tip, inp.tip_des_m[k],
+                               inp.torque_limit_nm)
+        self.k = k + 1
+        external = inp.disturbance_amplitude_nm * inp.disturbance_wave[k]
+        if lp.plain:
+            plant.step(applied, external)                                    # 6. step
+        else:
+            plant.step(lambda j: motor[j], external)
 
 
 def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None, flush_every: int = 500,
