@@ -342,3 +342,36 @@ def test_a_gain_that_starts_at_zero_is_refused_before_tuning(tmp_path):
     cfg = TuningConfig(cases=("zero",), budget=3, reference=case.reference, duration_s=0.1)
     with pytest.raises(ConfigError, match=r"controller_params.kp_nm_per_rad starts at 0; .* a positive start"):
         tune_case(case, cfg)
+
+
+@pytest.mark.parametrize("edit, match", [
+    (('SIGNALS = {"gravity_nm": "N m"}', 'SIGNALS = {"gravity nm": "N m"}'), "SIGNALS names 'gravity nm'"),
+    (('SIGNALS = {"gravity_nm": "N m"}', 'SIGNALS = {"a.b": "N m"}'), "SIGNALS names 'a.b'"),
+    (('SIGNALS = {"gravity_nm": "N m"}', 'SIGNALS = {"p/q": "N m"}'), "SIGNALS names 'p/q'"),
+    (('"kd_nm_s_per_rad": (1.0, 100.0, "log")', '"kd_nm_s_per_rad": (-1e308, 1e308, "linear")'),
+     r"TUNABLE\['kd_nm_s_per_rad'\].*within \+-1e15"),
+])
+def test_bad_signal_names_and_unsearchable_ranges_are_refused_at_load(tmp_path, edit, match):
+    """Issue 30, item 7: a SIGNALS name that is no protobuf field or Rerun path, a TUNABLE range
+    Optuna cannot sample: refused when the law loads, naming the class and the key."""
+    (tmp_path / "law.py").write_text(LAW.replace(*edit))
+    with pytest.raises(ConfigError, match=match):
+        controller_class(f"{tmp_path / 'law.py'}:PDGravity")
+
+
+@pytest.mark.parametrize("value", ["'x'", "np.zeros((2, 2, 2))", "1j * q"])
+def test_a_signal_of_the_wrong_shape_or_kind_is_refused_naming_it(tmp_path, value):
+    from afismc.sim.case import case_from_dict
+    from afismc.sim.simulate import run_case
+
+    law = LAW.replace('self.signals["gravity_nm"] = g', f'self.signals["gravity_nm"] = {value}')
+    (tmp_path / "law.py").write_text(law)
+    case = case_from_dict({}, {"name": "bad", "controller": f"{tmp_path / 'law.py'}:PDGravity", "duration_s": 0.01})
+    with pytest.raises(ConfigError, match=r"self.signals\['gravity_nm'\] at tick 0 .*allowed: real numbers"):
+        run_case(case)
+
+
+def test_loading_a_law_writes_no_bytecode_beside_it(tmp_path):
+    (tmp_path / "law.py").write_text(LAW)
+    controller_class(f"{tmp_path / 'law.py'}:PDGravity")
+    assert not (tmp_path / "__pycache__").exists()

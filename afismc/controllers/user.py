@@ -33,6 +33,7 @@ import hashlib
 import importlib
 import importlib.metadata
 import importlib.util
+import re
 import sys
 import traceback
 import warnings
@@ -47,6 +48,8 @@ from afismc.config import param
 from afismc.controllers.base import Context, Controller
 from afismc.errors import ConfigError
 
+#: a SIGNALS name: an MCAP protobuf field and a Rerun entity path
+SIGNAL_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 #: the entry-point group a package registers its laws in
 ENTRY_POINT_GROUP = "afismc.controllers"
 _LOADED: dict[str, type] = {}
@@ -82,11 +85,15 @@ def _load_file(path: Path, attr: str, spec: str) -> type:
             raise ConfigError(f"controller {spec!r}: {path} cannot be imported as a Python module")
         module = importlib.util.module_from_spec(loader_spec)
         sys.modules[key] = module
+        before = sys.dont_write_bytecode
+        sys.dont_write_bytecode = True                # no __pycache__ beside the user's file
         try:
             loader_spec.loader.exec_module(module)
         except Exception as exc:
             del sys.modules[key]
             raise ConfigError(f"controller {spec!r}: {path} fails when imported: {type(exc).__name__}: {exc}") from None
+        finally:
+            sys.dont_write_bytecode = before
     return _attribute(module, attr, spec)
 
 
@@ -154,7 +161,8 @@ def _tunable_ok(how) -> bool:
     lo, hi = how[0], how[1]
     if not all(isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in (lo, hi)):
         return False
-    return lo < hi and (lo > 0 or how[2] == "linear")
+    # within +-1e15: a range Optuna can sample (hi - lo finite, its log defined)
+    return lo < hi and max(abs(lo), abs(hi)) <= 1e15 and (lo > 0 or how[2] == "linear")
 
 
 def _declared(cls: type, spec: str) -> tuple[dict, dict, dict]:
@@ -174,9 +182,15 @@ def _declared(cls: type, spec: str) -> tuple[dict, dict, dict]:
             raise ConfigError(f"controller {spec!r}: {cls.__name__}.TUNABLE names {k!r}, which is not in PARAMS")
         if not _tunable_ok(how):
             raise ConfigError(f"controller {spec!r}: {cls.__name__}.TUNABLE[{k!r}] = {how!r}; allowed: 'gain', "
-                              "'order' or (low, high, 'log' | 'linear') with low < high (low > 0 for 'log')")
+                              "'order' or (low, high, 'log' | 'linear') with low < high, both within +-1e15 "
+                              "(low > 0 for 'log')")
     if not all(isinstance(u, str) for u in signals.values()):
         raise ConfigError(f"controller {spec!r}: {cls.__name__}.SIGNALS maps each signal to its unit (a string)")
+    for name in signals:
+        # a field of the MCAP's protobuf message and a Rerun entity path: an identifier, nothing else
+        if not (isinstance(name, str) and SIGNAL_NAME.fullmatch(name)):
+            raise ConfigError(f"controller {spec!r}: {cls.__name__}.SIGNALS names {name!r}; allowed: letters, "
+                              "digits and _, starting with a letter (it becomes an MCAP field and a Rerun path)")
     return dict(params), dict(tunable), dict(signals)
 
 
@@ -282,7 +296,12 @@ class NumpyLaw(Controller):
             if name not in own:
                 raise ConfigError(f"controller {self.name}: declares signal {name!r} in SIGNALS but did not set "
                                   f"self.signals[{name!r}] in __call__")
-            self.out[1 + i] = own[name]
+            value = np.asarray(own[name])
+            if value.shape not in (shape, (self.n,), ()) or not np.isrealobj(value) or value.dtype.kind not in "fiub":
+                raise ConfigError(f"controller {self.name}: self.signals[{name!r}] at tick {self.ticks} is "
+                                  f"{value.dtype} of shape {value.shape}; allowed: real numbers of shape {shape} "
+                                  f"(B, n), ({self.n},) or a scalar")
+            self.out[1 + i] = value
         return self.tick_done(tau)
 
     law_numpy = __call__
