@@ -648,3 +648,33 @@ def test_a_table_written_before_a_config_key_was_added_resumes(tmp_path):
     after = tbl.read(out)
     assert after.column("rms_rad").to_pylist() == before.column("rms_rad").to_pylist()
     assert json.loads((out / "study.json").read_text())["fingerprint"] == exp.study.fingerprint()
+
+
+@pytest.mark.parametrize("grid, named", [("uncertainty.param_delta", "uncertainty__param_delta"),
+                                         ("uncertainty.param_delta", "uncertainty__param_delta_label"),
+                                         ("controller", "controller_label")])
+def test_two_axes_that_would_be_one_column_are_refused_at_load(tmp_path, grid, named):
+    """Issue 30, item 7: a grid axis and a named axis that make the same table column were a table
+    no read could split ("a damaged chunk ... remove it", for ever); now refused naming both."""
+    import tomllib
+
+    from afismc.experiment import experiment_from_data
+
+    values = '["ismc", "afismc"]' if grid == "controller" else "[0.0, 0.1]"
+    text = f'''
+[sweep]
+runs = 1
+[sweep.grid]
+"{grid}" = {values}
+[[sweep.axes]]
+name = "{named}"
+[[sweep.axes.levels]]
+label = "a"
+[defaults]
+duration_s = 0.05
+[[cases]]
+name = "c"
+controller = "ismc"
+'''
+    with pytest.raises(ConfigError, match=f"sweep axes '{grid}' and '{named}' would both be the table column"):
+        experiment_from_data(tomllib.loads(text), tmp_path / "x.toml", text)
