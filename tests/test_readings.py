@@ -252,3 +252,16 @@ def test_the_swapped_targets_exchange_the_two_tables():
                         (c.signals["ki"] / p.ki0_per_s2 - 1) / p.spread_ki)
     assert np.allclose(out["as_named"][0], out["swapped"][1]) and np.allclose(out["as_named"][1], out["swapped"][0])
     assert not np.allclose(out["as_named"][0], out["as_named"][1])
+
+
+def test_a_steps_moving_joints_are_read_from_its_case_on_the_arms_own_joints():
+    """Issue 30, item 7: Fig. 4.24's verdict judged the joints named in a label, three of them
+    whatever the arm; now the joints whose step height is not 0, on the case's own arm."""
+    from afismc.sim.case import case_from_dict
+
+    six = case_from_dict({}, {"name": "s", "controller": "ismc", "plant": {"model": "puma560"},
+                              "reference": {"kind": "step", "height_rad": [0.1]}})
+    assert rd._moving_joints(six) == [0, 1, 2, 3, 4, 5]
+    one = case_from_dict({}, {"name": "s", "controller": "ismc", "plant": {"model": "puma560"},
+                              "reference": {"kind": "step", "height_rad": [0.0, 0.0, 0.0, 0.0, 0.1, 0.0]}})
+    assert rd._moving_joints(one) == [4]

@@ -428,6 +428,14 @@ def _geo(x) -> float | None:
     return float(np.exp(np.mean(np.log(x)))) if x else None
 
 
+def _moving_joints(case) -> list[int]:
+    """The joints a step case moves (0-based): those whose step height is not 0, on the arm's own
+    joints (the plan's first reading and controller hold every work's case)."""
+    n = len(active_joints(case.plant))
+    heights = np.broadcast_to(np.asarray(case.reference.height_rad, dtype=float), (n,))
+    return [j for j in range(n) if heights[j] != 0.0]
+
+
 def _step_verdicts(s: dict, b: dict, moving: list[int]) -> dict:
     """Fig. 4.24 on one step: per moving joint, AFISMC's (s) and ISMC's (b) figures and whether
     AFISMC's rise and settling times are lower and its undershoot not higher."""
@@ -462,6 +470,8 @@ def analyse(plan: StudyPlan, cfg: ReadingsConfig, out: Path) -> dict:
     kinds = {w: ("design" if w.startswith("design: ") else "table4_1" if w.startswith("Table 4.1")
                  else "step") for w in plan.axes[2].labels}
     choices = dict(readings(cfg))                  # what built the plan's reading axis
+    works = plan.axes[2].labels
+    moving = {w: _moving_joints(plan.cells[i]) for i, w in enumerate(works) if kinds[w] == "step"}
     result = {"config": to_dict(cfg), "rule": RULE, "axes": axes_table(), "readings": []}
     for r_label in plan.axes[0].labels:
         runs = by.get(r_label, {})
@@ -487,8 +497,7 @@ def analyse(plan: StudyPlan, cfg: ReadingsConfig, out: Path) -> dict:
         steps = {}
         for w in runs:
             if kinds[w] == "step":
-                moving = list(range(3)) if "all joints" in w else [int(w.rsplit(" ", 1)[1]) - 1]
-                steps[w] = _step_verdicts(runs[w]["AFISMC"], runs[w]["ISMC"], moving)
+                steps[w] = _step_verdicts(runs[w]["AFISMC"], runs[w]["ISMC"], moving[w])
         choice = choices[r_label]
         result["readings"].append({
             "reading": r_label, "choice": choice,
