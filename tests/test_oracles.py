@@ -59,6 +59,8 @@ CONTROLLER_PARAMS = [(name, {}) for name in sorted(REGISTRY)] + [
     ("afismc", {"sliding_surface": "eq3.53", "phi_rule": "fixed", "fis2_sign": "project", "gain_filter": "none"}),
     ("afismc", {"fis2_sign": "thesis", "gain_filter": "none"}),
     ("afismc", {"gamma_nm": [400.0], "phi_rad_s": [0.01], "fis2_sign": "project"}),
+    ("ismc", {"gamma_nm": [400.0], "phi_rad_s": [0.01], "phi_rule": "per_joint"}),   # the per-joint rule binds
+    ("afismc", {"gamma_nm": [400.0, 100.0, 20.0], "phi_rad_s": [0.01], "phi_rule": "per_joint"}),
     ("afismc", {"fis2_targets": "swapped", "spread_kp": 0.25, "e_scale_rad": [0.3], "de_scale_rad_s": [1.0]}),
     ("afismc", {"fis2_targets": "swapped", "fis2_sign": "project", "gain_filter": "none"}),
 ]
@@ -242,3 +244,65 @@ def test_the_phi_rules_cholesky_screen_never_skips_a_binding_norm():
     assert inverse_mass_norm(M[None], 0, 6, 2 * true, z.copy(), z.copy()) == 0.0
     assert inverse_mass_norm(M[None], 0, 6, 0.5 * true, z.copy(), z.copy()) == pytest.approx(true, rel=1e-11)
     assert skipped >= 0.9 * checked * 3 / 8                # of the three factors >= 1.001 of eight
+
+
+def test_the_per_joint_rule_keeps_the_switching_loop_stable_and_widens_only_what_it_must():
+    """afismc.controllers.phi_rule, per_joint: on random mass matrices of arms with a light wrist
+    (six joints), the chosen phi keeps the loop's spectral radius rho(dt M0^-1 D) at or below p_max
+    (the stability condition); the compiled row sums equal numpy's inverse; and the rule never
+    raises the layers more than the uniform one (by the sum of log ratios), while on these arms it
+    leaves the heavy joints' layers narrower."""
+    from afismc.controllers import phi_rule
+
+    rng = np.random.default_rng(7)
+    dt, p_max, slope = 0.001, 1.0, 1.7
+    gamma = np.array([20.0, 20.0, 20.0, 4.0, 4.0, 4.0])
+    phi0 = np.full(6, 0.25)
+    rate = dt * gamma * slope / p_max
+    narrower = 0
+    for _ in range(200):
+        a = rng.normal(size=(6, 6))
+        scale = np.array([3.0, 2.0, 1.5, 0.05, 0.03, 0.01])          # kg m^2: a light wrist
+        M = np.sqrt(scale)[:, None] * (a @ a.T / 6 + np.eye(6)) * np.sqrt(scale)[None, :]
+        phi = phi_rule.boundary_layers(M[None], phi0, rate, phi_rule.RULE_PER_JOINT)[0]
+        uniform = phi_rule.boundary_layers(M[None], phi0, rate, phi_rule.RULE_UNIFORM)[0]
+        A = dt * np.linalg.inv(M) * (gamma * slope / phi)[None, :]
+        assert np.abs(np.linalg.eigvals(A)).max() <= p_max * (1 + 1e-9)
+        assert np.log(phi / phi0).sum() <= np.log(uniform / phi0).sum() + 1e-12
+        narrower += bool((phi[:3] < uniform[:3]).all())
+        out = np.empty(6)
+        phi_rule.inverse_row_sums(M[None], 0, 6, np.empty((6, 12)), out)
+        assert np.allclose(out, np.abs(np.linalg.inv(M)).sum(axis=1), rtol=1e-10)
+    assert narrower >= 150
+    # where the uniform rule raises nothing, the per-joint rule is it, bit for bit
+    M = np.diag([2.0, 1.0, 0.5])[None]
+    small = np.full(3, 1e-3)
+    assert np.array_equal(phi_rule.boundary_layers(M, np.full(3, 0.25), small, phi_rule.RULE_PER_JOINT),
+                          phi_rule.boundary_layers(M, np.full(3, 0.25), small, phi_rule.RULE_UNIFORM))
+
+
+def test_on_a_light_wrist_arm_the_per_joint_rule_keeps_the_heavy_joints_layers(tmp_path):
+    """The planar arm with its third link 50x lighter (an MJCF written here, believed by MuJoCo's
+    own model of it): the uniform rule widens every joint's layer to the wrist's, the per-joint
+    rule only the wrist's, and under +20 % ISMC tracks better with it."""
+    from afismc.shipped import models_dir
+    from afismc.signals import PHI, ctrl
+    from afismc.sim.simulate import run_case
+
+    text = (models_dir() / "planar3.xml").read_text()
+    head, tail = text.rsplit('<inertial pos="0.1 0 0" mass="1" diaginertia="0.3 0.5 0.3"/>', 1)
+    (tmp_path / "light.xml").write_text(head + '<inertial pos="0.1 0 0" mass="0.02" diaginertia="0.006 0.01 0.006"/>'
+                                        + tail)
+    got = {}
+    for rule in ("discrete_stability", "per_joint"):
+        case = case_from_dict({}, {"name": rule, "controller": "ismc", "belief": "mujoco", "duration_s": 1.0,
+                                   "plant": {"mjcf": str(tmp_path / "light.xml"), "tool_site": "tip"},
+                                   "uncertainty": {"param_delta": 0.2, "input_gain_error": -0.2},
+                                   "reference": {"kind": "sine", "amplitude_rad": [0.2], "frequency_hz": [0.5]},
+                                   "controller_params": {"phi_rule": rule}})
+        r = run_case(case)
+        got[rule] = (np.median(r.signals[ctrl(PHI)], axis=0), r.metrics["rms_rad"])
+    (uniform, rms_u), (rows, rms_r) = got["discrete_stability"], got["per_joint"]
+    assert (uniform > 2 * 0.25).all()                              # the wrist's inverse mass widens all
+    assert np.allclose(rows[:2], 0.25) and rows[2] > 0.25          # only the wrist's own layer
+    assert rms_r < rms_u

@@ -47,10 +47,11 @@ class ISMCConfig:
     sliding_surface: Literal["integrated", "eq3.53"] = param(
         "integrated", doc="integrated: s = de - de(0) + z with dz/dt = Kp de + Ki e at each tick's gains (the "
                       "integral term of eq. 3.52); eq3.53: the closed form, exact for constant gains only")
-    phi_rule: Literal["discrete_stability", "fixed"] = param(
+    phi_rule: Literal["discrete_stability", "per_joint", "fixed"] = param(
         "discrete_stability", doc="discrete_stability: phi raised each tick to dt ||M0^-1|| Gamma u'(0) / "
-                                  "loop_gain_max "
-                     "where that exceeds phi_rad_s; fixed: phi_rad_s")
+                                  "loop_gain_max where that exceeds phi_rad_s (every joint alike); per_joint: "
+                                  "each joint's phi by its own row of M0^-1 where that raises the layers less "
+                                  "(afismc.controllers.phi_rule); fixed: phi_rad_s")
     loop_gain_max: float = param(1.0, gt=0.0, lt=2.0, doc="the switching loop's largest discrete loop product "
                                  "the phi rule allows without delay, 1 (the loop is stable below 2)")
     believed_delay_s: float = param(0.0, ge=0.0, le=1.0, doc="the loop delay the phi rule allows for, s (rounded "
@@ -77,7 +78,7 @@ class ISMCParams(NamedTuple):
     switch_mode: int               # SWITCH_SAT, SWITCH_SIGN or SWITCH_FUZZY
     fis2_sign: float               # FIS-2 reads (sign e, sign de): +1 e = q - q_d, -1 e = q_d - q (the thesis's)
     integrated: bool               # s from the integrated surface (eq. 3.52) rather than eq. 3.53
-    phi_rule: bool                 # phi raised per tick by the discrete stability rule
+    phi_rule: int                  # phi_rule.RULE_OFF, RULE_UNIFORM or RULE_PER_JOINT
     loop_gain_max: float
     switch_slope: float            # du/d(s/phi) at s = 0: 1 (sat), ~1.70 (FIS-1), 0 (sign: no phi)
     phi0_rad_s: np.ndarray         # the configured phi
@@ -107,6 +108,9 @@ class ISMCState(NamedTuple):
     #: tick; they carry nothing)
     gram: np.ndarray
     chol: np.ndarray
+    #: (2, n) the two rules' phi this tick and (n, 2n) the inverse's work matrix (the per-joint rule)
+    need: np.ndarray
+    work: np.ndarray
 
 
 _UNUSED_FIS1 = fuzzy.fis1()
@@ -154,7 +158,8 @@ def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = No
         dt_s=float(context.dt_s), spread_kp=float(spreads[0]), spread_ki=float(spreads[1]), universe_lo=float(lo),
         universe_hi=float(hi), f1_max=f1_max, fuzzy_gains=fis2 is not None, fis2_swapped=bool(fis2_swapped),
         switch_mode=switch_mode, fis2_sign=float(fis2_sign), integrated=config.sliding_surface == "integrated",
-        phi_rule=config.phi_rule == "discrete_stability" and switch_mode != SWITCH_SIGN,
+        phi_rule=(phi_rule.RULE_OFF if config.phi_rule == "fixed" or switch_mode == SWITCH_SIGN
+                  else phi_rule.RULE_PER_JOINT if config.phi_rule == "per_joint" else phi_rule.RULE_UNIFORM),
         loop_gain_max=loop_max, switch_slope=slope, phi0_rad_s=phi, phi_rule_bound=bound,
         gain_filtered=filtered,
         gain_alpha=context.dt_s / (gain_time_constant_s + context.dt_s) if filtered else ones,
@@ -233,10 +238,21 @@ def ismc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
                 t0 += M0[r, i, j] * tau1_out[r, j]
             tau0_out[r, i] = t0                                                          # (3.51)
         inv_norm = phi_rule.inverse_mass_norm(M0, r, n, p.phi_rule_bound, st.gram, st.chol) if p.phi_rule else 0.0
+        rows = False                                             # the per-joint rule's vector this tick
+        if p.phi_rule == phi_rule.RULE_PER_JOINT and inv_norm > 0.0:
+            raised = False
+            for i in range(n):
+                st.need[0, i] = p.dt_s * inv_norm * p.gamma_nm[i] * p.switch_slope / p.loop_gain_max
+                raised = raised or st.need[0, i] > p.phi0_rad_s[i]
+            if raised:
+                phi_rule.inverse_row_sums(M0, r, n, st.work, st.need[1])
+                for i in range(n):
+                    st.need[1, i] *= p.dt_s * p.gamma_nm[i] * p.switch_slope / p.loop_gain_max
+                rows = phi_rule.per_joint_wins(st.need[0], st.need[1], p.phi0_rad_s, n)
         for i in range(n):
             s_gain, phi = p.s_gain[i], p.phi0_rad_s[i]
             if p.phi_rule:                                       # discrete stability of the switching loop
-                need = p.dt_s * inv_norm * p.gamma_nm[i] * p.switch_slope / p.loop_gain_max
+                need = st.need[1, i] if rows else p.dt_s * inv_norm * p.gamma_nm[i] * p.switch_slope / p.loop_gain_max
                 if need > phi:
                     s_gain = s_gain * (phi / need)
                     phi = need
@@ -268,7 +284,8 @@ class ISMC(Controller):
 
     @staticmethod
     def initial_state(params, batch, n):
-        return ISMCState(*np.zeros((7, batch, n)), fuzzy.scratch_arrays(), np.zeros((n, n)), np.zeros((n, n)))
+        return ISMCState(*np.zeros((7, batch, n)), fuzzy.scratch_arrays(), np.zeros((n, n)), np.zeros((n, n)),
+                         np.zeros((2, n)), np.zeros((n, 2 * n)))
 
     # hooks of the numpy oracle (AFISMC replaces them) ---------------------------------------
     def gains(self, e: np.ndarray, de: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -285,12 +302,8 @@ class ISMC(Controller):
     def boundary_layer(self, M0: np.ndarray) -> np.ndarray:
         """phi (B, n) in use: phi_rad_s, raised by the discrete stability rule where it applies."""
         p = self.params_tuple
-        phi = np.broadcast_to(p.phi0_rad_s, (len(M0), self.n))
-        if not p.phi_rule:
-            return phi
-        inv = np.linalg.norm(np.linalg.inv(M0), ord=2, axis=(-2, -1))
-        need = p.dt_s * inv[:, None] * p.gamma_nm * p.switch_slope / p.loop_gain_max
-        return np.maximum(phi, need)
+        return phi_rule.boundary_layers(M0, p.phi0_rad_s, p.dt_s * p.gamma_nm * p.switch_slope / p.loop_gain_max,
+                                        p.phi_rule)
 
     def law_numpy(self, q, dq, q_d, dq_d, ddq_d):
         e, de = q - q_d, dq - dq_d

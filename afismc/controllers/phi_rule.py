@@ -10,8 +10,23 @@ z^(d+1) - z^d + p has every root inside the unit circle only for 0 < p < 2 sin(p
 phi each tick to dt ||M0^-1|| Gamma u'(0) / p_max where that exceeds the configured phi, with
 p_max = loop_gain_max sin(pi / (2 (2d + 1))): ``loop_gain_max`` (1) of the undelayed limit's 2,
 shrunk for the delay the controller believes (``believed_delay_s``; the plant's delay stays
-unmodeled unless the user declares it).  One module: the bound, the parameters and the per-tick
-norm the compiled laws call.
+unmodeled unless the user declares it).
+
+With several joints the loop is s(k+1) = s(k) - A s(k-d), A = dt M0^-1 D, D = diag(Gamma_i u'(0) /
+phi_i); A's eigenvalues are real and positive (A is similar to dt D^1/2 M0^-1 D^1/2), so each
+eigenmode is the scalar loop above and the loop is stable when the spectral radius of A is below
+the limit.  Two sufficient rules bound it:
+
+* ``"discrete_stability"`` (every joint alike): rho(A) <= dt ||M0^-1||_2 max_i D_i, so every
+  phi_i >= dt ||M0^-1||_2 Gamma_i u'(0) / p_max.  The lightest link's inverse mass sets every
+  joint's layer;
+* ``"per_joint"``: rho(A) = rho(D M0^-1) <= ||D M0^-1||_inf = max_i D_i r_i with r_i = sum_j
+  |(M0^-1)_ij| (row i; Gershgorin), so phi_i >= dt r_i Gamma_i u'(0) / p_max widens each joint's
+  layer by its own row only.  Each tick the rule takes, of the two vectors of phi, the one that
+  raises the layers less (the smaller sum of log(phi_i / phi0_i); the first rule on a tie), so where
+  the first rule raises nothing the result is the first rule's, bit for bit.
+
+One module: the bounds, the parameters and the per-tick norms the compiled laws call.
 """
 
 from __future__ import annotations
@@ -119,3 +134,69 @@ def surely_below(G, n, bound, L):
     return True
 
 
+
+
+#: the rule's modes in the compiled laws' parameters
+RULE_OFF, RULE_UNIFORM, RULE_PER_JOINT = 0, 1, 2
+
+
+@numba.njit(cache=True, nogil=True)
+def inverse_row_sums(M0, r, n, W, out):
+    """out[i] = sum_j |(M0^-1)_ij| of row r's M0 (kg^-1 m^-2), by Gauss-Jordan elimination with
+    partial pivoting in the work matrix ``W`` (n, 2n); no allocation.  Tested against numpy's
+    inverse."""
+    for i in range(n):
+        for j in range(n):
+            W[i, j] = M0[r, i, j]
+            W[i, n + j] = 1.0 if i == j else 0.0
+    for c in range(n):
+        piv = c
+        for i in range(c + 1, n):
+            if abs(W[i, c]) > abs(W[piv, c]):
+                piv = i
+        if piv != c:
+            for j in range(2 * n):
+                W[c, j], W[piv, j] = W[piv, j], W[c, j]
+        d = W[c, c]
+        for j in range(2 * n):
+            W[c, j] /= d
+        for i in range(n):
+            if i != c:
+                f = W[i, c]
+                if f != 0.0:
+                    for j in range(2 * n):
+                        W[i, j] -= f * W[c, j]
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += abs(W[i, n + j])
+        out[i] = acc
+
+
+@numba.njit(cache=True, nogil=True)
+def per_joint_wins(need_uniform, row_need, phi0, n):
+    """Whether the per-joint vector (phi_i >= row_need_i) raises the layers less than the uniform
+    one (phi_i >= need_uniform_i): the smaller sum of log(max(phi0, need) / phi0)."""
+    a = 0.0
+    b = 0.0
+    for i in range(n):
+        if need_uniform[i] > phi0[i]:
+            a += np.log(need_uniform[i] / phi0[i])
+        if row_need[i] > phi0[i]:
+            b += np.log(row_need[i] / phi0[i])
+    return b < a
+
+
+def boundary_layers(M0: np.ndarray, phi0: np.ndarray, rate: np.ndarray, mode: int) -> np.ndarray:
+    """phi (B, n) of the rule for M0 (B, n, n), the configured phi0 (n,) and rate_i = dt Gamma_i
+    u'(0) / p_max (n,): the numpy oracle of the compiled laws' per-tick rule (module docstring)."""
+    phi = np.broadcast_to(phi0, (len(M0), len(phi0))).astype(float)
+    if mode == RULE_OFF:
+        return phi
+    inv = np.linalg.inv(M0)
+    uniform = np.maximum(phi, np.linalg.norm(inv, ord=2, axis=(-2, -1))[:, None] * rate)
+    if mode == RULE_UNIFORM:
+        return uniform
+    rows = np.maximum(phi, np.abs(inv).sum(axis=-1) * rate)
+    cost = lambda x: np.log(x / phi).sum(axis=-1)          # noqa: E731
+    return np.where((cost(rows) < cost(uniform))[:, None], rows, uniform)
