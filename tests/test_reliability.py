@@ -537,3 +537,31 @@ def test_a_law_loaded_from_a_file_runs_the_uncached_tick():
     assert kernel._importable(closure_law) is None
     from afismc.controllers.ismc import ismc_law
     assert kernel._importable(ismc_law) == ("afismc.controllers.ismc", "ismc_law")
+
+
+def test_ctrl_c_stops_a_slow_law_within_a_second(tmp_path):
+    """Issue 30, item 6: a numpy law that takes 40 ms a tick (a 500-tick block is 20 s) stops within
+    one tick of SIGINT, not a block: exit 130 well under a second after the signal."""
+    (tmp_path / "slow.py").write_text(textwrap.dedent('''
+        import time
+        import numpy as np
+        class Slow:
+            PARAMS = {"kp_nm_per_rad": 100.0}
+            def __init__(self, params, context):
+                self.kp = params["kp_nm_per_rad"]
+            def reset(self, batch):
+                self.signals = {}
+            def __call__(self, q, dq, q_d, dq_d, ddq_d):
+                time.sleep(0.04)
+                return -self.kp * (q - q_d) - 10.0 * (dq - dq_d)
+        '''))
+    (tmp_path / "slow.toml").write_text('[defaults]\nduration_s = 5.0\n[[cases]]\nname = "slow"\n'
+                                        'controller = "slow.py:Slow"\n')
+    p = afismc("run", "slow.toml", "--out", "runs", cwd=tmp_path)
+    wait_for(tmp_path / "runs" / "slow" / ".afismc.lock")
+    time.sleep(3.0)
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGINT)
+    out, _ = p.communicate(timeout=60)
+    assert p.returncode == 130, out
+    assert time.monotonic() - t0 < 1.0, out

@@ -395,9 +395,15 @@ class RerunSink:
         pass
 
     def close(self, result) -> None:
+        """Write the recording, unless a signal cut the run: then Ctrl-C ends the command at once
+        (building a recording takes seconds) and the MCAP, marked interrupted, holds every tick
+        (``afismc view`` draws it)."""
         import time
+
+        from afismc import interrupts
+
         t0 = time.perf_counter()
-        if len(result.t_s):
+        if len(result.t_s) and interrupts.received() is None:
             write_rrd(record_from_result(result, self._plant, self.experiment_name), self.path)
             result.files["rrd"] = str(self.path)
         self.write_s += time.perf_counter() - t0

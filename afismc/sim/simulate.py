@@ -126,6 +126,7 @@ class Run:
         :meth:`measure`, the law, :meth:`apply`."""
         inp, ctrl = self.inputs, self.a.controller
         for k in range(self.k, k_end):
+            interrupts.check()                    # every tick: a slow law is stopped within one tick
             qm, dqm = self.measure()                                         # 1. measure
             tau = ctrl(qm[None], dqm[None], inp.q_des_rad[k:k + 1], inp.dq_des_rad_s[k:k + 1],  # 2-3.
                        inp.ddq_des_rad_s2[k:k + 1])[0]                       # 4. saturated
