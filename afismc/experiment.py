@@ -47,7 +47,7 @@ from afismc.sim.simulate import run_case
 from afismc.studies.claims import ClaimsConfig, claims_from_dict
 from afismc.studies.readings import ReadingsConfig, readings_from_dict, readings_plan
 from afismc.studies.sweep import MonteCarloConfig, StudyPlan, montecarlo_plan, sweep_plan
-from afismc.studies.tuning import TuningConfig, tuning_from_dict
+from afismc.studies.tuning import TuningConfig, tuning_table
 
 
 @dataclass(frozen=True)
@@ -65,6 +65,7 @@ class Experiment:
     readings: ReadingsConfig | None = None   # a [readings] table, or None
     raw_defaults: dict | None = None         # the file's [defaults] and [[cases]] tables as read (a study
     raw_cases: tuple = ()                    # re-plans from them, e.g. with other --runs)
+    tuning_set: tuple[CaseConfig, ...] = ()  # the cells of [tuning]'s tuning_set sweep, loaded with this file
 
     def montecarlo_plan(self, mc: MonteCarloConfig) -> StudyPlan:
         """A Monte Carlo of this file's cases with ``mc`` (the command line's overrides applied)."""
@@ -118,7 +119,6 @@ def experiment_from_data(data: dict, path: Path, text: str = "") -> Experiment:
     check_names([r["name"] if isinstance(r.get("name"), str) else "?" for r in raw_cases], where)
     cases = [checked(f"{where}: cases[{i}]", case_from_dict, defaults, raw, f"{where}: cases[{i}]")
              for i, raw in enumerate(raw_cases)]
-    allowed = ", ".join(repr(c.name) for c in cases)
     mc, study = None, None
     if sum(k in data for k in ("montecarlo", "sweep", "readings")) > 1:
         raise ConfigError(f"{where}: a file is a Monte Carlo ([montecarlo]), a sweep ([sweep]) or a map of readings "
@@ -137,29 +137,21 @@ def experiment_from_data(data: dict, path: Path, text: str = "") -> Experiment:
     claims = None
     if table_of(data, "claims", where) is not None:
         claims = claims_from_dict(data["claims"], study, where)
-    tuning = None
+    tuning, tuning_cells = None, tuple[CaseConfig, ...]()
     if table_of(data, "tuning", where) is not None:
-        tuning = tuning_from_dict(data["tuning"], where)
-        if tuning.tuning_set and not (path.parent / tuning.tuning_set).is_file():
-            raise ConfigError(f"{where}: key 'tuning.tuning_set' = {tuning.tuning_set!r}: no such file "
-                              f"{path.parent / tuning.tuning_set}; allowed: a sweep experiment file, relative to "
-                              "this one")
-        for name in tuning.cases:
-            if name not in {c.name for c in cases}:
-                raise ConfigError(f"{where}: key 'tuning.cases' names {name!r}, not a case; allowed: {allowed}")
+        tuning, tuning_cells = tuning_table(data["tuning"], where, [c.name for c in cases], path, load_experiment)
     if study is None:                      # the cases run recorded: they must fit in memory
         for i, c in enumerate(cases):
             checked(f"{where}: cases[{i}]", check_record_size, c)
     return Experiment(path.stem, path, description, tuple(cases), text, mc, tuning, study, claims, readings,
-                      defaults, tuple(raw_cases))
+                      defaults, tuple(raw_cases), tuning_cells)
 
 
 def case_summary(result: RunResult, status: str | None = None) -> dict:
     """The summary.json entry of a case (public contract: fields may be added, none renamed).
 
-    ``status`` is ``ok``, ``saturated`` (ran, but held a motor at its limit more than
-    :data:`afismc.sim.metrics.SATURATED_FRACTION` of the time), ``failed`` (diverged: ``error``
-    says where) or ``interrupted``."""
+    ``status`` is ``ok``, ``saturated`` or ``failed`` (:func:`afismc.sim.metrics.run_status`;
+    diverged: ``error`` says where) or ``interrupted``."""
     c = result.case
     return {
         "name": c.name,

@@ -95,7 +95,7 @@ def test_no_import_cycles():
 LAYERS = (("afismc.config", "afismc.errors", "afismc.files", "afismc.interrupts", "afismc.jit", "afismc.plots",
            "afismc.shipped", "afismc.signals"),
           ("afismc.robots",), ("afismc.controllers",), ("afismc.sim",), ("afismc.logs",), ("afismc.studies",),
-          ("afismc.experiment",), ("afismc.apps",))
+          ("afismc.experiment",), ("afismc.apps", "afismc.envs"))
 
 
 def layer_of(module: str) -> int:

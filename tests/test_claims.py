@@ -178,3 +178,15 @@ def test_a_cell_where_both_laws_are_exact_is_judged_not_divided_by_zero():
     exact = {"rms_rad": 0.0, "chattering_nm_per_s": 0.0, "saturation_fraction": 0.0, "ok": True}
     cell = judge(exact, dict(exact), 0.05, 1.5)
     assert cell["fair"] and cell["rms_ratio"] == 1.0 and cell["win"] and cell["calm"]
+
+
+def test_the_realism_study_is_the_committed_grid():
+    exp = load_experiment(Path(__file__).resolve().parent.parent / "experiments" / "realism.toml")
+    axes = {a.name: a.labels for a in exp.study.axes}
+    assert axes["delay"] == ("0 ms", "1 ms", "2 ms", "3 ms") and axes["lag"] == ("0 ms", "5 ms", "10 ms", "20 ms")
+    assert len(axes["sensing"]) == 3 and len(axes["reference"]) == 12
+    assert exp.claims.equal_effort == ("ISMC slope-matched", "ISMC tuned")
+    assert exp.claims.equal_budget == ("AFISMC tuned", "ISMC tuned")
+    delays = sorted({c.actuator.delay_s for c in exp.study.cells})
+    assert delays == [0.0, 0.001, 0.002, 0.003]
+    assert {c.controller_params.believed_delay_s for c in exp.study.cells if c.controller == "ismc"} == {0.0}

@@ -68,9 +68,11 @@ def _interrupt(tmp_path, sig, after_s: float, duration: float):
     return p.returncode, out, tmp_path / "runs" / "long"
 
 
-@pytest.mark.parametrize("sig, code, after_s", [(signal.SIGINT, 130, 0.3), (signal.SIGTERM, 143, 0.3),
-                                                (signal.SIGINT, 130, 3.0), (signal.SIGTERM, 143, 3.0)],
-                         ids=["SIGINT-at-compile", "SIGTERM-at-compile", "SIGINT-mid-run", "SIGTERM-mid-run"])
+@pytest.mark.parametrize("sig, code, after_s", [
+    pytest.param(signal.SIGINT, 130, 0.3, id="SIGINT-at-compile"),
+    pytest.param(signal.SIGTERM, 143, 0.3, id="SIGTERM-at-compile"),
+    pytest.param(signal.SIGINT, 130, 3.0, id="SIGINT-mid-run"),
+    pytest.param(signal.SIGTERM, 143, 3.0, id="SIGTERM-mid-run", marks=pytest.mark.slow)])   # 30 s; one suffices
 def test_a_signal_at_any_moment_ends_cleanly(tmp_path, sig, code, after_s):
     rc, out, folder = _interrupt(tmp_path, sig, after_s, duration=300.0)
     name = signal.Signals(sig).name

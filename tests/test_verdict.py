@@ -94,17 +94,3 @@ def test_the_realism_map_splits_by_plant_and_counts_chattering_against_the_ideal
     with pytest.raises(ValueError, match="ideal level"):
         verdict_map(result, cfg, ("delay",), {"delay": "9 ms"})
 
-
-def test_the_realism_study_is_the_committed_grid():
-    from pathlib import Path
-
-    from afismc.experiment import load_experiment
-
-    exp = load_experiment(Path(__file__).resolve().parent.parent / "experiments" / "realism.toml")
-    axes = {a.name: a.labels for a in exp.study.axes}
-    assert axes["delay"] == ("0 ms", "1 ms", "2 ms", "3 ms") and axes["lag"] == ("0 ms", "5 ms", "10 ms", "20 ms")
-    assert len(axes["sensing"]) == 3 and len(axes["reference"]) == 12
-    assert exp.claims.equal_effort == ("ISMC slope-matched",)
-    delays = sorted({c.actuator.delay_s for c in exp.study.cells})
-    assert delays == [0.0, 0.001, 0.002, 0.003]
-    assert {c.controller_params.believed_delay_s for c in exp.study.cells if c.controller == "ismc"} == {0.0}

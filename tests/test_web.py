@@ -106,6 +106,7 @@ def _wait_for(browser: cdp.Browser, timeout_s: float) -> tuple[bytes, dict]:
     raise AssertionError(f"the recording was not drawn within {timeout_s:g} s; last regions: {stats}")
 
 
+@pytest.mark.slow          # a real browser drawing the run: about 100 s on 2 cores (make test-long)
 def test_view_web_shows_the_ramp_run_in_a_real_browser(ramp_run, tmp_path):
     proc = subprocess.Popen([AFISMC, "view", "--web", str(ramp_run)], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, env=dict(os.environ, COLUMNS="200"))

@@ -71,6 +71,7 @@ def test_the_wheel_carries_every_robot_and_experiment(wheel):
         assert f"afismc/experiments/{toml.name}" in names
 
 
+@pytest.mark.slow          # pip installs the wheel into a fresh venv (a minute); make wheel-check does it too
 def test_the_installed_wheel_runs_an_experiment_from_any_folder(installed, tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "NUMBA_CACHE_DIR")}
     env["XDG_CACHE_HOME"] = str(tmp_path / "cache")
@@ -102,6 +103,7 @@ def test_the_installed_wheel_runs_an_experiment_from_any_folder(installed, tmp_p
     assert not (pkg / "__pycache__").exists() or os.access(pkg / "__pycache__", os.W_OK)
 
 
+@pytest.mark.slow
 def test_provenance_of_an_installed_package_is_its_version(installed, tmp_path):
     # installed inside someone else's git repository: its commit is not afismc's
     subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)

@@ -515,6 +515,20 @@ def _fig(x, d=3):
     return "never" if x is None else f"{x:.{d}g}"
 
 
+def _design_by_reading(res: dict, rs: dict, pick: dict) -> list[str]:
+    """The design set's verdict under the best readings, the baseline and the 2019-literal one."""
+    lines = ["### AFISMC against ISMC on the design set, by reading", "",
+             "| reading | at or below / fair | wins / ties / losses | sign test p | calm | geo-mean RMS ratio "
+             "[95 % interval] | worst ratio |", "|---|---|---|---|---|---|---|"]
+    top = sorted(res["readings"], key=lambda r: (-r["design"]["wins"], r["reading"]))
+    for r in top[:8] + [rs["baseline"], rs["2019-literal"]]:
+        d, v = r["design"], r["design"]["verdict"]
+        lines.append(f"| `{r['reading']}`{' (default)' if r is pick else ''} | {d['wins']} / {d['fair']} | "
+                     f"{v['wins']} / {v['ties']} / {v['losses']} | {v['sign_test_p']:.2g} | {d['calm']} | "
+                     f"{verdict.short(v).split(', ', 1)[1]} | {_g(d['worst_rms_ratio'])} |")
+    return lines
+
+
 def readings_section(res: dict, runs_dir: Path, out_dir: Path) -> list[str]:
     """The open choices, the rule, its pick, the map and each claim's verdict by reading."""
     from afismc.studies.readings import AXES, RULE, axes_table
@@ -566,15 +580,7 @@ def readings_section(res: dict, runs_dir: Path, out_dir: Path) -> list[str]:
               "The map: one row per reading (► the default), its design-set win and calm shares, the log2 of its "
               "geometric-mean RMS ratio, its Table 4.1 score (worst |log2(ours / thesis)| over the four rows) and "
               "where Fig. 4.24's claim holds. Every figure: [`reports/readings.json`](readings.json).", ""]
-    lines += ["### AFISMC against ISMC on the design set, by reading", "",
-              "| reading | at or below / fair | wins / ties / losses | sign test p | calm | geo-mean RMS ratio "
-              "[95 % interval] | worst ratio |", "|---|---|---|---|---|---|---|"]
-    top = sorted(res["readings"], key=lambda r: (-r["design"]["wins"], r["reading"]))
-    for r in top[:8] + [rs["baseline"], rs["2019-literal"]]:
-        d, v = r["design"], r["design"]["verdict"]
-        lines.append(f"| `{r['reading']}`{' (default)' if r is pick else ''} | {d['wins']} / {d['fair']} | "
-                     f"{v['wins']} / {v['ties']} / {v['losses']} | {v['sign_test_p']:.2g} | {d['calm']} | "
-                     f"{verdict.short(v).split(', ', 1)[1]} | {_g(d['worst_rms_ratio'])} |")
+    lines += _design_by_reading(res, rs, pick)
     steps = list(pick["fig4_24"])
     hold_all = [r["reading"] for r in res["readings"] if r["fig4_24"] and all(r["fig4_24_holds"].values())]
     lines += ["", "### Fig. 4.24 by reading", "",

@@ -111,7 +111,7 @@ class TrackingEnv(gymnasium.Env):
                                    inp.ddq_des_rad_s2[k:k + 1])[0]
             a = law + a
         tau = saturate(a, self.torque_limit_nm)
-        q_true = run._true[0]
+        q_true = run.true_state[0]
         e = q_true - inp.q_des_rad[k]
         reward = -float(e @ e) - self.chattering_weight * float(np.abs(tau - self._last_tau).sum() if k else 0.0)
         self._last_tau = tau

@@ -76,6 +76,8 @@ class Run:
                                       if isinstance(ref, references.StepRef) else None)
                      if online else metrics.no_sums())
         self.k = 0                                  # ticks done
+        #: (q rad, dq rad/s) of the plant at the tick :meth:`measure` last read
+        self.true_state: tuple[np.ndarray, np.ndarray] = (np.empty(0), np.empty(0))
         plant.reset(*a.q0_dq0)
         self._law = ctrl.compiled() if ctrl.is_compiled() else None     # a numpy law: the Python tick
         self._view = plant.kernel_view()
@@ -135,10 +137,11 @@ class Run:
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
         """What the controller sees at tick ``self.k``: (q rad, dq rad/s) measured (the encoder's
         noise and quantization, the velocity as measured or estimated: :mod:`afismc.sim.realism`).
-        Call it once per tick, then :meth:`apply` (the estimator keeps the last angle)."""
+        Call it once per tick, then :meth:`apply` (the estimator keeps the last angle); the true
+        state of the tick is then :attr:`true_state`."""
         inp, plant, lp, ls = self.inputs, self.a.plant, self.loop, self.loop_state
         k, n = self.k, plant.n_joints
-        q, dq = self._true = (np.empty(n), np.empty(n))
+        q, dq = self.true_state = (np.empty(n), np.empty(n))
         plant.joint_state_into(q, dq)
         qm = q + inp.noise_q_rad[k] if inp.noise_q_rad.shape[0] else q.copy()
         if lp.q_resolution_rad > 0.0:
@@ -158,7 +161,7 @@ class Run:
         motors' gain and dynamics, the record and metrics, the physics step; then ``self.k`` + 1."""
         a, inp, rec = self.a, self.inputs, self.rec
         plant, ctrl = a.plant, a.controller
-        k, (q, dq) = self.k, self._true
+        k, (q, dq) = self.k, self.true_state
         lp, ls, S = self.loop, self.loop_state, plant.n_substeps
         applied = tau * inp.input_gain
         if not lp.plain:

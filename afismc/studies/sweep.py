@@ -342,13 +342,6 @@ def sweep_plan(name: str, defaults: dict, cases, raw_cases, data: dict, where: s
             raise ConfigError(f"{where}: sweep axis {a.name!r} would be the table column {column!r}, which is "
                               "taken or not a plain name; allowed: a name of letters, digits, '_' and '.' other than "
                               + ", ".join(RESERVED_AXES) + " and the metric names")
-    taken: dict[str, str] = {}
-    for a in axes:                            # two axes one column: a table no read could split
-        for col in dict.fromkeys((a.column, a.label_column)):
-            if col in taken:
-                raise ConfigError(f"{where}: sweep axes {taken[col]!r} and {a.name!r} would both be the table column "
-                                  f"{col!r}; allowed: axes whose columns differ (rename one)")
-            taken[col] = a.name
     n_cells = math.prod(len(a.labels) for a in axes)
     if n_cells > MAX_CELLS:
         raise ConfigError(f"{where}: the sweep's axes make {n_cells:.3g} cells ("
@@ -356,6 +349,13 @@ def sweep_plan(name: str, defaults: dict, cases, raw_cases, data: dict, where: s
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise ConfigError(f"{where}: sweep axis {dup[0]!r} is given twice (as a grid key and an axis, or twice)")
+    taken: dict[str, str] = {}
+    for a in axes:                            # two axes one column: a table no read could split
+        for col in dict.fromkeys((a.column, a.label_column)):
+            if col in taken:
+                raise ConfigError(f"{where}: sweep axes {taken[col]!r} and {a.name!r} would both be the table column "
+                                  f"{col!r}; allowed: axes whose columns differ (rename one)")
+            taken[col] = a.name
     for a in axes:
         if len(set(a.labels)) != len(a.labels):
             raise ConfigError(f"{where}: sweep axis {a.name!r} has two levels with the same label")

@@ -105,6 +105,42 @@ def tuning_from_dict(data: dict, where: str) -> TuningConfig:
     return dataclasses.replace(cfg, reference=ref_cfg)
 
 
+def tuning_table(data: dict, where: str, case_names: list[str], path: Path, load) -> tuple[TuningConfig, tuple]:
+    """A file's ``[tuning]`` table, its cases checked against the file's (``case_names``), and the
+    cells of its tuning set (loaded with ``load``, the experiment loader; () without one)."""
+    cfg = tuning_from_dict(data, where)
+    for name in cfg.cases:
+        if name not in case_names:
+            raise ConfigError(f"{where}: key 'tuning.cases' names {name!r}, not a case; allowed: "
+                              + ", ".join(repr(n) for n in case_names))
+    return cfg, (tuning_set_cells(path, cfg.tuning_set, where, load) if cfg.tuning_set else ())
+
+
+_LOADING_SETS: set[Path] = set()
+
+
+def tuning_set_cells(path: Path, name: str, where: str, load) -> tuple[CaseConfig, ...]:
+    """The cells of the sweep ``tuning.tuning_set`` names (relative to the file ``path``), loaded
+    with ``load`` (the experiment loader); refused naming the key when it is missing, not a sweep,
+    or leads back to a file being loaded."""
+    target = (Path(path).parent / name).resolve()
+    if not target.is_file():
+        raise ConfigError(f"{where}: key 'tuning.tuning_set' = {name!r}: no such file {Path(path).parent / name}; "
+                          "allowed: a sweep experiment file, relative to this one")
+    if target in _LOADING_SETS or target == Path(path).resolve():
+        raise ConfigError(f"{where}: key 'tuning.tuning_set' = {name!r} leads back to a file being loaded; "
+                          "allowed: a sweep that is not itself tuned on this file")
+    _LOADING_SETS.add(target)
+    try:
+        tset = load(target)
+    finally:
+        _LOADING_SETS.discard(target)
+    if tset.study is None or tset.study.kind != "sweep":
+        raise ConfigError(f"{where}: key 'tuning.tuning_set' = {name!r} is not a sweep; allowed: an experiment "
+                          "file with a [sweep]")
+    return tuple(tset.study.cells)
+
+
 def _get(params, name: str):
     return dict(params.values)[name] if isinstance(params, LawParams) else getattr(params, name)
 
@@ -540,15 +576,7 @@ def tune_experiment(exp, cfg: TuningConfig, out_root: Path = Path("runs"), progr
     path = Path(out_root) / exp.name
     path.mkdir(parents=True, exist_ok=True)
     results = []
-    cells: tuple = ()
-    if cfg.tuning_set:
-        from afismc.experiment import load_experiment
-
-        tset = load_experiment(Path(exp.path).parent / cfg.tuning_set)
-        if tset.study is None or tset.study.kind != "sweep":
-            raise ConfigError(f"{exp.path}: key 'tuning.tuning_set' = {cfg.tuning_set!r} is not a sweep; allowed: an "
-                              "experiment file with a [sweep]")
-        cells = tuple(tset.study.cells)
+    cells: tuple = tuple(exp.tuning_set) if cfg.tuning_set else ()     # loaded with the file
     for c in chosen:
         r = tune_case(c, cfg, progress, journal_dir=path / "tuning", tuning_set=cells)
         r.pop("study", None)
