@@ -179,7 +179,7 @@ def summary_section(res: dict, claims: dict, design: dict, realism: dict, realis
         calls = [rc.call(r["verdict"][b]) for r in realism_rows]
         lines.append(f"  {rc.pair_label(b)}: the first better on {calls.count('better')}, worse on "
                      f"{calls.count('worse')}, not separated on {calls.count('not separated')};")
-    calm = {law: sum(r["calm"][law] for r in realism_rows) for law in realism_rows[0]["calm"]}
+    calm = {law: sum(r["calm"][law] is True for r in realism_rows) for law in realism_rows[0]["calm"]}
     lines += ["  calm (chattering nowhere above 10 × its ideal-plant own) on " +
               ", ".join(f"{n} plants for {law}" for law, n in calm.items()) + ".", ""]
     return lines

@@ -208,7 +208,7 @@ def realism_section(res: dict, rows: list[dict], out_dir: Path) -> list[str]:
     laws = list(rows[0]["median_chattering_nm_per_s"])
     realism_figure(rows, bases, out_dir / "realism_map.png")
     calls = {b: [_call(r["verdict"][b]) for r in rows] for b in bases}
-    calm = {law: sum(r["calm"][law] for r in rows) for law in laws}
+    calm = {law: sum(r["calm"][law] is True for r in rows) for law in laws}
     lines = ["## The verdicts on a plant with a real loop: delay, motor lag, quantized sensing", "",
              "`experiments/realism.toml`, committed with its verdict criteria before its first run: ISMC, AFISMC "
              "and the slope-matched ISMC (and, added after the first run, ISMC and AFISMC each tuned on the design "

@@ -216,7 +216,8 @@ def verdict_map(result: dict, cfg: ClaimsConfig, along: tuple[str, ...], ideal: 
       the tuned baseline), N m/s;
     * ``chatters``: per law, in how many of them it *chatters*: its chattering exceeds
       ``chatter_factor`` x its own in the same cell of the ``ideal`` combination (``along`` axis ->
-      level, the plant without the added dynamics); ``calm``: per law, whether it chatters in none.
+      level, the plant without the added dynamics); ``calm``: per law, whether it chatters in none
+      (None without a fair cell).
     """
     for a in along:
         if a not in result["axes"] or ideal.get(a) not in result["axes"][a]:
@@ -267,7 +268,7 @@ def verdict_map(result: dict, cfg: ClaimsConfig, along: tuple[str, ...], ideal: 
                 own = ((ref or {}).get("by_controller", {}).get(law) or {}).get("chattering_nm_per_s")
                 n += own is not None and c["by_controller"][law]["chattering_nm_per_s"] > chatter_factor * own
             row["chatters"][law] = n
-            row["calm"][law] = n == 0
+            row["calm"][law] = n == 0 if ran else None           # no fair cell: no verdict
         rows.append(row)
     return rows
 
