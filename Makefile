@@ -21,11 +21,11 @@ $(STAMP): pyproject.toml
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
-	$(BIN)/python -m pytest -q -n 2
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
 # the fast, wide part: configs, the controllers' oracles, one run per robot, the CLI's refusals (< 1 min)
 test-quick: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 -m quick
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup -m quick
 
 # the Sphinx site, warnings as errors
 docs: $(STAMP)

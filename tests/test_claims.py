@@ -23,6 +23,9 @@ from afismc.experiment import load_experiment
 from afismc.studies.claims import analyse
 from afismc.studies.study import run_study
 
+# its module fixtures are built once, on one xdist worker (make test: --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("claims")
+
 ROOT = Path(__file__).resolve().parent.parent
 REPORTED = json.loads((ROOT / "reports" / "claims.json").read_text())
 

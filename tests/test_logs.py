@@ -22,6 +22,9 @@ from afismc.sim.case import case_from_dict
 from afismc.sim.plant import Plant
 from afismc.sim.simulate import run_case
 
+# its module fixtures are built once, on one xdist worker (make test: --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("logs")
+
 ROOT = Path(__file__).resolve().parents[1]
 RERUN = rerun_executable()
 

@@ -17,6 +17,9 @@ from afismc.experiment import load_experiment
 from afismc.studies import table as tbl
 from afismc.studies.study import run_study
 
+# its module fixtures are built once, on one xdist worker (make test: --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("ray")
+
 ray = pytest.importorskip("ray")
 
 SWEEP = """

@@ -23,6 +23,9 @@ from afismc.config import to_dict
 from afismc.controllers.afismc import READING_BASELINE, READING_DEFAULT, AFISMCConfig
 from afismc.studies import readings as rd
 
+# its module fixtures are built once, on one xdist worker (make test: --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("readings")
+
 ROOT = Path(__file__).resolve().parent.parent
 REPORTED = json.loads((ROOT / "reports" / "readings.json").read_text())
 BY_READING = {r["reading"]: r for r in REPORTED["readings"]}

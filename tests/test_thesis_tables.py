@@ -7,6 +7,9 @@ import pytest
 
 from afismc.experiment import load_experiment, run_experiment
 
+# its module fixtures are built once, on one xdist worker (make test: --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("thesis_tables")
+
 EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
 
 

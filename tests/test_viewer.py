@@ -18,6 +18,9 @@ from afismc.errors import ConfigError, RecordError
 from afismc.sim.simulate import run_batch, run_case
 from afismc.studies.sweep import StudyPlan
 
+# its module fixtures are built once, on one xdist worker (make test: --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("viewer")
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -19,6 +19,9 @@ from pathlib import Path
 import pytest
 from helpers import ROOT
 
+# its module fixtures are built once, on one xdist worker (make test: --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("wheel")
+
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
