@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import shutil
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -89,7 +88,9 @@ def convert(text: str, commit: str) -> str:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--check", action="store_true", help="exit 1 if models/menagerie_ur5e differs from the source")
+    p.add_argument("--out", type=Path, default=OUT, help="the folder written (default: models/menagerie_ur5e)")
     args = p.parse_args(argv)
+    out_dir = args.out
     src, commit = _source()
     text = src.read_text()
     digest = hashlib.sha256(text.encode()).hexdigest()
@@ -100,18 +101,18 @@ def main(argv=None) -> int:
     out = convert(text, commit)
     licence = (src.parent / "LICENSE").read_text()
     if args.check:
-        same = ((OUT / "ur5e.xml").is_file() and (OUT / "ur5e.xml").read_text() == out
-                and (OUT / "LICENSE").is_file() and (OUT / "LICENSE").read_text() == licence)
+        same = ((out_dir / "ur5e.xml").is_file() and (out_dir / "ur5e.xml").read_text() == out
+                and (out_dir / "LICENSE").is_file() and (out_dir / "LICENSE").read_text() == licence)
         print("menagerie_ur5e: " + ("models/menagerie_ur5e is the source's conversion" if same
                                     else "models/menagerie_ur5e differs from the source's conversion"))
         return 0 if same else 1
     sys.path.insert(0, str(ROOT))
     from afismc.files import write_text
 
-    OUT.mkdir(parents=True, exist_ok=True)
-    write_text(OUT / "ur5e.xml", out)
-    shutil.copyfile(src.parent / "LICENSE", OUT / "LICENSE")
-    print(f"menagerie_ur5e: wrote {OUT / 'ur5e.xml'} and its LICENSE")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_text(out_dir / "ur5e.xml", out)
+    write_text(out_dir / "LICENSE", licence)    # a rename: a planted link is replaced, never written through
+    print(f"menagerie_ur5e: wrote {out_dir / 'ur5e.xml'} and its LICENSE")
     return 0
 
 

@@ -404,3 +404,18 @@ def test_scales_act_on_the_compiled_masses_and_on_bodies_welded_to_a_link(tmp_pa
     assert np.allclose(heavy.body_mass[1:], 3.0 * nominal.body_mass[1:], rtol=1e-12)
     assert np.allclose(heavy.body_inertia[1:], 2.0 * nominal.body_inertia[1:], rtol=1e-12)
     assert nominal.body_mass[1:].tolist() == pytest.approx([1.0, 2.0])
+
+
+def test_the_converter_writes_through_no_planted_link(tmp_path):
+    """Issue 30, item 4: a LICENSE link planted in the converter's output folder is replaced by
+    the file, and what it pointed at is left alone."""
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "LICENSE").symlink_to(victim)
+    r = subprocess.run([sys.executable, str(ROOT / "scripts" / "menagerie_ur5e.py"), "--out", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert victim.read_text() == "keep me"
+    assert not (out / "LICENSE").is_symlink() and "ROS Industrial" in (out / "LICENSE").read_text()
