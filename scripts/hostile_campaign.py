@@ -131,6 +131,37 @@ run("MJCF missing", ["run", f("nofile.toml", BASE + '[defaults.plant]\nmjcf = "g
 f("broken.xml", "<mujoco><worldbody><body>")
 run("MJCF not XML", ["run", f("broken.toml", BASE + '[defaults.plant]\nmjcf = "broken.xml"\n')], 2)
 run("planar circle on PUMA", ["run", f("pumac.toml", (BASE + '[defaults.plant]\nmodel = "puma560"\n[defaults.reference]\nkind = "circle"\n').replace('controller = "ismc"', 'controller = "ctc"\nbelief = "nominal"'))], 2)
+# --- this round's surfaces: files by contents, signal names, columns, tuning sets, the saturated mark
+arm = (Path(__file__).resolve().parent.parent / "models" / "planar3.xml").read_text()
+f("arm.xml", arm)
+fp = BASE + '[defaults.plant]\nmjcf = "arm.xml"\n[defaults.uncertainty]\nnoise_q_rad = 1e-4\n[montecarlo]\nruns = 2\n'
+run("study of a user's arm", ["run", f("fp.toml", fp), "--out", "runs"], 0)
+(W / "arm.xml").write_text(arm.replace('mass="1"', 'mass="2"', 1))
+run("arm edited, resume", ["run", "fp.toml", "--out", "runs"], 2, check=lambda o: "arm.xml" in o)
+run("arm edited, grow", ["run", f("fp.toml", fp.replace("runs = 2", "runs = 4")), "--out", "runs"], 2,
+    check=lambda o: "arm.xml" in o)
+f("sig.py", "import numpy as np\nclass L:\n    SIGNALS = {'a b': 'N m'}\n    def __init__(self, p, c): pass\n"
+  "    def reset(self, b): self.signals = {}\n    def __call__(self, q, *a): return 0 * q\n")
+run("SIGNALS named 'a b'", ["run", f("sig.toml", BASE.replace('"ismc"', '"sig.py:L"'))], 2, check=lambda o: "SIGNALS" in o)
+f("shp.py", "import numpy as np\nclass L:\n    SIGNALS = {'x': 'N m'}\n    def __init__(self, p, c): pass\n"
+  "    def reset(self, b): self.signals = {}\n    def __call__(self, q, *a):\n        self.signals['x'] = 'str'\n"
+  "        return 0 * q\n")
+run("a signal that is a string", ["run", f("shp.toml", BASE.replace('"ismc"', '"shp.py:L"'))], 2)
+f("huge.py", "import numpy as np\nclass L:\n    PARAMS = {'k': 1.0}\n    TUNABLE = {'k': (-1e308, 1e308, 'linear')}\n"
+  "    def __init__(self, p, c): pass\n    def reset(self, b): pass\n    def __call__(self, q, *a): return 0 * q\n")
+run("TUNABLE (-1e308, 1e308)", ["tune", f("huge.toml", tune.replace('"pid"', '"huge.py:L"'))], 2)
+run("grid and axis one column", ["run", f("col.toml", SW + '[sweep.grid]\n"uncertainty.param_delta" = [0.0, 0.1]\n'
+    '[[sweep.axes]]\nname = "uncertainty__param_delta"\n[[sweep.axes.levels]]\nlabel = "a"\n')], 2,
+    check=lambda o: "table column" in o)
+run("tuning set missing", ["tune", f("ts.toml", BASE + '[tuning]\ncases = ["c"]\ntuning_set = "nope.toml"\n')], 2)
+run("tuning set naming itself", ["tune", f("ts2.toml", BASE + '[tuning]\ncases = ["c"]\ntuning_set = "ts2.toml"\n')], 2)
+run("tuning set and reference", ["tune", f("ts3.toml", BASE + '[tuning]\ncases = ["c"]\ntuning_set = "mc.toml"\n'
+    'reference = {kind = "ramp"}\n')], 2)
+run("tuning set not a sweep", ["tune", f("ts4.toml", BASE + '[tuning]\ncases = ["c"]\ntuning_set = "short.toml"\n')], 2)
+run("a saturating case is not 'ok'", ["run", f("sat.toml", BASE + '[defaults.reference]\nkind = "step"\nheight_rad = [1.5]\n'),
+    "--out", "runs"], 0, check=lambda o: "SATURATED" in o)
+run("phi_rule unknown", ["run", f("phi.toml", BASE + '[defaults.controller_params.ismc]\nphi_rule = "magic"\n')], 2,
+    check=lambda o: "per_joint" in o)
 ok = sum(r[3] for r in results)
 for r in results:
     print(("PASS " if r[3] else "FAIL ") + f"{r[0]}: exit {r[1]} (expected {r[2]}), {r[4]} s: {r[5]}")
