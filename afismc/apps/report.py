@@ -178,10 +178,18 @@ def summary_section(res: dict, claims: dict, design: dict, realism: dict, realis
     for b in bases:
         calls = [rc.call(r["verdict"][b]) for r in realism_rows]
         lines.append(f"  {rc.pair_label(b)}: the first better on {calls.count('better')}, worse on "
-                     f"{calls.count('worse')}, not separated on {calls.count('not separated')};")
+                     f"{calls.count('worse')}, not separated on {calls.count('not separated')}, no verdict on "
+                     f"{calls.count('—')} (too few fair cells);")
     calm = {law: sum(r["calm"][law] is True for r in realism_rows) for law in realism_rows[0]["calm"]}
+    unfair = rc.unfair_cells(realism, list(calm))
+    tuned = realism["config"]["equal_budget"]
+    lost = bool(tuned) and all(unfair[law][0] > unfair[law][1] / 2 for law in tuned)
     lines += ["  calm (chattering nowhere above 10 × its ideal-plant own) on " +
-              ", ".join(f"{n} plants for {law}" for law, n in calm.items()) + ".", ""]
+              ", ".join(f"{n} plants for {law}" for law, n in calm.items()) + "; once the loop has a delay or a "
+              "lag, unfair cells (saturating above 5 % or diverged): "
+              + ", ".join(f"{law} {n} of {m}" for law, (n, m) in unfair.items()) + "."
+              + (" The tuned pair's gains, fitted on the ideal plant, saturate the motors in most cells of a real "
+                 "loop: on it they are no baseline." if lost else ""), ""]
     return lines
 
 

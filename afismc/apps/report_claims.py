@@ -221,7 +221,11 @@ def realism_section(res: dict, rows: list[dict], out_dir: Path) -> list[str]:
              "cell when its chattering exceeds 10 × its own on the ideal plant in that cell.", ""]
     for b in bases:
         lines.append(f"- {pair_label(b)}: better on {calls[b].count('**better**')} of {len(rows)} plants, worse "
-                     f"on {calls[b].count('**worse**')}, not separated on {calls[b].count('not separated')}.")
+                     f"on {calls[b].count('**worse**')}, not separated on {calls[b].count('not separated')}, no "
+                     f"verdict on {calls[b].count('—')} (fair cells on fewer than two references).")
+    unfair = unfair_cells(res, laws)
+    lines.append("- Unfair cells (a motor at its limit more than 5 % of the time, or diverged) on the plants with "
+                 "a delay or a lag: " + ", ".join(f"{law} {n} of {m}" for law, (n, m) in unfair.items()) + ".")
     lines += [f"- Calm (chatters in no fair cell): {', '.join(f'{law} on {calm[law]}' for law in laws)} of "
               f"{len(rows)} plants.", "",
               "![realism map](realism_map.png)", "",
@@ -236,6 +240,19 @@ def realism_section(res: dict, rows: list[dict], out_dir: Path) -> list[str]:
                      + " | " + " / ".join(_g(r["median_chattering_nm_per_s"][law]) for law in laws)
                      + " | " + " / ".join(str(r["chatters"][law]) for law in laws) + " |")
     return lines + [""]
+
+
+def unfair_cells(res: dict, laws: list[str]) -> dict[str, tuple[int, int]]:
+    """Per law, (cells saturated above 5 % or diverged, cells) on the plants with a delay or a lag."""
+    out = {}
+    real = [c for c in res["cells"] if not c["duplicate_of"]
+            and (c["levels"]["delay"], c["levels"]["lag"]) != (REALISM_IDEAL["delay"], REALISM_IDEAL["lag"])]
+    for law in laws:
+        ms = [c["by_controller"].get(law) for c in real]
+        bad = sum(m is not None and (not m["ok"] or (m["saturation_fraction"] or 0.0) > res["config"]["max_saturation"])
+                  for m in ms)
+        out[law] = (bad, sum(m is not None for m in ms))
+    return out
 
 
 def pair_label(key: str) -> str:
