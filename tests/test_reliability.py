@@ -355,7 +355,10 @@ def _journal_states(path: Path) -> dict:
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
 
-    study = optuna.load_study(study_name="pid", storage=JournalStorage(JournalFileBackend(str(path))))
+    try:
+        study = optuna.load_study(study_name="pid", storage=JournalStorage(JournalFileBackend(str(path))))
+    except KeyError:              # the journal exists, its study's record not yet: no trial either
+        return {}
     states: dict = {}
     for t in study.get_trials(deepcopy=False):
         states[t.state.name] = states.get(t.state.name, 0) + 1
