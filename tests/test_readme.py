@@ -76,3 +76,16 @@ def test_the_readme_is_short_and_copies_no_measured_figure():
     assert len(text.splitlines()) <= 60
     assert "make test" in text and "make experiment NAME=ramp" in text and "](reports/" in text
     assert not re.search(r"\d+(\.\d+)? ?(s|ms|µs|us|MB|min|minutes|x|×)\b", text), "a measured figure in README"
+
+
+def test_the_readmes_verdicts_are_the_reports():
+    """The three claims-matrix verdicts the README quotes are reports/claims.json's, as the report
+    states them (make report rewrites both; a stale README fails here)."""
+    import json
+
+    from afismc.studies.verdict import short
+
+    text = " ".join(docs_page("README.md").split())
+    verdicts = json.loads((ROOT / "reports" / "claims.json").read_text())["counts"]["verdict"]
+    for pair in ("AFISMC vs ISMC", "AFISMC vs ISMC slope-matched", "AFISMC tuned vs ISMC tuned"):
+        assert short(verdicts[pair]) in text, pair
