@@ -61,3 +61,31 @@ def test_the_report_check_names_what_changed(tmp_path, monkeypatch):
     (out / report.INPUTS_FILE).write_text(json.dumps({"inputs": edited | {"models/gone.xml": "1" * 64}}))
     assert report.check_report(out) == ["afismc/plots.py (edited)", "experiments/ramp.toml (new)",
                                         "models/gone.xml (removed)"]
+
+
+def _row(name, rms, sat=0.0, ok=True, **step):
+    from types import SimpleNamespace
+    return SimpleNamespace(case=SimpleNamespace(name=name), ok=ok,
+                           metrics={"rms_rad": rms, "saturation_fraction": sat, **step})
+
+
+def test_table_4_1_orderings_against_a_baseline_apply_the_tie_band_floor_and_saturation_rule():
+    rows = {}
+    for sfx, (a, b, sat) in {"": (2e-4, 3e-4, 0.0), "+20%": (3e-4, 3.01e-4, 0.0),
+                             " (as printed)": (4e-4, 2e-4, 0.0), "+20% (as printed)": (1e-4, 2e-4, 0.06)}.items():
+        rows[f"X{sfx}"] = _row(f"X{sfx}", a)
+        rows[f"Y{sfx}"] = _row(f"Y{sfx}", b, sat)
+    got = report.orderings(rows, ("X", "Y"))
+    assert [o for _, o, _ in got] == ["win", "tie", "loss", "no verdict"]
+    assert "Y+20% (as printed) saturated" in got[3][2]
+    rows["X"] = _row("X", 2e-6)
+    rows["Y"] = _row("Y", 9e-6)
+    assert report.orderings(rows, ("X", "Y"))[0][1] == "tie"        # both below the resolution floor
+    assert report._wtl(["win", "tie", "no verdict"]) == "1 / 1 / 0 (1 no verdict)"
+
+
+def test_fig_4_24_outcomes_per_joint_skip_missing_and_have_no_floor():
+    m = {"rise_time_s": [0.1, None], "settling_time_s": [0.2, 0.3], "undershoot_pct": [1e-7, 5.0]}
+    n = {"rise_time_s": [0.2, 0.1], "settling_time_s": [0.2, 0.2], "undershoot_pct": [2e-7, 5.01]}
+    rows = {"A": _row("A", 0.0, **m), "B": _row("B", 0.0, **n)}
+    assert report.step_outcomes(rows, ("A", "B")) == ["win", "tie", "loss", "win", "tie"]

@@ -136,3 +136,34 @@ def test_the_tuned_levels_of_the_claims_matrix_are_what_the_tuning_gives(tmp_pat
             p = cells.cells[i].controller_params
             for key, value in got[case].items():
                 assert getattr(p, key) == pytest.approx(tuple(value), rel=1e-5), (name, label, key)
+
+
+def test_every_experiment_carrying_the_tuned_pair_carries_the_claims_matrix_numbers():
+    """The tuned pair is one parameter set: every file that names it (a study's controller level or
+    a case) holds claims.toml's gains (the slow test above ties those to the tuning itself)."""
+    import tomllib
+
+    root = Path(__file__).resolve().parent.parent / "experiments"
+
+    def tuned(path):
+        data = tomllib.loads(path.read_text())
+        levels = [lv for ax in data.get("sweep", {}).get("axes", []) if ax["name"] == "controller"
+                  for lv in ax["levels"]]
+        named = [(lv["label"], lv.get("controller_params", {})) for lv in levels]
+        named += [(c["name"].split("+")[0].split(" (")[0].replace("AFISM ", "AFISMC ").replace("ISM ", "ISMC "),
+                   c.get("controller_params", {})) for c in data.get("cases", [])]
+        return [(label, p) for label, p in named if label in ("ISMC tuned", "AFISMC tuned")]
+
+    want = dict(tuned(root / "claims.toml"))
+    assert set(want) == {"ISMC tuned", "AFISMC tuned"}
+    files = set()
+    for path in sorted(root.glob("*.toml")):
+        for label, p in tuned(path):
+            w = want[label]
+            assert (p["kp_per_s"], p["ki_per_s2"]) == (w["kp_per_s"], w["ki_per_s2"]), (path.name, label)
+            # one Gamma for every joint; the six-joint UR5e keeps its file's wrist ratio (x 1/5)
+            g = [w["gamma_nm"][0]] * 3 + [round(w["gamma_nm"][0] / 5, 4)] * 3
+            assert p["gamma_nm"] == (g if path.name == "heldout_ur5e.toml" else w["gamma_nm"]), (path.name, label)
+            files.add(path.name)
+    assert files >= {"claims.toml", "design_set.toml", "realism.toml", "heldout.toml", "heldout_puma560.toml",
+                     "heldout_ur5e.toml", "table4_1_equal_effort.toml", "step_compare_equal_effort.toml"}

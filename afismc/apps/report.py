@@ -18,12 +18,13 @@ from afismc.config import to_dict
 from afismc.errors import ConfigError
 from afismc.experiment import experiment_from_data, load_experiment, run_experiment, safe_name
 from afismc.files import strict_json, write_text
+from afismc.sim.metrics import run_status
 from afismc.sim.simulate import run_batch
 from afismc.studies import verdict
 from afismc.studies.tuning import toml_snippet, tune_experiment
 
-EXPERIMENTS = ("table4_1", "table4_1_thesis_setup", "itae", "step_compare", "baselines", "puma560",
-               "puma560_compare")
+EXPERIMENTS = ("table4_1", "table4_1_equal_effort", "table4_1_thesis_setup", "itae", "step_compare",
+               "step_compare_equal_effort", "baselines", "puma560", "puma560_compare")
 MC_RUNS = 200          # runs per controller in the report's paired Monte Carlo (the file says 1000)
 
 
@@ -88,13 +89,13 @@ def write_report(experiments_dir: Path | None = None, runs_dir: Path = Path("run
              "picked the default, and each verdict under the readings that reverse it), \"+20 %\" = link masses "
              "and inertias × 1.2 and motors delivering 20 % less than commanded, control period 1 ms, RK4 at "
              "1 ms, torque limit 50 N·m per joint, the same reference for every row.", ""]
-    lines += table41_section(res["table4_1"], runs_dir, out_dir)
+    lines += table41_section(res["table4_1"], res["table4_1_equal_effort"], runs_dir, out_dir)
     if progress is not None:
         progress("table4_1_search")
     lines += rc.table41_section(rc.run_readings(experiments_dir, runs_dir, "table4_1_search"),
                                 res["table4_1_thesis_setup"])
     lines += itae_section(res["itae"])
-    lines += step_section(res["step_compare"], out_dir)
+    lines += step_section(res["step_compare"], res["step_compare_equal_effort"], out_dir)
     lines += baselines_section(res["baselines"])
     if progress is not None:
         progress("claims")
@@ -135,13 +136,9 @@ def write_report(experiments_dir: Path | None = None, runs_dir: Path = Path("run
 def summary_section(res: dict, claims: dict, design: dict, realism: dict, realism_rows: list[dict],
                     heldout: dict) -> list[str]:
     """The report's verdicts at the top, each with its plant, its baseline and its statistics."""
-    t41 = res["table4_1"]
-    outs = [verdict.outcome(t41[f"AFISM{u}{p}"].metrics["rms_rad"], t41[f"ISM{u}{p}"].metrics["rms_rad"])
-            for p in ("", " (as printed)") for u in ("", "+20%")]
-    st = res["step_compare"]
-    step = [verdict.outcome(st["AFISM"].metrics[k][j], st["ISM"].metrics[k][j], floor=0.0)
-            for k in ("rise_time_s", "settling_time_s", "undershoot_pct") for j in range(3)
-            if st["AFISM"].metrics[k][j] is not None and st["ISM"].metrics[k][j] is not None]
+    t41, st = res["table4_1"] | res["table4_1_equal_effort"], res["step_compare"] | res["step_compare_equal_effort"]
+    t41_by = "; ".join(f"{a} against {b} {_wtl([o for _, o, _ in orderings(t41, (a, b))])}" for a, b in ORDERING_PAIRS)
+    step_by = "; ".join(f"{a} against {b} {_wtl(step_outcomes(st, (a, b)))}" for a, b in ORDERING_PAIRS)
     cv, dv = claims["default"]["counts"]["verdict"], design["default"]["counts"]["verdict"]
     bases = list(realism_rows[0]["verdict"])
     lines = ["## Summary: each verdict, its plant, its baseline", "",
@@ -152,14 +149,14 @@ def summary_section(res: dict, claims: dict, design: dict, realism: dict, realis
              f"it is judged on. A tie: within {verdict.TIE_BAND:.0%}, or both "
              f"RMS errors below {verdict.RESOLUTION_FLOOR_RAD:g} rad. Ratios are geometric means AFISMC / baseline "
              "with 95 % bootstrap intervals over whole references. The default reading throughout.", "",
-             f"- **Table 4.1's four orderings** (ideal plant, its setup, against ISMC, one run each): AFISM wins "
-             f"{outs.count('win')}, ties {outs.count('tie')}, loses {outs.count('loss')}. A tie here is two hold "
-             "residues below the floor or within 1 %: not evidence of an ordering.",
-             f"- **Fig. 4.24's step** (ideal plant, against ISMC, one run): of {len(step)} rise, settling and "
-             f"undershoot comparisons AFISM wins {step.count('win')}, ties {step.count('tie')}, loses "
-             f"{step.count('loss')}.",
+             f"- **Table 4.1's four orderings** (ideal plant, its setup, one run each; wins / ties / losses): "
+             f"{t41_by}. A tie here is two hold residues below the floor or within 1 %: not evidence of an "
+             "ordering; no verdict: a law saturated the motors.",
+             f"- **Fig. 4.24's step** (ideal plant, one run; rise, settling and undershoot on each joint): {step_by}.",
              f"- **PUMA 560 comparison** (ideal plant, wrist welded, AFISMC and ISMC each tuned with the same "
-             f"Optuna budget, one run): {puma_outcome(res['puma560_compare'])}.",
+             f"Optuna budget, one run): against ISMC {puma_outcome(res['puma560_compare'])}, against the "
+             f"slope-matched ISMC {puma_outcome(res['puma560_compare'], 'ISMC slope-matched')}"
+             + (" (all three errors below the floor)." if _below_floor(res["puma560_compare"]) else "."),
              "- **Claims matrix** (ideal plant, work nobody tuned on): "
              f"{verdict.sentence(cv['AFISMC vs ISMC'], 'AFISMC', 'ISMC')}.",
              f"  {verdict.sentence(cv['AFISMC vs ISMC slope-matched'], 'AFISMC', 'the slope-matched ISMC')}.",
@@ -172,7 +169,8 @@ def summary_section(res: dict, claims: dict, design: dict, realism: dict, realis
              "tuned here, so this one is in-sample).",
              "- **Held-out set** (ideal plant, committed before it ran, run once): "
              + "; ".join(f"{name}: against " + ", against ".join(
-                 f"{v['baseline']} {verdict.short(v)} ({rc.call(v)})"
+                 f"{v['baseline']}{'' if v['subject'] == 'AFISMC' else ' (' + v['subject'] + ')'} "
+                 f"{verdict.short(v)} ({rc.call(v)})"
                  for v in heldout[name]["counts"]["verdict"].values()) for name, _ in rc.HELDOUT) + ".",
              f"- **Realism map** ({len(realism_rows)} plants: delay × motor lag × sensing, +20 %, nothing believed):"]
     for b in bases:
@@ -193,8 +191,9 @@ def summary_section(res: dict, claims: dict, design: dict, realism: dict, realis
     return lines
 
 
-def table41_section(t41: dict, runs_dir: Path, out_dir: Path) -> list[str]:
-    """Table 4.1 beside the thesis, and its claims."""
+def table41_section(t41: dict, t41e: dict, runs_dir: Path, out_dir: Path) -> list[str]:
+    """Table 4.1 beside the thesis, and its claims against the thesis-gain ISMC and each
+    equal-effort baseline (``t41e``: experiments/table4_1_equal_effort.toml)."""
     lines = ["## Table 4.1: RMS tracking error", "",
               "| case | belief | ours (rad) | thesis (rad) | ours / thesis | max abs e (rad) |",
               "|---|---|---|---|---|---|"]
@@ -222,8 +221,25 @@ def table41_section(t41: dict, runs_dir: Path, out_dir: Path) -> list[str]:
               "and the search above give other readings' rows, several far above the thesis's figures. On "
               "the exact (corrected) belief the nominal computed-torque part cancels the plant to ~1e-15, so "
               "what remains is the zero-order hold and the uncertainty.", ""]
+    lines += equal_effort_table(t41 | t41e)
     shutil.copy(runs_dir / "table4_1" / "compare.png", out_dir / "table4_1_errors.png")
     return lines + ["![Table 4.1 tracking errors](table4_1_errors.png)", ""]
+
+
+def equal_effort_table(rows: dict) -> list[str]:
+    """Table 4.1's four orderings against each baseline (:data:`ORDERING_PAIRS`)."""
+    setups = [s for s, _, _ in orderings(rows, ORDERING_PAIRS[0])]
+    lines = ["The same four orderings against each baseline (`experiments/table4_1_equal_effort.toml`: the "
+             "slope-matched ISMC, φ = 0.25 / 1.70 rad/s, and the pair tuned once on the design set with one "
+             "Optuna budget each; nothing tuned on this setup), one run each, the same rule; a pair where either "
+             "law saturates the motors more than 5 % of the time has no verdict:", "",
+             "| ordering | " + " | ".join(setups) + " | wins / ties / losses |",
+             "|---|" + "---|" * (len(setups) + 1)]
+    for pair in ORDERING_PAIRS:
+        outs = orderings(rows, pair)
+        lines.append(f"| {pair[0]} < {pair[1]} | " + " | ".join(f"{o} ({why})" for _, o, why in outs)
+                     + f" | {_wtl([o for _, o, _ in outs])} |")
+    return lines + [""]
 
 
 def itae_section(it: dict) -> list[str]:
@@ -235,8 +251,9 @@ def itae_section(it: dict) -> list[str]:
                     "its reference or duration.", ""]
 
 
-def step_section(st: dict, out_dir: Path) -> list[str]:
-    """Fig. 4.24's claim on the step, per joint."""
+def step_section(st: dict, ste: dict, out_dir: Path) -> list[str]:
+    """Fig. 4.24's claim on the step, per joint, against the thesis-gain ISMC and each
+    equal-effort baseline (``ste``: experiments/step_compare_equal_effort.toml)."""
     lines = ["## Fig. 4.24: step response, AFISMC vs ISMC", "",
               "Under the default reading: a 0.1 rad step on every joint at once, at t = 0 from rest (a 0.5 rad step "
               "saturates both). The thesis's Figs. 4.17–4.19 step one link at a time and Fig. 4.24 gives no height "
@@ -258,7 +275,17 @@ def step_section(st: dict, out_dir: Path) -> list[str]:
               f"on this step, one run (no interval): **{'reproduced' if holds else 'NOT reproduced'}**"
               + ("" if holds else "; `tests/test_thesis_tables.py` marks it as a strict expected failure with these "
                  "numbers") + f". Of its {len(outs)} comparisons AFISM wins {outs.count('win')}, ties "
-              f"{outs.count('tie')} (within {verdict.TIE_BAND:.0%}) and loses {outs.count('loss')}.", ""]
+              f"{outs.count('tie')} (within {verdict.TIE_BAND:.0%}) and loses {outs.count('loss')}.", "",
+              "Against each baseline (`experiments/step_compare_equal_effort.toml`, the same step; the tuned "
+              "pair's gains from the design set), the same comparisons (rise, settling and undershoot on each "
+              "joint, lower better, a tie within 1 %):", "",
+              "| comparison | wins / ties / losses | saturation fraction (subject, baseline) |", "|---|---|---|"]
+    rows = st | ste
+    for pair in ORDERING_PAIRS:
+        lines.append(f"| {pair[0]} against {pair[1]} | {_wtl(step_outcomes(rows, pair))} | "
+                     f"{_g(rows[pair[0]].metrics['saturation_fraction'], 2)}, "
+                     f"{_g(rows[pair[1]].metrics['saturation_fraction'], 2)} |")
+    lines.append("")
     plots.step_figure(list(st.values()), out_dir / "step_compare.png", 0, "Fig. 4.24 on MuJoCo: joint 1")
     return lines + ["![step comparison](step_compare.png)", ""]
 
@@ -320,13 +347,64 @@ def puma_sections(t42: dict, cmp: dict) -> list[str]:
               "family here because they cancel the modelled dynamics. AFISMC against ISMC, each tuned with the "
               f"same budget (an equal-effort comparison), one run, no interval: **{puma_outcome(cmp)}** "
               f"({_g(cmp['AFISMC'].metrics['rms_rad'])} vs {_g(cmp['ISMC'].metrics['rms_rad'])} rad; a tie within "
-              f"{verdict.TIE_BAND:.0%} or both below {verdict.RESOLUTION_FLOOR_RAD:g} rad).", ""]
+              f"{verdict.TIE_BAND:.0%} or both below {verdict.RESOLUTION_FLOOR_RAD:g} rad); against the "
+              "slope-matched ISMC (ISMC's tuned gains with φ / 1.70, not tuned itself): "
+              f"**{puma_outcome(cmp, 'ISMC slope-matched')}** ({_g(cmp['AFISMC'].metrics['rms_rad'])} vs "
+              f"{_g(cmp['ISMC slope-matched'].metrics['rms_rad'])} rad)."
+              + (" All three errors are below the resolution floor: on this plant and move the comparison "
+                 "cannot separate them." if _below_floor(cmp) else ""), ""]
     return lines
 
 
-def puma_outcome(cmp: dict) -> str:
-    """AFISMC's outcome against ISMC on the PUMA comparison (both tuned with one budget)."""
-    return verdict.outcome(cmp["AFISMC"].metrics["rms_rad"], cmp["ISMC"].metrics["rms_rad"])
+def puma_outcome(cmp: dict, baseline: str = "ISMC") -> str:
+    """AFISMC's outcome against ``baseline`` on the PUMA comparison (AFISMC and ISMC each tuned with
+    one budget; the slope-matched ISMC is ISMC's tuned gains with φ / 1.70)."""
+    return verdict.outcome(cmp["AFISMC"].metrics["rms_rad"], cmp[baseline].metrics["rms_rad"])
+
+
+def _below_floor(cmp: dict) -> bool:
+    return max(cmp[n].metrics["rms_rad"] for n in ("AFISMC", "ISMC", "ISMC slope-matched")) \
+        < verdict.RESOLUTION_FLOOR_RAD
+
+
+#: Table 4.1's and Fig. 4.24's orderings, stated against each baseline: (subject, baseline) names,
+#: the thesis-gain pair from table4_1.toml / step_compare.toml, the others from their
+#: ``*_equal_effort.toml`` (the baselines of experiments/claims.toml)
+ORDERING_PAIRS = (("AFISM", "ISM"), ("AFISM", "ISM slope-matched"), ("AFISM", "ISM tuned"),
+                  ("AFISM tuned", "ISM tuned"))
+STEP_METRICS = ("rise_time_s", "settling_time_s", "undershoot_pct")
+
+
+def orderings(rows: dict, pair: tuple[str, str]) -> list[tuple[str, str, str]]:
+    """Table 4.1's four orderings of ``pair`` (belief as corrected / as printed x nominal / +20 %):
+    (setup, outcome or "no verdict", why), from ``rows`` {case name: result}.  A pair where either law
+    saturates the motors more than :data:`afismc.sim.metrics.SATURATED_FRACTION` of the time has no
+    verdict (the claims matrix's fairness rule)."""
+    out = []
+    for sfx in ("", " (as printed)"):
+        for unc in ("", "+20%"):
+            a, b = rows[f"{pair[0]}{unc}{sfx}"], rows[f"{pair[1]}{unc}{sfx}"]
+            setup = f"{unc or 'nominal'}{sfx}"
+            sat = [r.case.name for r in (a, b) if run_status(r.ok, r.metrics["saturation_fraction"]) != "ok"]
+            ea, eb = a.metrics["rms_rad"], b.metrics["rms_rad"]
+            if sat:
+                out.append((setup, "no verdict", f"{' and '.join(sat)} saturated"))
+            else:
+                out.append((setup, verdict.outcome(ea, eb), f"{_g(ea)} vs {_g(eb)} rad"))
+    return out
+
+
+def step_outcomes(rows: dict, pair: tuple[str, str]) -> list[str]:
+    """Fig. 4.24's comparisons of ``pair``: rise, settling and undershoot per joint, lower better,
+    each a win / tie / loss within the tie band (no floor: these are times and percentages)."""
+    a, b = rows[pair[0]].metrics, rows[pair[1]].metrics
+    return [verdict.outcome(a[k][j], b[k][j], floor=0.0) for k in STEP_METRICS for j in range(len(a[k]))
+            if a[k][j] is not None and b[k][j] is not None]
+
+
+def _wtl(outs: list[str]) -> str:
+    s = f"{outs.count('win')} / {outs.count('tie')} / {outs.count('loss')}"
+    return s + (f" ({outs.count('no verdict')} no verdict)" if "no verdict" in outs else "")
 
 
 def montecarlo_section(exp, runs: int, out_dir: Path) -> list[str]:

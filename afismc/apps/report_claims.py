@@ -165,13 +165,16 @@ def heldout_section(res: dict) -> list[str]:
              "a plant lighter than believed (which raises the switching loop's product p) and disturbances that "
              "neither the design set nor the claims matrix has, under the claims matrix's gains and the default "
              "reading. AFISMC's claim holds out of distribution against a baseline when the ratio's interval lies "
-             "below 1. On the arms the interval resamples only 3 references: read it as rough.", "",
-             "| held-out study | what | against | fair cells | wins / ties / losses | sign test p | "
+             "below 1. On the arms the interval resamples only 3 references: read it as rough. The tuned pair "
+             "(each law tuned once on the design set) was added to the three files after their first run and run "
+             "once; the other levels' runs are the first run's bit for bit.", "",
+             "| held-out study | what | comparison | fair cells | wins / ties / losses | sign test p | "
              "geo-mean RMS ratio [95 % interval] | call |", "|---|---|---|---|---|---|---|---|"]
     for name, what in HELDOUT:
         for v in res[name]["counts"]["verdict"].values():
-            lines.append(f"| `{name}` | {what} | {v['baseline']} | {v['n']} | {v['wins']} / {v['ties']} / "
-                         f"{v['losses']} | {v['sign_test_p']:.2g} | {verdict.short(v).split(', ', 1)[1]} | "
+            lines.append(f"| `{name}` | {what} | {v['subject']} vs {v['baseline']} | {v['n']} | "
+                         f"{v['wins']} / {v['ties']} / {v['losses']} | {v['sign_test_p']:.2g} | "
+                         f"{verdict.short(v).split(', ', 1)[1]} | "
                          f"{_call(v)} |")
     return lines + [""]
 

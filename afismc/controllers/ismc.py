@@ -239,7 +239,8 @@ def ismc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
             tau0_out[r, i] = t0                                                          # (3.51)
         inv_norm = phi_rule.inverse_mass_norm(M0, r, n, p.phi_rule_bound, st.gram, st.chol) if p.phi_rule else 0.0
         rows = False                                             # the per-joint rule's vector this tick
-        if p.phi_rule == phi_rule.RULE_PER_JOINT and inv_norm > 0.0:
+        uniform = p.phi_rule == phi_rule.RULE_PER_JOINT and inv_norm > 0.0     # need[0] holds the uniform rule's
+        if uniform:
             raised = False
             for i in range(n):
                 st.need[0, i] = p.dt_s * inv_norm * p.gamma_nm[i] * p.switch_slope / p.loop_gain_max
@@ -252,7 +253,12 @@ def ismc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
         for i in range(n):
             s_gain, phi = p.s_gain[i], p.phi0_rad_s[i]
             if p.phi_rule:                                       # discrete stability of the switching loop
-                need = st.need[1, i] if rows else p.dt_s * inv_norm * p.gamma_nm[i] * p.switch_slope / p.loop_gain_max
+                if rows:
+                    need = st.need[1, i]
+                elif uniform:
+                    need = st.need[0, i]
+                else:
+                    need = p.dt_s * inv_norm * p.gamma_nm[i] * p.switch_slope / p.loop_gain_max
                 if need > phi:
                     s_gain = s_gain * (phi / need)
                     phi = need

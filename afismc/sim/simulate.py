@@ -76,8 +76,9 @@ class Run:
                                       if isinstance(ref, references.StepRef) else None)
                      if online else metrics.no_sums())
         self.k = 0                                  # ticks done
-        #: (q rad, dq rad/s) of the plant at the tick :meth:`measure` last read
-        self.true_state: tuple[np.ndarray, np.ndarray] = (np.empty(0), np.empty(0))
+        #: (q rad, dq rad/s) of the plant at the tick :meth:`measure` last read, filled in place each
+        #: tick (allocated once: copy to keep)
+        self.true_state: tuple[np.ndarray, np.ndarray] = (np.empty(n), np.empty(n))
         plant.reset(*a.q0_dq0)
         self._law = ctrl.compiled() if ctrl.is_compiled() else None     # a numpy law: the Python tick
         self._view = plant.kernel_view()
@@ -141,7 +142,7 @@ class Run:
         state of the tick is then :attr:`true_state`."""
         inp, plant, lp, ls = self.inputs, self.a.plant, self.loop, self.loop_state
         k, n = self.k, plant.n_joints
-        q, dq = self.true_state = (np.empty(n), np.empty(n))
+        q, dq = self.true_state
         plant.joint_state_into(q, dq)
         qm = q + inp.noise_q_rad[k] if inp.noise_q_rad.shape[0] else q.copy()
         if lp.q_resolution_rad > 0.0:

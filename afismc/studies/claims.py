@@ -185,22 +185,28 @@ def verdicts(cells: list[dict], cfg: ClaimsConfig) -> dict:
              + ([tuple(cfg.equal_budget)] if cfg.equal_budget else []))
     out: dict = {}
     for subj, base in pairs:
-        used, s, b, g = [], [], [], []
-        for cell in cells:
-            if cell["duplicate_of"]:
-                continue
-            x, y = cell["by_controller"].get(subj), cell["by_controller"].get(base)
-            if judge(x, y, cfg.max_saturation, cfg.max_chattering_ratio)["fair"]:
-                used.append(cell)
-                s.append(x["rms_rad"])
-                b.append(y["rms_rad"])
-                g.append(cell["levels"][cfg.group_axis])
-        v = verdict.compare(s, b, g, band=cfg.tie_band, floor=cfg.resolution_floor_rad)
+        used = fair_cells([c for c in cells if not c["duplicate_of"]], subj, base, cfg)
+        v = pair_verdict(used, subj, base, cfg)
         for cell, o in zip(used, v.pop("outcomes")):
             if subj == cfg.subject:
                 cell.setdefault("outcome", {})[base] = o
         out[f"{subj} vs {base}"] = v | {"subject": subj, "baseline": base}
     return out
+
+
+def fair_cells(cells: list[dict], a: str, b: str, cfg: ClaimsConfig) -> list[dict]:
+    """The cells fair for the pair (a, b) (:func:`judge`), in order."""
+    return [c for c in cells if judge(c["by_controller"].get(a), c["by_controller"].get(b),
+                                      cfg.max_saturation, cfg.max_chattering_ratio)["fair"]]
+
+
+def pair_verdict(fair: list[dict], a: str, b: str, cfg: ClaimsConfig) -> dict:
+    """``a``'s verdict against ``b`` over ``fair`` cells (:func:`afismc.studies.verdict.compare`:
+    the bootstrap resamples ``cfg.group_axis``'s levels whole), with its per-cell ``outcomes``."""
+    return verdict.compare([c["by_controller"][a]["rms_rad"] for c in fair],
+                           [c["by_controller"][b]["rms_rad"] for c in fair],
+                           [c["levels"][cfg.group_axis] for c in fair],
+                           band=cfg.tie_band, floor=cfg.resolution_floor_rad)
 
 
 def verdict_map(result: dict, cfg: ClaimsConfig, along: tuple[str, ...], ideal: dict[str, str],
@@ -248,18 +254,11 @@ def verdict_map(result: dict, cfg: ClaimsConfig, along: tuple[str, ...], ideal: 
         row: dict = {"levels": dict(zip(along, combo)), "verdict": {}, "median_chattering_nm_per_s": {},
                      "chatters": {}, "calm": {}}
         for key, (a, b) in pairs.items():
-            fair = [c for c in mine if judge(c["by_controller"].get(a), c["by_controller"].get(b),
-                                             cfg.max_saturation, cfg.max_chattering_ratio)["fair"]]
-            v = verdict.compare([c["by_controller"][a]["rms_rad"] for c in fair],
-                                [c["by_controller"][b]["rms_rad"] for c in fair],
-                                [c["levels"][cfg.group_axis] for c in fair],
-                                band=cfg.tie_band, floor=cfg.resolution_floor_rad)
+            v = pair_verdict(fair_cells(mine, a, b, cfg), a, b, cfg)
             v.pop("outcomes")
             row["verdict"][key] = v
         for law in laws:
-            a, b = own_pair[law]                                      # a law's fair cells: its pair's
-            ran = [c for c in mine if judge(c["by_controller"].get(a), c["by_controller"].get(b),
-                                            cfg.max_saturation, cfg.max_chattering_ratio)["fair"]]
+            ran = fair_cells(mine, *own_pair[law], cfg)              # a law's fair cells: its pair's
             chat = [c["by_controller"][law]["chattering_nm_per_s"] for c in ran]
             row["median_chattering_nm_per_s"][law] = float(np.median(chat)) if chat else None
             n = 0
