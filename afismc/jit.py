@@ -44,7 +44,12 @@ def compiled_source(fn):
 
 @functools.lru_cache(maxsize=1)
 def cache_root() -> Path:
-    """The folder the kernel caches are kept in (see the module docstring)."""
+    """The folder the kernel caches are kept in (see the module docstring); ``AFISMC_CACHE_DIR``,
+    when set, names another (``make bench`` times a cold start with an empty one)."""
+    chosen = os.environ.get("AFISMC_CACHE_DIR")
+    if chosen:
+        Path(chosen).mkdir(parents=True, exist_ok=True)
+        return Path(chosen).resolve()
     inside = _PACKAGE / "__pycache__" / "numba"
     try:
         inside.mkdir(parents=True, exist_ok=True)

@@ -211,6 +211,36 @@ def test_the_peer_gives_the_compiled_ticks_torques():
         peer_run(dataclasses.replace(case, controller="ismc"), 1)
 
 
+def test_the_numpy_ismc_peers_give_the_compiled_ticks_torques():
+    """The bench's realistic peers (numpy ISMC in a Python loop over mj_step, the belief analytic or
+    from MuJoCo) compute afismc's ISMC, so their ratio compares one law; the continuous-time peers
+    reach the same angles within their own discretisation."""
+    from afismc.apps import peer
+    from afismc.experiment import load_experiment
+
+    exp = load_experiment(Path(__file__).resolve().parent.parent / "experiments" / "ramp.toml")
+    case = dataclasses.replace(next(c for c in exp.cases if c.controller == "ismc"), duration_s=0.03)
+    ref = run_case(case)
+    for belief in ("analytic", "mujoco"):
+        tau, _ = peer.numpy_ismc_run(case, 30, belief)
+        assert np.abs(tau - ref.signals["tau_cmd_nm"]).max() <= 1e-9, belief
+    x, _ = peer.solve_ivp_run(case, 0.03)
+    assert np.abs(x[:3] - ref.signals["q_rad"][-1]).max() <= 1e-4
+    with pytest.raises(ValueError, match="default reading"):
+        peer.numpy_ismc_run(dataclasses.replace(case, controller="afismc"), 1)
+
+
+def test_the_benchs_replay_is_the_tracked_runs_own_physics():
+    """The per-robot denominator replays the run's own torques through mujoco.rollout: it must
+    reach the run's final state bit for bit (else it would time other physics)."""
+    from afismc.apps import bench
+
+    plant, belief, q0 = bench.ROBOT_CASES["menagerie_ur5e"]
+    case = bench._robot_case(plant, belief, q0, 0.05)
+    r = bench.tick_and_replay(case, 1)
+    assert r["replay_matches"] and r["ticks"] == 50 and r["ratio_to_mj_step"] > 1.0
+
+
 def test_the_phi_rules_cholesky_screen_never_skips_a_binding_norm():
     """``surely_below`` lets the law skip LAPACK only when ||M0^-1|| is at most the bound: checked
     against numpy's norm on the full PUMA's M0 and on random (also unsymmetric, ill-conditioned)

@@ -196,7 +196,12 @@ def test_bench_quick_writes_the_contract(tmp_path):
     assert robots <= set(saved["robots"])
     for name, row in saved["robots"].items():
         assert row["ratio_to_mj_step"] == pytest.approx(row["closed_loop_us"] / row["mj_step_us"]), name
-        assert row["mj_step_us"] > 0 and row["joints"] in (3, 6), name
+        assert row["mj_step_us"] > 0 and row["joints"] in (3, 6) and row["replay_matches"], name
+    assert any("fuzzy" in k for k in saved["peers"]) and len(saved["peers"]) >= 4
+    for name, row in saved["peers"].items():
+        assert row.get("skipped") or row["ratio"] == pytest.approx(row["us_per_sim_ms"] / row["afismc_us_per_sim_ms"])
+    assert 0 < saved["montecarlo"]["rollout_fraction"] < 1.5
+    assert 0 < saved["startup"]["help_s"] < saved["startup"]["first_tick_cold_s"]
 
 
 def test_report_section_pairs_the_draws(tmp_path):

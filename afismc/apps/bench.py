@@ -205,11 +205,64 @@ def _robot_case(plant: dict, belief: str, q0: list, duration_s: float):
                                              "frequency_hz": [0.25]}}, "bench")
 
 
+def _replay(plant, ctrl_per_step: np.ndarray, state0: np.ndarray, data) -> np.ndarray:
+    """The physics alone: ``ctrl_per_step`` (one row of ``ctrl`` per physics step) replayed from
+    ``state0`` by :func:`mujoco.rollout.rollout` (MuJoCo's own C loop over ``mj_step``); its states
+    (1, steps, nstate)."""
+    from mujoco import rollout
+
+    return rollout.rollout(plant.model, data, state0[None], ctrl_per_step[None])[0]
+
+
+def tick_and_replay(case, repeats: int) -> dict:
+    """The study-mode tick of ``case`` (:meth:`afismc.sim.simulate.Run.advance` over the whole run,
+    no assembly, recording or metrics' final pass) against the compiled ``mj_step`` loop replaying
+    *that run's own* applied torques from its initial state (so the physics is the same: the same
+    contacts and constraints as the tracked run, not a falling arm), both in CPU time of this thread,
+    interleaved, MuJoCo's callbacks off in both; median and minimum over ``repeats``, µs a tick."""
+    from afismc.robots.mjc import callbacks_off
+    from afismc.sim.case import assemble
+    from afismc.sim.simulate import Run
+
+    def fresh(record: bool) -> Run:
+        return Run(assemble(case), record=record, online=not record)
+
+    run = fresh(True)
+    plant = run.a.plant
+    state0 = np.empty(mujoco.mj_stateSize(plant.model, mujoco.mjtState.mjSTATE_FULLPHYSICS))
+    mujoco.mj_getState(plant.model, plant.data, state0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    run.advance(run.n_steps)
+    applied = run.signals()["tau_applied_nm"]
+    ctrl = np.zeros((run.n_steps * plant.n_substeps, plant.model.nu))
+    ctrl[:, plant.actuator_ids] = np.repeat(applied, plant.n_substeps, axis=0)
+    data = mujoco.MjData(plant.model)
+    tick_s, replay_s = [], []
+    with callbacks_off():
+        states = _replay(plant, ctrl, state0, data)                 # warm, and the check below
+    nq = plant.model.nq
+    matches = bool(np.array_equal(states[0, -1, 1:1 + nq], plant.data.qpos))      # state = (time, qpos, ...)
+    with callbacks_off():
+        for _ in range(repeats):
+            r = fresh(False)
+            t0 = time.thread_time()
+            r.advance(r.n_steps)
+            tick_s.append((time.thread_time() - t0) / r.n_steps)
+            t0 = time.thread_time()
+            _replay(plant, ctrl, state0, data)
+            replay_s.append((time.thread_time() - t0) / r.n_steps)
+    med, lo = float(np.median(tick_s)) * 1e6, float(np.min(tick_s)) * 1e6
+    rmed, rlo = float(np.median(replay_s)) * 1e6, float(np.min(replay_s)) * 1e6
+    return {"closed_loop_us": med, "closed_loop_us_min": lo, "mj_step_us": rmed, "mj_step_us_min": rlo,
+            "ratio_to_mj_step": med / rmed, "ratio_min_to_min": lo / rlo, "substeps": plant.n_substeps,
+            "ticks": run.n_steps, "repeats": repeats, "replay_matches": matches}
+
+
 def bench_robots(duration_s: float = 5.0, repeats: int = 5, log=print) -> dict:
-    """For every robot of :data:`ROBOT_CASES`, the closed-loop AFISMC tick (no logging) and the bare
-    ``mj_step`` of the same model, called from Python as in :func:`bench_step`, in this process,
-    interleaved; the PUMA arms also with ``belief = "mujoco"`` (the thesis's runs keep the analytic
-    Newton-Euler belief)."""
+    """For every robot of :data:`ROBOT_CASES`, AFISMC's study-mode tick against the compiled
+    ``mj_step`` loop replaying that run's own torques (:func:`tick_and_replay`); the PUMA arms also
+    with ``belief = "mujoco"`` (the thesis's runs keep the analytic Newton-Euler belief).
+    ``mj_step_us`` is the replay's time a tick (all its physics steps), ``ratio_to_mj_step`` the
+    medians' ratio."""
     out = {}
     rows = [(name, plant, belief, q0) for name, (plant, belief, q0) in ROBOT_CASES.items()]
     rows += [(f"{name}_belief_mujoco", plant, "mujoco", q0) for name, (plant, belief, q0) in ROBOT_CASES.items()
@@ -218,23 +271,12 @@ def bench_robots(duration_s: float = 5.0, repeats: int = 5, log=print) -> dict:
         log(f"robots: {name} ({belief}) ...")
         case = _robot_case(plant_table, belief, q0, duration_s)
         plant = Plant(case.plant, case.control_period_s)
-        m, d = plant.model, plant.data
-        n_bare, q0a = 5000, np.asarray(q0, dtype=float)
-
-        def bare():
-            plant.reset(q0a, np.zeros_like(q0a))
-            for _ in range(n_bare):
-                mujoco.mj_step(m, d)
-
+        m = plant.model
         run_case(dataclasses.replace(case, duration_s=0.1))          # compile
-        bare_t, loop_t = [], []
-        for _ in range(repeats):
-            bare_t.append(_median_time(bare, 1) / n_bare)
-            loop_t.append(_median_time(lambda: run_case(case), 1) / case.n_steps)
-        mj_us, loop_us = float(np.median(bare_t)) * 1e6, float(np.median(loop_t)) * 1e6
-        out[name] = {"closed_loop_us": loop_us, "mj_step_us": mj_us, "ratio_to_mj_step": loop_us / mj_us,
-                     "belief": belief, "joints": plant.n_joints, "timestep_s": float(m.opt.timestep),
-                     "integrator": mujoco.mjtIntegrator(m.opt.integrator).name}
+        out[name] = tick_and_replay(case, repeats) | {
+            "belief": belief, "joints": plant.n_joints, "timestep_s": float(m.opt.timestep),
+            "integrator": mujoco.mjtIntegrator(m.opt.integrator).name,
+            "measured": "Run.advance (study mode) / mujoco.rollout of the run's own torques, CPU time per thread"}
     return out
 
 
@@ -413,6 +455,119 @@ def bench_peer(afismc_tick_us: float, duration_s: float = 0.5) -> dict:
                     "(per joint and tick), the analytic model in numpy (afismc/apps/peer.py)"}
 
 
+def bench_peers(afismc_us: dict[str, float], fuzzy_peer: dict, duration_s: float = 0.5) -> dict:
+    """The peers a user would really write (:mod:`afismc.apps.peer`), each in CPU µs per simulated
+    ms and as ``ratio`` = its cost / afismc's for the same law on the same case (``afismc_us``: the
+    study-mode tick of ISMC and AFISMC on the ramp, µs); the scikit-fuzzy AFISMC peer beside them.
+    The numpy loops' torques are checked against afismc's ISMC (1e-9 N m); the continuous-time
+    peers integrate another loop (no zero-order hold), so only their final angles are compared."""
+    from afismc.apps import peer
+
+    exp = load_experiment(experiments_dir() / "ramp.toml")
+    case = dataclasses.replace(next(c for c in exp.cases if c.controller == "ismc"), duration_s=duration_s)
+    ticks, ms_per_tick = case.n_steps, case.control_period_s * 1e3
+    ref = run_case(case)
+    want = ref.signals[TAU_CMD_NM][:ticks]
+    out: dict = {}
+    for belief, label in (("analytic", "numpy ISMC, analytic model, Python loop over mj_step"),
+                          ("mujoco", "numpy ISMC, belief from mj_forward/mj_fullM, Python loop over mj_step")):
+        tau, per_tick = peer.numpy_ismc_run(case, ticks, belief)
+        diff = float(np.abs(tau - want).max())
+        if diff > 1e-9:
+            raise AssertionError(f"peer {label!r}: torques differ from afismc's ISMC by {diff:.3g} N m")
+        out[label] = {"us_per_sim_ms": per_tick * 1e6 / ms_per_tick, "law": "ismc", "max_abs_torque_diff_nm": diff}
+    for label, fn in (("scipy solve_ivp RK45, continuous-time ISMC on the analytic model", peer.solve_ivp_run),
+                      ("python-control input_output_response, continuous-time ISMC", peer.python_control_run)):
+        try:
+            x, per_ms = fn(case, duration_s)
+        except ImportError as exc:                     # python-control is a dev dependency
+            out[label] = {"us_per_sim_ms": None, "law": "ismc", "skipped": str(exc)}
+            continue
+        out[label] = {"us_per_sim_ms": per_ms * 1e6, "law": "ismc",
+                      "final_angle_diff_rad": float(np.abs(x[:3] - ref.signals["q_rad"][-1]).max())}
+    out["scikit-fuzzy ControlSystemSimulation AFISMC, analytic model, Python loop over mj_step"] = {
+        "us_per_sim_ms": fuzzy_peer["peer_tick_us"] / ms_per_tick, "law": "afismc"}
+    for v in out.values():
+        if v["us_per_sim_ms"] is not None:
+            v["afismc_us_per_sim_ms"] = afismc_us[v["law"]] / ms_per_tick
+            v["ratio"] = v["us_per_sim_ms"] / v["afismc_us_per_sim_ms"]
+    return out
+
+
+def ramp_ticks(duration_s: float, repeats: int) -> dict[str, float]:
+    """afismc's study-mode tick (µs, :func:`tick_and_replay`'s median) of ISMC and AFISMC on the ramp."""
+    exp = load_experiment(experiments_dir() / "ramp.toml")
+    out = {}
+    for law in ("ismc", "afismc"):
+        case = dataclasses.replace(next(c for c in exp.cases if c.controller == law), duration_s=duration_s)
+        run_case(dataclasses.replace(case, duration_s=0.01))                 # compile
+        out[law] = tick_and_replay(case, repeats)["closed_loop_us"]
+    return out
+
+
+_FIRST_TICK = ("import time; t0 = time.perf_counter(); import dataclasses; from pathlib import Path; "
+               "from afismc.experiment import load_experiment; from afismc.shipped import experiments_dir; "
+               "from afismc.sim.simulate import run_case; "
+               "c = load_experiment(experiments_dir() / 'ramp.toml').cases[0]; "
+               "run_case(dataclasses.replace(c, duration_s=c.control_period_s)); "
+               "print(time.perf_counter() - t0)")
+
+
+def bench_startup(repeats: int = 3) -> dict:
+    """Start-up, wall seconds (median of ``repeats``, fresh processes): ``afismc --help``; a process
+    that imports afismc and runs one tick of the ramp's AFISMC, with the kernel cache warm and with an
+    empty one (``AFISMC_CACHE_DIR``: cold, everything compiled); a warm ``afismc run
+    experiments/ramp.toml`` (3 cases of 10 s, every output: MCAP, Rerun, figures, summary)."""
+    def wall(cmd, env=None, cwd=None):
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=cwd)
+        if proc.returncode != 0:
+            raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stderr[-2000:]}")
+        return time.perf_counter() - t0
+
+    med = lambda xs: float(np.median(xs))                                   # noqa: E731
+    cli = [sys.executable, "-m", "afismc.apps.cli"]
+    out = {"help_s": med([wall(cli + ["--help"]) for _ in range(repeats)])}
+    wall([sys.executable, "-c", _FIRST_TICK])                                # warm the cache
+    out["first_tick_warm_s"] = med([wall([sys.executable, "-c", _FIRST_TICK]) for _ in range(repeats)])
+    cold = []
+    for _ in range(max(1, repeats - 1)):
+        with tempfile.TemporaryDirectory(prefix="afismc-cold-") as cache:
+            cold.append(wall([sys.executable, "-c", _FIRST_TICK], env=dict(os.environ, AFISMC_CACHE_DIR=cache)))
+    out["first_tick_cold_s"] = med(cold)
+    with tempfile.TemporaryDirectory(prefix="afismc-ramp-") as tmp:
+        run = cli + ["run", str(experiments_dir() / "ramp.toml"), "--out", tmp]
+        wall(run)
+        out["ramp_run_warm_s"] = med([wall(run) for _ in range(repeats)])
+    out["repeats"] = repeats
+    return out
+
+
+def rollout_throughput(runs: int = 16, threads: int | None = None) -> dict:
+    """Physics-only throughput of the Monte Carlo's model on every core: ``mujoco.rollout`` of
+    ``runs`` copies of its first run's own torques (10 s at 1 kHz), steps per wall second."""
+    from mujoco import rollout
+
+    threads = threads or os.cpu_count() or 1
+    exp = load_experiment(experiments_dir() / "montecarlo.toml")
+    case = exp.study.cells[0] if exp.study is not None else exp.cases[0]
+    res = run_case(case)
+    plant = Plant(case.plant, case.control_period_s)
+    plant.reset(res.signals["q_rad"][0], res.signals["dq_rad_s"][0])
+    m = plant.model
+    state0 = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS))
+    mujoco.mj_getState(m, plant.data, state0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    ctrl = np.zeros((res.signals["tau_applied_nm"].shape[0] * plant.n_substeps, m.nu))
+    ctrl[:, plant.actuator_ids] = np.repeat(res.signals["tau_applied_nm"], plant.n_substeps, axis=0)
+    datas = [mujoco.MjData(m) for _ in range(threads)]
+    init, control = np.repeat(state0[None], runs, axis=0), np.repeat(ctrl[None], runs, axis=0)
+    rollout.rollout(m, datas, init[:threads], control[:threads])         # warm
+    t0 = time.perf_counter()
+    rollout.rollout(m, datas, init, control)
+    wall_s = time.perf_counter() - t0
+    return {"steps_per_s": runs * ctrl.shape[0] / wall_s, "runs": runs, "threads": threads, "wall_seconds": wall_s}
+
+
 def run_bench(out_dir: Path = Path("bench"), mc_runs: int = 1000, quick: bool = False, log=print,
               against: str | None = None, study_sizes: tuple[int, ...] = (1000, 20000)) -> dict:
     """Measure everything; with ``against`` (a commit) also that commit's step and Monte Carlo
@@ -426,11 +581,18 @@ def run_bench(out_dir: Path = Path("bench"), mc_runs: int = 1000, quick: bool = 
     robots = bench_robots(duration_s=0.5 if quick else 5.0, repeats=1 if quick else 5, log=log)
     log("peer: the tick a user would write without afismc ...")
     peer = bench_peer(step["closed_loop_us"], 0.02 if quick else 0.5)
+    log("peers: what a user would really write ...")
+    peers = bench_peers(ramp_ticks(0.5 if quick else 5.0, 1 if quick else 5), peer, 0.02 if quick else 0.5)
+    log("start-up: --help, the first tick cold and warm, a warm afismc run ramp ...")
+    startup = bench_startup(1 if quick else 3)
     log(f"montecarlo: {mc_runs if not quick else 8} runs ...")
     with tempfile.TemporaryDirectory() as tmp:
         mc = bench_montecarlo(8 if quick else mc_runs, Path(tmp))
+    mc["rollout"] = rollout_throughput(4 if quick else 16)
+    mc["rollout_fraction"] = mc["env_steps_per_s"] / mc["rollout"]["steps_per_s"]
     study, ray = bench_study((8, 16) if quick else study_sizes, 8 if quick else mc_runs, log)
-    results = {"fis": fis, "step": step, "robots": robots, "peer": peer, "montecarlo": mc, "study": study, "ray": ray,
+    results = {"fis": fis, "step": step, "robots": robots, "peer": peer, "peers": peers, "startup": startup,
+               "montecarlo": mc, "study": study, "ray": ray,
                "machine": machine(),
                "quick": quick, "afismc": __version__}
     if against:
@@ -487,11 +649,37 @@ def _markdown(r: dict, profile: str) -> str:
              g["robots_ratio_to_mj_step"])]
     for name, val, goal in rows:
         lines.append(f"| {name} | {val} | {goal['goal']} | {'yes' if goal['met'] else '**no**'} |")
-    lines += ["", "Per robot, the closed-loop AFISMC tick (no logging) against the bare `mj_step` of the same model, "
-              "in the same process:", "", "| robot | belief | joints | closed loop (us) | mj_step (us) | ratio |",
-              "|---|---|---|---|---|---|"]
+    lines += ["", "Per robot, AFISMC's study-mode tick (`Run.advance` over a 5 s sine, no assembly or recording) "
+              "against MuJoCo's compiled `mj_step` loop (`mujoco.rollout`) replaying that run's own torques from "
+              "its initial state (the same physics, bit for bit), CPU time of one thread, interleaved; median "
+              "(and minimum) of the repeats:", "",
+              "| robot | belief | joints | tick (us) | mj_step replay (us) | ratio | ratio of minima |",
+              "|---|---|---|---|---|---|---|"]
     lines += [f"| {k} | {v['belief']} | {v['joints']} | {v['closed_loop_us']:.2f} | {v['mj_step_us']:.2f} | "
-              f"{v['ratio_to_mj_step']:.2f} |" for k, v in r["robots"].items()]
+              f"{v['ratio_to_mj_step']:.2f} | {v.get('ratio_min_to_min', float('nan')):.2f} |"
+              for k, v in r["robots"].items()]
+    if r.get("peers"):
+        lines += ["", "The peers a user would write (`afismc/apps/peer.py`), CPU µs per simulated ms on the ramp, "
+                  "against afismc's study-mode tick of the same law (ratio = the peer's cost / afismc's):", "",
+                  "| peer | law | µs per simulated ms | afismc (µs) | ratio |", "|---|---|---|---|---|"]
+        for k, v in r["peers"].items():
+            if v["us_per_sim_ms"] is None:
+                lines.append(f"| {k} | {v['law']} | not run: {v['skipped']} | | |")
+            else:
+                lines.append(f"| {k} | {v['law']} | {v['us_per_sim_ms']:.1f} | {v['afismc_us_per_sim_ms']:.2f} | "
+                             f"{v['ratio']:.1f}x |")
+    if r.get("startup"):
+        u = r["startup"]
+        lines += ["", f"Start-up (wall, median of {u['repeats']} fresh processes): `afismc --help` "
+                  f"{u['help_s']:.2f} s; "
+                  f"import and the first tick {u['first_tick_warm_s']:.2f} s with the kernel cache warm, "
+                  f"{u['first_tick_cold_s']:.1f} s with an empty one; a warm `afismc run experiments/ramp.toml` "
+                  f"(3 cases of 10 s, every output) {u['ramp_run_warm_s']:.2f} s."]
+    if "rollout_fraction" in m:
+        ro = m["rollout"]
+        lines += ["", f"Monte Carlo throughput: {m['env_steps_per_s']:.3g} steps/s, "
+                  f"{m['rollout_fraction']:.0%} of `mujoco.rollout`'s physics-only {ro['steps_per_s']:.3g} steps/s "
+                  f"on the same model ({ro['runs']} runs of its first run's torques, {ro['threads']} threads)."]
     lines += ["", "Other figures:", "",
               f"- FIS-2 through `evaluate_into` (the controllers' call): {f['ours_evaluate_into_us']:.2f} us "
               f"({f['speedup_evaluate_into']:.0f}x); in a batch of 3000: {f['ours_batch_us_per_evaluation']:.3f} us "

@@ -219,6 +219,11 @@ class Plant:
         self._site_xpos, self._xpos, self._xquat = d.site_xpos, d.xpos, d.xquat
         self.reset()
 
+    @property
+    def actuator_ids(self) -> np.ndarray:
+        """Each joint's actuator (:attr:`joint_names` order): its index in ``data.ctrl`` (a copy)."""
+        return self._aid.copy()
+
     def kernel_view(self) -> PlantView:
         """The plant's MuJoCo arrays and addresses for compiled code (live: no copies).
 
