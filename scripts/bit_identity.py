@@ -15,7 +15,14 @@ interpreter (so both sides use the same numpy, MuJoCo and numba); each side runs
 Keys that only the new side has (a metric added, say) are listed, not counted as differences;
 a key that disappeared is one.  ``--expect montecarlo:cartesian_rms_m:1e-12`` states a known,
 explained difference: that metric of that experiment may differ by at most that relative amount
-(it is still printed, marked expected); anything else still fails.
+(it is still printed, marked expected); anything else still fails.  An array's difference is
+relative to its largest magnitude (``--expect ur5e:q_rad:1e-9``); ``*`` names every metric and
+array of the experiment.
+
+Stated tolerance of the inverse-iteration phi rule (issue #28, item 4: ||M0^-1|| of arms with
+other than three joints certified to 5e-9 relative instead of LAPACK's eigenvalue):
+``--expect ur5e:*:1e-9`` (measured against b0425fe: 68 values of the UR5e differ, the largest by
+1.5e-10 relative); three-joint arms are unchanged bit for bit (ramp, table4_1, puma560 checked).
 
 Exit status 0 when everything is identical, 1 otherwise (each difference is printed with its
 size).  ``--cache DIR`` keeps the old side's outputs in DIR and reuses them on the next call.
@@ -101,7 +108,8 @@ def _diff(path: str, a, b, out: list[str]) -> None:
 def _expected(name: str, diff: str, expect: list[tuple[str, str, float]]) -> bool:
     for exp_name, metric, tol in expect:
         path = diff.split(": ", 1)[0]          # e.g. montecarlo.runs[3].metrics.cartesian_rms_m
-        on_metric = path.endswith(f".{metric}") or f".{metric}." in path
+        on_metric = (metric == "*" or path.endswith(f".{metric}") or f".{metric}." in path
+                     or path.endswith(f"[{metric}]"))
         if name == exp_name and on_metric and "relative" in diff:
             rel = float(diff.rsplit("relative ", 1)[1].rstrip(")"))
             return rel <= tol
@@ -140,7 +148,10 @@ def compare(name: str, old: Path, new: Path) -> list[str]:
                         d = np.nanmax(np.abs(x.astype(float) - y.astype(float)))
                     n = int(np.sum(x.view(np.uint8).reshape(x.size, -1) != y.view(np.uint8).reshape(y.size, -1))
                             if x.size else 0)
-                    diffs.append(f"{name}/{case}.npz[{k}]: {n} bytes differ, max abs difference {d:.3g}")
+                    with np.errstate(invalid="ignore"):
+                        scale = max(float(np.nanmax(np.abs(x.astype(float)))), 1e-300) if x.size else 1.0
+                    diffs.append(f"{name}/{case}.npz[{k}]: {n} bytes differ, max abs difference {d:.3g} "
+                                 f"(relative {d / scale:.1e})")
     return diffs
 
 

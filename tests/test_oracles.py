@@ -183,7 +183,8 @@ def test_inverse_mass_norm_equals_numpys_norm_of_the_inverse():
 
     def worst(mats):
         z = np.zeros((len(mats[0]),) * 2)
-        rel = [abs(inverse_mass_norm(M[None], 0, len(M), 0.0, z.copy(), z.copy()) / np.linalg.norm(np.linalg.inv(M), 2)
+        rel = [abs(inverse_mass_norm(M[None], 0, len(M), 0.0, z.copy(), z.copy(), z[:1].copy(), z[0].copy())
+                   / np.linalg.norm(np.linalg.inv(M), 2)
                    - 1) for M in mats]
         return max(rel)
     puma = PlantOptions(model="puma560", weld=("j4", "j5", "j6"), weld_rad=(0.0, 0.0, 0.0))
@@ -194,7 +195,40 @@ def test_inverse_mass_norm_equals_numpys_norm_of_the_inverse():
     assert worst(A @ A.transpose(0, 2, 1) + 1e-3 * np.eye(3)) <= 1e-4      # symmetric, ill-conditioned
     assert worst(A) <= 1e-4                                                   # not symmetric
     assert worst([np.diag([2.0, 0.5, 3.0]), np.eye(3), np.diag([4.0, 4.0, 1e-3])]) <= 1e-15
-    assert worst(rng.normal(size=(50, 4, 4)) + 4 * np.eye(4)) <= 1e-12        # four joints: LAPACK
+    assert worst(rng.normal(size=(50, 4, 4)) + 4 * np.eye(4)) <= 5e-9         # four joints: inverse iteration
+
+
+def test_the_certified_inverse_iteration_is_within_its_tolerance_or_says_it_is_not():
+    """phi_rule.smallest_eigenvalue_certified: the smallest eigenvalue of M0^T M0 to EIG_REL_TOL
+    (relative) or -1 (then the law asks LAPACK), never a wrong value it calls certified: random SPD
+    matrices (clustered, ill-conditioned, from a flat start and warm), and along a run's own M0 on
+    the six-joint PUMA, warm-started from the last tick, where it must certify nearly every tick."""
+    from afismc.controllers.phi_rule import EIG_REL_TOL, smallest_eigenvalue_certified
+
+    rng = np.random.default_rng(3)
+
+    def check(G, v):
+        n = len(G)
+        lam = smallest_eigenvalue_certified(G, n, np.zeros((n, n)), v, np.zeros(n), EIG_REL_TOL)
+        true = np.linalg.eigvalsh(G)[0]
+        assert lam == -1.0 or abs(lam / true - 1) <= EIG_REL_TOL * (1 + 1e-6), (lam, true)
+        return lam != -1.0
+    certified = 0
+    for n in (2, 4, 6, 7):
+        for scale in (1e-6, 1e-3, 1.0):
+            Q = np.linalg.qr(rng.normal(size=(n, n)))[0]
+            vals = np.sort(rng.uniform(scale, 1.0, n))
+            vals[1] = vals[0] * (1 + 1e-9)                          # a cluster at the bottom
+            G = (Q * vals) @ Q.T
+            certified += check(G, np.zeros(n))
+            certified += check(G, Q[:, -1].copy())                  # started from the largest one
+    assert certified >= 12
+    mats = make_belief("puma560", "nominal").mass_matrix(
+        np.array([0.1, -0.7, 1.5, 0.0, 0.3, 0.0]) + 0.3 * np.sin(np.linspace(0, 3, 400))[:, None])
+    v, ok = np.zeros(6), 0
+    for M in mats:
+        ok += check(M.T @ M, v)
+    assert ok >= 0.99 * len(mats)
 
 
 def test_the_peer_gives_the_compiled_ticks_torques():
@@ -271,8 +305,9 @@ def test_the_phi_rules_cholesky_screen_never_skips_a_binding_norm():
     assert screen(mats[0][0], np.inf) and not screen(mats[0][0], 0.0)
     M, z = mats[0][0], np.zeros((6, 6))
     true = np.linalg.norm(np.linalg.inv(M), 2)
-    assert inverse_mass_norm(M[None], 0, 6, 2 * true, z.copy(), z.copy()) == 0.0
-    assert inverse_mass_norm(M[None], 0, 6, 0.5 * true, z.copy(), z.copy()) == pytest.approx(true, rel=1e-11)
+    assert inverse_mass_norm(M[None], 0, 6, 2 * true, z.copy(), z.copy(), z[:1].copy(), z[0].copy()) == 0.0
+    assert inverse_mass_norm(M[None], 0, 6, 0.5 * true, z.copy(), z.copy(), z[:1].copy(), z[0].copy()) == pytest.approx(
+        true, rel=1e-8)
     assert skipped >= 0.9 * checked * 3 / 8                # of the three factors >= 1.001 of eight
 
 

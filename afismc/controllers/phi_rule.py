@@ -81,15 +81,24 @@ def _col_dot(M0, r, i, j):
     return acc
 
 
+#: the certified relative accuracy of the smallest eigenvalue of M0^T M0 found by inverse iteration
+#: (:func:`smallest_eigenvalue_certified`): ||M0^-1|| is then within half of it, 5e-9 relative
+EIG_REL_TOL = 1e-8
+#: inverse iteration's steps at most per tick (warm-started, two suffice on the shipped arms)
+MAX_STEPS = 8
+
+
 @numba.njit(cache=True, nogil=True, inline="always")
-def inverse_mass_norm(M0, r, n, bound, G, L):
+def inverse_mass_norm(M0, r, n, bound, G, L, V, w):
     """||M0^-1||_2 of row r, kg^-1 m^-2: 1 / the smallest singular value of M0, the square root of
     the smallest eigenvalue of M0^T M0 (M0 need not be symmetric: the as-printed belief's is not).
     Three joints: in closed form (:func:`smallest_eigenvalue_3x3`, 8x cheaper than LAPACK here);
-    other counts: LAPACK's eigvalsh of M0^T M0 (built in the work matrix ``G``), unless
-    :func:`surely_below` proves the norm at most ``bound`` (the phi rule's: then no phi rises),
-    which returns 0.0 instead (``bound`` 0 always computes; ``L`` is its work matrix).  Tested
-    against numpy's norm of the inverse."""
+    other counts: of M0^T M0 (built in the work matrix ``G``), 0.0 when :func:`surely_below`
+    proves the norm at most ``bound`` (the phi rule's: then no phi rises; ``bound`` 0 always
+    computes), else by inverse iteration warm-started from row r's last eigenvector ``V[r]``
+    (:func:`smallest_eigenvalue_certified`, to :data:`EIG_REL_TOL`), LAPACK's eigh where that is not
+    certified; ``L`` (n, n) and ``w`` (n,) are work arrays.  Tested against numpy's norm of the
+    inverse."""
     if n == 3:
         return 1.0 / np.sqrt(smallest_eigenvalue_3x3(_col_dot(M0, r, 0, 0), _col_dot(M0, r, 0, 1),
                                                      _col_dot(M0, r, 0, 2), _col_dot(M0, r, 1, 1),
@@ -99,26 +108,20 @@ def inverse_mass_norm(M0, r, n, bound, G, L):
             G[i, j] = _col_dot(M0, r, i, j)
     if surely_below(G, n, bound, L):
         return 0.0
-    return 1.0 / np.sqrt(np.linalg.eigvalsh(G)[0])
+    lam = smallest_eigenvalue_certified(G, n, L, V[r], w, EIG_REL_TOL)
+    if lam < 0.0:                                            # not certified: LAPACK, and a new start
+        vals, vecs = np.linalg.eigh(G)
+        lam = vals[0]
+        for i in range(n):
+            V[r, i] = vecs[i, 0]
+    return 1.0 / np.sqrt(lam)
 
 
-@numba.njit(cache=True, nogil=True)
-def surely_below(G, n, bound, L):
-    """True when the smallest eigenvalue of the symmetric positive semi-definite ``G`` (here
-    M0^T M0; its lower triangle is read) certainly exceeds 1 / bound^2, i.e. ||M0^-1||_2 is at most
-    ``bound`` (kg^-1 m^-2), proved without an eigenvalue: the Cholesky factorisation (into ``L``)
-    of G - t I with t = (1 + 1e-6) / bound^2 plus 64 n eps trace(G) (more than its rounding
-    errors) succeeds only then.  False means "compute it".  Six joints: about 0.2 us against
-    LAPACK's 2 us."""
-    if bound == np.inf:                                      # no joint's phi can be raised
-        return True
-    if not bound > 0.0:
-        return False
-    trace = 0.0
-    for i in range(n):
-        trace += G[i, i]
-    shift = (1.0 + 1e-6) / (bound * bound) + 64.0 * n * 2.220446049250313e-16 * trace
-    for j in range(n):                                       # G - shift I = L L^T
+@numba.njit(cache=True, nogil=True, inline="always")
+def _cholesky_shifted(G, n, shift, L):
+    """L L^T = G - shift I (G's lower triangle read) into ``L``; False where a pivot is not positive
+    (then G - shift I is not positive definite, up to rounding)."""
+    for j in range(n):
         d = G[j, j] - shift
         for k in range(j):
             d -= L[j, k] * L[j, k]
@@ -134,6 +137,82 @@ def surely_below(G, n, bound, L):
     return True
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _rounding_margin(G, n):
+    """More than the rounding error of a Cholesky factorisation of G: 64 n eps trace(G)."""
+    trace = 0.0
+    for i in range(n):
+        trace += G[i, i]
+    return 64.0 * n * 2.220446049250313e-16 * trace
+
+
+@numba.njit(cache=True, nogil=True)
+def smallest_eigenvalue_certified(G, n, L, v, w, rel_tol):
+    """The smallest eigenvalue of the symmetric positive definite ``G`` (lower triangle read),
+    certified to ``rel_tol``, or -1.0 when not certified (the caller then computes it exactly).
+
+    Steps of inverse iteration (``G x = v`` through G's Cholesky factor, normalised; until the
+    Rayleigh quotient moves by less than 1 % of the tolerance, at most :data:`MAX_STEPS`) from the
+    start ``v`` (n,; the last tick's eigenvector, updated in place; zeros: a flat start) give the
+    Rayleigh quotient lam = v^T G v >= lambda_min.  A second Cholesky factorisation, of G - t I with
+    t = lam (1 - rel_tol) plus :func:`_rounding_margin`, succeeds only if lambda_min > lam (1 -
+    rel_tol): lam is returned only then.  Warm-started from a vector that moved little since the
+    last tick one step converges far below the tolerance; where it does not (clustered eigenvalues
+    need no eigenvector: the Rayleigh quotient is then close anyway) the certificate says so."""
+    if not _cholesky_shifted(G, n, 0.0, L):
+        return -1.0
+    norm = 0.0
+    for i in range(n):
+        norm += v[i] * v[i]
+    if not norm > 0.0:
+        for i in range(n):
+            v[i] = 1.0
+    lam = -1.0
+    for _ in range(MAX_STEPS):
+        for i in range(n):                                   # L y = v
+            x = v[i]
+            for k in range(i):
+                x -= L[i, k] * w[k]
+            w[i] = x / L[i, i]
+        for i in range(n - 1, -1, -1):                       # L^T x = y
+            x = w[i]
+            for k in range(i + 1, n):
+                x -= L[k, i] * w[k]
+            w[i] = x / L[i, i]
+        norm = 0.0
+        for i in range(n):
+            norm += w[i] * w[i]
+        norm = np.sqrt(norm)
+        for i in range(n):
+            v[i] = w[i] / norm
+        last, lam = lam, 0.0                                 # v^T G v, G symmetric (lower triangle)
+        for i in range(n):
+            acc = G[i, i] * v[i]
+            for j in range(n):
+                if j != i:
+                    acc += (G[i, j] if i > j else G[j, i]) * v[j]
+            lam += v[i] * acc
+        if abs(lam - last) <= 0.01 * rel_tol * lam:          # the quotient has settled
+            break
+    shift = lam * (1.0 - rel_tol) + _rounding_margin(G, n)
+    if not (lam > 0.0 and shift < lam and _cholesky_shifted(G, n, shift, L)):
+        return -1.0
+    return lam
+
+
+@numba.njit(cache=True, nogil=True)
+def surely_below(G, n, bound, L):
+    """True when the smallest eigenvalue of the symmetric positive semi-definite ``G`` (here
+    M0^T M0; its lower triangle is read) certainly exceeds 1 / bound^2, i.e. ||M0^-1||_2 is at most
+    ``bound`` (kg^-1 m^-2), proved without an eigenvalue: the Cholesky factorisation (into ``L``)
+    of G - t I with t = (1 + 1e-6) / bound^2 plus 64 n eps trace(G) (more than its rounding
+    errors) succeeds only then.  False means "compute it".  Six joints: about 0.2 us against
+    LAPACK's 2 us."""
+    if bound == np.inf:                                      # no joint's phi can be raised
+        return True
+    if not bound > 0.0:
+        return False
+    return _cholesky_shifted(G, n, (1.0 + 1e-6) / (bound * bound) + _rounding_margin(G, n), L)
 
 
 #: the rule's modes in the compiled laws' parameters
