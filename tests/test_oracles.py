@@ -181,9 +181,12 @@ def test_inverse_mass_norm_equals_numpys_norm_of_the_inverse():
     from afismc.sim.plant import PlantOptions
     rng = np.random.default_rng(5)
 
+    def work(n):                                  # G, one row's eigenvector, a work vector
+        return np.zeros((n + 2, n))
+
     def worst(mats):
         z = np.zeros((len(mats[0]),) * 2)
-        rel = [abs(inverse_mass_norm(M[None], 0, len(M), 0.0, z.copy(), z.copy(), z[:1].copy(), z[0].copy())
+        rel = [abs(inverse_mass_norm(M[None], 0, len(M), 0.0, work(len(M)), z.copy())
                    / np.linalg.norm(np.linalg.inv(M), 2)
                    - 1) for M in mats]
         return max(rel)
@@ -209,7 +212,7 @@ def test_the_certified_inverse_iteration_is_within_its_tolerance_or_says_it_is_n
 
     def check(G, v):
         n = len(G)
-        lam = smallest_eigenvalue_certified(G, n, np.zeros((n, n)), v, np.zeros(n), EIG_REL_TOL)
+        lam = smallest_eigenvalue_certified(G, n, np.zeros((n, n)), v[None], 0, np.zeros(n), EIG_REL_TOL)
         true = np.linalg.eigvalsh(G)[0]
         assert lam == -1.0 or abs(lam / true - 1) <= EIG_REL_TOL * (1 + 1e-6), (lam, true)
         return lam != -1.0
@@ -305,8 +308,8 @@ def test_the_phi_rules_cholesky_screen_never_skips_a_binding_norm():
     assert screen(mats[0][0], np.inf) and not screen(mats[0][0], 0.0)
     M, z = mats[0][0], np.zeros((6, 6))
     true = np.linalg.norm(np.linalg.inv(M), 2)
-    assert inverse_mass_norm(M[None], 0, 6, 2 * true, z.copy(), z.copy(), z[:1].copy(), z[0].copy()) == 0.0
-    assert inverse_mass_norm(M[None], 0, 6, 0.5 * true, z.copy(), z.copy(), z[:1].copy(), z[0].copy()) == pytest.approx(
+    assert inverse_mass_norm(M[None], 0, 6, 2 * true, np.zeros((8, 6)), z.copy()) == 0.0
+    assert inverse_mass_norm(M[None], 0, 6, 0.5 * true, np.zeros((8, 6)), z.copy()) == pytest.approx(
         true, rel=1e-8)
     assert skipped >= 0.9 * checked * 3 / 8                # of the three factors >= 1.001 of eight
 

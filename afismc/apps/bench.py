@@ -43,7 +43,7 @@ from afismc.experiment import default_sinks, load_experiment
 from afismc.files import write_text
 from afismc.logs.runinfo import provenance
 from afismc.shipped import checkout_root, experiments_dir, models_dir
-from afismc.signals import TAU_CMD_NM
+from afismc.signals import DQ_RAD_S, Q_RAD, TAU_APPLIED_NM, TAU_CMD_NM
 from afismc.sim.plant import Plant
 from afismc.sim.simulate import run_case
 
@@ -232,7 +232,7 @@ def tick_and_replay(case, repeats: int) -> dict:
     state0 = np.empty(mujoco.mj_stateSize(plant.model, mujoco.mjtState.mjSTATE_FULLPHYSICS))
     mujoco.mj_getState(plant.model, plant.data, state0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
     run.advance(run.n_steps)
-    applied = run.signals()["tau_applied_nm"]
+    applied = run.signals()[TAU_APPLIED_NM]
     ctrl = np.zeros((run.n_steps * plant.n_substeps, plant.model.nu))
     ctrl[:, plant.actuator_ids] = np.repeat(applied, plant.n_substeps, axis=0)
     data = mujoco.MjData(plant.model)
@@ -484,7 +484,7 @@ def bench_peers(afismc_us: dict[str, float], fuzzy_peer: dict, duration_s: float
             out[label] = {"us_per_sim_ms": None, "law": "ismc", "skipped": str(exc)}
             continue
         out[label] = {"us_per_sim_ms": per_ms * 1e6, "law": "ismc",
-                      "final_angle_diff_rad": float(np.abs(x[:3] - ref.signals["q_rad"][-1]).max())}
+                      "final_angle_diff_rad": float(np.abs(x[:3] - ref.signals[Q_RAD][-1]).max())}
     out["scikit-fuzzy ControlSystemSimulation AFISMC, analytic model, Python loop over mj_step"] = {
         "us_per_sim_ms": fuzzy_peer["peer_tick_us"] / ms_per_tick, "law": "afismc"}
     for v in out.values():
@@ -553,12 +553,12 @@ def rollout_throughput(runs: int = 16, threads: int | None = None) -> dict:
     case = exp.study.cells[0] if exp.study is not None else exp.cases[0]
     res = run_case(case)
     plant = Plant(case.plant, case.control_period_s)
-    plant.reset(res.signals["q_rad"][0], res.signals["dq_rad_s"][0])
+    plant.reset(res.signals[Q_RAD][0], res.signals[DQ_RAD_S][0])
     m = plant.model
     state0 = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS))
     mujoco.mj_getState(m, plant.data, state0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
-    ctrl = np.zeros((res.signals["tau_applied_nm"].shape[0] * plant.n_substeps, m.nu))
-    ctrl[:, plant.actuator_ids] = np.repeat(res.signals["tau_applied_nm"], plant.n_substeps, axis=0)
+    ctrl = np.zeros((res.signals[TAU_APPLIED_NM].shape[0] * plant.n_substeps, m.nu))
+    ctrl[:, plant.actuator_ids] = np.repeat(res.signals[TAU_APPLIED_NM], plant.n_substeps, axis=0)
     datas = [mujoco.MjData(m) for _ in range(threads)]
     init, control = np.repeat(state0[None], runs, axis=0), np.repeat(ctrl[None], runs, axis=0)
     rollout.rollout(m, datas, init[:threads], control[:threads])         # warm

@@ -104,17 +104,17 @@ class ISMCState(NamedTuple):
     kp_f: np.ndarray
     ki_f: np.ndarray
     fis_scratch: tuple
-    #: (n, n) work matrices of the phi rule, M0^T M0 and its Cholesky factor (no allocation per
-    #: tick; they carry nothing)
-    gram: np.ndarray
+    #: (n + B + 1, n) the phi rule's rows: M0^T M0 (rows 0..n-1, work), each batch row's
+    #: eigenvector of it at its smallest eigenvalue (rows n..n+B-1: the next tick's start of
+    #: :func:`afismc.controllers.phi_rule.smallest_eigenvalue_certified`, carried from tick to tick)
+    #: and a work vector (the last row); one array, not three: each field more of this state costs
+    #: the compiled tick about 1 us on the UR5e (measured)
+    phi_work: np.ndarray
+    #: (n, n) the Cholesky factor's work matrix (carries nothing)
     chol: np.ndarray
     #: (2, n) the two rules' phi this tick and (n, 2n) the inverse's work matrix (the per-joint rule)
     need: np.ndarray
     work: np.ndarray
-    #: (B, n) each row's eigenvector of M0^T M0 at its smallest eigenvalue, the next tick's start
-    #: (:func:`afismc.controllers.phi_rule.smallest_eigenvalue_certified`), and an (n,) work vector
-    eigvec: np.ndarray
-    eigwork: np.ndarray
 
 
 _UNUSED_FIS1 = fuzzy.fis1()
@@ -241,8 +241,8 @@ def ismc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
             for j in range(n):
                 t0 += M0[r, i, j] * tau1_out[r, j]
             tau0_out[r, i] = t0                                                          # (3.51)
-        inv_norm = phi_rule.inverse_mass_norm(M0, r, n, p.phi_rule_bound, st.gram, st.chol, st.eigvec,
-                                                st.eigwork) if p.phi_rule else 0.0
+        inv_norm = phi_rule.inverse_mass_norm(M0, r, n, p.phi_rule_bound, st.phi_work, st.chol) \
+            if p.phi_rule else 0.0
         rows = False                                             # the per-joint rule's vector this tick
         uniform = p.phi_rule == phi_rule.RULE_PER_JOINT and inv_norm > 0.0     # need[0] holds the uniform rule's
         if uniform:
@@ -295,8 +295,8 @@ class ISMC(Controller):
 
     @staticmethod
     def initial_state(params, batch, n):
-        return ISMCState(*np.zeros((7, batch, n)), fuzzy.scratch_arrays(), np.zeros((n, n)), np.zeros((n, n)),
-                         np.zeros((2, n)), np.zeros((n, 2 * n)), np.zeros((batch, n)), np.zeros(n))
+        return ISMCState(*np.zeros((7, batch, n)), fuzzy.scratch_arrays(), np.zeros((n + batch + 1, n)),
+                         np.zeros((n, n)), np.zeros((2, n)), np.zeros((n, 2 * n)))
 
     # hooks of the numpy oracle (AFISMC replaces them) ---------------------------------------
     def gains(self, e: np.ndarray, de: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -89,32 +89,45 @@ MAX_STEPS = 8
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def inverse_mass_norm(M0, r, n, bound, G, L, V, w):
+def inverse_mass_norm(M0, r, n, bound, W, L):
     """||M0^-1||_2 of row r, kg^-1 m^-2: 1 / the smallest singular value of M0, the square root of
     the smallest eigenvalue of M0^T M0 (M0 need not be symmetric: the as-printed belief's is not).
     Three joints: in closed form (:func:`smallest_eigenvalue_3x3`, 8x cheaper than LAPACK here);
-    other counts: of M0^T M0 (built in the work matrix ``G``), 0.0 when :func:`surely_below`
-    proves the norm at most ``bound`` (the phi rule's: then no phi rises; ``bound`` 0 always
-    computes), else by inverse iteration warm-started from row r's last eigenvector ``V[r]``
+    other counts: of G = M0^T M0 (built in ``W[:n]``), 0.0 when :func:`surely_below` proves the
+    norm at most ``bound`` (the phi rule's: then no phi rises; ``bound`` 0 always computes), else by
+    inverse iteration warm-started from row r's last eigenvector ``W[n + r]``
     (:func:`smallest_eigenvalue_certified`, to :data:`EIG_REL_TOL`), LAPACK's eigh where that is not
-    certified; ``L`` (n, n) and ``w`` (n,) are work arrays.  Tested against numpy's norm of the
-    inverse."""
+    certified.  ``W`` is (n + B + 1, n): G, the B rows' eigenvectors, a work vector; ``L`` (n, n) a
+    work matrix.  Tested against numpy's norm of the inverse."""
     if n == 3:
         return 1.0 / np.sqrt(smallest_eigenvalue_3x3(_col_dot(M0, r, 0, 0), _col_dot(M0, r, 0, 1),
                                                      _col_dot(M0, r, 0, 2), _col_dot(M0, r, 1, 1),
                                                      _col_dot(M0, r, 1, 2), _col_dot(M0, r, 2, 2)))
+    return _inverse_mass_norm_n(M0, r, n, bound, W, L)
+
+
+@numba.njit(cache=True, nogil=True)
+def _inverse_mass_norm_n(M0, r, n, bound, W, L):
+    """:func:`inverse_mass_norm` of other than three joints (not inlined: the law's loop stays small)."""
+    G, V, w = W[:n], W[n:-1], W[-1]
     for i in range(n):
         for j in range(n):
             G[i, j] = _col_dot(M0, r, i, j)
     if surely_below(G, n, bound, L):
         return 0.0
-    lam = smallest_eigenvalue_certified(G, n, L, V[r], w, EIG_REL_TOL)
+    lam = smallest_eigenvalue_certified(G, n, L, V, r, w, EIG_REL_TOL)
     if lam < 0.0:                                            # not certified: LAPACK, and a new start
-        vals, vecs = np.linalg.eigh(G)
-        lam = vals[0]
-        for i in range(n):
-            V[r, i] = vecs[i, 0]
+        lam = _smallest_eigh(G, n, V, r)
     return 1.0 / np.sqrt(lam)
+
+
+@numba.njit(cache=True, nogil=True)
+def _smallest_eigh(G, n, V, r):
+    """LAPACK's smallest eigenvalue of ``G``; its eigenvector becomes row r's start ``V[r]``."""
+    vals, vecs = np.linalg.eigh(G)
+    for i in range(n):
+        V[r, i] = vecs[i, 0]
+    return vals[0]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -147,13 +160,13 @@ def _rounding_margin(G, n):
 
 
 @numba.njit(cache=True, nogil=True)
-def smallest_eigenvalue_certified(G, n, L, v, w, rel_tol):
+def smallest_eigenvalue_certified(G, n, L, V, r, w, rel_tol):
     """The smallest eigenvalue of the symmetric positive definite ``G`` (lower triangle read),
     certified to ``rel_tol``, or -1.0 when not certified (the caller then computes it exactly).
 
     Steps of inverse iteration (``G x = v`` through G's Cholesky factor, normalised; until the
     Rayleigh quotient moves by less than 1 % of the tolerance, at most :data:`MAX_STEPS`) from the
-    start ``v`` (n,; the last tick's eigenvector, updated in place; zeros: a flat start) give the
+    start ``V[r]`` (row r's last eigenvector, updated in place; zeros: a flat start) give the
     Rayleigh quotient lam = v^T G v >= lambda_min.  A second Cholesky factorisation, of G - t I with
     t = lam (1 - rel_tol) plus :func:`_rounding_margin`, succeeds only if lambda_min > lam (1 -
     rel_tol): lam is returned only then.  Warm-started from a vector that moved little since the
@@ -163,14 +176,14 @@ def smallest_eigenvalue_certified(G, n, L, v, w, rel_tol):
         return -1.0
     norm = 0.0
     for i in range(n):
-        norm += v[i] * v[i]
+        norm += V[r, i] * V[r, i]
     if not norm > 0.0:
         for i in range(n):
-            v[i] = 1.0
+            V[r, i] = 1.0
     lam = -1.0
     for _ in range(MAX_STEPS):
         for i in range(n):                                   # L y = v
-            x = v[i]
+            x = V[r, i]
             for k in range(i):
                 x -= L[i, k] * w[k]
             w[i] = x / L[i, i]
@@ -184,14 +197,14 @@ def smallest_eigenvalue_certified(G, n, L, v, w, rel_tol):
             norm += w[i] * w[i]
         norm = np.sqrt(norm)
         for i in range(n):
-            v[i] = w[i] / norm
+            V[r, i] = w[i] / norm
         last, lam = lam, 0.0                                 # v^T G v, G symmetric (lower triangle)
         for i in range(n):
-            acc = G[i, i] * v[i]
+            acc = G[i, i] * V[r, i]
             for j in range(n):
                 if j != i:
-                    acc += (G[i, j] if i > j else G[j, i]) * v[j]
-            lam += v[i] * acc
+                    acc += (G[i, j] if i > j else G[j, i]) * V[r, j]
+            lam += V[r, i] * acc
         if abs(lam - last) <= 0.01 * rel_tol * lam:          # the quotient has settled
             break
     shift = lam * (1.0 - rel_tol) + _rounding_margin(G, n)
