@@ -123,6 +123,15 @@ run("actuator.delay_s off the physics grid", ["run", f("delay.toml", BASE + '[de
 run("sensor.velocity unknown", ["run", f("vel.toml", BASE + '[defaults.sensor]\nvelocity = "psychic"\n')], 2)
 run("user law file missing", ["run", f("miss.toml", BASE.replace('"ismc"', '"nope.py:L"'))], 2)
 run("user law module missing", ["run", f("mod.toml", BASE.replace('"ismc"', '"no_such_pkg.mod:L"'))], 2)
+_compiled = (Path(__file__).resolve().parent.parent / "tests" / "test_user_laws.py").read_text().split("COMPILED = )[1].split(")[0]
+for label, (a, b) in {"compiled law writing past its row": ("out[0, r, i] = g0", "out[0, r, i + 5] = g0"),
+                      "compiled law raising": ("    for r in range(r0, r1):\n",
+                                               "    raise ValueError('x')\n    for r in range(r0, r1):\n"),
+                      "compiled law with a typing error": ("p.kp[i]", "p.kp[i] + 'x'")}.items():
+    name = label.replace(" ", "_")
+    f(f"{name}.py", _compiled.replace(a, b))
+    run(label, ["run", f(f"{name}.toml", BASE.replace('"ismc"', f'"{name}.py:FastPD"'))], 2,
+        check=lambda o, n=name: f"{n}.py:FastPD" in o)
 f("ball.xml", '<mujoco><option><flag autoreset="disable"/></option><worldbody><body><joint name="b" type="ball"/><geom size=".1"/></body></worldbody></mujoco>')
 run("MJCF with a ball joint", ["run", f("ball.toml", BASE + '[defaults.plant]\nmjcf = "ball.xml"\n')], 2)
 f("nomotor.xml", '<mujoco><option><flag autoreset="disable"/></option><worldbody><body><joint name="h"/><geom size=".1"/></body></worldbody></mujoco>')

@@ -375,3 +375,28 @@ def test_loading_a_law_writes_no_bytecode_beside_it(tmp_path):
     (tmp_path / "law.py").write_text(LAW)
     controller_class(f"{tmp_path / 'law.py'}:PDGravity")
     assert not (tmp_path / "__pycache__").exists()
+
+
+@pytest.mark.parametrize("edit, message", [
+    (("out[0, r, i] = g0", "out[0, r, i + 5] = g0"), "failed in ticks 0..49: IndexError: index is out of bounds"),
+    (("    for r in range(r0, r1):\n",
+      "    if k == 3:\n        raise ValueError('bad tick')\n    for r in range(r0, r1):\n"),
+     "failed in ticks 0..49: ValueError: bad tick"),
+    (("p.kp[i]", "p.kp[i] + 'x'"), "does not compile: TypingError"),
+])
+def test_a_compiled_laws_faults_are_its_errors_naming_it(tmp_path, edit, message):
+    """A user's law to the compiled protocol that writes past an array (before: exit 0 with wrong
+    torques, or a segfault), raises, or does not type-check (before: a numba traceback, exit 1)
+    is a ConfigError naming the law (exit 2); its logs are closed as failed."""
+    from click.testing import CliRunner
+
+    from afismc.apps.cli import main
+
+    (tmp_path / "law.py").write_text(COMPILED.replace(*edit))
+    (tmp_path / "c.toml").write_text('[defaults]\nduration_s = 0.05\n[[cases]]\nname = "c"\n'
+                                     'controller = "law.py:FastPD"\n')
+    r = CliRunner().invoke(main, ["run", str(tmp_path / "c.toml"), "--out", str(tmp_path / "runs"), "--no-plots"])
+    assert r.exit_code == 2, r.output
+    text = " ".join(r.output.split())
+    assert "law.py:FastPD" in text and message in text, text
+    assert "Traceback" not in r.output

@@ -132,8 +132,33 @@ def load(spec: str) -> type | None:
         except Exception as exc:
             raise ConfigError(f"controller {spec!r} (entry point {points[0].value}): fails when loaded: "
                               f"{exc}") from None
-    _LOADED[spec] = cls = cls if issubclass(cls, Controller) else numpy_law(cls, spec)
+    _LOADED[spec] = cls = checked_compiled(cls, spec) if issubclass(cls, Controller) else numpy_law(cls, spec)
     return cls
+
+
+def failure(spec: str, where: str, exc: BaseException) -> ConfigError:
+    """A user's law's failure (``where``: when it happened) as a ConfigError naming it: the
+    exception's type and the first lines of its message (numba's typing errors are long)."""
+    lines = [x.strip() for x in str(exc).splitlines() if x.strip()]
+    text = " / ".join(lines[:4])
+    text = text if len(text) <= 600 else text[:600] + " ..."
+    return ConfigError(f"controller {spec}: {where}: {type(exc).__name__}: {text}")
+
+
+def checked_compiled(cls: type[Controller], spec: str) -> type[Controller]:
+    """A user's law to the compiled protocol, as it runs here: its ``law`` compiled again with
+    numba's bounds checking (a write past an array's end is an IndexError, not memory corrupted
+    or a crash: measured here, such a law otherwise ran "ok" with wrong torques, or segfaulted),
+    and ``USER_SPEC`` naming it, by which the tick reports its errors as the law's
+    (:func:`failure`).  The class itself is left as the user wrote it (a subclass)."""
+    law = getattr(cls, "law", None)
+    py = getattr(law, "py_func", None)
+    attrs: dict[str, Any] = {"USER_SPEC": spec, "__module__": cls.__module__, "__doc__": cls.__doc__}
+    if py is not None:
+        import numba
+
+        attrs["law"] = staticmethod(numba.njit(boundscheck=True, nogil=True)(py))
+    return type(cls.__name__, (cls,), attrs)
 
 
 def entry_point_names() -> list[str]:

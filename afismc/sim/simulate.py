@@ -24,6 +24,7 @@ from typing import Literal
 import numpy as np
 
 from afismc import interrupts
+from afismc.controllers.user import failure
 from afismc.robots.mjc import callbacks_off
 from afismc.signals import (
     CONTROLLER_PREFIX,
@@ -113,9 +114,18 @@ class Run:
             if engine == "compiled" and self._law is not None:
                 b, law = self._kernels, self._law
                 tick = tick_for(law.law, b.terms, b.gravity)
-                done, check = tick(self.k, k_end, self._view, plant.warning_count, self.inputs, self.rec,
-                                   self.sums, law.params, law.state, law.out, MODEL_FLAGS[law.model], b.floats,
-                                   b.ints, self.loop, self.loop_state)
+                try:
+                    done, check = tick(self.k, k_end, self._view, plant.warning_count, self.inputs, self.rec,
+                                       self.sums, law.params, law.state, law.out, MODEL_FLAGS[law.model],
+                                       b.floats, b.ints, self.loop, self.loop_state)
+                except Exception as exc:            # a user's compiled law: its error, exit 2
+                    spec = getattr(type(self.a.controller), "USER_SPEC", None)
+                    if spec is None:
+                        raise
+                    from numba.core.errors import NumbaError
+                    where = ("its compiled law does not compile" if isinstance(exc, NumbaError) else
+                             f"its compiled law failed in ticks {self.k}..{k_end - 1}")
+                    raise failure(spec, where, exc) from None
                 plant.invalidate_derived()
                 self.a.controller.ticks += done - self.k
                 self.k = done
@@ -235,7 +245,7 @@ def run_case(case: CaseConfig, sinks: tuple[Sink, ...] = (), progress=None, flus
     result.metrics = compute_metrics(result, plant.torque_limit_nm)
     result.wall_s = time.perf_counter() - wall0
     if progress is not None:
-        progress(N, N)
+        progress(k_done, N)                 # where it ended (a failed run does not read 100 %)
     close_error = None
     for s in sinks:
         try:
