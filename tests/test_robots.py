@@ -276,7 +276,8 @@ def test_a_circle_on_the_full_puma_is_followed_by_its_tool_site():
 def test_a_circle_the_welded_puma_cannot_reach_is_refused():
     q0 = [0.0, -0.7854, 1.5708, 0.0, 0.7854, 0.0]
     ref = _puma_circle(q0) | {"q0_rad": [0.0, 0.7854, 0.0]}
-    with pytest.raises(ConfigError, match="arm puma560 cannot reach the path at t = .* s: its tool site 'tool' stays"):
+    with pytest.raises(ConfigError, match="arm puma560 cannot reach the path at t = .* s: its tool site 'tool' "
+                                          "comes no closer than"):
         case_from_dict({}, {"name": "c", "controller": "ctc", "belief": "nominal", "reference": ref,
                             "plant": {"model": "puma560", "weld": ["j1", "j2", "j3"],
                                       "weld_rad": [0.0, -0.7854, 1.5708]}})
@@ -419,3 +420,50 @@ def test_the_converter_writes_through_no_planted_link(tmp_path):
     assert r.returncode == 0, r.stderr
     assert victim.read_text() == "keep me"
     assert not (out / "LICENSE").is_symlink() and "ROS Industrial" in (out / "LICENSE").read_text()
+
+
+ARM2_PLANAR = """<mujoco model="arm2">
+  <option timestep="0.001"><flag contact="disable"/></option>
+  <worldbody>
+    <body name="a">
+      <joint name="q1" type="hinge" axis="0 1 0"/>
+      <inertial pos="0.15 0 0" mass="1" diaginertia="0.01 0.01 0.01"/>
+      <body name="b" pos="0.3 0 0">
+        <joint name="q2" type="hinge" axis="0 1 0"/>
+        <inertial pos="0.1 0 0" mass="0.5" diaginertia="0.005 0.005 0.005"/>
+        <site name="tool" pos="0.2 0 0"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator><motor name="m1" joint="q1" ctrlrange="-50 50"/><motor name="m2" joint="q2" ctrlrange="-50 50"/></actuator>
+</mujoco>
+"""
+
+
+def test_a_3d_path_near_a_singularity_is_refused_with_its_time_and_the_reach_is_measured(tmp_path):
+    """A two-link arm (0.3 m and 0.2 m links: the tool reaches 0.1 to 0.5 m from the shoulder) on a
+    3D line passing 0.05 mm outside the inner boundary: |det J| = l1 l2 |sin q2| = 7.7e-4 m^2 there,
+    refused as a planar path is below min_abs_det (before: accepted and run); the same line 0.05 m
+    farther out is accepted.  A point 1 m away: the tool comes no closer than 0.5 m (before, the
+    message gave the few warm-started iterations' miss, not the closest approach)."""
+    (tmp_path / "arm2.xml").write_text(ARM2_PLANAR)
+    plant = {"mjcf": str(tmp_path / "arm2.xml"), "tool_site": "tool"}
+
+    def case(z_m, end_x=0.3):
+        return {"name": "c", "controller": "ctc", "belief": "mujoco", "duration_s": 1.0, "plant": plant,
+                "reference": {"kind": "line", "start_m": [-0.3, 0.0, z_m], "end_m": [end_x, 0.0, z_m],
+                              "move_time_s": 1.0, "q0_rad": [2.0, -2.5]}}
+    with pytest.raises(ConfigError, match=r"passes near a singularity of arm2 at t = 0\.5 s .*product of its 2 "
+                                          r"singular values 0\.0007\d+ m\^2 < min_abs_det = 0\.001"):
+        case_from_dict({}, case(0.10005))
+    case_from_dict({}, case(0.15))
+    far = case(0.15) | {"reference": case(0.15)["reference"] | {"start_m": [0.0, 0.0, 1.0], "end_m": [0.1, 0.0, 1.0]}}
+    with pytest.raises(ConfigError, match=r"cannot reach the path at t = 0 s: its tool site 'tool' comes no closer "
+                                          r"than 500 mm"):
+        case_from_dict({}, far)
+
+
+def test_a_planar_paths_normal_is_refused_not_ignored():
+    with pytest.raises(ConfigError, match=r"normal = \[1.0, 0.0, 0.0\] tilts a 3D path's plane"):
+        case_from_dict({}, {"name": "c", "controller": "ctc", "duration_s": 0.1,
+                            "reference": {"kind": "circle", "center_m": [0.3, 0.1], "normal": [1.0, 0.0, 0.0]}})

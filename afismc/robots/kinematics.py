@@ -77,6 +77,25 @@ class SiteKinematics:
         mujoco.mj_jacSite(self.model, self.data, self._jac, None, self.site)
         return self._jac[:, self.dq_address].copy()
 
+    @property
+    def rank(self) -> int:
+        """The position Jacobian's rank away from singularities (at most 3; 2 for an arm moving in a
+        plane): the largest numerical rank at 16 seeded random configurations within the limits."""
+        if not hasattr(self, "_rank"):
+            rng = np.random.default_rng(0)
+            lo, hi = np.maximum(self.lower_rad, -np.pi), np.minimum(self.upper_rad, np.pi)
+            self._rank = max(int(np.linalg.matrix_rank(self.jacobian(rng.uniform(lo, hi)), tol=1e-9))
+                             for _ in range(16))
+        return self._rank
+
+    def manipulability(self, q: np.ndarray) -> np.ndarray:
+        """Along joint angles (N, n) rad: the product of the position Jacobian's :attr:`rank`
+        largest singular values (Yoshikawa's measure sqrt(det(J J^T)) when that rank is 3), m^rank;
+        0 at a singularity."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        r = self.rank
+        return np.array([float(np.prod(np.linalg.svd(self.jacobian(row), compute_uv=False)[:r])) for row in q])
+
     def inverse(self, path_m: np.ndarray, q_start: np.ndarray, t_s: np.ndarray, *, damping: float = 1e-3,
                 tolerance_m: float = 1e-9, max_iterations: int = 200, reach_m: float = 1e-6) -> np.ndarray:
         """Joint angles (N, n) rad whose tool point follows ``path_m`` (N, 3), point after point,
@@ -98,8 +117,26 @@ class SiteKinematics:
             self._at(q)
             miss = float(np.linalg.norm(target - self.data.site_xpos[self.site]))
             if not miss <= reach_m:
+                miss = self._closest(q, target, max_iterations)
                 raise ConfigError(f"reference: arm {self.robot.name} cannot reach the path at t = {t_s[k]:.4g} s: its "
-                                  f"tool site {self.robot.site!r} stays {miss * 1000:.3g} mm from "
+                                  f"tool site {self.robot.site!r} comes no closer than {miss * 1000:.4g} mm to "
                                   f"{np.array2string(target, precision=4)} m (out of reach or beyond a joint limit)")
             out[k] = q
         return out
+
+    def _closest(self, q: np.ndarray, target: np.ndarray, iterations: int) -> float:
+        """How close the tool site comes to an unreachable ``target`` (m): damped least squares from
+        ``q`` with a damping that grows where a step does not help (the warm start's few iterations
+        stop short of the closest point), the best distance seen."""
+        q, best, lam = q.copy(), np.inf, 1e-2
+        for _ in range(4 * iterations):
+            self._at(q)
+            err = target - self.data.site_xpos[self.site]
+            d = float(np.linalg.norm(err))
+            if d < best * (1 - 1e-12):
+                best = d
+            else:
+                lam = min(2.0 * lam, 1e3)
+            J = self.jacobian(q)
+            q = np.clip(q + J.T @ np.linalg.solve(J @ J.T + lam**2 * np.eye(3), err), self.lower_rad, self.upper_rad)
+        return best

@@ -97,7 +97,9 @@ class LineRef:
     phi_rad: float = param(0.0, doc="tool orientation q1 + q2 + q3 along a planar path, rad")
     move_time_s: float = param(3.0, gt=0.0, doc="duration of the move (quintic time law), s")
     elbow: Literal["up", "down"] = param("up", doc="inverse-kinematics branch of a planar path")
-    min_abs_det: float = param(1e-3, gt=0.0, doc="smallest |det J| allowed along a planar path, m^2 (J in m/rad)")
+    min_abs_det: float = param(1e-3, gt=0.0, doc="smallest |det J| allowed along a planar path, m^2 (J in m/rad); "
+                               "along a 3D path, the product of the tool site's position Jacobian's r largest "
+                               "singular values (r its rank, at most 3), m^r")
     q0_rad: tuple[float, ...] = param((0.0,), doc="where a 3D path's inverse kinematics starts, rad per joint")
 
 
@@ -114,7 +116,9 @@ class CircleRef:
     start_angle_rad: float = param(0.0, doc="angle of the tool point on the circle at t = 0, rad")
     phi_rad: float = param(0.0, doc="tool orientation q1 + q2 + q3 along a planar path, rad")
     elbow: Literal["up", "down"] = param("up", doc="inverse-kinematics branch of a planar path")
-    min_abs_det: float = param(1e-3, gt=0.0, doc="smallest |det J| allowed along a planar path, m^2 (J in m/rad)")
+    min_abs_det: float = param(1e-3, gt=0.0, doc="smallest |det J| allowed along a planar path, m^2 (J in m/rad); "
+                               "along a 3D path, the product of the tool site's position Jacobian's r largest "
+                               "singular values (r its rank, at most 3), m^r")
     q0_rad: tuple[float, ...] = param((0.0,), doc="where a 3D path's inverse kinematics starts, rad per joint")
 
 
@@ -133,7 +137,9 @@ class LemniscateRef:
     start_angle_rad: float = param(0.0, doc="theta at t = 0, rad")
     phi_rad: float = param(0.0, doc="tool orientation q1 + q2 + q3 along a planar path, rad")
     elbow: Literal["up", "down"] = param("up", doc="inverse-kinematics branch of a planar path")
-    min_abs_det: float = param(1e-3, gt=0.0, doc="smallest |det J| allowed along a planar path, m^2 (J in m/rad)")
+    min_abs_det: float = param(1e-3, gt=0.0, doc="smallest |det J| allowed along a planar path, m^2 (J in m/rad); "
+                               "along a 3D path, the product of the tool site's position Jacobian's r largest "
+                               "singular values (r its rank, at most 3), m^r")
     q0_rad: tuple[float, ...] = param((0.0,), doc="where a 3D path's inverse kinematics starts, rad per joint")
 
 
@@ -239,6 +245,10 @@ def _cartesian(cfg, t: np.ndarray, n_joints: int, plant):
     if cfg.q0_rad != (0.0,):
         raise ConfigError(f"reference ({cfg.kind}): q0_rad starts a 3D path's inverse kinematics; a planar path "
                           "(two coordinates) has its closed form (elbow) instead")
+    if getattr(cfg, "normal", (0.0, 0.0, 1.0)) != (0.0, 0.0, 1.0):
+        raise ConfigError(f"reference ({cfg.kind}): normal = {list(cfg.normal)} tilts a 3D path's plane; a planar "
+                          f"path ({key} with two coordinates) lies in the arm's plane; allowed: {key} = [x, y, z] "
+                          "with a normal, or no normal")
     if isinstance(cfg, LineRef):
         a, b = np.asarray(cfg.start_m), np.asarray(cfg.end_m)
         p, dp, ddp = _quintic(t / cfg.move_time_s)
@@ -309,6 +319,13 @@ def _site_path(cfg, t: np.ndarray, n_joints: int, plant, robot):
     kin3 = SiteKinematics(robot, weld, weld_rad)
     q0 = per_joint(cfg.q0_rad, n_joints, "reference.q0_rad")
     q = kin3.inverse(_path_points(cfg, t), q0, t)
+    w = kin3.manipulability(q)
+    if w.min() < cfg.min_abs_det:
+        i = int(np.argmin(w))
+        r = kin3.rank
+        raise ConfigError(f"reference ({cfg.kind}) passes near a singularity of {robot.name} at t = {t[i]:.4g} s "
+                          f"(the tool site's Jacobian: product of its {r} singular values {w[i]:.3g} m^{r} < "
+                          f"min_abs_det = {cfg.min_abs_det})")
     if len(t) < 3:
         return q, np.zeros_like(q), np.zeros_like(q)
     dt = float(t[1] - t[0])
