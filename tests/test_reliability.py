@@ -570,3 +570,22 @@ def test_ctrl_c_stops_a_slow_law_within_a_second(tmp_path):
     out, _ = p.communicate(timeout=60)
     assert p.returncode == 130, out
     assert time.monotonic() - t0 < 1.0, out
+
+
+def test_ctrl_c_during_a_long_3d_paths_inverse_kinematics_exits_at_once(tmp_path):
+    """The inverse kinematics of a 3D path runs at load, point after point: a 600 s path at 1 kHz
+    takes over a minute there, and a Ctrl-C used to wait for all of it; it is checked every 256
+    points now.  Measured: exit 130 about 1.5 s after the signal (without the check: over 2 min);
+    asserted: within 15 s."""
+    exp = tmp_path / "long.toml"
+    exp.write_text('[defaults]\nduration_s = 600.0\n[defaults.reference]\nkind = "circle"\n'
+                   'center_m = [0.3, 0.0, 0.2]\nnormal = [0.0, 1.0, 0.0]\nradius_m = 0.05\nperiod_s = 4.0\n'
+                   'q0_rad = [0.3, 0.5, -0.6]\n[[cases]]\nname = "c"\ncontroller = "ctc"\n')
+    p = afismc("run", exp, "--out", tmp_path / "runs", "--no-logs", "--no-plots")
+    time.sleep(4.0)                                   # well into the load (imports take ~1.5 s)
+    assert p.poll() is None
+    p.send_signal(signal.SIGINT)
+    t0 = time.monotonic()
+    out, _ = p.communicate(timeout=120)
+    assert p.returncode == 130 and time.monotonic() - t0 < 15, (p.returncode, time.monotonic() - t0, out[-2000:])
+    assert "Traceback" not in out

@@ -16,6 +16,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from afismc import interrupts
 from afismc.errors import ConfigError
 from afismc.robots.mjc import callbacks_off
 from afismc.robots.robot import Robot, build_spec
@@ -107,6 +108,8 @@ class SiteKinematics:
         out = np.empty((len(path_m), self.n_joints))
         lam2 = damping ** 2
         for k, target in enumerate(path_m):
+            if k % 256 == 0:
+                interrupts.check()                  # Ctrl-C lands within a few ms of a long path's load
             for _ in range(max_iterations if k == 0 else max_iterations // 4):
                 self._at(q)
                 err = target - self.data.site_xpos[self.site]
