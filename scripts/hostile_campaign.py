@@ -123,6 +123,12 @@ run("actuator.delay_s off the physics grid", ["run", f("delay.toml", BASE + '[de
 run("sensor.velocity unknown", ["run", f("vel.toml", BASE + '[defaults.sensor]\nvelocity = "psychic"\n')], 2)
 run("user law file missing", ["run", f("miss.toml", BASE.replace('"ismc"', '"nope.py:L"'))], 2)
 run("user law module missing", ["run", f("mod.toml", BASE.replace('"ismc"', '"no_such_pkg.mod:L"'))], 2)
+f("boom_ray.py", "class Boom:\n    PARAMS = {}\n    def __init__(self, p, c): pass\n    def reset(self, b): self.k = 0\n"
+  "    def __call__(self, q, *a):\n        self.k += 1\n        if self.k == 5: raise ArithmeticError('x')\n"
+  "        return 0 * q\n")
+run("user law raising on a Ray worker", ["run", f("boomray.toml", SW.replace('"ismc"', '"boom_ray.py:Boom"')),
+    "--engine", "ray", "--out", "runs"], 2, timeout=300,
+    check=lambda o: "on node" in o and "boom_ray.py:Boom" in o and "\x1b[" not in o)
 _compiled = (Path(__file__).resolve().parent.parent / "tests" / "test_user_laws.py").read_text().split("COMPILED = )[1].split(")[0]
 for label, (a, b) in {"compiled law writing past its row": ("out[0, r, i] = g0", "out[0, r, i + 5] = g0"),
                       "compiled law raising": ("    for r in range(r0, r1):\n",

@@ -279,3 +279,33 @@ def test_without_an_address_a_stale_cluster_file_is_not_joined(tmp_path):
     shutil.rmtree(ray_tmp, ignore_errors=True)
     assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
     assert (tmp_path / "runs" / "raysweep" / "summary.json").exists()
+
+
+def test_a_laws_failure_on_a_worker_is_one_line_naming_the_law_and_the_node(tmp_path):
+    """A user's law that raises in a Ray worker: exit 2 and one error line naming the chunk, the
+    node and the law (was Ray's remote traceback with ANSI colours)."""
+    import subprocess
+    import sys
+
+    (tmp_path / "laws.py").write_text(textwrap.dedent('''
+        class Boom:
+            PARAMS = {}
+            def __init__(self, params, context):
+                pass
+            def reset(self, batch):
+                self.k = 0
+            def __call__(self, q, dq, q_d, dq_d, ddq_d):
+                self.k += 1
+                if self.k == 5:
+                    raise ArithmeticError("no torque today")
+                return 0.0 * q
+        '''))
+    (tmp_path / "mine.toml").write_text(textwrap.dedent(SWEEP).replace(
+        'controller = ["ismc", "afismc"]', 'controller = ["laws.py:Boom"]').replace("runs = 12", "runs = 2"))
+    r = subprocess.run([sys.executable, "-m", "afismc.apps.cli", "run", "mine.toml", "--engine", "ray", "--out",
+                        "runs"], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    out = r.stdout + r.stderr
+    assert r.returncode == 2, out[-3000:]
+    errors = [x for x in out.splitlines() if x.startswith("error:")]
+    assert len(errors) == 1 and "\x1b[" not in out and "Traceback" not in out, out[-3000:]
+    assert "on node" in errors[0] and "laws.py:Boom" in errors[0] and "no torque today" in errors[0], errors[0]

@@ -24,6 +24,7 @@ from afismc.apps.console import (
     bench_result,
     claims_result,
     console,
+    print_error,
     progress_bar,
     readings_result,
     results_table,
@@ -44,10 +45,10 @@ def guarded(fn):
             try:
                 return fn(*args, **kwargs)
             except (ConfigError, RecordError) as exc:
-                console.print(f"[red]error:[/red] {escape(str(exc))}")
+                print_error(str(exc))
                 sys.exit(2)
             except OutputError as exc:
-                console.print(f"[red]error:[/red] {escape(str(exc))}")
+                print_error(str(exc))
                 sys.exit(3)
             except interrupts.Interrupted as exc:
                 console.print(f"[yellow]{escape(str(exc))}[/yellow]: {escape(exc.what or 'stopped')}")

@@ -19,7 +19,13 @@ from rich.markup import escape
 
 from afismc.errors import ConfigError
 
-console = Console(width=None if sys.stdout.isatty() else 170)
+#: no emoji codes: a law, case or file named like one (``laws.py:Boom:``) is printed as written
+console = Console(width=None if sys.stdout.isatty() else 170, emoji=False)
+
+
+def print_error(text: str, style: str = "red", label: str = "error") -> None:
+    """``error: <text>`` on one line however long (a message is never wrapped: it is grepped)."""
+    console.print(f"[{style}]{label}:[/{style}] {escape(text)}", soft_wrap=True)
 
 #: seconds between two plain progress lines when stdout is not a terminal (AFISMC_PROGRESS_EVERY_S)
 PLAIN_EVERY_S = 5.0

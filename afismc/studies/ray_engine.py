@@ -54,7 +54,10 @@ def _run_chunk(plan: StudyPlan, runs: list[int], progress, pid_log: str | None =
             progress.add.remote(k - last[0])
             last[0] = k
 
-    return run_batch([plan.case(i) for i in runs], threads=1, progress=tick)
+    try:
+        return run_batch([plan.case(i) for i in runs], threads=1, progress=tick)
+    except ConfigError as exc:                  # the driver prints it as one line (remote_failure)
+        raise ConfigError(f"node {ray.util.get_node_ip_address()} (pid {os.getpid()}): {exc}") from None
 
 
 @ray.remote(num_cpus=0, max_retries=0)
@@ -169,6 +172,28 @@ def _watch_local_instance() -> None:
 CONNECT_TIMEOUT_S = 30.0
 
 
+def remote_failure(exc: BaseException, chunk: int) -> BaseException:
+    """A chunk's failure on a Ray worker as one line: the chunk, and for a ConfigError (a user's law
+    or file: exit 2) the node and process it names (:func:`_run_chunk`) with its message; anything
+    else is a RuntimeError of the cause's type and first line with the remote traceback kept as
+    its note (Ray's own form is that traceback in ANSI colours)."""
+    cause = getattr(exc, "cause", None) or exc
+    first = next((x.strip() for x in str(cause).splitlines() if x.strip()), "")
+    if isinstance(cause, ConfigError):          # the chunk named its node (_run_chunk)
+        return ConfigError(f"chunk {chunk}, on {first}")
+    line = f"chunk {chunk}: {type(cause).__name__}: {first}"
+    out = RuntimeError(line)
+    out.add_note(getattr(exc, "traceback_str", "") or "")
+    return out
+
+
+def _get(ref, chunk: int):
+    try:
+        return ray.get(ref)
+    except ray.exceptions.RayTaskError as exc:
+        raise remote_failure(exc, chunk) from None
+
+
 def check_address(address: str | None, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
     """A cluster address that answers within ``timeout_s`` (s), or a ConfigError naming it (Ray
     itself waits for an unreachable head without end, printing warnings)."""
@@ -239,8 +264,8 @@ class RayRunner:
                     raise
                 done, pending = ray.wait(pending, num_returns=1, timeout=0.5)
                 for ref in done:
-                    res = ray.get(ref)
                     j = refs[ref]
+                    res = _get(ref, j)
                     done_ticks += sum(c.n_steps for c in res.cases)
                     on_chunk(j, res)
                 if tick is not None:
