@@ -262,3 +262,55 @@ def test_vectorised_timestamps_match_the_scalar_encoding():
         rows += [r.tobytes() for r in ts]
         assert b - a == len(ts)
     assert rows == [pbwire.length_delimited(1, pbwire.timestamp(int(x))) for x in t]
+
+
+def _binary_stl(path, tris):
+    import struct
+    with open(path, "wb") as f:
+        f.write(b"\0" * 80 + struct.pack("<I", len(tris)))
+        for tri in tris:
+            f.write(struct.pack("<3f", 0, 0, 0) + b"".join(struct.pack("<3f", *v) for v in tri) + b"\0\0")
+
+
+def test_an_arm_with_mesh_files_runs_draws_its_meshes_and_can_be_viewed(tmp_path):
+    """An arm whose geoms are meshes in a folder beside its MJCF (meshdir relative to the file, as
+    robosuite's and Menagerie's arms ship), run from another folder: every case runs and is drawn
+    (the .rrd was compiled from the MJCF text, so the mesh path resolved against the working folder:
+    exit 2 after the first case), its mesh geoms as Rerun meshes (they were skipped); and the
+    MCAPs, whose plant.xml names the mesh file, are still viewed (bodies, path and plots; geoms not
+    compiled from a record that names files)."""
+    import subprocess
+    import sys
+
+    from rerun.chunk import RrdReader
+
+    (tmp_path / "arm" / "meshes").mkdir(parents=True)
+    p = [(0, -0.02, -0.02), (0.3, -0.02, -0.02), (0, 0.03, -0.02), (0, -0.02, 0.03)]
+    _binary_stl(tmp_path / "arm" / "meshes" / "link.stl",
+                [(p[0], p[2], p[1]), (p[0], p[1], p[3]), (p[0], p[3], p[2]), (p[1], p[2], p[3])])
+    (tmp_path / "arm" / "arm.xml").write_text(
+        '<mujoco model="mesharm"><compiler meshdir="meshes"/><option timestep="0.001"><flag contact="disable"/>'
+        '</option><asset><mesh name="link" file="link.stl"/></asset><worldbody><body name="a">'
+        '<joint name="q1" type="hinge" axis="0 1 0"/><inertial pos="0.15 0 0" mass="1" diaginertia="0.01 0.01 0.01"/>'
+        '<geom type="mesh" mesh="link" contype="0" conaffinity="0"/><body name="b" pos="0.3 0 0">'
+        '<joint name="q2" type="hinge" axis="0 1 0"/><inertial pos="0.1 0 0" mass="0.5" diaginertia="0.005 0.005 '
+        '0.005"/><geom type="mesh" mesh="link" contype="0" conaffinity="0"/><site name="tool" pos="0.3 0 0"/></body>'
+        '</body></worldbody><actuator><motor name="m1" joint="q1" ctrlrange="-50 50"/>'
+        '<motor name="m2" joint="q2" ctrlrange="-50 50"/></actuator></mujoco>')
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "elsewhere" / "mesh.toml").write_text(
+        '[defaults]\nduration_s = 0.1\nbelief = "mujoco"\n[defaults.plant]\nmjcf = "../arm/arm.xml"\n'
+        'tool_site = "tool"\n[defaults.reference]\nkind = "sine"\namplitude_rad = [0.2]\n'
+        '[[cases]]\nname = "ismc"\ncontroller = "ismc"\n[[cases]]\nname = "ctc"\ncontroller = "ctc"\n')
+    cli = [sys.executable, "-m", "afismc.apps.cli"]
+    r = subprocess.run(cli + ["run", "mesh.toml", "--out", "runs", "--no-plots"], cwd=tmp_path / "elsewhere",
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    out = tmp_path / "elsewhere" / "runs" / "mesh"
+    for case in ("ismc", "ctc"):
+        meshes = {c.entity_path for c in RrdReader(str(out / f"{case}.rrd")).store().stream().to_chunks()
+                  if "Mesh3D:vertex_positions" in c.to_record_batch().schema.names}
+        assert meshes == {"/world/a/geom0", "/world/b/geom1"}, (case, meshes)
+    v = subprocess.run(cli + ["view", "--print-only", str(out)], cwd=tmp_path, capture_output=True, text=True,
+                       timeout=600)
+    assert v.returncode == 0 and "2 cases side by side" in v.stdout, (v.stdout + v.stderr)[-3000:]

@@ -62,7 +62,11 @@ class RunRecord:
     signals: dict[str, np.ndarray]  # RunResult.signals names
     joint_names: list[str]
     body_names: list[str]
-    mjcf_xml: str                   # the compiled model as it ran
+    mjcf_xml: str | None            # the compiled model as it ran (None: not compiled, see ``note``)
+    #: the live model a run was simulated with (meshes and all), drawn instead of ``mjcf_xml``
+    model: mujoco.MjModel | None = None
+    #: why the arm's geoms are not drawn (a record's MJCF that names files), or ""
+    note: str = ""
 
     @property
     def recording_id(self) -> str:
@@ -71,7 +75,7 @@ class RunRecord:
 
 def record_from_result(result, plant, experiment_name: str = "") -> RunRecord:
     return RunRecord(f"{experiment_name}/{result.case.name}", result.t_s, result.signals,
-                     list(plant.joint_names), list(plant.body_names), plant.mjcf())
+                     list(plant.joint_names), list(plant.body_names), plant.mjcf(), model=plant.model)
 
 
 #: what makes MuJoCo open a file while it compiles an MJCF: elements, and attributes of any element
@@ -101,10 +105,16 @@ def self_contained(xml: str, where: str) -> str:
 
 def record_from_mcap(run, where: str = "record") -> RunRecord:
     """A RunRecord from an :class:`afismc.logs.mcap_log.McapRun` (nothing else is read: its MJCF
-    must be :func:`self_contained`)."""
+    is compiled only if :func:`self_contained`; one that names files, an arm with mesh files, is
+    drawn without its geoms: the bodies' motion, the tool's path and every plot, ``note`` says why)."""
     meta = run.metadata["afismc.run"]
+    xml, note = run.attachments["plant.xml"].decode(), ""
+    try:
+        xml = self_contained(xml, where)
+    except RecordError as exc:
+        xml, note = None, f"{exc}; its geoms are not drawn"
     return RunRecord(f"{meta['experiment']}/{meta['case']}", run.t_s, run.signals, run.joint_names,
-                     run.body_names, self_contained(run.attachments["plant.xml"].decode(), where))
+                     run.body_names, xml, note=note)
 
 
 def _xyzw(q_wxyz: np.ndarray) -> np.ndarray:
@@ -146,6 +156,13 @@ def _log_geoms(rr, rec, model: mujoco.MjModel, body_path: dict[int, str]) -> Non
         elif typ == G.mjGEOM_ELLIPSOID:
             arch = rr.Ellipsoids3D(half_sizes=[size], centers=[pos], quaternions=[q], colors=[rgba],
                                    fill_mode="solid")
+        elif typ == G.mjGEOM_MESH and model.geom_dataid[g] >= 0:   # the compiled mesh, in the geom's frame
+            m = int(model.geom_dataid[g])
+            v0, nv = int(model.mesh_vertadr[m]), int(model.mesh_vertnum[m])
+            f0, nf = int(model.mesh_faceadr[m]), int(model.mesh_facenum[m])
+            rr.log(path, rr.Transform3D(translation=pos, quaternion=q), static=True, recording=rec)
+            arch = rr.Mesh3D(vertex_positions=model.mesh_vert[v0:v0 + nv], triangle_indices=model.mesh_face[f0:f0 + nf],
+                             albedo_factor=rgba)
         else:
             continue
         rr.log(path, arch, static=True, recording=rec)
@@ -196,17 +213,24 @@ def _log_run(rr, rec, record: RunRecord, root: str = "", label: str = "", colour
     """Every entity of one run under ``root`` ("" or "/cases/<name>"); series names get ``label``
     and, given a ``colour``, that colour (joint j a lighter shade of it)."""
     t, sig = record.t_s, record.signals
-    try:
-        model = mujoco.MjModel.from_xml_string(record.mjcf_xml)
-    except ValueError as exc:
-        raise RecordError(f"{record.title}: its plant.xml does not compile: {str(exc).splitlines()[0]}") from None
-    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, model.nbody)]
-    if names != list(record.body_names):
-        raise RecordError(f"{record.title}: the MJCF's bodies {names} are not the logged {record.body_names}")
+    model = record.model
+    if model is None and record.mjcf_xml is not None:
+        try:
+            model = mujoco.MjModel.from_xml_string(record.mjcf_xml)
+        except ValueError as exc:
+            raise RecordError(f"{record.title}: its plant.xml does not compile: {str(exc).splitlines()[0]}") from None
+    names = list(record.body_names)
+    if model is not None:
+        names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, model.nbody)]
+        if names != list(record.body_names):
+            raise RecordError(f"{record.title}: the MJCF's bodies {names} are not the logged {record.body_names}")
     world = f"{root}/world"
     body_path = {0: f"{world}/static", **{b: f"{world}/{n}" for b, n in enumerate(names, start=1)}}
     rr.log(world, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True, recording=rec)
-    _log_geoms(rr, rec, model, body_path)
+    if model is not None:
+        _log_geoms(rr, rec, model, body_path)
+    else:
+        rr.log(f"{world}/note", rr.TextDocument(record.note), static=True, recording=rec)
     time_col = [rr.TimeColumn(TIMELINE, duration=t)]
     for b, n in enumerate(names):
         rr.send_columns(body_path[b + 1], indexes=time_col,
