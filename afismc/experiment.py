@@ -117,8 +117,13 @@ def experiment_from_data(data: dict, path: Path, text: str = "") -> Experiment:
         raise ConfigError(f"{where}: key 'cases' must be a non-empty array of tables ([[cases]])")
     raw_cases = [with_files_resolved(r, path.parent, f"{where}: cases[{i}]") for i, r in enumerate(raw_cases)]
     check_names([r["name"] if isinstance(r.get("name"), str) else "?" for r in raw_cases], where)
-    cases = [checked(f"{where}: cases[{i}]", case_from_dict, defaults, raw, f"{where}: cases[{i}]")
-             for i, raw in enumerate(raw_cases)]
+    recorded = not any(k in data for k in ("montecarlo", "sweep", "readings"))   # then they must fit in memory
+    cases = []
+    for i, raw in enumerate(raw_cases):
+        w = f"{where}: cases[{i}]"
+        if recorded:               # refused before the case is built (3600 s at 10 kHz sampled GBs first)
+            checked(w, check_record_size, checked(w, case_from_dict, defaults, raw, w, False))
+        cases.append(checked(w, case_from_dict, defaults, raw, w))
     mc, study = None, None
     if sum(k in data for k in ("montecarlo", "sweep", "readings")) > 1:
         raise ConfigError(f"{where}: a file is a Monte Carlo ([montecarlo]), a sweep ([sweep]) or a map of readings "
@@ -140,9 +145,6 @@ def experiment_from_data(data: dict, path: Path, text: str = "") -> Experiment:
     tuning, tuning_cells = None, tuple[CaseConfig, ...]()
     if table_of(data, "tuning", where) is not None:
         tuning, tuning_cells = tuning_table(data["tuning"], where, [c.name for c in cases], path, load_experiment)
-    if study is None:                      # the cases run recorded: they must fit in memory
-        for i, c in enumerate(cases):
-            checked(f"{where}: cases[{i}]", check_record_size, c)
     return Experiment(path.stem, path, description, tuple(cases), text, mc, tuning, study, claims, readings,
                       defaults, tuple(raw_cases), tuning_cells)
 

@@ -36,3 +36,11 @@ def pytest_collection_modifyitems(config, items):
         module = item.module.__name__.rsplit(".", 1)[-1]
         if module in QUICK_MODULES and item.originalname not in NOT_QUICK:
             item.add_marker(pytest.mark.quick)
+
+
+def pytest_configure(config):
+    # the command line's malloc setting in the test processes too (afismc.apps.cli.return_freed_memory:
+    # a test that loads a big study must not leave the worker unable to fork)
+    from afismc.apps.cli import return_freed_memory
+
+    return_freed_memory()

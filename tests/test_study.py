@@ -683,3 +683,24 @@ controller = "ismc"
 '''
     with pytest.raises(ConfigError, match=f"sweep axes '{grid}' and '{named}' would both be the table column"):
         experiment_from_data(tomllib.loads(text), tmp_path / "x.toml", text)
+
+
+def test_loading_a_big_study_leaves_the_process_able_to_fork():
+    """Loading experiments/realism.toml checks 2,305 cases by building them; with glibc's moving mmap
+    threshold their freed MuJoCo arenas stayed reserved (59 GB of address space) and every later
+    fork failed with ENOMEM (Ray's start, a test's subprocess).  In a fresh process, as the command
+    line runs (afismc.apps.cli.return_freed_memory)."""
+    import subprocess
+    import sys
+
+    code = ("from pathlib import Path; import subprocess; from afismc.apps.cli import return_freed_memory; "
+            "return_freed_memory(); from afismc.experiment import load_experiment; "
+            "load_experiment(Path('experiments/realism.toml')); "
+            "s = open('/proc/self/status').read(); print(int(s.split('VmData:')[1].split()[0]) // 1024); "
+            "subprocess.run(['true'], preexec_fn=lambda: None, check=True)")
+    from pathlib import Path
+
+    r = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parent.parent,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert int(r.stdout.split()[-1]) < 8 * 1024                  # MB of address space reserved

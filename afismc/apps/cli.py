@@ -56,9 +56,26 @@ def guarded(fn):
     return wrapper
 
 
+def return_freed_memory() -> None:
+    """glibc's malloc told to map every block of 1 MiB or more on its own (``M_MMAP_THRESHOLD``),
+    so that freeing one gives it back.  Why, measured here: loading experiments/realism.toml builds
+    2,305 cases to check them, each plant with MuJoCo arenas of ~13 MB; with glibc's moving
+    threshold the freed arenas stayed in a fragmented heap, and the process reserved 59 GB
+    (1.5 GB resident), so that every later fork (Ray starting its raylet, a subprocess) failed with
+    ENOMEM.  With it: 1.5 GB.  Done for the command line's own process (and the tests'), never at
+    import.  Elsewhere than glibc: nothing."""
+    import ctypes
+
+    try:
+        ctypes.CDLL("libc.so.6").mallopt(-3, 1 << 20)           # -3: M_MMAP_THRESHOLD
+    except (OSError, AttributeError):
+        pass
+
+
 @click.group()
 def main():
     """afismc: ISMC and AFISMC on MuJoCo arms, reproducing Yitbark (2019)."""
+    return_freed_memory()
 
 
 @main.command()
