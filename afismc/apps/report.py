@@ -167,10 +167,10 @@ def summary_section(res: dict, claims: dict, design: dict, realism: dict, realis
              f"{verdict.short(dv['AFISMC vs ISMC slope-matched'])}; AFISMC tuned against ISMC tuned "
              f"{verdict.short(dv['AFISMC tuned vs ISMC tuned'])} (wins / ties / losses, ratio [interval]; both were "
              "tuned here, so this one is in-sample).",
-             "- **Held-out set** (ideal plant, committed before it ran, run once): "
-             + "; ".join(f"{name}: against " + ", against ".join(
-                 f"{v['baseline']}{'' if v['subject'] == 'AFISMC' else ' (' + v['subject'] + ')'} "
-                 f"{verdict.short(v)} ({rc.call(v)})"
+             "- **Held-out set** (ideal plant, run once; committed before it ran, the tuned pair added after the "
+             "first run of the others): "
+             + "; ".join(f"{name}: " + ", ".join(
+                 f"{v['subject']} against {v['baseline']} {verdict.short(v)} ({rc.call(v)})"
                  for v in heldout[name]["counts"]["verdict"].values()) for name, _ in rc.HELDOUT) + ".",
              f"- **Realism map** ({len(realism_rows)} plants: delay × motor lag × sensing, +20 %, nothing believed):"]
     for b in bases:
