@@ -37,14 +37,24 @@ def robot_of(plant) -> Robot:
     """The robot of plant options (``mjcf`` read from its file, else ``model`` registered), or of
     a registered robot's name."""
     if isinstance(plant, str):
-        name, mjcf, site = plant, None, None
+        name, mjcf, urdf, site, actuators = plant, None, None, None, "file"
     else:
-        name, mjcf, site = plant.model, plant.mjcf, plant.tool_site
-    if mjcf is not None:
+        name, mjcf, urdf, site = plant.model, plant.mjcf, plant.urdf, plant.tool_site
+        actuators = plant.actuators
+    if mjcf is not None and urdf is not None:
+        raise ConfigError(f"plant.mjcf = {mjcf!r} and plant.urdf = {urdf!r} both name the arm; allowed: one of them")
+    if urdf is not None and actuators != "file":
+        raise ConfigError(f"plant.actuators = {actuators!r} with plant.urdf: a URDF's motors are torque motors "
+                          "already; allowed: leave plant.actuators out")
+    if mjcf is not None or urdf is not None:
+        key = "plant.mjcf" if mjcf is not None else "plant.urdf"
         if name != "planar3":
-            raise ConfigError(f"plant.model = {name!r} and plant.mjcf = {mjcf!r} both name the arm; allowed: one of "
-                              "them")
-        return robot_from_mjcf(mjcf, site)
+            raise ConfigError(f"plant.model = {name!r} and {key} = {mjcf or urdf!r} both name the arm; allowed: one "
+                              "of them")
+        return robot_from_mjcf(mjcf if mjcf is not None else str(urdf), site, actuators, key)
+    if actuators != "file":
+        raise ConfigError(f"plant.actuators = {actuators!r}: robot {name}'s motors are torque motors already; "
+                          "plant.actuators is for an arm read from plant.mjcf")
     try:
         robot = ROBOTS[name]
     except KeyError:

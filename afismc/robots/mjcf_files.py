@@ -1,11 +1,11 @@
-"""The files an MJCF model reads: itself, what it ``<include>``s, and the assets it names.
+"""The files an MJCF model (or a URDF) reads: itself, what it ``<include>``s, and the assets it names.
 
 A study's fingerprint holds the SHA-256 of each (:func:`afismc.studies.sweep.file_digests`), so a
 table made with one version of a user's arm is never resumed or grown with another.  Written
 here because MuJoCo resolves these paths only while it compiles (``MjSpec`` keeps an asset's
 name, not the file it came from): the rule is MuJoCo's own, an ``<include file>`` relative to
-the including file, an asset's ``file`` relative to ``<compiler meshdir / texturedir>`` (or
-``assetdir``) under the model's folder.
+the including file, an asset's ``file`` (a URDF mesh's ``filename``) relative to ``<compiler
+meshdir / texturedir>`` (or ``assetdir``) under the model's folder.
 """
 
 from __future__ import annotations
@@ -33,12 +33,30 @@ def mjcf_files(path: Path) -> list[Path]:
     for root in roots:
         for el in root.iter():
             file = el.get("file")
+            if root.tag == "robot" and el.tag == "mesh" and el.get("filename"):
+                file = el.get("filename")           # a URDF's mesh: relative to the URDF (or meshdir)
+                if file.startswith("package:/"):
+                    assets.append(package_file(file, path))
+                    continue
             if el.tag in _ASSET_DIRS and file:
                 sub = dirs.get(_ASSET_DIRS[el.tag]) or dirs.get("assetdir") or ""
                 asset = (path.parent / sub / file).resolve()
                 if asset not in assets:
                     assets.append(asset)
     return models + assets
+
+
+def package_file(file: str, urdf: Path) -> Path:
+    """A URDF's ``package://<package>/<rest>`` mesh as a file: ``<rest>`` under the nearest folder
+    above ``urdf`` named ``<package>`` (how ROS lays a package out, and how PyPI's URDF packages
+    ship them), else under the URDF's own folder (MuJoCo then names the file it cannot open).
+    Written here because MuJoCo's URDF parser reads ``package://`` as a relative path; resolved
+    the same for the plant and for a study's fingerprint."""
+    package, _, rest = file.removeprefix("package://").removeprefix("package:/").partition("/")
+    for folder in Path(urdf).resolve().parents:
+        if folder.name == package and (folder / rest).exists():
+            return folder / rest
+    return Path(urdf).resolve().parent / rest
 
 
 def _includes(path: Path, out: list[Path], roots: list) -> None:

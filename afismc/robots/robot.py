@@ -24,6 +24,7 @@ import numpy as np
 from afismc.config import per_joint
 from afismc.errors import ConfigError
 from afismc.robots.mjc import callbacks_off
+from afismc.robots.mjcf_files import package_file
 from afismc.shipped import models_dir
 
 #: where the registered robots' MJCF files are (the project's top-level models/, inside the package
@@ -56,28 +57,143 @@ class Robot:
     tool_position: Callable | None = None
     #: the belief a case gets when it names none
     default_belief: str = "mujoco"
+    #: how the file becomes the simulated arm (:data:`CONVERSIONS`): ``"file"`` as written,
+    #: ``"torque"`` its servos made torque motors, ``"urdf"`` a URDF given motors
+    convert: str = "file"
+
+
+#: the ways a user's file becomes an arm of torque motors (:func:`parsed`)
+CONVERSIONS = ("file", "torque", "urdf")
 
 
 @functools.lru_cache(maxsize=64)
-def parsed(path: str) -> mujoco.MjSpec:
-    """The MJCF file parsed, never edited (:func:`build_spec` edits copies)."""
+def parsed(path: str, convert: str = "file") -> mujoco.MjSpec:
+    """The file parsed and converted (:data:`CONVERSIONS`), never edited after (:func:`build_spec`
+    edits copies): ``"file"`` as written; ``"torque"`` with :func:`servos_to_motors`; ``"urdf"``
+    read by MuJoCo's URDF parser and given :func:`urdf_motors`."""
+    kind = "URDF" if convert == "urdf" else "MJCF"
     try:
-        return mujoco.MjSpec.from_file(path)
+        spec = mujoco.MjSpec.from_file(path)
+        if convert == "urdf":
+            spec.compiler.fusestatic = False     # keep every link a body (a tool_site names one)
+            for mesh in spec.meshes:             # package://<package>/... as ROS resolves it
+                if mesh.file.startswith("package:/"):
+                    mesh.file = str(package_file(mesh.file, Path(path)))
+            spec = urdf_motors(spec, path)
+        elif convert == "torque":
+            spec = servos_to_motors(spec, path)
     except (ValueError, OSError) as exc:
-        raise ConfigError(f"{path}: MuJoCo cannot read this MJCF: {exc}") from None
+        raise ConfigError(f"{path}: MuJoCo cannot read this {kind}: {exc}") from None
+    return spec
+
+
+def servos_to_motors(spec: mujoco.MjSpec, where: str) -> mujoco.MjSpec:
+    """``plant.actuators = "torque"``: every actuator that is not already a torque motor
+    (:func:`not_a_torque_motor`), a position or velocity servo as Menagerie's arms ship them,
+    becomes one: gain 1, no bias, no activation dynamics (a servo's ``timeconst`` filters its set
+    point, not a motor's torque), gear 1, ``ctrlrange`` = the joint torque limit, N m.  The limit
+    is the actuator's own ``forcerange`` times its gear, else its joint's ``actuatorfrcrange``;
+    an actuator with neither is refused, naming it (a servo's ``ctrlrange`` is a position in rad,
+    never a torque).  A keyframe's ``ctrl`` (servo set points) is zeroed.  Nothing else changes."""
+    model = spec.copy().compile()
+    changed = False
+    for a, act in enumerate(spec.actuators):
+        if not not_a_torque_motor(model, a):
+            continue
+        name = act.name or f"actuator {a}"
+        if model.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT:
+            raise ConfigError(f"{where}: actuator {name!r} does not drive a joint; plant.actuators = 'torque' "
+                              "converts joint servos only")
+        j = int(model.actuator_trnid[a, 0])
+        gear = abs(float(model.actuator_gear[a, 0]))
+        lo, hi = (float(x) for x in model.actuator_forcerange[a])
+        if model.actuator_forcelimited[a] and hi > 0:
+            if lo != -hi:
+                raise ConfigError(f"{where}: actuator {name!r} has the lopsided forcerange [{lo!r}, {hi!r}]; "
+                                  "plant.actuators = 'torque' needs a symmetric torque limit")
+            limit = gear * hi
+        elif model.jnt_actfrclimited[j] and float(model.jnt_actfrcrange[j, 1]) > 0:
+            lo, hi = (float(x) for x in model.jnt_actfrcrange[j])
+            if lo != -hi:
+                raise ConfigError(f"{where}: the joint of actuator {name!r} has the lopsided actuatorfrcrange "
+                                  f"[{lo!r}, {hi!r}]; plant.actuators = 'torque' needs a symmetric torque limit")
+            limit = hi
+        else:
+            raise ConfigError(f"{where}: actuator {name!r} is not a torque motor ({not_a_torque_motor(model, a)}) "
+                              "and has no forcerange: plant.actuators = 'torque' takes its torque limit (N m) "
+                              "from the actuator's forcerange or its joint's actuatorfrcrange; give it one")
+        act.gaintype, act.biastype = mujoco.mjtGain.mjGAIN_FIXED, mujoco.mjtBias.mjBIAS_NONE
+        act.gainprm = np.r_[1.0, np.zeros(len(act.gainprm) - 1)]
+        act.biasprm = np.zeros(len(act.biasprm))
+        act.dyntype, act.dynprm = mujoco.mjtDyn.mjDYN_NONE, np.zeros(len(act.dynprm))
+        act.gear = np.r_[1.0, np.zeros(5)]
+        act.ctrlrange, act.ctrllimited = [-limit, limit], mujoco.mjtLimited.mjLIMITED_TRUE
+        act.forcelimited = mujoco.mjtLimited.mjLIMITED_FALSE
+        act.actlimited = mujoco.mjtLimited.mjLIMITED_FALSE
+        changed = True
+    if changed:
+        for key in spec.keys:                    # servo set points (rad), not torques
+            key.ctrl = np.zeros(len(key.ctrl))
+    return spec
+
+
+def urdf_motors(spec: mujoco.MjSpec, where: str) -> mujoco.MjSpec:
+    """``plant.urdf``: a torque motor per hinge or slide joint, named as the joint, ``ctrlrange``
+    its URDF ``<limit effort>`` (N m or N; MuJoCo's URDF parser keeps it as the joint's
+    ``actuatorfrcrange``), refused naming the joint when it has none; no contact between the two
+    links of a joint (URDF's convention, which MuJoCo's parent filter misses where the parent is
+    a base welded to the world: UR3's shoulder locked on its base); a site at every link's
+    origin, named as the link (``plant.tool_site`` names one); the timestep 1 ms (a URDF names
+    none, and MuJoCo's 2 ms default does not divide the default control period; ``plant.timestep_s``
+    sets another)."""
+    model = spec.copy().compile()
+    if model.nu:
+        raise ConfigError(f"{where}: this URDF already has actuators (a <mujoco> extension); give it as "
+                          "plant.mjcf after converting it, or remove them")
+    for j in range(model.njnt):
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
+        if int(model.jnt_type[j]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+            continue                             # robot_from_mjcf refuses it, naming it
+        lo, hi = (float(x) for x in model.jnt_actfrcrange[j])
+        if not model.jnt_actfrclimited[j] or not hi > 0 or lo != -hi:
+            raise ConfigError(f"{where}: joint {name!r} has no effort limit (<limit effort=...> > 0): plant.urdf "
+                              "drives each joint by a torque motor at its effort limit (N m)")
+        spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                          ctrlrange=[lo, hi], ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE)
+    for body in list(spec.bodies)[1:]:
+        if body.name:
+            body.add_site(name=body.name)
+        parent = body.parent
+        if body.name and parent is not None and parent.name and parent.name != "world" and len(body.joints):
+            # a joint's two links never collide (URDF's convention; MuJoCo filters a parent only
+            # when it moves, so a link on a base welded to the world would rub on it)
+            spec.add_exclude(bodyname1=parent.name, bodyname2=body.name)
+    spec.option.timestep = 0.001
+    return spec
 
 
 @callbacks_off()
-def robot_from_mjcf(path: str | Path, tool_site: str | None = None) -> Robot:
-    """Any serial arm from its MJCF: every hinge or slide joint (in the file's order) with the
-    one motor that drives it, the body it moves, and ``tool_site`` if named.  Refused, naming the
-    element: a free or ball joint, a joint no actuator drives, an actuator on no joint or on a
-    joint another actuator drives, a model MuJoCo cannot compile, a tool site it lacks."""
+def robot_from_mjcf(path: str | Path, tool_site: str | None = None, actuators: str = "file",
+                    key: str = "plant.mjcf") -> Robot:
+    """Any serial arm from its MJCF (or, with ``key = "plant.urdf"``, its URDF): every hinge or
+    slide joint (in the file's order) with the one motor that drives it, the body it moves, and
+    ``tool_site`` if named; ``actuators = "torque"`` converts servos first (:func:`servos_to_motors`).
+    Refused, naming the element: a free or ball joint, a joint no actuator drives, an actuator on
+    no joint or on a joint another actuator drives, a model MuJoCo cannot compile, a tool site it
+    lacks."""
     path = Path(path).resolve()
     where = str(path)
     if not path.is_file():
-        raise ConfigError(f"plant.mjcf: no such file {where}")
-    spec = parsed(where)
+        raise ConfigError(f"{key}: no such file {where}")
+    urdf = _is_urdf(path)
+    if urdf != (key == "plant.urdf"):
+        raise ConfigError(f"{key} = {where}: " + ("a URDF (its root element is <robot>); allowed: plant.urdf = "
+                                                   "this file" if urdf else "not a URDF (no <robot> root element); "
+                                                   "allowed: plant.mjcf = this file"))
+    if actuators not in ("file", "torque"):
+        raise ConfigError(f"plant.actuators = {actuators!r}; allowed: 'file', 'torque'")
+    convert = "urdf" if urdf else actuators
+    spec = parsed(where, convert)
     try:
         model = spec.copy().compile()
     except ValueError as exc:
@@ -111,7 +227,8 @@ def robot_from_mjcf(path: str | Path, tool_site: str | None = None) -> Robot:
             raise ConfigError(f"{where}: actuator {name!r} (joint {joints[j]!r}) is not a torque motor: {why}; "
                               "allowed: <motor joint=... ctrlrange=\"-L L\"> (gain 1, no bias, no activation "
                               "dynamics but a first-order filter, gear 1, a symmetric ctrlrange in N m, no narrower "
-                              "forcerange)")
+                              "forcerange)" + ("" if actuators == "torque" else "; or plant.actuators = \"torque\" "
+                              "makes position and velocity servos torque motors at their forcerange"))
         by_joint[j] = name
     missing = [joints[j] for j in range(len(joints)) if j not in by_joint]
     if missing:
@@ -124,7 +241,21 @@ def robot_from_mjcf(path: str | Path, tool_site: str | None = None) -> Robot:
         raise ConfigError(f"{where}: plant.tool_site = {tool_site!r} is not a site of this model; allowed: "
                           + (", ".join(repr(s) for s in sites if s) or "none (the model has no named site)"))
     return Robot(name=spec.modelname or path.stem, mjcf_path=path, joints=tuple(joints),
-                 actuators=tuple(by_joint[j] for j in range(len(joints))), links=tuple(links), site=tool_site)
+                 actuators=tuple(by_joint[j] for j in range(len(joints))), links=tuple(links), site=tool_site,
+                 convert=convert)
+
+
+def _is_urdf(path: Path) -> bool:
+    """Whether ``path``'s root element is ``<robot>`` (a URDF); an unreadable file is not (MuJoCo
+    then says why it cannot read it)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        for _, el in ET.iterparse(path, events=("start",)):
+            return el.tag == "robot"
+    except (OSError, ET.ParseError):
+        return False
+    return False
 
 
 def not_a_torque_motor(model: mujoco.MjModel, a: int) -> str:
@@ -150,8 +281,10 @@ def not_a_torque_motor(model: mujoco.MjModel, a: int) -> str:
                f"gainprm {gain[:3].tolist()})"
     if model.actuator_gear[a, 0] != 1.0:
         return f"its gear is {float(model.actuator_gear[a, 0])!r}"
-    if not model.actuator_ctrllimited[a] or not hi > 0:
+    if not model.actuator_ctrllimited[a]:
         return "it has no ctrlrange (the torque limit, N m, is read from it)"
+    if not hi > 0:
+        return f"its ctrlrange [{lo!r}, {hi!r}] has no positive upper end (the torque limit, N m)"
     if lo != -hi:
         return f"its ctrlrange [{lo!r}, {hi!r}] is not symmetric"
     if model.actuator_forcelimited[a] and (model.actuator_forcerange[a, 0] > lo
@@ -164,7 +297,7 @@ def not_a_torque_motor(model: mujoco.MjModel, a: int) -> str:
 def build_spec(robot: Robot, options) -> mujoco.MjSpec:
     """``robot``'s MjSpec with the variants of ``options`` (a :class:`~afismc.sim.plant.PlantOptions`)
     applied; no XML text is edited."""
-    spec = parsed(str(robot.mjcf_path)).copy()   # parsed once per process (a copy is 25x cheaper)
+    spec = parsed(str(robot.mjcf_path), robot.convert).copy()   # parsed once per process (a copy is 25x cheaper)
     links, joints = robot.links, robot.joints
     mass = per_joint(options.mass_scale, len(links), "plant.mass_scale")
     inertia = per_joint(options.inertia_scale, len(links), "plant.inertia_scale")
@@ -172,7 +305,7 @@ def build_spec(robot: Robot, options) -> mujoco.MjSpec:
 
     def source() -> mujoco.MjModel:              # the file's own model, compiled once if needed
         nonlocal compiled
-        compiled = compiled or parsed(str(robot.mjcf_path)).copy().compile()
+        compiled = compiled or parsed(str(robot.mjcf_path), robot.convert).copy().compile()
         return compiled
 
     def explicit(body, b: int) -> None:          # the body's compiled inertial, written into the spec
@@ -267,3 +400,9 @@ def weld(spec: mujoco.MjSpec, robot: Robot, names: tuple[str, ...], angles_rad: 
         act = robot.actuators[joints.index(name)]
         spec.delete(spec.actuator(act))
         spec.delete(joint)
+    for eq in list(spec.equalities):             # a joint coupling (a URDF's mimic) of welded joints goes
+        if eq.type == mujoco.mjtEq.mjEQ_JOINT and {eq.name1, eq.name2} & set(names):
+            if not {eq.name1, eq.name2} - {""} <= set(names):
+                raise ConfigError(f"plant.weld: joint {eq.name1!r} and joint {eq.name2!r} are coupled (an equality "
+                                  "constraint, a URDF's mimic); weld both or neither")
+            spec.delete(eq)

@@ -122,6 +122,10 @@ class Assembled:
         return self.draws.disturbance_amplitude_nm * self.disturbance_wave[:, None]
 
 
+#: the deepest overlap of two of the arm's own bodies a start pose may have, m (a URDF's collision
+#: meshes often touch at the joints by a fraction of a millimetre)
+SELF_CONTACT_M = 1e-3
+
 #: the largest reference angle, rad, and the most a single run may record, bytes
 Q_LIMIT_RAD = 1000.0
 RECORD_LIMIT_BYTES = 2 * 1024**3
@@ -159,9 +163,18 @@ def assemble(case: CaseConfig, controller: Controller | None = None) -> Assemble
     controller.reset(1)
     t = np.arange(case.n_steps) * plant.control_period_s
     q_des, dq_des, ddq_des = reference_arrays(case.reference, case.n_steps, plant.control_period_s, n, case.plant)
-    return Assembled(case, plant, controller, t, q_des, dq_des, ddq_des,
-                     tip_reference(case.plant, case.reference, case.n_steps, plant.control_period_s, n),
-                     draws, disturbance_wave(case.uncertainty, case.n_steps, plant.control_period_s))
+    out = Assembled(case, plant, controller, t, q_des, dq_des, ddq_des,
+                    tip_reference(case.plant, case.reference, case.n_steps, plant.control_period_s, n),
+                    draws, disturbance_wave(case.uncertainty, case.n_steps, plant.control_period_s))
+    touching = plant.self_contacts(out.q0_dq0[0], SELF_CONTACT_M)
+    if touching:
+        a, b, depth_m = touching[0]
+        raise ConfigError(f"case {case.name!r}: at its start pose (q0 = {np.round(out.q0_dq0[0], 4).tolist()} rad) the "
+                          f"arm touches itself: bodies {a!r} and {b!r} overlap by {depth_m * 1e3:.3g} mm "
+                          f"({len(touching)} such contacts); allowed: a start pose where no two of its bodies "
+                          f"overlap by more than {SELF_CONTACT_M * 1e3:g} mm (choose another q0_rad, or give "
+                          "those geoms contype=\"0\" in the model)")
+    return out
 
 
 def controller_for(case: CaseConfig, plant: Plant) -> Controller:
@@ -232,7 +245,7 @@ def tip_function(plant: PlantOptions):
 # --- from plain data ------------------------------------------------------------------------------
 
 #: the keys of a case that name a file: (table, key)
-FILE_KEYS = (("plant", "mjcf"), ("belief_model", "mjcf"))
+FILE_KEYS = (("plant", "mjcf"), ("plant", "urdf"), ("belief_model", "mjcf"))
 
 
 def with_files_resolved(table: dict, base: Path, where: str) -> dict:
@@ -254,7 +267,7 @@ def with_files_resolved(table: dict, base: Path, where: str) -> dict:
         if not isinstance(value, str) or not value:
             raise ConfigError(f"{where}: key '{outer}.{key}' = {value!r} must be the path of an MJCF file (a string)")
         if outer == "plant" and "model" in sub:
-            raise ConfigError(f"{where}: keys 'plant.model' and 'plant.mjcf' both name the arm; allowed: one of them")
+            raise ConfigError(f"{where}: keys 'plant.model' and 'plant.{key}' both name the arm; allowed: one of them")
         path = Path(value).expanduser()
         out[outer] = dict(sub, **{key: str((path if path.is_absolute() else base / path).resolve())})
     return out

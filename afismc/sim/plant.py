@@ -75,11 +75,20 @@ class PlantOptions:
     Per-joint and per-link tuples take one value (applied to all) or one per joint/link.
     """
 
-    model: str = param("planar3", doc="a registered robot (planar3, puma560); not given beside plant.mjcf")
+    model: str = param("planar3", doc="a registered robot (planar3, puma560); not given beside plant.mjcf or "
+                                      "plant.urdf")
     mjcf: str | None = param(None, doc="your arm's MJCF, a path relative to the experiment file (its hinge "
                                        "or slide joints, one motor each); None: the registered plant.model")
-    tool_site: str | None = param(None, doc="the MJCF site that is the arm's tool point (plant.mjcf only); "
-                                            "None: no tool point (Cartesian references and metrics need one)")
+    urdf: str | None = param(None, doc="your arm's URDF, a path relative to the experiment file: MuJoCo compiles "
+                                       "it with a torque motor per joint at its <limit effort> (N m), a site at "
+                                       "each link's origin named as the link, a 1 ms timestep; not beside "
+                                       "plant.mjcf")
+    actuators: Literal["file", "torque"] = param(
+        "file", doc="plant.mjcf's actuators: file as written (torque motors only); torque: position and velocity "
+                    "servos become torque motors at their forcerange (or their joint's actuatorfrcrange), N m")
+    tool_site: str | None = param(None, doc="the site that is the arm's tool point (plant.mjcf, plant.urdf: a "
+                                            "link's name); None: no tool point (Cartesian references and metrics "
+                                            "need one)")
     timestep_s: float | None = param(None, gt=0.0, le=0.1,
                                      doc="physics step in s; None keeps the MJCF's value")
     integrator: Literal["RK4", "Euler", "implicit", "implicitfast", "file"] = param(
@@ -259,6 +268,21 @@ class Plant:
         mujoco.mj_forward(self.model, self.data)
         self._fresh = "forward"
         self._warn_total = int(self._warn_numbers.sum())
+
+    def self_contacts(self, q_rad: np.ndarray, depth_m: float = 1e-3) -> list[tuple[str, str, float]]:
+        """The contacts between two of the arm's own bodies (neither the world) deeper than
+        ``depth_m`` (m) at joint angles ``q_rad`` (rad): (body, body, depth m), deepest first; the
+        plant is left reset at ``q_rad``."""
+        self.reset(q_rad)
+        m, d = self.model, self.data
+        out = []
+        for i in range(d.ncon):
+            c = d.contact[i]
+            b1, b2 = int(m.geom_bodyid[c.geom1]), int(m.geom_bodyid[c.geom2])
+            if b1 and b2 and -c.dist > depth_m:
+                out.append((mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b1) or str(b1),
+                            mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b2) or str(b2), float(-c.dist)))
+        return sorted(out, key=lambda x: -x[2])
 
     def _vec(self, x, what: str) -> np.ndarray:
         x = np.asarray(x, dtype=float)

@@ -103,7 +103,8 @@ class Axis:
 
 def named_files(case: CaseConfig) -> list[Path]:
     """The user's files a case reads, outside the package: the law's file (``file.py:Class``)
-    and each MJCF (``plant.mjcf``, ``belief_model.mjcf``) with what it includes and meshes."""
+    and each arm's file (``plant.mjcf``, ``plant.urdf``, ``belief_model.mjcf``) with what it includes
+    and meshes."""
     from afismc.robots.mjcf_files import mjcf_files
     from afismc.shipped import models_dir, package_dir
 
@@ -111,9 +112,10 @@ def named_files(case: CaseConfig) -> list[Path]:
     if ".py:" in case.controller:
         out.append(Path(case.controller.rpartition(":")[0]))
     for sub in (case.plant, case.belief_model):
-        mjcf = getattr(sub, "mjcf", "") if sub is not None else ""
-        if mjcf:
-            out += mjcf_files(Path(mjcf))
+        for key in ("mjcf", "urdf"):
+            file = getattr(sub, key, "") if sub is not None else ""
+            if file:
+                out += mjcf_files(Path(file))
     ours = (package_dir().resolve(), models_dir().resolve())
     return [p for p in out if not any(p.resolve().is_relative_to(o) for o in ours)]
 
@@ -124,7 +126,8 @@ def file_digests(cells) -> dict[str, str]:
     out: dict[str, str] = {}
     seen: set = set()
     for c in cells:
-        key = (c.controller, getattr(c.plant, "mjcf", ""), getattr(c.belief_model, "mjcf", ""))
+        key = (c.controller, getattr(c.plant, "mjcf", ""), getattr(c.plant, "urdf", ""),
+               getattr(c.belief_model, "mjcf", ""))
         if key in seen:
             continue
         seen.add(key)
@@ -270,7 +273,12 @@ def _dotted(key: str, value: Any) -> dict:
     return out
 
 
-def _label(value: Any) -> str:
+def _label(key: str, value: Any) -> str:
+    """A grid value's label: a law in a file as ``file.py:Class`` (its path is in the cells)."""
+    if key == "controller" and isinstance(value, str):
+        from afismc.config import law_label
+
+        return law_label(value)
     return value if isinstance(value, str) else json.dumps(value, sort_keys=True)
 
 
@@ -313,7 +321,9 @@ def sweep_plan(name: str, defaults: dict, cases, raw_cases, data: dict, where: s
     for key, values in grid.items():
         if not isinstance(values, list) or not values:
             raise ConfigError(f"{where}: key 'sweep.grid.{key}' must be a non-empty list of values")
-        labels = tuple(_label(v) for v in values)
+        labels = tuple(_label(key, v) for v in values)
+        if len(set(labels)) < len(labels):           # two laws of one file name and class: their paths
+            labels = tuple(_label("", v) for v in values)
         axes.append(Axis(key, labels, tuple(values)))
         overrides.append([_dotted(key, v) for v in values])
     for i, ax in enumerate(axes_raw):
