@@ -24,6 +24,7 @@ import dataclasses
 import types
 import typing
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any, ClassVar, Literal, Protocol, Union, get_args, get_origin
 
 import numpy as np
@@ -227,6 +228,16 @@ def to_dict(obj: Any) -> Any:
     if isinstance(obj, np.generic):
         return obj.item()
     return obj
+
+
+def law_label(name: str) -> str:
+    """How a law is shown (tables, legends, titles): a law in a file as ``file.py:Class``, its
+    folder left out (the full path stays in the summary and the study's manifest); any other name
+    as it is."""
+    if ".py:" in name:
+        file, _, cls = name.rpartition(":")
+        return f"{Path(file).name}:{cls}"
+    return name
 
 
 def per_joint(values: tuple[float, ...], n: int, what: str) -> np.ndarray:

@@ -110,7 +110,9 @@ def case_figure(result, path: Path) -> Path:
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
     c = result.case
-    title = f"{c.name}: {c.controller}, belief {c.belief}, uncertainty {c.uncertainty.label()}"
+    from afismc.config import law_label
+
+    title = f"{c.name}: {law_label(c.controller)}, belief {c.belief}, uncertainty {c.uncertainty.label()}"
     if result.metrics:
         title += f"  -  RMS {result.metrics['rms_rad']:.3g} rad"
     if result.error:

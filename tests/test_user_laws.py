@@ -133,6 +133,28 @@ def test_a_numpy_law_runs_in_a_sweep_with_claims(folder):
     assert "MINE vs ISMC: wins / ties / losses" in r.stdout
 
 
+def test_a_study_of_a_numpy_law_is_viewed_and_labelled_by_its_file_and_class(folder):
+    """``afismc view`` of a study whose cells name a numpy law read the plan back (it exited 2:
+    "unknown key 'controller_params.law'"); a grid's level of a law is labelled ``laws.py:Class``,
+    not its absolute path (three cells of one folder were indistinguishable in the legend)."""
+    (folder / "grid.toml").write_text(
+        'description = "a grid of laws"\n[defaults]\nduration_s = 0.2\n[[cases]]\nname = "base"\n'
+        'controller = "ismc"\nreference = {kind = "sine", amplitude_rad = [0.1]}\n[sweep.grid]\n'
+        'controller = ["laws.py:PDGravity", "ismc"]\n'
+        '"reference.amplitude_rad" = [[0.1], [0.2]]\n')
+    r = _cli(folder, "run", "grid.toml", "--out", "runs", "--no-plots")
+    assert r.returncode == 0, r.stderr[-3000:]
+    manifest = json.loads((folder / "runs" / "grid" / "study.json").read_text())
+    assert manifest["plan"]["cells"][0]["controller"] == f"{folder.resolve() / 'laws.py'}:PDGravity"
+    names = [c["name"] for c in json.loads((folder / "runs" / "grid" / "summary.json").read_text())["cells"]]
+    assert any("laws.py:PDGravity" in n for n in names) and not any(str(folder) in n for n in names), names
+    v = _cli(folder, "view", "runs/grid", "--print-only")
+    assert v.returncode == 0, v.stderr[-3000:]
+    rrd = Path(v.stdout.split()[-1])
+    assert rrd.stat().st_size > 0
+    rrd.unlink()
+
+
 def _installed_law(tmp_path, monkeypatch, dist: str, entry: str) -> None:
     """``mylaws.py`` (LAW) on sys.path, and a distribution ``dist`` registering ``entry`` as its
     PDGravity in the group afismc.controllers (what pip installing a user's package leaves)."""

@@ -102,17 +102,22 @@ def fmt(x, digits=4):
 
 
 def results_table(title: str, summary: dict):
+    from afismc.config import law_label
+
     table = table_of(escape(title))
+    # the tool point's RMS error where an arm has a tool site (the Cartesian metric of summary.json)
+    tool = any(math.isfinite((c["metrics"] or {}).get("cartesian_rms_m") or math.nan) for c in summary["cases"])
     for col in ("case", "controller", "belief", "uncertainty", "RMS (rad)", "thesis RMS", "ratio",
-                "max |e| (rad)", "ITAE", "sat. frac", "status"):
-        table.add_column(col, justify="right" if col[0].isupper() or col in ("ratio",) else "left")
+                "max |e| (rad)", "ITAE", *(("tool RMS (m)",) if tool else ()), "sat. frac", "status"):
+        table.add_column(col, justify="right" if col[0].isupper() or col in ("ratio", "tool RMS (m)") else "left")
     for c in summary["cases"]:
         m = c["metrics"]
         th = (c["thesis"] or {}).get("rms_rad")
         rms = m.get("rms_rad")
         ratio = f"{rms / th:.3g}" if th and rms is not None else "-"
-        table.add_row(escape(c["name"]), c["controller"], c["belief"], c["uncertainty"], fmt(rms), fmt(th), ratio,
-                      fmt(m.get("max_abs_error_rad")), fmt(m.get("itae_rad_s2")),
+        table.add_row(escape(c["name"]), escape(law_label(c["controller"])), c["belief"], c["uncertainty"], fmt(rms),
+                      fmt(th), ratio, fmt(m.get("max_abs_error_rad")), fmt(m.get("itae_rad_s2")),
+                      *((fmt(m.get("cartesian_rms_m")),) if tool else ()),
                       fmt(m.get("saturation_fraction"), 3),
                       {"ok": "ok", "failed": "FAILED", "saturated": "SATURATED"}.get(c["status"], c["status"]))
     return table
@@ -178,6 +183,8 @@ def readings_result(res: dict, out: Path) -> None:
 
 def tuning_result(name: str, cfg, out: dict, snippet) -> None:
     """The start and best value of every tuned case, and each one's TOML snippet (``snippet(result)``)."""
+    from afismc.config import law_label
+
     table = table_of(f"{name}: {cfg.sampler} search, {cfg.budget} runs each, seed {cfg.seed}, "
                      f"{cfg.objective} " + (f"(geometric mean) on the tuning set {cfg.tuning_set}" if cfg.tuning_set
                                             else "on the tuning reference"))
@@ -187,7 +194,7 @@ def tuning_result(name: str, cfg, out: dict, snippet) -> None:
         table.add_row(r["case"], fmt(r["start_value"]), fmt(r["best_value"]), str(r["best_index"]))
     console.print(table)
     for r in out["results"]:
-        console.print(escape(f"# {r['case']} ({r['controller']})\n{snippet(r)}"))
+        console.print(escape(f"# {r['case']} ({law_label(r['controller'])})\n{snippet(r)}"))
 
 
 def bench_result(results: dict) -> None:

@@ -234,6 +234,8 @@ def numpy_law(cls: type, spec: str) -> type[Controller]:
 def law_params(cls: Any, data: Mapping | None, where: str) -> LawParams:
     """A numpy law's :class:`LawParams` from ``controller_params`` (checked against its PARAMS)."""
     data = dict(data or {})
+    if set(data) == {"law", "values"} and not set(data) & set(cls.PARAMS) and data["law"] == cls.name:
+        data = {k: v for k, v in data["values"]}    # its own recorded form (a study's plan, to_dict)
     unknown = sorted(set(data) - set(cls.PARAMS))
     if unknown:
         raise ConfigError(f"{where}: unknown key 'controller_params.{unknown[0]}' for {cls.name}; allowed keys here: "
