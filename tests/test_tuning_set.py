@@ -3,6 +3,7 @@ folder through the CLI, its refusals, and its score against the set's runs done 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -167,3 +168,54 @@ def test_every_experiment_carrying_the_tuned_pair_carries_the_claims_matrix_numb
             files.add(path.name)
     assert files >= {"claims.toml", "design_set.toml", "realism.toml", "heldout.toml", "heldout_puma560.toml",
                      "heldout_ur5e.toml", "table4_1_equal_effort.toml", "step_compare_equal_effort.toml"}
+
+
+CHATTER = '''description = "tuning with a chattering bound"
+[defaults]
+duration_s = 0.5
+[defaults.reference]
+kind = "sine"
+amplitude_rad = [0.2]
+[[cases]]
+name = "ismc"
+controller = "ismc"
+controller_params = { switching = "sign" }
+[tuning]
+cases = ["ismc"]
+budget = 16
+duration_s = 0.5
+reference = {kind = "sine", amplitude_rad = [0.3], frequency_hz = [0.7]}
+'''
+
+
+def test_tuning_holds_chattering_below_its_bound_and_draws_the_front(tmp_path):
+    """``max_chattering_nm_per_s``: the chosen gains chatter below the bound, measured again on a
+    fresh run, where the unbounded tuning's choice (same seed, same budget) chatters above it;
+    every trial's objective and chattering are kept and drawn with their Pareto front."""
+    from afismc.sim.simulate import run_case
+    from afismc.studies.tuning import pareto_front
+
+    bound = 15000.0
+    (tmp_path / "free.toml").write_text(CHATTER)
+    (tmp_path / "bound.toml").write_text(CHATTER.replace("budget = 16",
+                                                         f"budget = 16\nmax_chattering_nm_per_s = {bound}"))
+    out = {}
+    for name in ("free", "bound"):
+        r = subprocess.run([sys.executable, "-m", "afismc.apps.cli", "tune", f"{name}.toml", "--out", "runs"],
+                           cwd=tmp_path, capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr[-2000:]
+        out[name] = json.loads((tmp_path / "runs" / name / "tuning.json").read_text())["results"][0]
+        assert (tmp_path / "runs" / name / "tuning-ismc-pareto.png").stat().st_size > 5000
+        assert len(out[name]["trials"]) == 16 and all(t["chattering_nm_per_s"] > 0 for t in out[name]["trials"])
+    case = load_experiment(tmp_path / "free.toml").cases[0]
+    again = {}
+    for name, r in out.items():
+        params = dataclasses.replace(case.controller_params, **{k: tuple(v) for k, v in r["tuned"].items()})
+        tuned = dataclasses.replace(case, controller_params=params, reference=load_experiment(
+            tmp_path / "free.toml").tuning.reference, duration_s=0.5)
+        again[name] = run_case(tuned).metrics["chattering_nm_per_s"]
+        assert again[name] == pytest.approx(r["trials"][r["best_index"]]["chattering_nm_per_s"], rel=1e-12)
+    assert again["free"] > bound >= again["bound"]
+    assert out["free"]["best_value"] < out["bound"]["best_value"]          # the bound costs accuracy
+    pts = [(1.0, 5.0), (2.0, 1.0), (0.5, 9.0), (3.0, 2.0), (2.0, 1.0)]
+    assert pareto_front(pts) == [1, 0, 2]

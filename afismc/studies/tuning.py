@@ -18,7 +18,10 @@ runs trials in parallel threads, each with its own sampler seed (then the order 
 and so the result, depends on timing); ``pruning`` stops a trial early, at a quarter, half or three
 quarters of its run, when its error so far is worse than the median of the
 trials before it.  ``sampler = "random"`` is the first release's random search (its draws exactly).
-A run that diverges or saturates more than ``max_saturation`` of its samples scores infinity.  The
+A run that diverges or saturates more than ``max_saturation`` of its samples scores infinity, and
+so does one whose chattering exceeds ``max_chattering_nm_per_s`` when that is set (then also the
+constraint of Optuna's constrained TPE: the sampler learns where the bound holds); every trial's
+objective and chattering are kept and drawn, with their Pareto front, beside the history.  The
 result is the best trial's controller parameters, to be written into the experiment file (with
 the procedure, budget and seed stated there), and each case's optimisation history as a PNG.
 """
@@ -71,6 +74,9 @@ class TuningConfig:
     objective: str = param("rms_rad", doc="the metric minimised (a key of afismc.sim.metrics.ALL_METRICS)")
     max_saturation: float = param(0.05, ge=0.0, le=1.0,
                                   doc="runs saturating more than this fraction of samples score inf, 1")
+    max_chattering_nm_per_s: float | None = param(
+        None, gt=0.0, doc="a run whose chattering (total variation of tau per second, summed over joints) exceeds "
+                          "this scores inf, N m/s; with sampler = tpe it is also the TPE's constraint; None: no bound")
     reference: ReferenceConfig | None = param(None, doc="the tuning reference (a reference table with its kind); "
                                               "required unless tuning_set is given")
     tuning_set: str = param("", empty_ok=True, doc="a sweep experiment file (relative to this one) whose distinct "
@@ -223,7 +229,8 @@ def candidates(controller: str, params, budget: int, spread: float, rng: np.rand
     return out
 
 
-def score(case: CaseConfig, objective: str, max_saturation: float, report=None) -> tuple[float, dict]:
+def score(case: CaseConfig, objective: str, max_saturation: float, report=None,
+          max_chattering: float | None = None) -> tuple[float, dict]:
     """The objective of one run (inf if it diverges or saturates too much), and its metrics.
 
     ``report(fraction, value_so_far)`` is called at 1/4, 1/2 and 3/4 of the run and may return True
@@ -236,12 +243,12 @@ def score(case: CaseConfig, objective: str, max_saturation: float, report=None) 
             run.advance(N * part // 4)
             if part < 4 and report is not None:
                 so_far = metrics.finish_sums(run.sums, dt)
-                if report(part / 4, _value(so_far, objective, max_saturation)):
-                    return _value(so_far, objective, max_saturation), so_far | {"pruned": True}
+                if report(part / 4, _value(so_far, objective, max_saturation, max_chattering)):
+                    return _value(so_far, objective, max_saturation, max_chattering), so_far | {"pruned": True}
     except DivergenceError:
         return math.inf, {}
     m = metrics.finish_sums(run.sums, dt)
-    return _value(m, objective, max_saturation), m
+    return _value(m, objective, max_saturation, max_chattering), m
 
 
 def set_cases(case: CaseConfig, cells, params) -> list[CaseConfig]:
@@ -260,25 +267,31 @@ def set_cases(case: CaseConfig, cells, params) -> list[CaseConfig]:
     return out
 
 
-def score_set(cases: list[CaseConfig], objective: str, max_saturation: float) -> tuple[float, dict]:
+def score_set(cases: list[CaseConfig], objective: str, max_saturation: float,
+              max_chattering: float | None = None) -> tuple[float, dict]:
     """The geometric mean of the objective over ``cases`` (run as one batch), inf when any run
-    diverges or saturates more than ``max_saturation``; and the per-run values."""
+    diverges, saturates more than ``max_saturation`` or chatters more than ``max_chattering``
+    (N m/s); and the per-run values, with the largest chattering and saturation of the set."""
     from afismc.sim.simulate import run_batch
 
     batch = run_batch(cases)
     values: list[float] = []
+    worst = {"chattering_nm_per_s": 0.0, "saturation_fraction": 0.0}
     for i in range(len(cases)):
         if not batch.ok[i]:
             return math.inf, {"values": values}
-        m = {k: float(batch.metrics[k][i]) for k in (objective, "saturation_fraction")}
-        values.append(_value(m, objective, max_saturation))
+        m = {k: float(batch.metrics[k][i]) for k in (objective, "saturation_fraction", "chattering_nm_per_s")}
+        worst = {k: max(v, m[k]) for k, v in worst.items()}
+        values.append(_value(m, objective, max_saturation, max_chattering))
     if not all(math.isfinite(v) and v > 0 for v in values):
-        return math.inf, {"values": values}
-    return float(np.exp(np.mean(np.log(values)))), {"values": values}
+        return math.inf, {"values": values} | worst
+    return float(np.exp(np.mean(np.log(values)))), {"values": values} | worst
 
 
-def _value(m: dict, objective: str, max_saturation: float) -> float:
+def _value(m: dict, objective: str, max_saturation: float, max_chattering: float | None = None) -> float:
     if m.get("saturation_fraction", 0.0) > max_saturation:
+        return math.inf
+    if max_chattering is not None and not m.get("chattering_nm_per_s", math.inf) <= max_chattering:
         return math.inf
     v = float(m[objective])
     return v if math.isfinite(v) else math.inf
@@ -304,9 +317,10 @@ def tune_case(case: CaseConfig, cfg: TuningConfig, progress=None, journal_dir: P
     def evaluate(params, report=None) -> tuple[float, dict]:
         """One trial's score: on the tuning set, or on the tuning reference (``report``: pruning)."""
         if tuning_set:
-            return score_set(set_cases(case, tuning_set, params), cfg.objective, cfg.max_saturation)
+            return score_set(set_cases(case, tuning_set, params), cfg.objective, cfg.max_saturation,
+                             cfg.max_chattering_nm_per_s)
         return score(dataclasses.replace(trial_case, controller_params=params), cfg.objective, cfg.max_saturation,
-                     report)
+                     report, cfg.max_chattering_nm_per_s)
 
     for d in search_space(case.controller, case.controller_params):
         start = _start(case.controller_params, d)
@@ -329,9 +343,22 @@ def _set_digest(cells) -> str:
     return hashlib.sha256(json.dumps([to_dict(c) for c in cells], sort_keys=True).encode()).hexdigest()
 
 
+def _raw(m: dict, objective: str) -> dict:
+    """What a trial measured, whatever it scored: the objective (the set's geometric mean is not
+    kept per run: the score itself), its chattering (N m/s) and saturation, None where not run."""
+    def num(x):
+        return float(x) if x is not None and math.isfinite(float(x)) else None
+
+    return {"objective": num(m.get(objective)), "chattering_nm_per_s": num(m.get("chattering_nm_per_s")),
+            "saturation_fraction": num(m.get("saturation_fraction"))}
+
+
 def _result(case, cfg, trace, best_value, best_params, extra=None) -> dict:
     if best_params is None:
-        raise ConfigError(f"tuning {case.name}: every one of the {cfg.budget} candidates diverged or saturated")
+        bound = ("" if cfg.max_chattering_nm_per_s is None
+                 else f", or chattered more than max_chattering_nm_per_s = {cfg.max_chattering_nm_per_s:g} N m/s")
+        raise ConfigError(f"tuning {case.name}: every one of the {cfg.budget} candidates diverged or saturated "
+                          f"(more than max_saturation = {cfg.max_saturation:g}){bound}")
     return {"case": case.name, "controller": case.controller, "objective": cfg.objective, "sampler": cfg.sampler,
             "start_value": trace[0], "best_value": best_value, "best_index": trace.index(best_value),
             "tuned": _tuned(case.controller, best_params), "trace": trace} | (extra or {})
@@ -339,16 +366,18 @@ def _result(case, cfg, trace, best_value, best_params, extra=None) -> dict:
 
 def _random_search(case, evaluate, cfg, progress) -> dict:
     rng = np.random.default_rng([cfg.seed, sum(map(ord, case.name))])        # the first release's draws
-    best, trace = (math.inf, None), []
+    best, trace, chatter = (math.inf, None), [], []
     for i, params in enumerate(candidates(case.controller, case.controller_params, cfg.budget, cfg.spread, rng)):
         interrupts.check()
-        value, _ = evaluate(params)
+        value, m = evaluate(params)
         trace.append(value)
+        chatter.append(_raw(m, cfg.objective) | ({"objective": value if math.isfinite(value) else None}
+                                                 if "values" in m else {}))
         if value < best[0]:
             best = (value, params)
         if progress is not None:
             progress(case.name, i + 1, cfg.budget, best[0])
-    return _result(case, cfg, trace, best[0], best[1])
+    return _result(case, cfg, trace, best[0], best[1], {"trials": chatter})
 
 
 def _suggest(trial, controller: str, params) -> Any:
@@ -364,6 +393,8 @@ def _suggest(trial, controller: str, params) -> Any:
 
 def _fingerprint(case: CaseConfig, cfg: TuningConfig, set_digest: str = "") -> str:
     data = {"case": to_dict(case), "tuning": to_dict(dataclasses.replace(cfg, cases=(), workers=1, budget=1))}
+    if cfg.max_chattering_nm_per_s is None:          # (absent without a bound: older journals keep their print)
+        del data["tuning"]["max_chattering_nm_per_s"]
     if set_digest:                                   # (absent without a set: older journals keep their print)
         data["tuning_set"] = set_digest
     from afismc.studies.sweep import file_digests
@@ -449,6 +480,7 @@ def _optuna_search(case, evaluate, cfg, progress, journal_dir, set_digest: str =
     seed = _case_seed(cfg.seed, case.name)
     pruner = optuna.pruners.MedianPruner(n_startup_trials=5) if cfg.pruning else optuna.pruners.NopPruner()
     study, storage = _open_study(case, cfg, journal_dir, seed, pruner, set_digest)
+    constrained = cfg.max_chattering_nm_per_s is not None
     dims = search_space(case.controller, case.controller_params)
     done = threading.Lock()
 
@@ -464,6 +496,14 @@ def _optuna_search(case, evaluate, cfg, progress, journal_dir, set_digest: str =
             value, m = evaluate(params, report if cfg.pruning else None)
         except interrupts.Interrupted as exc:
             raise _Stopped() from exc
+        raw = _raw(m, cfg.objective)
+        if "values" in m:                            # a tuning set's score is its geometric mean
+            raw["objective"] = value if math.isfinite(value) else None
+        for k, v in raw.items():
+            trial.set_user_attr(k, v)
+        if cfg.max_chattering_nm_per_s is not None:     # the constrained TPE's: <= 0 where the bound holds
+            c = raw["chattering_nm_per_s"]
+            trial.set_user_attr("constraint", [math.inf if c is None else c - cfg.max_chattering_nm_per_s])
         if m.get("pruned"):
             raise optuna.TrialPruned()
         if progress is not None:
@@ -487,7 +527,7 @@ def _optuna_search(case, evaluate, cfg, progress, journal_dir, set_digest: str =
     workers = []
     for w in range(cfg.workers):
         s = study if w == 0 else optuna.load_study(study_name=case.name, storage=storage, pruner=pruner,
-                                                   sampler=_tpe(seed + w))
+                                                   sampler=_tpe(seed + w, constrained))
         workers.append(threading.Thread(target=work, args=(s,), daemon=True))
     for t in workers:
         t.start()
@@ -505,7 +545,9 @@ def _optuna_search(case, evaluate, cfg, progress, journal_dir, set_digest: str =
     best = min(complete, key=lambda t: (t.value, t.number))
     params = case.controller_params if best.user_attrs.get("start") else with_values(
         case.controller_params, dims, best.params)
-    extra = {"pruned": sum(t.state == TrialState.PRUNED for t in trials), "study": study}
+    extra = {"pruned": sum(t.state == TrialState.PRUNED for t in trials), "study": study,
+             "trials": [{k: t.user_attrs.get(k) for k in ("objective", "chattering_nm_per_s", "saturation_fraction")}
+                        for t in trials]}
     return _result(case, cfg, trace, best.value, params, extra)
 
 
@@ -534,10 +576,15 @@ def _case_seed(seed: int, name: str) -> int:
     return int(np.random.SeedSequence([seed, sum(map(ord, name))]).generate_state(1)[0])
 
 
-def _tpe(seed: int):
-    """Optuna's TPE, multivariate (the gains of a law act together, so their joint density is modelled)."""
+def _tpe(seed: int, constrained: bool = False):
+    """Optuna's TPE, multivariate (the gains of a law act together, so their joint density is
+    modelled); ``constrained``: with the chattering bound as its constraint (the trial's
+    ``constraint`` attribute, <= 0 where the bound holds)."""
     import optuna
 
+    if constrained:
+        return optuna.samplers.TPESampler(seed=seed, multivariate=True,
+                                          constraints_func=lambda t: t.user_attrs.get("constraint", [math.inf]))
     return optuna.samplers.TPESampler(seed=seed, multivariate=True)
 
 
@@ -565,6 +612,54 @@ def _history_png(result: dict, path: Path) -> Path:
     return save_png(fig, path, 100)
 
 
+def pareto_front(points: list[tuple[float, float]]) -> list[int]:
+    """The indices of the points (objective, chattering) no other point beats in both (ties kept
+    once), in rising chattering."""
+    order = sorted(range(len(points)), key=lambda i: (points[i][1], points[i][0]))
+    front, best = [], math.inf
+    for i in order:
+        if points[i][0] < best:
+            front.append(i)
+            best = points[i][0]
+    return front
+
+
+def _pareto_png(result: dict, cfg: TuningConfig, path: Path) -> Path:
+    """Every trial's objective against its chattering (N m/s), the Pareto front of the trials
+    within ``max_saturation``, the chattering bound (if any) and the chosen trial."""
+    from afismc.plots import subplots
+
+    trials = result.get("trials") or []
+    pts = [(t["objective"], t["chattering_nm_per_s"], (t["saturation_fraction"] or 0.0) <= cfg.max_saturation)
+           for t in trials if t.get("objective") is not None and t.get("chattering_nm_per_s") is not None]
+    fig, ax = subplots(figsize=(6, 3.8))
+    ok = [(o, c) for o, c, fine in pts if fine]
+    bad = [(o, c) for o, c, fine in pts if not fine]
+    if ok:
+        ax.plot([c for _, c in ok], [o for o, _ in ok], ".", color="#4c72b0", label="trial")
+        front = [ok[i] for i in pareto_front(ok)]
+        ax.step([c for _, c in front], [o for o, _ in front], "-", where="post", color="k", lw=1,
+                label="Pareto front")
+    if bad:
+        ax.plot([c for _, c in bad], [o for o, _ in bad], "x", color="#c44e52", label="saturated")
+    if cfg.max_chattering_nm_per_s is not None:
+        ax.axvline(cfg.max_chattering_nm_per_s, color="#dd8452", ls="--", label="chattering bound")
+    best = result.get("best_index")
+    if best is not None and best < len(trials) and trials[best].get("chattering_nm_per_s") is not None:
+        ax.plot(trials[best]["chattering_nm_per_s"], trials[best]["objective"], "*", ms=12, color="#55a868",
+                label="chosen")
+    if pts and all(o > 0 for o, _, _ in pts):
+        ax.set_yscale("log")
+    if pts and all(c > 0 for _, c, _ in pts):
+        ax.set_xscale("log")
+    ax.set_xlabel("chattering (N m/s)")
+    ax.set_ylabel(result["objective"])
+    ax.set_title(f"{result['case']}: every trial, objective against chattering", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return save_png(fig, path, 100)
+
+
 def tune_experiment(exp, cfg: TuningConfig, out_root: Path = Path("runs"), progress=None) -> dict:
     """Tune the cases of experiment ``exp`` (an :class:`afismc.experiment.Experiment`) that ``cfg`` names."""
     names = [c.name for c in exp.cases]
@@ -582,6 +677,7 @@ def tune_experiment(exp, cfg: TuningConfig, out_root: Path = Path("runs"), progr
         r.pop("study", None)
         r["trace"] = [v if math.isfinite(v) else None for v in r["trace"]]
         r["history_png"] = str(_history_png(r, path / f"tuning-{safe_name(c.name)}.png"))
+        r["pareto_png"] = str(_pareto_png(r, cfg, path / f"tuning-{safe_name(c.name)}-pareto.png"))
         results.append(r)
     out = {"experiment": exp.name, "tuning": to_dict(cfg), "results": results}
     strict_json(path / "tuning.json", out)
