@@ -202,3 +202,55 @@ def test_a_urdf_arm_runs_through_the_cli_from_another_folder(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     summary = json.loads((work / "runs" / "mine" / "summary.json").read_text())
     assert summary["cases"][0]["status"] == "ok" and summary["cases"][0]["metrics"]["rms_rad"] < 1e-3
+
+
+def test_a_start_pose_where_the_arm_overlaps_itself_is_refused_naming_the_bodies(tmp_path):
+    """Two links whose boxes overlap by 2 cm at q0 = 0 (contacts on): the case is refused at load,
+    naming both bodies and the depth; at q0 = 1.5 rad they are apart and it loads."""
+    from afismc.sim.case import assemble
+
+    arm = SERVO_ARM.replace('<flag contact="disable"/>', "").replace(
+        '<inertial pos="0.2 0 0" mass="1.2" diaginertia="0.01 0.02 0.02"/>',
+        '<inertial pos="0.2 0 0" mass="1.2" diaginertia="0.01 0.02 0.02"/>'
+        '<geom type="box" size="0.05 0.05 0.05" pos="0.3 0 0"/>').replace(
+        '<site name="tool" pos="0.3 0 0"/>', '<site name="tool" pos="0.3 0 0"/>'
+        '<body name="c" pos="0 0 0"><joint name="q3" axis="0 0 1"/>'
+        '<geom type="box" size="0.05 0.05 0.05" pos="-0.12 0 0"/></body>').replace(
+        "</actuator>", '<motor name="m3" joint="q3" ctrlrange="-5 5"/></actuator>').replace(
+        'qpos="0.1 0.2" ctrl="0.1 0"', 'qpos="0.1 0.2 0" ctrl="0.1 0 0"')
+    path = tmp_path / "touch.xml"
+    path.write_text(arm)
+    raw = {"name": "t", "controller": "ismc", "plant": {"mjcf": str(path), "actuators": "torque"},
+           "reference": {"kind": "step", "q0_rad": [0.0, 0.0, 0.0], "height_rad": [0.1]}}
+    with pytest.raises(ConfigError, match=r"touches itself: bodies 'a' and 'c' overlap by 80 mm"):
+        case_from_dict({}, raw)
+    raw["reference"]["q0_rad"] = [0.0, 0.0, 1.5]
+    assert assemble(case_from_dict({}, raw)).plant.n_joints == 3
+
+
+def test_a_urdfs_mimic_fingers_weld_together_and_package_meshes_resolve(tmp_path):
+    pkg = tmp_path / "my_robot" / "urdf"
+    (tmp_path / "my_robot" / "meshes").mkdir(parents=True)
+    pkg.mkdir()
+    _stl(tmp_path / "my_robot" / "meshes" / "tet.stl")
+    fingers = """
+  <link name="f1"><inertial><mass value="0.05"/><inertia ixx="1e-5" iyy="1e-5" izz="1e-5" ixy="0" ixz="0" iyz="0"/>
+    </inertial></link>
+  <link name="f2"><inertial><mass value="0.05"/><inertia ixx="1e-5" iyy="1e-5" izz="1e-5" ixy="0" ixz="0" iyz="0"/>
+    </inertial></link>
+  <joint name="fj1" type="prismatic"><parent link="l2"/><child link="f1"/><axis xyz="0 1 0"/>
+    <limit lower="0" upper="0.04" effort="20" velocity="0.2"/></joint>
+  <joint name="fj2" type="prismatic"><parent link="l2"/><child link="f2"/><axis xyz="0 -1 0"/>
+    <limit lower="0" upper="0.04" effort="20" velocity="0.2"/><mimic joint="fj1"/></joint>
+</robot>"""
+    (pkg / "arm.urdf").write_text(_urdf().replace("meshes/tet.stl", "package://my_robot/meshes/tet.stl")
+                                  .replace("</robot>", fingers))
+    path = pkg / "arm.urdf"
+    both = PlantOptions(urdf=str(path), weld=("fj1", "fj2"), weld_rad=(0.0, 0.0))
+    model = build_spec(robot_of(both), both).compile()
+    assert model.nmesh == 1 and model.neq == 0 and model.njnt == 2
+    case = case_from_dict({}, {"name": "u", "controller": "ismc", "plant": {"urdf": str(path)}})
+    assert (tmp_path / "my_robot" / "meshes" / "tet.stl").resolve() in named_files(case)
+    one = PlantOptions(urdf=str(path), weld=("fj2",), weld_rad=(0.0,))
+    with pytest.raises(ConfigError, match="joint 'fj2' and joint 'fj1' are coupled .*weld both or neither"):
+        build_spec(robot_of(one), one)
