@@ -158,3 +158,30 @@ def test_a_study_summary_counts_saturated_runs(tmp_path):
     exp = load_experiment(path)
     summary = run_study(exp.study, tmp_path / "runs")
     assert summary["study"]["saturated"] == 1 and [c["saturated"] for c in summary["cells"]] == [0, 1]
+
+
+def test_the_plain_progress_rate_is_the_current_cases_recent_one(monkeypatch, capsys):
+    """Without a terminal the progress line's rate is measured over the current case's last
+    10 s: a second case at 1,000 ticks/s after a slow first one reads 1,000/s (it read the
+    average since the command started, slower with each case)."""
+    from afismc.apps import console
+
+    clock = {"t": 100.0}
+    monkeypatch.setattr(console.time, "monotonic", lambda: clock["t"])
+    monkeypatch.setenv("AFISMC_PROGRESS_EVERY_S", "0")
+    monkeypatch.setattr(type(console.console), "is_terminal", property(lambda self: False))
+    with console.progress_bar("ticks", 10_000, "[1/2] slow") as update:
+        for k in range(1, 11):
+            clock["t"] += 10.0                      # the first case: 100 ticks/s
+            update(k * 1000)
+        update(0, description="[2/2] fast")
+        for k in range(1, 6):
+            clock["t"] += 1.0                       # the second: 1,000 ticks/s
+            update(k * 1000)
+        for k in range(6, 31):
+            clock["t"] += 2.0                       # then 500 ticks/s, for longer than the window
+            update(5000 + (k - 5) * 1000)
+    lines = capsys.readouterr().err.splitlines()
+    assert "[1/2] slow: 10000/10000 ticks (100 %), 100 ticks/s" in lines[9]
+    assert "[2/2] fast: 5000/10000 ticks (50 %), 1e+03 ticks/s, 5 s left" in lines[15], lines[15]
+    assert ", 500 ticks/s" in lines[-1], lines[-1]

@@ -47,12 +47,19 @@ def plain_every_s() -> float:
     return value
 
 
+#: the plain progress line's rate is measured over this last stretch of time, s (not since the
+#: command started: a run of many cases read slower with each case)
+RATE_WINDOW_S = 10.0
+
+
 @contextlib.contextmanager
 def progress_bar(unit: str | None, total: float = 1, description: str = ""):
     """The one progress display of every long command; yields ``update(done, total=None,
     description=None)``.  On a terminal: rich's bar.  Elsewhere (a CI log, nohup, a notebook's
     ``!afismc``): a plain line to stderr every :func:`plain_every_s` seconds and at the end, with
-    done / total, the rate and the time left (``unit`` None: the stage and the time since the start),
+    done / total, the rate over the last :data:`RATE_WINDOW_S` of the current stage (a new
+    description or a count that starts again begins a new one) and the time left (``unit`` None:
+    the stage and the time since the start),
     so that no long command is silent."""
     if console.is_terminal:
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -68,18 +75,25 @@ def progress_bar(unit: str | None, total: float = 1, description: str = ""):
         return
     every_s = plain_every_s()
     st = {"t0": time.monotonic(), "last": -math.inf, "total": total, "what": description}
+    recent: list[tuple[float, float]] = [(st["t0"], 0.0)]   # (time s, done) over the last RATE_WINDOW_S
 
     def update_lines(done, total=None, description=None):   # (the display without a terminal)
         st["total"] = st["total"] if total is None else total
-        st["what"] = st["what"] if description is None else description
         now = time.monotonic()
+        if (description is not None and description != st["what"]) or done < recent[-1][1]:
+            recent[:] = [(now, 0.0 if done < recent[-1][1] else recent[-1][1])]   # a new case: its own rate
+        st["what"] = st["what"] if description is None else description
+        recent.append((now, float(done)))
+        while len(recent) > 2 and now - recent[1][0] > RATE_WINDOW_S:
+            del recent[0]
         if now - st["last"] < every_s and done < st["total"]:
             return
         st["last"] = now
         if unit is None:                       # stages without a count: what runs, and since when
             click.echo(f"{st['what']} ({now - st['t0']:.0f} s)", err=True)
             return
-        rate = done / max(now - st["t0"], 1e-9)
+        (t_a, done_a), (t_b, done_b) = recent[0], recent[-1]
+        rate = (done_b - done_a) / max(t_b - t_a, 1e-9)
         left = f"{(st['total'] - done) / rate:.0f} s left" if rate > 0 else "time left unknown"
         click.echo(f"{st['what']}: {done:.0f}/{st['total']:.0f} {unit} ({100 * done / max(st['total'], 1e-300):.0f} %),"
                    f" {rate:.3g} {unit}/s, {left}", err=True)
