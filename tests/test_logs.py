@@ -237,6 +237,43 @@ def test_cli_rrd_and_view(logged, tmp_path):
     assert v.exit_code == 2 and "expected a run folder" in v.output
 
 
+def test_a_record_becomes_a_ros2_bag_that_mcap_ros2_decodes(logged, tmp_path):
+    """``afismc ros2``: the ros2 profile, sensor_msgs/msg/JointState in CDR, decoded by
+    mcap-ros2-support into the run's own q, dq, applied and commanded torque and q_des, each
+    stamp the simulated time; a file that is not a record is exit 2."""
+    from click.testing import CliRunner
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from afismc.apps.cli import main
+    from afismc.signals import DQ_RAD_S, Q_DES_RAD, Q_RAD, TAU_APPLIED_NM, TAU_CMD_NM
+    _, _, res, out = logged
+    bag = tmp_path / "run.bag.mcap"
+    r = CliRunner().invoke(main, ["ros2", str(out / "run.mcap"), "-o", str(bag)])
+    assert r.exit_code == 0, r.output
+    got: dict[str, list] = {}
+    with open(bag, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        types = {s.name for s in reader.get_summary().schemas.values()}
+        assert types == {"sensor_msgs/msg/JointState", "std_msgs/msg/Float64MultiArray"}
+        for _, channel, msg, ros in reader.iter_decoded_messages():
+            got.setdefault(channel.topic, []).append(ros)
+    states, ref, cmd = got["/joint_states"], got["/reference/joint_states"], got["/control/tau_cmd"]
+    assert len(states) == len(ref) == len(cmd) == len(res.t_s)
+    assert list(states[0].name) == ["j1", "j2", "j3"]
+    for key, value in ((Q_RAD, [m.position for m in states]), (DQ_RAD_S, [m.velocity for m in states]),
+                       (TAU_APPLIED_NM, [m.effort for m in states]), (Q_DES_RAD, [m.position for m in ref]),
+                       (TAU_CMD_NM, [m.data for m in cmd])):
+        np.testing.assert_array_equal(np.array(value), res.signals[key], err_msg=key)
+    stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in states])
+    np.testing.assert_allclose(stamps, res.t_s, rtol=0, atol=1e-9)
+    bad = tmp_path / "other.mcap"
+    bad.write_bytes(b"not an mcap")
+    r = CliRunner().invoke(main, ["ros2", str(bad)])
+    assert r.exit_code == 2 and not (tmp_path / "other.ros2.mcap").exists(), r.output
+
+
 _ICD = Path("/usr/share/vulkan/icd.d/lvp_icd.x86_64.json")
 
 

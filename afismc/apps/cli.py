@@ -281,6 +281,20 @@ def rrd(mcap_file: Path, out_file: Path | None):
 
 
 @main.command()
+@click.argument("mcap_file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("-o", "--out", "out_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="the bag to write (default: <case>.ros2.mcap next to the MCAP)")
+@guarded
+def ros2(mcap_file: Path, out_file: Path | None):
+    """Write a case's MCAP as a ROS 2 bag (MCAP, CDR: sensor_msgs/msg/JointState on /joint_states and
+    /reference/joint_states, the commanded torque on /control/tau_cmd), which ros2 bag reads."""
+    from afismc.logs.ros2_bag import ros2_from_mcap
+
+    path, what = ros2_from_mcap(mcap_file, out_file)
+    console.print(escape(f"wrote {path} from {what}"))
+
+
+@main.command()
 @click.argument("run", type=click.Path(exists=True, path_type=Path))
 @click.option("--cases", default=None, metavar="A,B",
               help="a run folder: the cases to show together (default every one); a study: its run numbers "

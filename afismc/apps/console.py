@@ -74,8 +74,9 @@ def progress_bar(unit: str | None, total: float = 1, description: str = ""):
             yield update
         return
     every_s = plain_every_s()
-    st = {"t0": time.monotonic(), "last": -math.inf, "total": total, "what": description}
-    recent: list[tuple[float, float]] = [(st["t0"], 0.0)]   # (time s, done) over the last RATE_WINDOW_S
+    t0 = time.monotonic()
+    st = {"t0": t0, "last": -math.inf, "total": total, "what": description}
+    recent: list[tuple[float, float]] = [(t0, 0.0)]   # (time s, done) over the last RATE_WINDOW_S
 
     def update_lines(done, total=None, description=None):   # (the display without a terminal)
         st["total"] = st["total"] if total is None else total
