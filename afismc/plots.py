@@ -13,7 +13,21 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from afismc.files import atomic
-from afismc.signals import KI, KP, Q_DES_RAD, Q_RAD, TAU_CMD_NM, TAU_NOMINAL, TAU_SWITCHING, S, ctrl, is_ctrl, law_name
+from afismc.signals import (
+    KI,
+    KP,
+    Q_DES_RAD,
+    Q_RAD,
+    TAU_CMD_NM,
+    TAU_NOMINAL,
+    TAU_SWITCHING,
+    TIP_DES_M,
+    TIP_M,
+    S,
+    ctrl,
+    is_ctrl,
+    law_name,
+)
 
 #: the controller signals the figures draw in their own rows; every other ``ctrl_<name>`` a law
 #: records (a user's law's, say) gets a row of its own, named after it
@@ -123,21 +137,45 @@ def case_figure(result, path: Path) -> Path:
     return path
 
 
+#: panels per row of the comparison figure (a 7-joint arm gets 3 rows, not one strip 31 in wide)
+COMPARE_COLUMNS = 3
+
+
 def compare_figure(results, path: Path, title: str) -> Path:
-    """Tracking error of every case, per joint, on one figure."""
+    """Tracking error of every case, one panel per joint (at most :data:`COMPARE_COLUMNS` a row),
+    and the tool point's distance from its reference (mm) where the cases record one."""
     n = results[0].signals[Q_RAD].shape[1]
-    fig, axes = subplots(1, n, figsize=(4.4 * n, 3.2), squeeze=False)
+    tool = [r for r in results if TIP_M in r.signals and TIP_DES_M in r.signals
+            and np.isfinite(r.signals[TIP_M]).all() and np.isfinite(r.signals[TIP_DES_M]).all()]
+    panels = n + (1 if tool else 0)
+    cols = min(panels, COMPARE_COLUMNS)
+    rows = -(-panels // cols)
+    fig, axes = subplots(rows, cols, figsize=(4.4 * cols, 2.9 * rows), squeeze=False, sharex=True)
+    flat = axes.ravel()
     for res in results:
         e = res.e_rad()
         for j in range(n):
-            _line(axes[0, j], res.t_s, e[:, j], lw=1, label=res.case.name)
+            _line(flat[j], res.t_s, e[:, j], lw=1, label=res.case.name)
     for j in range(n):
-        axes[0, j].set_title(f"joint {j + 1}: e = q - q_d (rad)")
-        axes[0, j].set_xlabel("t (s)")
-        axes[0, j].grid(alpha=0.3)
-    axes[0, -1].legend(fontsize=7)
+        flat[j].set_title(f"joint {j + 1}: e = q - q_d (rad)", fontsize=9)
+    if tool:
+        ax = flat[n]
+        for res in tool:
+            d_mm = 1e3 * np.linalg.norm(res.signals[TIP_M] - res.signals[TIP_DES_M], axis=1)
+            _line(ax, res.t_s, d_mm, lw=1, label=res.case.name)
+        ax.set_title("tool point: |p - p_d| (mm)", fontsize=9)
+    for ax in flat[panels:]:
+        ax.set_visible(False)
+    for ax in flat[:panels]:
+        ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("t (s)")
+    for ax in flat[max(0, panels - cols):panels]:      # the bottom panel of each column
+        ax.set_xlabel("t (s)")
+        ax.xaxis.set_tick_params(labelbottom=True)
+    flat[panels - 1].legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
-    _margins(fig, right_in=0.3, top_in=0.55, bottom_in=0.55, wspace=0.3)
+    _margins(fig, right_in=0.3, top_in=0.55, bottom_in=0.55, wspace=0.3, hspace=0.45)
     save_png(fig, path, 90)
     return path
 
