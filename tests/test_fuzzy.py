@@ -100,11 +100,15 @@ def _inputs(rng, n, n_in):
     return X
 
 
-@pytest.mark.parametrize("which", ["fis1", "fis2"])
-def test_exact_against_skfuzzy(which):
+@pytest.mark.parametrize("which, n", [("fis1", 1000), ("fis2", 250),
+                                      pytest.param("fis2", 2000, marks=pytest.mark.slow)])
+def test_exact_against_skfuzzy(which, n):
+    """Against scikit-fuzzy at the edges, the set vertices and random inputs (a third beyond the
+    universe); FIS-2 through scikit-fuzzy costs 33 ms an input, so make test draws 250 of them
+    (60 of those the edges and vertices) and the slow suite 2,000."""
     rng = np.random.default_rng(7)
     system = fuzzy.fis1() if which == "fis1" else fuzzy.fis2()
-    X = _inputs(rng, 1000, system.n_inputs)
+    X = _inputs(rng, n, system.n_inputs)
     ours = np.stack(system(*X.T), axis=-1)
     ref = _skfuzzy_outputs(system, X)
     assert np.abs(ours - ref).max() <= 1e-9

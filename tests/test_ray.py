@@ -57,6 +57,7 @@ def cluster():
         c.shutdown()
 
 
+@pytest.mark.slow   # (make test-long; tens of seconds of Ray start-up and kills)
 def test_a_killed_worker_leaves_the_table_complete_and_equal_to_the_local_one(cluster, tmp_path):
     from afismc.studies.ray_engine import RayRunner
 
@@ -107,6 +108,7 @@ def test_an_unreachable_address_is_refused_quickly_naming_it(tmp_path, address, 
     assert "Traceback" not in r.stdout + r.stderr and time.monotonic() - t0 < 60
 
 
+@pytest.mark.slow   # (make test-long; tens of seconds of Ray start-up and kills)
 def test_ctrl_c_under_ray_stops_with_130_and_keeps_finished_chunks(tmp_path):
     import subprocess
     import sys
@@ -129,6 +131,7 @@ def test_ctrl_c_under_ray_stops_with_130_and_keeps_finished_chunks(tmp_path):
     assert not (tmp_path / "runs" / "raysweep" / "summary.json").exists()
 
 
+@pytest.mark.slow   # (make test-long; tens of seconds of Ray start-up and kills)
 def test_a_users_law_runs_on_ray_workers(tmp_path):
     """Ray's workers import the user's file by its absolute path (this machine, or a shared folder)."""
     import json
@@ -233,6 +236,7 @@ def _alive(pid: int, start: str) -> bool:
         return False
 
 
+@pytest.mark.slow   # (make test-long; tens of seconds of Ray start-up and kills)
 @pytest.mark.skipif(not os.path.exists("/proc/self/task"), reason="needs Linux's /proc")
 def test_a_sigkilled_driver_leaves_no_ray_process_behind(tmp_path):
     import subprocess

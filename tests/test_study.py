@@ -452,15 +452,12 @@ def test_a_study_grows_into_more_seeds_or_levels(tmp_path, old, new):
     assert not (tmp_path / "runs" / "sweep" / ".table.grow").exists()
 
 
-def test_progress_lines_without_a_terminal(tmp_path):
+def test_progress_lines_without_a_terminal(tmp_path, monkeypatch):
     """With stdout redirected (a CI log, nohup, a notebook) run, montecarlo and tune still report:
     plain lines on stderr with done / total, the rate and the time left."""
-    import os
-    import subprocess
-    import sys
     from pathlib import Path
     root = Path(__file__).resolve().parent.parent
-    env = dict(os.environ, AFISMC_PROGRESS_EVERY_S="0")
+    monkeypatch.setenv("AFISMC_PROGRESS_EVERY_S", "0")
     path = study_file(tmp_path)
     src = (root / "experiments" / "puma560_compare.toml").read_text()
     (tmp_path / "cmp.toml").write_text(
@@ -469,9 +466,8 @@ def test_progress_lines_without_a_terminal(tmp_path):
     for args, unit in ((["montecarlo", str(path), "--runs", "3"], "runs"), (["run", str(path), "--no-logs"], "runs"),
                        (["run", str(root / "experiments" / "ramp.toml"), "--no-logs", "--no-plots"], "ticks"),
                        (["tune", str(tmp_path / "cmp.toml"), "--budget", "2"], "trials")):
-        r = subprocess.run([sys.executable, "-m", "afismc.apps.cli", *args, "--out", str(tmp_path / "out")], env=env,
-                           capture_output=True, text=True, timeout=600, cwd=tmp_path)
-        assert r.returncode == 0, (args, r.stdout[-2000:], r.stderr[-2000:])
+        r = CliRunner().invoke(main, [*args, "--out", str(tmp_path / "out")])    # (in process: 4 fewer starts)
+        assert r.exit_code == 0, (args, r.output[-2000:])
         lines = [x for x in r.stderr.splitlines() if f" {unit}/s, " in x]
         assert lines and ("left" in lines[-1]) and "(100 %)" in lines[-1], (args, r.stderr[-2000:])
 
