@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -150,6 +151,52 @@ def test_sigkilled_writer_loses_nothing_it_was_handed(tmp_path):
     ref = run_case(ramp_uncertain_case(duration_s=6.0)[1])              # the same case, run to the end
     for k in ("q_rad", "tau_cmd_nm", "ctrl_s"):
         assert run.signals[k].tobytes() == ref.signals[k][:n].tobytes(), k
+
+
+_PROGRESS_SCRIPT = r"""
+import sys, time
+from pathlib import Path
+sys.path[:0] = [{root!r}, {root!r} + "/tests"]
+from helpers import ramp_uncertain_case
+from afismc.sim.simulate import run_case
+from afismc.logs.mcap_log import McapSink
+
+class SlowSink:                              # a writer slower than the loop (a busy disk, a big arm)
+    def open(self, *a): pass
+    def write(self, *a): time.sleep(0.05)
+    def close(self, result): pass
+
+exp, case = ramp_uncertain_case(duration_s=30.0)
+def progress(k, n):
+    print(k, flush=True)                     # block [.., k) has been handed over
+run_case(case, sinks=(SlowSink(), McapSink(Path({path!r}), exp.name, exp.path, exp.source_text)),
+         progress=progress, flush_every=500)
+"""
+
+
+def test_a_kill_at_any_moment_loses_at_most_the_last_block_handed_over(tmp_path):
+    """SIGKILL from outside at random moments (as a user's kill or the OOM killer does): the
+    ``.partial`` MCAP holds every tick handed over but the last block (500 ticks, 0.5 s), whatever
+    the writer's speed (here slower than the loop). Without the handshake in SinkWriter it lost
+    two blocks (12 of 16 kills in the campaign; the first kill here)."""
+    import random
+    import signal
+    import time
+
+    rng = random.Random(5)
+    for i in range(4):
+        path = tmp_path / f"k{i}.mcap"
+        proc = subprocess.Popen([sys.executable, "-c", _PROGRESS_SCRIPT.format(root=str(ROOT), path=str(path))],
+                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        handed, stop_after = 0, rng.randint(2, 12)
+        for _ in range(stop_after):
+            handed = int(proc.stdout.readline())
+        time.sleep(rng.uniform(0.0, 0.05))      # anywhere within the next block
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=60)
+        [partial] = tmp_path.glob(f".{path.name}.*.partial")
+        n = min(read_mcap(partial, streaming=True).message_counts.values())
+        assert n >= handed - 500, (i, handed, n)
 
 
 def test_divergence_leaves_a_finished_mcap_marked_failed(tmp_path):

@@ -30,7 +30,10 @@ class SinkWriter:
 
     The compiled tick releases the GIL, so the sinks' Python work (MCAP encoding) runs on the
     other core meanwhile.  The recorded arrays are preallocated and a block's rows are final when
-    it is handed over, so the thread reads them while the loop fills later rows.  A sink's
+    it is handed over, so the thread reads them while the loop fills later rows.  Handing over a
+    block first waits until the previous one is written (a handshake, :meth:`write`), so at any
+    moment at most one handed-over block is not yet on disk: a kill loses at most that one (a
+    queue of one plus the block being written lost two: 12 of 16 kills measured).  A sink's
     exception is raised in the caller's thread at the next block or at :meth:`finish`.  Without
     sinks it does nothing.
     """
@@ -56,6 +59,7 @@ class SinkWriter:
                         s.write(*item)
                 except BaseException as exc:      # re-raised in the caller's thread
                     self.error = exc
+            self.queue.task_done()
 
     def _raise(self):
         if self.error is not None:
@@ -65,6 +69,7 @@ class SinkWriter:
     def write(self, k0: int, k1: int, t_s, signals) -> None:
         if self.thread is None:
             return
+        self.queue.join()                         # the previous block is written (the handshake)
         self._raise()
         self.queue.put((k0, k1, t_s, signals))
 
