@@ -700,3 +700,43 @@ def test_loading_a_big_study_leaves_the_process_able_to_fork():
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     assert int(r.stdout.split()[-1]) < 8 * 1024                  # MB of address space reserved
+
+
+def test_a_reader_during_a_growth_sees_the_old_study_or_the_grown_one(tmp_path, monkeypatch):
+    """While a study grows (the manifest rewritten, the old table swapped out and the new one in:
+    a gap made 50 ms wide here), a reader in another thread reads whole tables only, old or
+    grown (before the table lock it read "no study table" or "not a chunk of the study")."""
+    import threading
+    import time
+
+    small = load_experiment(study_file(tmp_path, SWEEP, "sweep.toml")).study
+    mc.run_study(small, tmp_path / "runs")
+    big = load_experiment(study_file(tmp_path, SWEEP.replace("runs = 2", "runs = 5"), "big.toml")).study
+    grown_plan = dataclasses.replace(big, experiment=small.experiment)
+    out = tmp_path / "runs" / "sweep"
+    real_replace = tbl.os.replace
+
+    def slow_replace(a, b):                       # the swap's two renames, 50 ms apart
+        real_replace(a, b)
+        time.sleep(0.05)
+
+    monkeypatch.setattr(tbl.os, "replace", slow_replace)
+    seen, errors, done = set(), [], threading.Event()
+
+    def reader():
+        while not done.is_set():
+            try:
+                seen.add(tbl.read(out, ["run"]).num_rows)
+            except Exception as exc:            # noqa: BLE001 (what a reader would have seen)
+                errors.append(f"{type(exc).__name__}: {exc}")
+
+    t = threading.Thread(target=reader)
+    t.start()
+    try:
+        mc.run_study(grown_plan, tmp_path / "runs")
+    finally:
+        done.set()
+        t.join()
+    assert not errors, errors[:3]
+    assert seen <= {small.n_runs, grown_plan.n_runs} | set(range(small.n_runs, grown_plan.n_runs + 1))
+    assert tbl.read(out).num_rows == grown_plan.n_runs

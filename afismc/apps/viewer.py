@@ -77,22 +77,23 @@ def _experiment_records(files: dict[str, Path]) -> list:
 def _study_records(folder: Path, runs: list[str] | None) -> list:
     """Runs of a study simulated again, once its manifest is checked against its own fingerprint
     and its table (each run's RMS must be the table's, bit for bit, or nothing is shown)."""
-    manifest = tbl.read_manifest(folder)
-    where = folder / "study.json"
-    # nothing the manifest names (a law's file) is imported before the plan is checked: its fingerprint
-    # first, then every user law by an absolute path (a relative one would resolve against the folder
-    # the viewer is started from).  Viewing a study imports its laws, as running it did.
-    if not isinstance(manifest.get("plan"), dict) or data_fingerprint(manifest["plan"]) != manifest["fingerprint"]:
-        raise ConfigError(f"{where}: its plan does not give its fingerprint (the file was edited); "
-                          "the runs it describes are not the table's: rerun the study with --fresh")
-    for i, cell in enumerate(manifest["plan"].get("cells", [])):
-        law = str(cell.get("controller", "")) if isinstance(cell, dict) else ""
-        path = law.rpartition(":")[0]
-        if path.endswith(".py") and not Path(path).is_absolute():
-            raise ConfigError(f"{where}: plan.cells[{i}].controller = {law!r} names a law by a relative path; "
-                              "allowed: the absolute path a study records (the manifest was not written by afismc)")
-    plan = StudyPlan.from_data(manifest["plan"], manifest["experiment"], str(where))
-    table = tbl.read(folder, ["run", "rms_rad"])
+    with tbl.table_lock(folder):                 # the manifest and the table of one moment (not mid-growth)
+        manifest = tbl.read_manifest(folder)
+        where = folder / "study.json"
+        # nothing the manifest names (a law's file) is imported before the plan is checked: its fingerprint
+        # first, then every user law by an absolute path (a relative one would resolve against the folder
+        # the viewer is started from).  Viewing a study imports its laws, as running it did.
+        if not isinstance(manifest.get("plan"), dict) or data_fingerprint(manifest["plan"]) != manifest["fingerprint"]:
+            raise ConfigError(f"{where}: its plan does not give its fingerprint (the file was edited); "
+                              "the runs it describes are not the table's: rerun the study with --fresh")
+        for i, cell in enumerate(manifest["plan"].get("cells", [])):
+            law = str(cell.get("controller", "")) if isinstance(cell, dict) else ""
+            path = law.rpartition(":")[0]
+            if path.endswith(".py") and not Path(path).is_absolute():
+                raise ConfigError(f"{where}: plan.cells[{i}].controller = {law!r} names a law by a relative path; "
+                                  "allowed: the absolute path a study records (the manifest was not written by afismc)")
+        plan = StudyPlan.from_data(manifest["plan"], manifest["experiment"], str(where))
+        table = tbl.read(folder, ["run", "rms_rad"])
     table_rms = dict(zip(table.column("run").to_pylist(), table.column("rms_rad").to_pylist()))
     n_runs = plan.n_runs
     try:

@@ -38,6 +38,7 @@ Query it with DuckDB::
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -273,7 +274,9 @@ def done_runs(out: Path, plan: StudyPlan, fresh: bool) -> tuple[set[int], int]:
     user changed first (never silently replaced); so is a chunk file that is not this plan's."""
     path = out / "study.json"
     table_dir = out / "table"
-    _finish_grow(out, path)
+    if (out / ".table.grow").exists() or (out / ".table.old").exists() or (table_dir / "READY").exists():
+        with table_lock(out, exclusive=True):   # a growth cut off: completed or undone
+            _finish_grow(out, path)
     chunks = sorted(table_dir.glob("chunk-*.parquet")) if table_dir.exists() else []
     if not fresh and not path.exists() and chunks:
         raise ConfigError(f"{out}: holds a study table without its manifest (study.json); run with --fresh to "
@@ -343,8 +346,9 @@ def grow(out: Path, plan: StudyPlan, old: dict) -> bool:
             runs.append(new_cell * plan.runs + k)
         write_chunk(_renumbered(plan, runs, rows), new_dir / f.name)
     (new_dir / "READY").write_text(plan.fingerprint())
-    write_manifest(out, plan, {f.name: chunk_version(f) for f in files})
-    _finish_grow(out, out / "study.json")
+    with table_lock(out, exclusive=True):       # readers see the old study or the grown one
+        write_manifest(out, plan, {f.name: chunk_version(f) for f in files})
+        _finish_grow(out, out / "study.json")
     return True
 
 
@@ -371,7 +375,43 @@ def _renumbered(plan: StudyPlan, runs: list[int], old: pa.Table) -> pa.Table:
 
 
 def write_manifest(out: Path, plan: StudyPlan, chunks: dict[str, dict] | None = None) -> None:
+    _lock_file(out)                              # (readers find it from the first manifest on)
     strict_json(out / "study.json", manifest(plan, chunks))
+
+
+#: the lock a growth holds while it swaps the table and its manifest, and readers hold while they
+#: read them together (``flock``: shared for readers, exclusive for the swap; the kernel drops it
+#: with its process)
+TABLE_LOCK = ".afismc.table.lock"
+
+
+def _lock_file(out: Path) -> int:
+    """The study folder's table lock, opened (created if missing), its descriptor."""
+    return os.open(Path(out) / TABLE_LOCK, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+
+
+@contextlib.contextmanager
+def table_lock(out: Path, exclusive: bool = False):
+    """Hold ``out``'s table lock: ``exclusive`` while a growth replaces the table and the manifest,
+    shared while a reader reads both, so a reader sees the old study or the grown one, never the
+    new manifest beside the old chunks or no table at all (read as damage before).  A reader of
+    a folder without the lock file (written by an older version, or read-only) reads unlocked,
+    and never creates it."""
+    import fcntl
+
+    path = Path(out) / TABLE_LOCK
+    try:
+        fd = _lock_file(out) if exclusive else os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
+    except OSError:
+        if exclusive:
+            raise
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        yield
+    finally:
+        os.close(fd)
 
 
 def _finish_grow(out: Path, manifest_path: Path) -> None:
@@ -410,7 +450,13 @@ def read_manifest(out: Path) -> dict:
 
 def read(out: Path, columns: list[str] | None = None) -> pa.Table:
     """The whole table of a study folder (its chunks in run order), every chunk checked against the
-    manifest (its plan's fingerprint, its runs in range, each run once) and its page checksums."""
+    manifest (its plan's fingerprint, its runs in range, each run once) and its page checksums;
+    under the table's shared lock (:func:`table_lock`), so never in the middle of a growth."""
+    with table_lock(out):
+        return _read(out, columns)
+
+
+def _read(out: Path, columns: list[str] | None) -> pa.Table:
     files = sorted((out / "table").glob("chunk-*.parquet"))
     if not files:
         raise FileNotFoundError(f"{out}: no study table (table/chunk-*.parquet)")
