@@ -587,12 +587,16 @@ def readings_section(res: dict, runs_dir: Path, out_dir: Path) -> list[str]:
               + f": on the design set AFISMC is at or below ISMC in {pick['design']['wins']} of "
               f"{pick['design']['fair']} fair cells, calm in {pick['design']['calm']}, geometric-mean RMS ratio "
               f"{_g(pick['design']['geomean_rms_ratio'])}; the baseline {rs['baseline']['design']['wins']} of "
-              f"{rs['baseline']['design']['fair']}. Next in the rule's order: "
-              + ", ".join(f"`{r}`" for r in ch["runner_up"]) + ". The rule counts ties as wins (it was "
-              f"committed so); counting only wins beyond the {verdict.TIE_BAND:.0%} tie band and the "
-              f"{verdict.RESOLUTION_FLOOR_RAD:g} rad floor, the same clauses would pick `{ch.get('by_strict_wins')}`"
-              + (" too." if ch.get("by_strict_wins") == ch["reading"] else
-                 ": the default is not robust to how a tie is counted.") + " Against ISMC on the design set the "
+              f"{rs['baseline']['design']['fair']}. "
+              + ((("Next in the rule's order: " + (", ".join(f"`{r}`" for r in ch["runner_up"]) or "none") + ". ")
+                  if ch["reading"] is not None else "")     # (a choice that kept none has no order)
+                 + "The rule counts ties as wins (it was committed so)"
+                 + (f"; counting only wins beyond the {verdict.TIE_BAND:.0%} tie band and the "
+                    f"{verdict.RESOLUTION_FLOOR_RAD:g} rad floor, the same clauses would pick "
+                    f"`{ch.get('by_strict_wins')}`"
+                    + (" too." if ch.get("by_strict_wins") == ch["reading"] else
+                       ": the default is not robust to how a tie is counted.")
+                    if ch["reading"] is not None else ".")) + " Against ISMC on the design set the "
               f"default's verdict is {verdict.sentence(pick['design']['verdict'], 'AFISMC', 'ISMC', groups='cells')}"
               " (the map's works carry no reference group, so its interval resamples cells: narrower than one "
               "over references would be).", "",
