@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -582,10 +583,12 @@ def test_ctrl_c_during_a_long_3d_paths_inverse_kinematics_exits_at_once(tmp_path
                    'center_m = [0.3, 0.0, 0.2]\nnormal = [0.0, 1.0, 0.0]\nradius_m = 0.05\nperiod_s = 4.0\n'
                    'q0_rad = [0.3, 0.5, -0.6]\n[[cases]]\nname = "c"\ncontroller = "ctc"\n')
     p = afismc("run", exp, "--out", tmp_path / "runs", "--no-logs", "--no-plots")
-    time.sleep(4.0)                                   # well into the load (imports take ~1.5 s)
+    time.sleep(8.0)                                   # well into the load (imports take ~1.5 s)
     assert p.poll() is None
     p.send_signal(signal.SIGINT)
     t0 = time.monotonic()
     out, _ = p.communicate(timeout=120)
     assert p.returncode == 130 and time.monotonic() - t0 < 15, (p.returncode, time.monotonic() - t0, out[-2000:])
     assert "Traceback" not in out
+    # and it said how far it got (every 5 s; it was silent for minutes)
+    assert re.search(r"reference: inverse kinematics of arm \w+: \d+ of 600000 path points \(\d+ %\)", out), out[-2000:]

@@ -76,6 +76,21 @@ def return_freed_memory() -> None:
 def main():
     """afismc: ISMC and AFISMC on MuJoCo arms, reproducing Yitbark (2019)."""
     return_freed_memory()
+    _log_to_stderr()
+
+
+def _log_to_stderr() -> None:
+    """The package's own progress notes (the ``afismc`` logger at INFO: a long path's inverse
+    kinematics) as plain lines on stderr, once per process; nothing else's logging is touched."""
+    import logging
+
+    log = logging.getLogger("afismc")
+    if not any(getattr(h, "afismc_cli", False) for h in log.handlers):
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        handler.afismc_cli = True                # type: ignore[attr-defined]
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)
 
 
 @main.command()

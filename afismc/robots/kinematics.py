@@ -13,6 +13,9 @@ inverse kinematics of a path; the iteration is twelve lines.
 
 from __future__ import annotations
 
+import logging
+import time
+
 import mujoco
 import numpy as np
 
@@ -20,6 +23,12 @@ from afismc import interrupts
 from afismc.errors import ConfigError
 from afismc.robots.mjc import callbacks_off
 from afismc.robots.robot import Robot, build_spec
+
+#: a long path's inverse kinematics reports how far it got this often, s (to the ``afismc`` logger,
+#: which the command line prints on stderr: a 600 s path is minutes of silence otherwise)
+IK_PROGRESS_EVERY_S = 5.0
+
+log = logging.getLogger("afismc")
 
 
 class _Weld:
@@ -107,9 +116,14 @@ class SiteKinematics:
         q = np.asarray(q_start, dtype=float).copy()
         out = np.empty((len(path_m), self.n_joints))
         lam2 = damping ** 2
+        last = time.monotonic()
         for k, target in enumerate(path_m):
             if k % 256 == 0:
                 interrupts.check()                  # Ctrl-C lands within a few ms of a long path's load
+                if time.monotonic() - last >= IK_PROGRESS_EVERY_S:
+                    last = time.monotonic()
+                    log.info("reference: inverse kinematics of arm %s: %d of %d path points (%.0f %%)",
+                             self.robot.name, k, len(path_m), 100.0 * k / len(path_m))
             for _ in range(max_iterations if k == 0 else max_iterations // 4):
                 self._at(q)
                 err = target - self.data.site_xpos[self.site]
