@@ -25,6 +25,7 @@ import ast
 import functools
 import hashlib
 import os
+import threading
 from pathlib import Path
 
 import numba
@@ -74,6 +75,19 @@ def _module_file(name: str) -> Path | None:
     return None
 
 
+#: CPython 3.11 builds AST nodes with a recursion counter that is not thread-safe: two threads
+#: parsing at once (a study's workers loading kernels) raised "SystemError: AST constructor
+#: recursion depth mismatch" (seen once in the hostile campaign); every ast.parse of the package
+#: holds this lock
+AST_LOCK = threading.Lock()
+
+
+def parse(source: bytes | str):
+    """``ast.parse(source)``, one thread at a time (:data:`AST_LOCK`)."""
+    with AST_LOCK:
+        return ast.parse(source)
+
+
 @functools.lru_cache(maxsize=None)
 def _imports(path: Path) -> tuple[Path, ...]:
     """The afismc source files whose code ``path`` can call: ``import afismc.x.y`` names
@@ -81,7 +95,7 @@ def _imports(path: Path) -> tuple[Path, ...]:
     else ``afismc/x/__init__.py`` (a package's ``__init__`` is not counted for the modules
     imported through it: their kernels do not call its code)."""
     found: set[Path] = set()
-    for node in ast.walk(ast.parse(path.read_bytes())):
+    for node in ast.walk(parse(path.read_bytes())):
         if isinstance(node, ast.Import):
             files = [_module_file(a.name) for a in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:

@@ -177,6 +177,26 @@ run("a saturating case is not 'ok'", ["run", f("sat.toml", BASE + '[defaults.ref
     "--out", "runs"], 0, check=lambda o: "SATURATED" in o)
 run("phi_rule unknown", ["run", f("phi.toml", BASE + '[defaults.controller_params.ismc]\nphi_rule = "magic"\n')], 2,
     check=lambda o: "per_joint" in o)
+# arms as shipped (plant.actuators, plant.urdf), a start pose inside the arm, the ROS 2 bag
+servo = arm.replace('<motor name="m1" joint="j1"/>', '<position name="m1" joint="j1" kp="100"/>')
+f("servo.xml", servo)
+run("a servo arm as written", ["run", f("servo.toml", BASE + '[defaults.plant]\nmjcf = "servo.xml"\n')], 2,
+    check=lambda o: 'plant.actuators = "torque"' in o)
+run("a servo with no forcerange", ["run", f("servo2.toml", BASE + '[defaults.plant]\nmjcf = "servo.xml"\n'
+    'actuators = "torque"\n')], 2, check=lambda o: "no forcerange" in o)
+run("plant.actuators = 'magic'", ["run", f("act.toml", BASE + '[defaults.plant]\nmjcf = "arm.xml"\nactuators = "magic"\n')],
+    2, check=lambda o: "torque" in o)
+f("robot.urdf", '<robot name="r"><link name="a"/><link name="b"><inertial><mass value="1"/><inertia ixx="0.1" '
+  'iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link><joint name="j" type="revolute"><parent link="a"/>'
+  '<child link="b"/><axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="0" velocity="1"/></joint></robot>')
+run("a URDF joint without effort", ["run", f("urdf.toml", BASE + '[defaults.plant]\nurdf = "robot.urdf"\n')], 2,
+    check=lambda o: "no effort limit" in o)
+run("a URDF given as plant.mjcf", ["run", f("urdf2.toml", BASE + '[defaults.plant]\nmjcf = "robot.urdf"\n')], 2,
+    check=lambda o: "plant.urdf" in o)
+run("plant.mjcf and plant.urdf", ["run", f("urdf3.toml", BASE + '[defaults.plant]\nmjcf = "arm.xml"\n'
+    'urdf = "robot.urdf"\n')], 2, check=lambda o: "both name the arm" in o)
+run("ros2 of a file that is no record", ["ros2", f("no.mcap", "garbage")], 2)
+run("ros2 onto the record itself", ["ros2", W / "runs" / "short" / "c.mcap", "-o", W / "runs" / "short" / "c.mcap"], 3)
 ok = sum(r[3] for r in results)
 for r in results:
     print(("PASS " if r[3] else "FAIL ") + f"{r[0]}: exit {r[1]} (expected {r[2]}), {r[4]} s: {r[5]}")

@@ -82,6 +82,8 @@ def parsed(path: str, convert: str = "file") -> mujoco.MjSpec:
             spec = urdf_motors(spec, path)
         elif convert == "torque":
             spec = servos_to_motors(spec, path)
+    except ConfigError:
+        raise                                    # the conversion's own refusal, naming the element
     except (ValueError, OSError) as exc:
         raise ConfigError(f"{path}: MuJoCo cannot read this {kind}: {exc}") from None
     return spec
