@@ -219,3 +219,29 @@ def test_tuning_holds_chattering_below_its_bound_and_draws_the_front(tmp_path):
     assert out["free"]["best_value"] < out["bound"]["best_value"]          # the bound costs accuracy
     pts = [(1.0, 5.0), (2.0, 1.0), (0.5, 9.0), (3.0, 2.0), (2.0, 1.0)]
     assert pareto_front(pts) == [1, 0, 2]
+
+
+def test_a_tuning_can_start_from_the_arm_itself(tmp_path):
+    """``tuning.start = "arm"``: trial 0's switching gain per joint is half the belief's computed
+    torque along the tuning reference (Table 4.1's +20 % links and -20 % motors), within 1-50 %
+    of each limit, computed here by hand from the belief; a law without gamma_nm is refused."""
+    from afismc.controllers import controller_config
+    from afismc.robots import make_belief
+    from afismc.sim import references
+    from afismc.studies.tuning import tune_case, tuning_from_dict
+
+    (tmp_path / "t.toml").write_text(CHATTER.replace('controller_params = { switching = "sign" }\n', ""))
+    exp = load_experiment(tmp_path / "t.toml")
+    cfg = tuning_from_dict({"cases": ["ismc"], "budget": 1, "sampler": "random", "duration_s": 0.5, "start": "arm",
+                            "reference": {"kind": "sine", "amplitude_rad": [0.3], "frequency_hz": [0.7]}}, "t")
+    r = tune_case(exp.cases[0], cfg)
+    t = np.arange(500) * 0.001
+    q, dq, ddq = references.sample(cfg.reference, t, 3, exp.cases[0].plant)
+    b = make_belief("planar3", "corrected")
+    tau0 = np.einsum("tij,tj->ti", b.mass_matrix(q), ddq) + b.bias(q, dq)
+    expected = np.clip(0.5 * np.abs(tau0).max(axis=0), 0.5, 25.0)          # limit 50 N m
+    np.testing.assert_allclose(r["tuned"]["gamma_nm"], expected, rtol=1e-12)
+    assert not np.allclose(expected, 20.0)
+    pid = dataclasses.replace(exp.cases[0], controller="pid", controller_params=controller_config("pid", {}))
+    with pytest.raises(ConfigError, match="start = 'arm' sets the switching gain gamma_nm .* pid has none"):
+        tune_case(pid, cfg)

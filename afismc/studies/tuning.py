@@ -87,6 +87,10 @@ class TuningConfig:
     sampler: Literal["tpe", "random"] = param("tpe", doc="tpe: Optuna's TPE, seeded; random: the first "
                                               "release's random search")
     workers: int = param(1, ge=1, le=64, doc="trials in parallel (threads), each sampler with its own seed")
+    start: Literal["case", "arm"] = param(
+        "case", doc="trial 0: case, the case's own gains; arm, the switching gain gamma_nm of each joint from the "
+                    "arm itself (afismc.studies.tuning.arm_start: half the believed torque along the tuning "
+                    "reference, within 1-50 % of the joint's limit), for a law with gamma_nm")
     pruning: bool = param(False, doc="stop a trial at 1/4, 1/2 or 3/4 of its run when worse than the median")
 
 
@@ -313,6 +317,9 @@ def tune_case(case: CaseConfig, cfg: TuningConfig, progress=None, journal_dir: P
         raise ConfigError(f"tuning {case.name}: no tuning reference")
     trial_case = dataclasses.replace(case, reference=cfg.reference or case.reference, duration_s=cfg.duration_s,
                                      thesis=None)
+    if cfg.start == "arm":                        # trial 0 from the arm itself (arm_start)
+        case = dataclasses.replace(case, controller_params=arm_start(trial_case))
+        trial_case = dataclasses.replace(trial_case, controller_params=case.controller_params)
 
     def evaluate(params, report=None) -> tuple[float, dict]:
         """One trial's score: on the tuning set, or on the tuning reference (``report``: pruning)."""
@@ -334,6 +341,35 @@ def tune_case(case: CaseConfig, cfg: TuningConfig, progress=None, journal_dir: P
     if cfg.sampler == "random":
         return _random_search(case, evaluate, cfg, progress)
     return _optuna_search(case, evaluate, cfg, progress, journal_dir, _set_digest(tuning_set))
+
+
+#: arm_start: the share of the believed torque the switching gain is to cover (Table 4.1's
+#: uncertainty: links 20 % heavier and motors 20 % weaker need 1.2 / 0.8 = 1.5 times the believed
+#: torque, an error of 0.5 of it), and the range of the joint's torque limit it is kept in
+ARM_START_ERROR = 0.5
+ARM_START_RANGE = (0.01, 0.5)
+
+
+def arm_start(case: CaseConfig):
+    """A starting switching gain for an arm nobody tuned: per joint, the torque error Table 4.1's
+    uncertainty makes along the case's reference, Gamma_i = 0.5 max_t |tau0_i(t)| with tau0 =
+    M0(q_d) q_dd_d + N0(q_d, q_d_d) (N m, the belief's computed torque of the reference), kept
+    within 1-50 % of the joint's torque limit.  The sliding surface's gains (K_p, K_i: the error
+    dynamics' bandwidth) stay the case's: they do not depend on the arm's inertia, Gamma does
+    (eqs. 3.55-3.60: the switching term has to dominate the model error).  Returns the case's
+    controller config with ``gamma_nm`` so set; a law without ``gamma_nm`` is refused."""
+    params = case.controller_params
+    if not dataclasses.is_dataclass(params) or "gamma_nm" not in {f.name for f in dataclasses.fields(params)}:
+        raise ConfigError(f"tuning {case.name}: tuning.start = 'arm' sets the switching gain gamma_nm from the arm; "
+                          f"controller {case.controller} has none; allowed: start = 'case'")
+    a = assemble(case)
+    belief = a.controller.ctx.belief
+    q, dq, ddq = a.q_des_rad, a.dq_des_rad_s, a.ddq_des_rad_s2
+    tau0 = np.einsum("tij,tj->ti", belief.mass_matrix(q), ddq) + belief.bias(q, dq)
+    limit = np.asarray(a.plant.torque_limit_nm, dtype=float)
+    lo, hi = ARM_START_RANGE
+    gamma = np.clip(ARM_START_ERROR * np.abs(tau0).max(axis=0), lo * limit, hi * limit)
+    return dataclasses.replace(params, gamma_nm=tuple(float(g) for g in gamma))
 
 
 def _set_digest(cells) -> str:
@@ -395,6 +431,8 @@ def _fingerprint(case: CaseConfig, cfg: TuningConfig, set_digest: str = "") -> s
     data = {"case": to_dict(case), "tuning": to_dict(dataclasses.replace(cfg, cases=(), workers=1, budget=1))}
     if cfg.max_chattering_nm_per_s is None:          # (absent without a bound: older journals keep their print)
         del data["tuning"]["max_chattering_nm_per_s"]
+    if cfg.start == "case":
+        del data["tuning"]["start"]
     if set_digest:                                   # (absent without a set: older journals keep their print)
         data["tuning_set"] = set_digest
     from afismc.studies.sweep import file_digests
