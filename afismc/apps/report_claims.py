@@ -549,6 +549,31 @@ def _design_by_reading(res: dict, rs: dict, pick: dict) -> list[str]:
     return lines
 
 
+def _rule_pick(ch: dict, pick: dict, rs: dict) -> str:
+    """The paragraph on the readings rule's pick (or that it kept none), its order, how it counts
+    ties, and the default's verdict against ISMC on the design set."""
+    return (
+        (f"**The rule's pick, now the default:** `{ch['reading']}` ({ch['kept']} of {ch['candidates']} "
+         "candidates passed its clauses)" if ch["reading"] is not None else
+         f"**The rule kept none of its {ch['candidates']} candidates**: the baseline stays the default")
+        + f": on the design set AFISMC is at or below ISMC in {pick['design']['wins']} of "
+        f"{pick['design']['fair']} fair cells, calm in {pick['design']['calm']}, geometric-mean RMS ratio "
+        f"{_g(pick['design']['geomean_rms_ratio'])}; the baseline {rs['baseline']['design']['wins']} of "
+        f"{rs['baseline']['design']['fair']}. "
+        + ((("Next in the rule's order: " + (", ".join(f"`{r}`" for r in ch["runner_up"]) or "none") + ". ")
+            if ch["reading"] is not None else "")     # (a choice that kept none has no order)
+           + "The rule counts ties as wins (it was committed so)"
+           + (f"; counting only wins beyond the {verdict.TIE_BAND:.0%} tie band and the "
+              f"{verdict.RESOLUTION_FLOOR_RAD:g} rad floor, the same clauses would pick "
+              f"`{ch.get('by_strict_wins')}`"
+              + (" too." if ch.get("by_strict_wins") == ch["reading"] else
+                 ": the default is not robust to how a tie is counted.")
+              if ch["reading"] is not None else ".")) + " Against ISMC on the design set the "
+        f"default's verdict is {verdict.sentence(pick['design']['verdict'], 'AFISMC', 'ISMC', groups='cells')}"
+        " (the map's works carry no reference group, so its interval resamples cells: narrower than one "
+        "over references would be).")
+
+
 def readings_section(res: dict, runs_dir: Path, out_dir: Path) -> list[str]:
     """The open choices, the rule, its pick, the map and each claim's verdict by reading."""
     from afismc.studies.readings import AXES, RULE, axes_table
@@ -581,25 +606,7 @@ def readings_section(res: dict, runs_dir: Path, out_dir: Path) -> list[str]:
               "joint alone).", "",
               "**The rule**, written into `experiments/readings.toml` (and the docs' Readings page) before the "
               f"study was first run: {RULE}", "",
-              (f"**The rule's pick, now the default:** `{ch['reading']}` ({ch['kept']} of {ch['candidates']} "
-               "candidates passed its clauses)" if ch["reading"] is not None else
-               f"**The rule kept none of its {ch['candidates']} candidates**: the baseline stays the default")
-              + f": on the design set AFISMC is at or below ISMC in {pick['design']['wins']} of "
-              f"{pick['design']['fair']} fair cells, calm in {pick['design']['calm']}, geometric-mean RMS ratio "
-              f"{_g(pick['design']['geomean_rms_ratio'])}; the baseline {rs['baseline']['design']['wins']} of "
-              f"{rs['baseline']['design']['fair']}. "
-              + ((("Next in the rule's order: " + (", ".join(f"`{r}`" for r in ch["runner_up"]) or "none") + ". ")
-                  if ch["reading"] is not None else "")     # (a choice that kept none has no order)
-                 + "The rule counts ties as wins (it was committed so)"
-                 + (f"; counting only wins beyond the {verdict.TIE_BAND:.0%} tie band and the "
-                    f"{verdict.RESOLUTION_FLOOR_RAD:g} rad floor, the same clauses would pick "
-                    f"`{ch.get('by_strict_wins')}`"
-                    + (" too." if ch.get("by_strict_wins") == ch["reading"] else
-                       ": the default is not robust to how a tie is counted.")
-                    if ch["reading"] is not None else ".")) + " Against ISMC on the design set the "
-              f"default's verdict is {verdict.sentence(pick['design']['verdict'], 'AFISMC', 'ISMC', groups='cells')}"
-              " (the map's works carry no reference group, so its interval resamples cells: narrower than one "
-              "over references would be).", "",
+              _rule_pick(ch, pick, rs), "",
               "![the readings map](readings_map.png)", "",
               "The map: one row per reading (► the default), its design-set win and calm shares, the log2 of its "
               "geometric-mean RMS ratio, its Table 4.1 score (worst |log2(ours / thesis)| over the four rows) and "
