@@ -55,25 +55,39 @@ def wait_for(path: Path, timeout: float = 120.0) -> None:
 
 
 def _interrupt(tmp_path, sig, after_s: float, duration: float):
+    """Run LONG and signal it ``after_s`` after its long case opened its logs (0.3 s: while its
+    tick compiles), or, with ``after_s`` None, once that case reports its first ticks done (mid-run,
+    whatever the compile took; its record then holds thousands of steps, not the 130,000 a fixed
+    3 s gave, which took 16 s to read back)."""
     exp = tmp_path / "long.toml"
     exp.write_text(textwrap.dedent(LONG.format(duration=duration)))
-    p = afismc("run", exp, "--out", tmp_path / "runs", "--no-plots")
+    p = afismc("run", exp, "--out", tmp_path / "runs", "--no-plots",
+               env=dict(os.environ, AFISMC_PROGRESS_EVERY_S="0.05"))
     folder = tmp_path / "runs" / "long"
     t0 = time.monotonic()                   # the long case has opened its logs; next: compile, then run
-    while not list(folder.glob(".long.mcap.*.partial")):
-        assert time.monotonic() - t0 < 120, "the long case never opened its log"
-        time.sleep(0.02)
-    time.sleep(after_s)
+    head = []
+    if after_s is None:
+        while True:                         # "[2/3] long: 1500/300000 ticks ...": it is stepping
+            line = p.stdout.readline()
+            head.append(line)
+            assert line and time.monotonic() - t0 < 120, "the long case never reported a tick"
+            if re.match(r"\[2/3\] long: [1-9]\d*/", line):
+                break
+    else:
+        while not list(folder.glob(".long.mcap.*.partial")):
+            assert time.monotonic() - t0 < 120, "the long case never opened its log"
+            time.sleep(0.02)
+        time.sleep(after_s)
     p.send_signal(sig)
     out, _ = p.communicate(timeout=120)
-    return p.returncode, out, tmp_path / "runs" / "long"
+    return p.returncode, "".join(head) + out, tmp_path / "runs" / "long"
 
 
 @pytest.mark.parametrize("sig, code, after_s", [
     pytest.param(signal.SIGINT, 130, 0.3, id="SIGINT-at-compile"),
     pytest.param(signal.SIGTERM, 143, 0.3, id="SIGTERM-at-compile"),
-    pytest.param(signal.SIGINT, 130, 3.0, id="SIGINT-mid-run"),
-    pytest.param(signal.SIGTERM, 143, 3.0, id="SIGTERM-mid-run", marks=pytest.mark.slow)])   # 30 s; one suffices
+    pytest.param(signal.SIGINT, 130, None, id="SIGINT-mid-run"),
+    pytest.param(signal.SIGTERM, 143, None, id="SIGTERM-mid-run", marks=pytest.mark.slow)])   # one suffices
 def test_a_signal_at_any_moment_ends_cleanly(tmp_path, sig, code, after_s):
     rc, out, folder = _interrupt(tmp_path, sig, after_s, duration=300.0)
     name = signal.Signals(sig).name
@@ -89,7 +103,7 @@ def test_a_signal_at_any_moment_ends_cleanly(tmp_path, sig, code, after_s):
     assert int(run.statuses[-1]["steps_completed"]) == cut["steps_completed"] == len(run.t_s)
     assert read_mcap(folder / "first.mcap").status == "ok"
     assert not list(folder.glob(".*.partial")) and not (folder / ".afismc.lock").exists()
-    if after_s > 1:
+    if after_s is None:
         assert cut["steps_completed"] > 0
 
 

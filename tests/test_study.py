@@ -681,6 +681,7 @@ controller = "ismc"
         experiment_from_data(tomllib.loads(text), tmp_path / "x.toml", text)
 
 
+@pytest.mark.slow   # (make test-long: 19 s of loading the realism study in a fresh process)
 def test_loading_a_big_study_leaves_the_process_able_to_fork():
     """Loading experiments/realism.toml checks 2,305 cases by building them; with glibc's moving mmap
     threshold their freed MuJoCo arenas stayed reserved (59 GB of address space) and every later
