@@ -10,11 +10,13 @@ export MPLBACKEND := Agg
 
 venv: $(STAMP)
 
-# Re-install whenever pyproject.toml changes.
+# Re-install whenever pyproject.toml changes.  --no-compile: pip byte-compiles every file of
+# every package it installs (Ray's, Pinocchio's...), half of a fresh venv's 92 s; Python compiles
+# the modules a command imports when it first imports them (measured: 46 s instead of 92).
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet --no-compile --upgrade pip
+	$(BIN)/python -m pip install --quiet --no-compile -e '.[test]'
 	touch $(STAMP)
 
 # ruff, mypy, then the suite on both cores (pytest-xdist); the slow oracles are behind markers (test-long)
