@@ -67,3 +67,43 @@ def test_the_callbacks_are_off_only_inside_the_block():
 def _keep() -> dict:
     import os
     return {k: v for k, v in os.environ.items() if k.startswith(("NUMBA_", "XDG_")) or k == "PYTHONPATH"}
+
+
+def test_mujocos_warnings_go_to_the_log_not_to_a_file_in_the_working_folder(tmp_path, caplog):
+    """A plant that diverges (a NaN torque: MuJoCo's BADCTRL warning) and a compiled run that
+    diverges (BADQACC) leave no MUJOCO_LOG.TXT in the working folder (MuJoCo's default handler
+    appends one there and prints on stdout); the warning reaches the ``afismc`` logger, and the
+    caller's own warning handler is back afterwards."""
+    import logging
+    import os
+
+    import mujoco
+    import numpy as np
+    import pytest
+
+    from afismc.sim.case import case_from_dict
+    from afismc.sim.plant import DivergenceError, Plant, PlantOptions
+    from afismc.sim.simulate import run_case
+
+    mine: list[str] = []
+    mujoco.set_mju_user_warning(mine.append)
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        with caplog.at_level(logging.INFO, logger="afismc"):
+            plant = Plant(PlantOptions(), 0.001)
+            plant.reset(np.zeros(3))
+            with pytest.raises(DivergenceError, match="BADCTRL"):
+                plant.step(np.full(3, np.nan))
+            case = case_from_dict({}, {"name": "d", "controller": "ctc", "duration_s": 20.0, "control_period_s": 0.1,
+                                       "controller_params": {"kp_per_s2": [1e6], "kd_per_s": [0.0]},
+                                       "plant": {"max_joint_speed_rad_s": 1e12, "timestep_s": 0.1},
+                                       "reference": {"kind": "step", "height_rad": [1.0]}})
+            assert "BADQACC" in (run_case(case).error or "")
+        assert mujoco.get_mju_user_warning() is mine.append or mujoco.get_mju_user_warning() == mine.append
+    finally:
+        os.chdir(cwd)
+        mujoco.set_mju_user_warning(None)
+    assert list(tmp_path.iterdir()) == []
+    assert any("MuJoCo: Nan, Inf or huge value in CTRL" in r.getMessage() for r in caplog.records)
+    assert mine == []                                    # afismc's own steps did not call the user's

@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import glob
+import logging
 import os
 import threading
 
@@ -70,18 +71,30 @@ _CALLBACK_VARS = {name: ctypes.c_void_p.in_dll(_LIB, name) for name in CALLBACKS
 _callbacks_lock = threading.Lock()
 _callbacks_depth = 0
 _callbacks_saved: dict[str, int | None] = {}
+_warning_saved: list = []
+
+
+def _mujoco_warning(text: str) -> None:
+    """MuJoCo's warnings while afismc steps: to the ``afismc`` logger (the command line prints it
+    on stderr), not MuJoCo's default, which appends them to ``MUJOCO_LOG.TXT`` in the working
+    folder (a file the user never named) and prints them on stdout.  afismc reads the warnings it
+    acts on from the model's own counters (a divergence names them)."""
+    logging.getLogger("afismc").info("MuJoCo: %s", text)
 
 
 @contextlib.contextmanager
 def callbacks_off():
     """MuJoCo's global callbacks unset inside the block and restored after it (re-entrant and
-    thread-safe: the first of overlapping blocks saves them, the last restores them)."""
+    thread-safe: the first of overlapping blocks saves them, the last restores them); its warning
+    handler is :func:`_mujoco_warning` meanwhile (no ``MUJOCO_LOG.TXT`` in the working folder)."""
     global _callbacks_depth
     with _callbacks_lock:
         if _callbacks_depth == 0:
             for name, var in _CALLBACK_VARS.items():
                 _callbacks_saved[name] = var.value
                 var.value = None
+            _warning_saved[:] = [mujoco.get_mju_user_warning()]
+            mujoco.set_mju_user_warning(_mujoco_warning)
         _callbacks_depth += 1
     try:
         yield
@@ -91,6 +104,7 @@ def callbacks_off():
             if _callbacks_depth == 0:
                 for name, var in _CALLBACK_VARS.items():
                     var.value = _callbacks_saved.pop(name)
+                mujoco.set_mju_user_warning(_warning_saved.pop())
 
 
 def callback_addresses() -> dict[str, int | None]:
