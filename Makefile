@@ -10,13 +10,16 @@ export MPLBACKEND := Agg
 
 venv: $(STAMP)
 
-# Re-install whenever pyproject.toml changes.  --no-compile: pip byte-compiles every file of
-# every package it installs (Ray's, Pinocchio's...), half of a fresh venv's 92 s; Python compiles
-# the modules a command imports when it first imports them (measured: 46 s instead of 92).
+# Re-install whenever pyproject.toml changes.  pip byte-compiles every file of every package it
+# installs (Ray's, Pinocchio's...), half of a fresh venv's 92 s; --no-compile leaves it to Python
+# on first import (46 s), unless PYTHONDONTWRITEBYTECODE is set (as on the CI machine): then
+# nothing would ever be cached and every process would compile its imports again (make test
+# measured 87 s slower so), and pip's byte-compiling stays.
+NO_COMPILE := $(if $(PYTHONDONTWRITEBYTECODE),,--no-compile)
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --no-compile --upgrade pip
-	$(BIN)/python -m pip install --quiet --no-compile -e '.[test]'
+	$(BIN)/python -m pip install --quiet $(NO_COMPILE) --upgrade pip
+	$(BIN)/python -m pip install --quiet $(NO_COMPILE) -e '.[test]'
 	touch $(STAMP)
 
 # ruff, mypy, then the suite on both cores (pytest-xdist); the slow oracles are behind markers (test-long)
