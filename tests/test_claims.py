@@ -183,6 +183,7 @@ def test_a_cell_where_both_laws_are_exact_is_judged_not_divided_by_zero():
     assert cell["fair"] and cell["rms_ratio"] == 1.0 and cell["win"] and cell["calm"]
 
 
+@pytest.mark.slow   # (make test-long: 14 s of loading the 2,305-case realism study)
 def test_the_realism_study_is_the_committed_grid():
     exp = load_experiment(Path(__file__).resolve().parent.parent / "experiments" / "realism.toml")
     axes = {a.name: a.labels for a in exp.study.axes}

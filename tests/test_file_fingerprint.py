@@ -63,7 +63,7 @@ def _run(folder, *args):
                           cwd=folder, capture_output=True, text=True)
 
 
-@pytest.mark.parametrize("edit", ["arm", "law"])
+@pytest.mark.parametrize("edit", ["arm", pytest.param("law", marks=pytest.mark.slow)])   # (law: make test-long)
 def test_a_study_of_edited_files_is_neither_resumed_nor_grown(folder, edit):
     assert _run(folder).returncode == 0
     if edit == "arm":

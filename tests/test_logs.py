@@ -174,6 +174,7 @@ run_case(case, sinks=(SlowSink(), McapSink(Path({path!r}), exp.name, exp.path, e
 """
 
 
+@pytest.mark.slow   # (make test-long: four fresh processes killed; the kill inside the writer stays here)
 def test_a_kill_at_any_moment_loses_at_most_the_last_block_handed_over(tmp_path):
     """SIGKILL from outside at random moments (as a user's kill or the OOM killer does): the
     ``.partial`` MCAP holds every tick handed over but the last block (500 ticks, 0.5 s), whatever

@@ -285,6 +285,7 @@ def test_without_an_address_a_stale_cluster_file_is_not_joined(tmp_path):
     assert (tmp_path / "runs" / "raysweep" / "summary.json").exists()
 
 
+@pytest.mark.slow   # (make test-long; a Ray start-up of its own)
 def test_a_laws_failure_on_a_worker_is_one_line_naming_the_law_and_the_node(tmp_path):
     """A user's law that raises in a Ray worker: exit 2 and one error line naming the chunk, the
     node and the law (was Ray's remote traceback with ANSI colours)."""

@@ -192,6 +192,7 @@ except OutputError:
 """
 
 
+@pytest.mark.slow   # (make test-long: 10 s of racing processes; two runs into one folder stays here)
 def test_the_folder_lock_has_one_holder_among_racers(tmp_path):
     """Six processes take the lock at one instant, six times, with a dead run's lock file there on
     every other round: never two holders at once (the old pid-file lock had two in 2-5 of 40)."""
