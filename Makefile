@@ -10,16 +10,15 @@ export MPLBACKEND := Agg
 
 venv: $(STAMP)
 
-# Re-install whenever pyproject.toml changes.  pip byte-compiles every file of every package it
-# installs (Ray's, Pinocchio's...), half of a fresh venv's 92 s; --no-compile leaves it to Python
-# on first import (46 s), unless PYTHONDONTWRITEBYTECODE is set (as on the CI machine): then
-# nothing would ever be cached and every process would compile its imports again (make test
-# measured 87 s slower so), and pip's byte-compiling stays.
-NO_COMPILE := $(if $(PYTHONDONTWRITEBYTECODE),,--no-compile)
+# Re-install whenever pyproject.toml changes, through uv (from PyPI, into the venv): it resolves the
+# same releases as pip but downloads and unpacks in parallel, and byte-compiles every file on both
+# cores (measured on a fresh venv: 28-40 s against pip's 95 s).  The bytecode is written at install
+# because on a machine with PYTHONDONTWRITEBYTECODE set (as the CI machine) Python would never cache
+# it, and every test process would compile its imports again (make test measured 87 s slower so).
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet $(NO_COMPILE) --upgrade pip
-	$(BIN)/python -m pip install --quiet $(NO_COMPILE) -e '.[test]'
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check 'uv>=0.5,<1'
+	$(BIN)/python -m uv pip install --quiet --python $(BIN)/python --compile-bytecode -e '.[test]'
 	touch $(STAMP)
 
 # ruff, mypy, then the suite on both cores (pytest-xdist); the slow oracles are behind markers (test-long)
