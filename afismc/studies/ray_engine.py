@@ -96,7 +96,7 @@ def check_nodes(plan: StudyPlan, timeout_s: float = 120.0) -> None:
     names = sorted({c.controller for c in plan.cells})
     nodes = [n for n in ray.nodes() if n.get("Alive") and n.get("Resources", {}).get("CPU", 0) > 0]
     probes = {_probe.options(scheduling_strategy=NodeAffinitySchedulingStrategy(n["NodeID"], soft=False))
-              .remote(names, file_digests(plan.cells)):  # type: ignore[call-arg]  # (ray's stubs: one argument)
+              .remote(names, file_digests(plan.cells)):
               n.get("NodeManagerAddress", n["NodeID"]) for n in nodes}
     for ref, node in probes.items():
         try:
