@@ -221,6 +221,24 @@ def test_tuning_holds_chattering_below_its_bound_and_draws_the_front(tmp_path):
     assert pareto_front(pts) == [1, 0, 2]
 
 
+def test_the_chattering_bound_is_the_constraint_of_every_sampler_with_one_worker_too(tmp_path):
+    """With the default ``workers = 1`` the study's own sampler is Optuna's constrained TPE (it
+    once got the plain one: only the extra workers' samplers knew the bound); without a bound it
+    is the plain TPE."""
+    import optuna
+
+    from afismc.studies.tuning import _open_study
+
+    for bound, constrained in ((None, False), (15000.0, True)):
+        text = CHATTER if bound is None else CHATTER.replace("budget = 16",
+                                                             f"budget = 16\nmax_chattering_nm_per_s = {bound}")
+        (tmp_path / "t.toml").write_text(text)
+        exp = load_experiment(tmp_path / "t.toml")
+        study, _ = _open_study(exp.cases[0], exp.tuning, None, 0, optuna.pruners.NopPruner())
+        assert isinstance(study.sampler, optuna.samplers.TPESampler)
+        assert (study.sampler._constraints_func is not None) == constrained
+
+
 def test_a_tuning_can_start_from_the_arm_itself(tmp_path):
     """``tuning.start = "arm"``: trial 0's switching gain per joint is half the belief's computed
     torque along the tuning reference (Table 4.1's +20 % links and -20 % motors), within 1-50 %

@@ -379,13 +379,15 @@ def _set_digest(cells) -> str:
     return hashlib.sha256(json.dumps([to_dict(c) for c in cells], sort_keys=True).encode()).hexdigest()
 
 
-def _raw(m: dict, objective: str) -> dict:
-    """What a trial measured, whatever it scored: the objective (the set's geometric mean is not
-    kept per run: the score itself), its chattering (N m/s) and saturation, None where not run."""
+def _raw(m: dict, objective: str, value: float) -> dict:
+    """What a trial measured, whatever it scored: the objective (a tuning set's is its score
+    ``value``, the geometric mean, which is not kept per run), its chattering (N m/s) and
+    saturation, None where not run."""
     def num(x):
         return float(x) if x is not None and math.isfinite(float(x)) else None
 
-    return {"objective": num(m.get(objective)), "chattering_nm_per_s": num(m.get("chattering_nm_per_s")),
+    return {"objective": num(value if "values" in m else m.get(objective)),
+            "chattering_nm_per_s": num(m.get("chattering_nm_per_s")),
             "saturation_fraction": num(m.get("saturation_fraction"))}
 
 
@@ -407,8 +409,7 @@ def _random_search(case, evaluate, cfg, progress) -> dict:
         interrupts.check()
         value, m = evaluate(params)
         trace.append(value)
-        chatter.append(_raw(m, cfg.objective) | ({"objective": value if math.isfinite(value) else None}
-                                                 if "values" in m else {}))
+        chatter.append(_raw(m, cfg.objective, value))
         if value < best[0]:
             best = (value, params)
         if progress is not None:
@@ -472,7 +473,8 @@ def repair_journal(path: Path) -> str | None:
 
 def _open_study(case, cfg, journal_dir, seed: int, pruner, set_digest: str = ""):
     """The case's Optuna study, from its journal (repaired, or refused naming it), with the trials a
-    kill left RUNNING failed and the start queued unless a finished trial holds it."""
+    kill left RUNNING failed and the start queued unless a finished trial holds it; its sampler is
+    the constrained TPE when ``cfg`` bounds chattering (:func:`_tpe`)."""
     import optuna
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
@@ -490,7 +492,8 @@ def _open_study(case, cfg, journal_dir, seed: int, pruner, set_digest: str = "")
     fp = _fingerprint(case, cfg, set_digest)
     try:
         study = optuna.create_study(study_name=case.name, storage=storage, direction="minimize", load_if_exists=True,
-                                    sampler=_tpe(seed), pruner=pruner)
+                                    sampler=_tpe(seed, cfg.max_chattering_nm_per_s is not None),
+                                    pruner=pruner)
     except (ValueError, KeyError, TypeError) as exc:
         raise ConfigError(f"tuning {case.name}: {journal_dir} holds a journal Optuna cannot read ({exc}); delete it "
                           "to start over, or tune into another --out") from None
@@ -534,9 +537,7 @@ def _optuna_search(case, evaluate, cfg, progress, journal_dir, set_digest: str =
             value, m = evaluate(params, report if cfg.pruning else None)
         except interrupts.Interrupted as exc:
             raise _Stopped() from exc
-        raw = _raw(m, cfg.objective)
-        if "values" in m:                            # a tuning set's score is its geometric mean
-            raw["objective"] = value if math.isfinite(value) else None
+        raw = _raw(m, cfg.objective, value)
         for k, v in raw.items():
             trial.set_user_attr(k, v)
         if cfg.max_chattering_nm_per_s is not None:     # the constrained TPE's: <= 0 where the bound holds
