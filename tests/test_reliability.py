@@ -84,7 +84,8 @@ def _interrupt(tmp_path, sig, after_s: float, duration: float):
 
 
 @pytest.mark.parametrize("sig, code, after_s", [
-    pytest.param(signal.SIGINT, 130, 0.3, id="SIGINT-at-compile"),
+    # (the handler's path is one for both signals: SIGTERM's stays in make test)
+    pytest.param(signal.SIGINT, 130, 0.3, id="SIGINT-at-compile", marks=pytest.mark.slow),
     pytest.param(signal.SIGTERM, 143, 0.3, id="SIGTERM-at-compile"),
     pytest.param(signal.SIGINT, 130, None, id="SIGINT-mid-run"),
     pytest.param(signal.SIGTERM, 143, None, id="SIGTERM-mid-run", marks=pytest.mark.slow)])   # one suffices
@@ -381,7 +382,8 @@ def _journal_states(path: Path) -> dict:
     return states
 
 
-@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize("sig, code", [pytest.param(signal.SIGINT, 130, marks=pytest.mark.slow),  # (one suffices)
+                                       (signal.SIGTERM, 143)])
 def test_an_interrupted_tuning_exits_with_the_signal_and_writes_nothing_tuned(tmp_path, sig, code):
     """The interrupt raised in Optuna's worker thread reaches the main thread: the exit says so, no
     tuning.json presents the start as tuned, the cut trial is failed (not RUNNING) and a resumed
