@@ -186,6 +186,19 @@ def test_a_urdf_named_wrong_is_refused_naming_the_key(tmp_path, plant, message):
         robot_of(PlantOptions(**resolved))
 
 
+def test_a_urdf_as_the_belief_model_is_refused_naming_that_key(tmp_path):
+    """``belief_model.mjcf`` reads MJCF only: a URDF there is refused under that key (it was
+    called "plant.mjcf = ...", a key the user never wrote)."""
+    from afismc.robots.mujoco_belief import MujocoBelief, MujocoBeliefOptions
+
+    (tmp_path / "meshes").mkdir()
+    _stl(tmp_path / "meshes" / "tet.stl")
+    (tmp_path / "arm.urdf").write_text(_urdf())
+    robot = robot_of(PlantOptions(urdf=str(tmp_path / "arm.urdf")))
+    with pytest.raises(ConfigError, match=r"^belief_model.mjcf = .*arm.urdf: a URDF .*allowed: an MJCF"):
+        MujocoBelief(robot, (), (), MujocoBeliefOptions(mjcf=str(tmp_path / "arm.urdf")))
+
+
 def test_a_urdf_arm_runs_through_the_cli_from_another_folder(tmp_path):
     arm = tmp_path / "arm"
     (arm / "meshes").mkdir(parents=True)

@@ -302,8 +302,7 @@ class NumpyLaw(Controller):
             # a law's sys.exit() or its own KeyboardInterrupt is the law's failure, not afismc's exit
             frames = [f for f in traceback.extract_tb(exc.__traceback__) if f.filename != __file__]
             at = f" ({frames[-1].filename}:{frames[-1].lineno})" if frames else ""
-            raise ConfigError(f"controller {self.name}: its __call__ failed at tick {self.ticks}{at}: "
-                              f"{type(exc).__name__}: {exc}") from None
+            raise failure(self.name, f"its __call__ failed at tick {self.ticks}{at}", exc) from None
         shape = (self.batch, self.n)
         if raw.shape != shape:
             raise ConfigError(f"controller {self.name}: returned torques of shape {raw.shape}; allowed: {shape} "

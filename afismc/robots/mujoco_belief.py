@@ -130,7 +130,7 @@ class MujocoBelief:
     def __init__(self, robot: Robot, weld: tuple[str, ...], weld_rad: tuple[float, ...],
                  options: MujocoBeliefOptions = MujocoBeliefOptions()):
         self.options = options
-        own = robot if options.mjcf is None else robot_from_mjcf(options.mjcf)
+        own = robot if options.mjcf is None else robot_from_mjcf(options.mjcf, key="belief_model.mjcf")
         if own.joints != robot.joints:
             raise ConfigError(f"belief_model.mjcf = {options.mjcf}: its joints {list(own.joints)} are not the "
                               f"plant's {list(robot.joints)}; allowed: a model of the same joints, in the same order")

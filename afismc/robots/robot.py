@@ -188,6 +188,9 @@ def robot_from_mjcf(path: str | Path, tool_site: str | None = None, actuators: s
     if not path.is_file():
         raise ConfigError(f"{key}: no such file {where}")
     urdf = _is_urdf(path)
+    if urdf and key not in ("plant.urdf", "plant.mjcf"):      # (belief_model.mjcf: MJCF only)
+        raise ConfigError(f"{key} = {where}: a URDF (its root element is <robot>); allowed: an MJCF (MuJoCo writes "
+                          "one from the URDF: mujoco.mj_saveLastXML('arm.xml', mujoco.MjModel.from_xml_path(path)))")
     if urdf != (key == "plant.urdf"):
         raise ConfigError(f"{key} = {where}: " + ("a URDF (its root element is <robot>); allowed: plant.urdf = "
                                                    "this file" if urdf else "not a URDF (no <robot> root element); "

@@ -269,7 +269,7 @@ class Plant:
         self._fresh = "forward"
         self._warn_total = int(self._warn_numbers.sum())
 
-    def self_contacts(self, q_rad: np.ndarray, depth_m: float = 1e-3) -> list[tuple[str, str, float]]:
+    def self_contacts(self, q_rad: np.ndarray, depth_m: float) -> list[tuple[str, str, float]]:
         """The contacts between two of the arm's own bodies (neither the world) deeper than
         ``depth_m`` (m) at joint angles ``q_rad`` (rad): (body, body, depth m), deepest first; the
         plant is left reset at ``q_rad``."""
