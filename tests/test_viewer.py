@@ -143,13 +143,24 @@ def test_a_studys_runs_are_shown_as_the_table_has_them(study, tmp_path):
         viewer.prepare(study, ["AFISMC"], tmp_path)
 
 
-def test_cli_view_print_only_and_refusals(ramp):
+def test_cli_view_print_only_and_refusals(ramp, tmp_path, monkeypatch):
+    """--print-only keeps the recording it built for the printed command, and nothing else: a
+    refusal, or an .rrd shown as it is, leaves no temporary folder behind."""
+    import tempfile
+
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
     r = CliRunner().invoke(main, ["view", "--print-only", str(ramp)])
     assert r.exit_code == 0, r.output
     cmd = r.output.strip().splitlines()[-1]
     assert "rerun" in cmd and cmd.endswith("cases.rrd") and Path(cmd.split()[-1]).stat().st_size > 100_000
+    assert [p.parent for p in temp.glob("afismc-view-*/cases.rrd")] == list(temp.iterdir())
     r = CliRunner().invoke(main, ["view", "--print-only", "--cases", "AFISMC,nope", str(ramp)])
     assert r.exit_code == 2 and "no case 'nope'" in r.output
+    r = CliRunner().invoke(main, ["view", "--print-only", str(ramp / "AFISMC.rrd")])
+    assert r.exit_code == 0 and r.output.strip().endswith("AFISMC.rrd"), r.output
+    assert len(list(temp.iterdir())) == 1                  # the first command's folder alone
     r = CliRunner().invoke(main, ["view", "--web", "--port", "0", str(ramp)])
     assert r.exit_code == 2 and "--port" in r.output
 

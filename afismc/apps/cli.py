@@ -330,11 +330,12 @@ def view(run: Path, cases: str | None, web: bool, port: int | None, print_only: 
     from afismc.logs.screenshot import rerun_executable
 
     work = Path(tempfile.mkdtemp(prefix="afismc-view-"))
-    keep = print_only
+    keep = False          # only a recording built here for the printed command outlives the command
     try:
         rrd, what = viewer.prepare(run, [c.strip() for c in cases.split(",")] if cases else None, work)
         console.print(escape(f"showing {what}"))
         if print_only:
+            keep = work.resolve() in Path(rrd).resolve().parents
             click.echo(shlex.join([rerun_executable(), str(rrd)]))
             return
         if not web and viewer.has_display():
