@@ -144,7 +144,7 @@ def experiment_from_data(data: dict, path: Path, text: str = "") -> Experiment:
         claims = claims_from_dict(data["claims"], study, where)
     tuning, tuning_cells = None, tuple[CaseConfig, ...]()
     if table_of(data, "tuning", where) is not None:
-        tuning, tuning_cells = tuning_table(data["tuning"], where, [c.name for c in cases], path, load_experiment)
+        tuning, tuning_cells = tuning_table(data["tuning"], where, cases, path, load_experiment)
     return Experiment(path.stem, path, description, tuple(cases), text, mc, tuning, study, claims, readings,
                       defaults, tuple(raw_cases), tuning_cells)
 

@@ -263,3 +263,38 @@ def test_a_tuning_can_start_from_the_arm_itself(tmp_path):
     pid = dataclasses.replace(exp.cases[0], controller="pid", controller_params=controller_config("pid", {}))
     with pytest.raises(ConfigError, match="start = 'arm' sets the switching gain gamma_nm .* pid has none"):
         tune_case(pid, cfg)
+
+
+def test_the_boundary_layer_and_the_rules_bound_are_searched_when_asked(tmp_path):
+    """``search_also = ["phi_rad_s", "loop_gain_max"]``: ISMC's phi and the phi rule's largest loop
+    product are searched with its gains (phi log-uniform within start / spread .. start x spread,
+    the bound within 0.1 .. 1.9), and the best trial's values, put back in the case, give its
+    score again; without the key neither is searched; a name the law does not offer is refused
+    naming the key and what is allowed."""
+    from afismc.controllers import controller_config
+    from afismc.sim.simulate import run_case
+    from afismc.studies.tuning import search_space, tune_case, tuning_from_dict
+
+    (tmp_path / "t.toml").write_text(CHATTER.replace('controller_params = { switching = "sign" }\n', ""))
+    case = load_experiment(tmp_path / "t.toml").cases[0]
+    assert [d.key for d in search_space("ismc", case.controller_params)] == ["kp_per_s", "ki_per_s2", "gamma_nm"]
+    base = {"cases": ["ismc"], "budget": 5, "duration_s": 0.5,
+            "reference": {"kind": "sine", "amplitude_rad": [0.3], "frequency_hz": [0.7]}}
+    cfg = tuning_from_dict(base | {"search_also": ["phi_rad_s", "loop_gain_max"]}, "t")
+    r = tune_case(case, cfg)
+    drawn = [t.params for t in r["study"].trials if "phi_rad_s" in t.params]
+    assert len({p["phi_rad_s"] for p in drawn}) == len({p["loop_gain_max"] for p in drawn}) == 5
+    assert all(0.025 <= p["phi_rad_s"] <= 2.5 and 0.1 <= p["loop_gain_max"] <= 1.9 for p in drawn)
+    tuned = r["tuned"]
+    assert set(tuned) == {"kp_per_s", "ki_per_s2", "gamma_nm", "phi_rad_s", "loop_gain_max"}
+    params = dataclasses.replace(case.controller_params,
+                                 **{k: tuple(v) if isinstance(v, list) else v for k, v in tuned.items()})
+    again = run_case(dataclasses.replace(case, controller_params=params, reference=cfg.reference, duration_s=0.5))
+    assert again.metrics["rms_rad"] == pytest.approx(r["best_value"], rel=1e-12)
+    ctc = dataclasses.replace(case, controller="ctc", controller_params=controller_config("ctc", {}))
+    for who, also, allowed in ((case, "kp_per_s", r"\['loop_gain_max', 'phi_rad_s'\]"), (ctc, "phi_rad_s", "nothing")):
+        with pytest.raises(ConfigError, match=rf"^tuning.search_also = \['{also}'\]: .*; allowed: {allowed}"):
+            tune_case(who, tuning_from_dict(base | {"search_also": [also]}, "t"))
+    (tmp_path / "bad.toml").write_text(CHATTER.replace("budget = 16", 'budget = 16\nsearch_also = ["phi"]'))
+    with pytest.raises(ConfigError, match=r"bad.toml: case 'ismc': tuning.search_also = \['phi'\]: .*allowed"):
+        load_experiment(tmp_path / "bad.toml")               # refused as the file is read, naming it

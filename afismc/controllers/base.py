@@ -58,6 +58,10 @@ class CompiledLaw(NamedTuple):
     model: str
 
 
+#: how a tunable number is drawn (:mod:`afismc.studies.tuning`): "gain", "order" or (low, high, scale)
+Tunable = Literal["gain", "order"] | tuple[float, float, Literal["log", "linear"]]
+
+
 class Controller:
     """Base class: subclasses set ``name``, ``Config``, ``SIGNAL_UNITS``, ``MODEL``,
     the compiled ``law``, and implement ``params``, ``initial_state`` and ``law_numpy``."""
@@ -76,7 +80,10 @@ class Controller:
     #: what ``afismc tune`` searches, by config field: "gain" (log-uniform within start / spread ..
     #: start x spread, per joint when the start has a value per joint), "order" (uniform 0.5 .. 1.5)
     #: or (low, high, "log" | "linear"); declared by the law, never guessed from a name
-    TUNABLE: ClassVar[dict[str, Literal["gain", "order"] | tuple[float, float, Literal["log", "linear"]]]] = {}
+    TUNABLE: ClassVar[dict[str, Tunable]] = {}
+    #: what ``afismc tune`` searches besides, only when ``[tuning] search_also`` names it (same kinds
+    #: as TUNABLE): numbers a tuning leaves alone unless asked, such as ISMC's boundary layer
+    TUNABLE_ON_REQUEST: ClassVar[dict[str, Tunable]] = {}
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)

@@ -349,3 +349,6 @@ class ISMC(Controller):
 
     law = staticmethod(ismc_law)
     TUNABLE = {"kp_per_s": "gain", "ki_per_s2": "gain", "gamma_nm": "gain"}
+    #: the boundary layer phi (rad/s, searched like a gain) and the phi rule's largest loop product
+    #: (afismc.controllers.phi_rule; the loop is stable below 2), with ``[tuning] search_also``
+    TUNABLE_ON_REQUEST = {"phi_rad_s": "gain", "loop_gain_max": (0.1, 1.9, "linear")}

@@ -8,7 +8,10 @@ gains (trial 0).  Every tunable gain is searched independently:
   nothing else, never guessed from a name: a ``"gain"`` log-uniform within [start / spread,
   start x spread] (``spread`` = 10 by default), one value shared by all joints when the start
   has one value, one per joint when it has one per joint; an ``"order"`` uniform within
-  [0.5, 1.5]; an explicit ``(low, high, "log" | "linear")`` within its range.
+  [0.5, 1.5]; an explicit ``(low, high, "log" | "linear")`` within its range;
+* and, only when ``search_also`` names them, numbers of the law's ``TUNABLE_ON_REQUEST``, drawn the
+  same way: ISMC's and AFISMC's boundary layer ``phi_rad_s`` (a gain) and the phi rule's bound
+  ``loop_gain_max`` (0.1 .. 1.9; :mod:`afismc.controllers.phi_rule`).
 
 ``sampler = "tpe"`` (the default) searches with Optuna's TPE sampler, seeded; trials are kept in
 a journal file (``runs/<name>/tuning/<case>.journal``), so a stopped tuning resumes where it
@@ -92,6 +95,9 @@ class TuningConfig:
                     "arm itself (afismc.studies.tuning.arm_start: half the believed torque along the tuning "
                     "reference, within 1-50 % of the joint's limit), for a law with gamma_nm")
     pruning: bool = param(False, doc="stop a trial at 1/4, 1/2 or 3/4 of its run when worse than the median")
+    search_also: tuple[str, ...] = param((), doc="parameters searched besides the law's TUNABLE, from its "
+                                         "TUNABLE_ON_REQUEST (ISMC and AFISMC: phi_rad_s, searched like a gain, and "
+                                         "loop_gain_max, uniform in 0.1 .. 1.9); empty: the TUNABLE alone")
 
 
 def tuning_from_dict(data: dict, where: str) -> TuningConfig:
@@ -115,14 +121,20 @@ def tuning_from_dict(data: dict, where: str) -> TuningConfig:
     return dataclasses.replace(cfg, reference=ref_cfg)
 
 
-def tuning_table(data: dict, where: str, case_names: list[str], path: Path, load) -> tuple[TuningConfig, tuple]:
-    """A file's ``[tuning]`` table, its cases checked against the file's (``case_names``), and the
-    cells of its tuning set (loaded with ``load``, the experiment loader; () without one)."""
+def tuning_table(data: dict, where: str, cases, path: Path, load) -> tuple[TuningConfig, tuple]:
+    """A file's ``[tuning]`` table, its cases checked against the file's (``cases``, CaseConfigs)
+    and its ``search_also`` against their laws, and the cells of its tuning set (loaded with
+    ``load``, the experiment loader; () without one)."""
     cfg = tuning_from_dict(data, where)
+    by_name = {c.name: c for c in cases}
     for name in cfg.cases:
-        if name not in case_names:
+        if name not in by_name:
             raise ConfigError(f"{where}: key 'tuning.cases' names {name!r}, not a case; allowed: "
-                              + ", ".join(repr(n) for n in case_names))
+                              + ", ".join(repr(n) for n in by_name))
+        try:
+            search_space(by_name[name].controller, by_name[name].controller_params, cfg.search_also)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: case {name!r}: {exc}") from None
     return cfg, (tuning_set_cells(path, cfg.tuning_set, where, load) if cfg.tuning_set else ())
 
 
@@ -161,9 +173,16 @@ def _replace(params, changes: dict):
     return dataclasses.replace(params, **changes)
 
 
-def search_space(controller: str, params) -> list[Dim]:
-    """The numbers a tuning of ``controller`` from ``params`` searches (see the module docstring)."""
-    declared = controller_class(controller).TUNABLE
+def search_space(controller: str, params, also: tuple[str, ...] = ()) -> list[Dim]:
+    """The numbers a tuning of ``controller`` from ``params`` searches (see the module docstring):
+    its TUNABLE, and the names ``also`` (``[tuning] search_also``) of its TUNABLE_ON_REQUEST."""
+    cls = controller_class(controller)
+    on_request = getattr(cls, "TUNABLE_ON_REQUEST", {})
+    unknown = [a for a in also if a not in on_request]
+    if unknown:
+        raise ConfigError(f"tuning.search_also = {list(also)}: controller {controller} cannot search {unknown} on "
+                          f"request; allowed: {sorted(on_request) or 'nothing (it declares no TUNABLE_ON_REQUEST)'}")
+    declared = dict(cls.TUNABLE) | {a: on_request[a] for a in also}
     names = ([k for k, _ in params.values] if isinstance(params, LawParams)
              else [f.name for f in dataclasses.fields(params)])
     dims = []
@@ -212,9 +231,10 @@ def _range(d: Dim, start: float, spread: float) -> tuple[float, float, bool] | N
     return float(lo), float(hi), scale == "log"
 
 
-def candidates(controller: str, params, budget: int, spread: float, rng: np.random.Generator) -> list:
+def candidates(controller: str, params, budget: int, spread: float, rng: np.random.Generator,
+               also: tuple[str, ...] = ()) -> list:
     """The budget's controller configs: the start, then random draws (see the module docstring)."""
-    dims = search_space(controller, params)
+    dims = search_space(controller, params, also)
     out = [params]
     for _ in range(budget - 1):
         values = {}
@@ -301,8 +321,8 @@ def _value(m: dict, objective: str, max_saturation: float, max_chattering: float
     return v if math.isfinite(v) else math.inf
 
 
-def _tuned(controller: str, params) -> dict:
-    fields = {d.field for d in search_space(controller, params)}
+def _tuned(controller: str, params, also: tuple[str, ...] = ()) -> dict:
+    fields = {d.field for d in search_space(controller, params, also)}
     values = dict(params.values) if isinstance(params, LawParams) else to_dict(params)
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in values.items() if k in fields}
 
@@ -329,7 +349,7 @@ def tune_case(case: CaseConfig, cfg: TuningConfig, progress=None, journal_dir: P
         return score(dataclasses.replace(trial_case, controller_params=params), cfg.objective, cfg.max_saturation,
                      report, cfg.max_chattering_nm_per_s)
 
-    for d in search_space(case.controller, case.controller_params):
+    for d in search_space(case.controller, case.controller_params, cfg.search_also):
         start = _start(case.controller_params, d)
         if d.how == "gain" and not start > 0.0:
             raise ConfigError(f"tuning {case.name}: controller_params.{d.key} starts at {start:g}; a TUNABLE "
@@ -399,13 +419,14 @@ def _result(case, cfg, trace, best_value, best_params, extra=None) -> dict:
                           f"(more than max_saturation = {cfg.max_saturation:g}){bound}")
     return {"case": case.name, "controller": case.controller, "objective": cfg.objective, "sampler": cfg.sampler,
             "start_value": trace[0], "best_value": best_value, "best_index": trace.index(best_value),
-            "tuned": _tuned(case.controller, best_params), "trace": trace} | (extra or {})
+            "tuned": _tuned(case.controller, best_params, cfg.search_also), "trace": trace} | (extra or {})
 
 
 def _random_search(case, evaluate, cfg, progress) -> dict:
     rng = np.random.default_rng([cfg.seed, sum(map(ord, case.name))])        # the first release's draws
     best, trace, chatter = (math.inf, None), [], []
-    for i, params in enumerate(candidates(case.controller, case.controller_params, cfg.budget, cfg.spread, rng)):
+    for i, params in enumerate(candidates(case.controller, case.controller_params, cfg.budget, cfg.spread, rng,
+                                          cfg.search_also)):
         interrupts.check()
         value, m = evaluate(params)
         trace.append(value)
@@ -417,9 +438,9 @@ def _random_search(case, evaluate, cfg, progress) -> dict:
     return _result(case, cfg, trace, best[0], best[1], {"trials": chatter})
 
 
-def _suggest(trial, controller: str, params) -> Any:
+def _suggest(trial, controller: str, params, also: tuple[str, ...] = ()) -> Any:
     """The trial's controller config: every tunable number drawn from its range (module docstring)."""
-    dims = search_space(controller, params)
+    dims = search_space(controller, params, also)
     values = {}
     for d in dims:
         r = _range(d, _start(params, d), trial.study.user_attrs["spread"])
@@ -434,6 +455,8 @@ def _fingerprint(case: CaseConfig, cfg: TuningConfig, set_digest: str = "") -> s
         del data["tuning"]["max_chattering_nm_per_s"]
     if cfg.start == "case":
         del data["tuning"]["start"]
+    if not cfg.search_also:                          # (absent when empty: older journals keep their print)
+        del data["tuning"]["search_also"]
     if set_digest:                                   # (absent without a set: older journals keep their print)
         data["tuning_set"] = set_digest
     from afismc.studies.sweep import file_digests
@@ -506,7 +529,7 @@ def _open_study(case, cfg, journal_dir, seed: int, pruner, set_digest: str = "")
     if not study.trials:
         study.set_user_attr("fingerprint", fp)
         study.set_user_attr("spread", cfg.spread)
-    dims = search_space(case.controller, case.controller_params)
+    dims = search_space(case.controller, case.controller_params, cfg.search_also)
     if not any(t.user_attrs.get("start") and t.state in (TrialState.COMPLETE, TrialState.PRUNED, TrialState.WAITING)
                for t in study.get_trials(deepcopy=False)):
         study.enqueue_trial({d.key: _start(case.controller_params, d) for d in dims}, user_attrs={"start": True})
@@ -522,13 +545,13 @@ def _optuna_search(case, evaluate, cfg, progress, journal_dir, set_digest: str =
     pruner = optuna.pruners.MedianPruner(n_startup_trials=5) if cfg.pruning else optuna.pruners.NopPruner()
     study, storage = _open_study(case, cfg, journal_dir, seed, pruner, set_digest)
     constrained = cfg.max_chattering_nm_per_s is not None
-    dims = search_space(case.controller, case.controller_params)
+    dims = search_space(case.controller, case.controller_params, cfg.search_also)
     done = threading.Lock()
 
     def objective(trial) -> float:
         try:
             interrupts.check()
-            params = _suggest(trial, case.controller, case.controller_params)
+            params = _suggest(trial, case.controller, case.controller_params, cfg.search_also)
 
             def report(fraction, value):
                 trial.report(value if math.isfinite(value) else 1e300, int(fraction * 4))
