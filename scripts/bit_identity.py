@@ -17,7 +17,7 @@ a key that disappeared is one.  ``--expect montecarlo:cartesian_rms_m:1e-12`` st
 explained difference: that metric of that experiment may differ by at most that relative amount
 (it is still printed, marked expected); anything else still fails.  An array's difference is
 relative to its largest magnitude (``--expect ur5e:q_rad:1e-9``); ``*`` names every metric and
-array of the experiment.
+array of the experiment, or, in the first place, every experiment.
 
 Stated tolerance of the inverse-iteration phi rule (issue #28, item 4: ||M0^-1|| of arms with
 other than three joints certified to 5e-9 relative instead of LAPACK's eigenvalue):
@@ -110,7 +110,7 @@ def _expected(name: str, diff: str, expect: list[tuple[str, str, float]]) -> boo
         path = diff.split(": ", 1)[0]          # e.g. montecarlo.runs[3].metrics.cartesian_rms_m
         on_metric = (metric == "*" or path.endswith(f".{metric}") or f".{metric}." in path
                      or path.endswith(f"[{metric}]"))
-        if name == exp_name and on_metric and "relative" in diff:
+        if exp_name in ("*", name) and on_metric and "relative" in diff:
             rel = float(diff.rsplit("relative ", 1)[1].rstrip(")"))
             return rel <= tol
     return False

@@ -115,6 +115,56 @@ def test_exact_against_skfuzzy(which, n):
     assert np.mean(np.abs(X) > 0.01) > 0.2             # inputs outside the universe were tested
 
 
+def _adversarial(u_in: fuzzy.Universe, n_pieces: int, rng) -> np.ndarray:
+    """Random inputs (a tenth beyond each edge), every piece's two ends from both sides and its
+    middle, the universe's edges, far beyond them, and zero."""
+    span = u_in.hi - u_in.lo
+    ends = u_in.lo + span * np.arange(n_pieces + 1) / n_pieces
+    return np.concatenate([rng.uniform(u_in.lo - 0.1 * span, u_in.hi + 0.1 * span, 200_000), ends,
+                           np.nextafter(ends, -np.inf), np.nextafter(ends, np.inf), ends[:-1] + 0.5 * span / n_pieces,
+                           [u_in.lo, u_in.hi, 10 * u_in.lo, 10 * u_in.hi, 0.0, -np.inf, np.inf]])
+
+
+@pytest.mark.parametrize("u_in, u_out", [
+    (fuzzy.Universe(), fuzzy.Universe()),                                     # Table 3.3 as AFISMC runs it
+    (fuzzy.Universe(-2.0, 3.0, 61), fuzzy.Universe(-1.0, 1.0, 481)),           # lopsided, fine output
+    (fuzzy.Universe(-1.0, 1.0, 1201), fuzzy.Universe(-0.5, 0.5, 13))])         # coarse output
+def test_fis1_pieces_are_the_kernel_at_random_and_adversarial_inputs(u_in, u_out):
+    """FIS-1's piecewise rational form (what the laws evaluate) against the compiled kernel (the
+    oracle, FuzzySystem.exact) within 1e-13 of the output's half-width, at 200,000 random inputs,
+    every piece boundary from both sides, the middles, the edges and beyond (clipping), and the
+    kernel's NaN -> 0; a grid of (n_sets - 1) x (output samples between peaks) pieces."""
+    system = fuzzy.fis1(u_in, u_out)
+    pieces = system.pieces
+    n = 6 * ((u_out.n_points - 1) // 6)
+    assert pieces is not None and pieces.shape == (1 + n, 7) and pieces[0, 2] == n
+    x = _adversarial(u_in, n, np.random.default_rng(11))
+    got, want = system(x)[0], system.exact(x)[0]
+    assert np.abs(got - want).max() <= fuzzy.PIECEWISE_TOLERANCE * 0.5 * (u_out.hi - u_out.lo)
+    assert system(np.array([np.nan]))[0][0] == system.exact(np.array([np.nan]))[0][0] == 0.0
+    assert not pieces.flags.writeable
+
+
+def test_fis1_pieces_are_refused_where_they_miss_the_kernel_and_the_law_keeps_the_kernel(monkeypatch):
+    """A table that misses the kernel by more than the tolerance is not used (None): the system
+    and the compiled law fall back to the kernel (SWITCH_FUZZY)."""
+    from types import SimpleNamespace
+
+    from afismc.controllers import ismc
+
+    system = fuzzy.fis1(fuzzy.Universe(-0.3, 0.3, 241))
+    monkeypatch.setattr(fuzzy, "PIECEWISE_TOLERANCE", -1.0)
+    assert fuzzy.piecewise_table(system) is None
+    monkeypatch.setattr(fuzzy.FuzzySystem, "pieces", property(lambda self: None))
+    x = np.linspace(-0.4, 0.4, 101)
+    assert np.array_equal(system(x)[0], system.exact(x)[0])
+    params = ismc.ismc_params(ismc.ISMCConfig(), SimpleNamespace(n_joints=3, dt_s=1e-3), fis1=system)
+    assert params.switch_mode == ismc.SWITCH_FUZZY
+    monkeypatch.undo()
+    params = ismc.ismc_params(ismc.ISMCConfig(), SimpleNamespace(n_joints=3, dt_s=1e-3), fis1=system)
+    assert params.switch_mode == ismc.SWITCH_FUZZY_PIECES
+
+
 def test_exact_on_other_universe():
     rng = np.random.default_rng(3)
     u = fuzzy.Universe(-2.0, 3.0, 61)

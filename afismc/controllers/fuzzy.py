@@ -26,10 +26,24 @@ scikit-fuzzy to 1e-9 (tests), the second being the one controllers call:
   and at the samples that bracket f's other kinks (u = 1/2, c_i, 1 - c_j); integrating between
   those few points gives the same area and moment as integrating over every sample, and
   intervals where no set fires contribute exactly nothing and are skipped.
+
+FIS-1 (one input) is also a piecewise rational function of its input, and that form is what the
+controllers evaluate (:func:`piecewise_table`, :func:`eval_piecewise`): its two firing sets'
+memberships are linear in the input between neighbouring peaks, and the aggregate's kinks (the
+cut points, the chord across the two edges' crossing) move linearly with them, crossing the
+output's samples at a uniform grid of input points (the output's samples between two peaks, per
+input interval: 240 pieces for Table 3.3's 7 sets on 241 samples).  Between grid points the area
+under the interpolant is a quadratic in the input and its first moment a cubic, so the centroid is
+a cubic over a quadratic, fitted once per piece from the exact area and moment (:meth:`FuzzySystem.
+reference`'s), then checked against the compiled kernel, which stays the oracle
+(:meth:`FuzzySystem.exact`): a system whose pieces do not reproduce it within
+:data:`PIECEWISE_TOLERANCE` keeps the kernel.  One evaluation is a clip, a floor and two Horner
+polynomials (measured: about 20x cheaper than the kernel).
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -199,7 +213,15 @@ class FuzzySystem:
         return tuple(outs)
 
     def __call__(self, *inputs: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Crisp outputs (centroid), each of the inputs' broadcast shape (compiled kernel)."""
+        """Crisp outputs (centroid), each of the inputs' broadcast shape: through the piecewise
+        form where the system has one (:attr:`pieces`), else the compiled kernel."""
+        return self._evaluate(inputs, self.pieces is not None)
+
+    def exact(self, *inputs: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Crisp outputs through the compiled kernel (the piecewise form's oracle)."""
+        return self._evaluate(inputs, False)
+
+    def _evaluate(self, inputs, piecewise: bool) -> tuple[np.ndarray, ...]:
         if len(inputs) != self.n_inputs:
             raise ValueError(f"expected {self.n_inputs} inputs, got {len(inputs)}")
         arrays = np.broadcast_arrays(*[np.asarray(x, dtype=float) for x in inputs])
@@ -207,8 +229,20 @@ class FuzzySystem:
         x0 = np.ascontiguousarray(arrays[0]).reshape(-1)
         x1 = np.ascontiguousarray(arrays[-1]).reshape(-1)
         out = np.empty((x0.size, len(self.output_sets)))
-        self.evaluate_into(x0, x1, out)
+        if piecewise:
+            _piecewise_kernel(x0, self.pieces, out)
+        else:
+            self.evaluate_into(x0, x1, out)
         return tuple(out[:, o].reshape(shape) for o in range(out.shape[1]))
+
+    @property
+    def pieces(self) -> np.ndarray | None:
+        """The piecewise rational form of a one-input, one-output system (:func:`piecewise_table`),
+        or None where it does not hold (then the kernel is used)."""
+        if self.n_inputs != 1 or len(self.output_sets) != 1:
+            return None
+        return _pieces_of(self.input_universes[0], self.input_sets[0], self.output_universes[0],
+                          self.output_sets[0], self.rules)
 
     @property
     def tables(self) -> tuple[np.ndarray, np.ndarray]:
@@ -228,6 +262,12 @@ class FuzzySystem:
 
 def _centroid(x: np.ndarray, abc: np.ndarray, cut: np.ndarray) -> np.ndarray:
     """Centroid of max_t min(cut_t, tri_t) as scikit-fuzzy integrates it (see module docstring)."""
+    total, moment = _area_moment(x, abc, cut)
+    return moment / np.fmax(total, np.finfo(float).eps)
+
+
+def _area_moment(x: np.ndarray, abc: np.ndarray, cut: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Area and first moment of the interpolant of max_t min(cut_t, tri_t) (:func:`_centroid`)."""
     shape = cut.shape[:-1]
     a, b, c = abc[:, 0], abc[:, 1], abc[:, 2]
     left = a + cut * (b - a)
@@ -240,8 +280,7 @@ def _centroid(x: np.ndarray, abc: np.ndarray, cut: np.ndarray) -> np.ndarray:
     h = x2 - x1
     area = 0.5 * h * (y1 + y2)
     moment = x1 * area + h * h * (y1 + 2.0 * y2) / 6.0
-    total = area.sum(axis=-1)
-    return moment.sum(axis=-1) / np.fmax(total, np.finfo(float).eps)
+    return area.sum(axis=-1), moment.sum(axis=-1)
 
 
 # --- the compiled kernel ----------------------------------------------------------------------
@@ -421,6 +460,87 @@ def scratch_arrays():
     """Work arrays of :func:`eval_one`: memberships (2x), cuts, points, one output row."""
     return (np.empty(16), np.empty(16), np.empty((2, 16)), np.empty(16), np.empty((1, 2)))
 
+
+
+# --- the piecewise rational form of a one-input system ------------------------------------------
+
+#: the largest difference allowed between the piecewise form and the compiled kernel, relative to
+#: the output universe's half-width (checked at every build, at random inputs, each piece's ends
+#: and middle, the universe's edges and beyond them); a system that misses it keeps the kernel
+PIECEWISE_TOLERANCE = 1e-13
+
+#: fitting nodes per piece, in the piece's own coordinate t in [0, 1] (Chebyshev points: the fit of
+#: a cubic through them is well conditioned; more than 4 average the rounding of the exact values)
+_NODES = 0.5 - 0.5 * np.cos((2 * np.arange(8) + 1) * np.pi / 16)
+
+
+@functools.lru_cache(maxsize=16)
+def _pieces_of(u_in: Universe, sets_in: tuple, u_out: Universe, sets_out: tuple, rules: tuple) -> np.ndarray | None:
+    return piecewise_table(FuzzySystem([u_in], [sets_in], [u_out], [sets_out], rules))
+
+
+def piecewise_table(system: FuzzySystem) -> np.ndarray | None:
+    """The one-input ``system``'s output as a cubic over a quadratic on each piece of a uniform
+    grid of its input universe (see the module docstring), or None if it does not reproduce the
+    compiled kernel within :data:`PIECEWISE_TOLERANCE`.
+
+    Returns a (1 + P, 7) table: row 0 (lo, hi, P, 0, 0, 0, 0); row 1 + k the moment's and the
+    area's coefficients (m0, m1, m2, m3, a0, a1, a2) in t = the input's position within piece k
+    (0 at its lower end, 1 at its upper one); the output is m(t) / a(t)."""
+    u_in, u_out = system.input_universes[0], system.output_universes[0]
+    n_in, n_out = len(system.input_sets[0]), len(system.output_sets[0])
+    per_interval = (u_out.n_points - 1) // (n_out - 1)      # the output's samples between two peaks
+    n_pieces = (n_in - 1) * per_interval
+    width = (u_in.hi - u_in.lo) / n_pieces
+    starts = u_in.lo + width * np.arange(n_pieces)
+    x = starts[:, None] + width * _NODES[None, :]            # (P, nodes)
+    area, moment = _area_moment(system._out_x[0], system._out_abc[0], system.cuts(x)[0])
+    vm = np.vander(_NODES, 4, increasing=True)
+    table = np.zeros((1 + n_pieces, 7))
+    table[0, :3] = u_in.lo, u_in.hi, n_pieces
+    table[1:, :4] = np.linalg.lstsq(vm, moment.T, rcond=None)[0].T
+    table[1:, 4:] = np.linalg.lstsq(vm[:, :3], area.T, rcond=None)[0].T
+    span = u_in.hi - u_in.lo
+    rng = np.random.default_rng(0)
+    probe = np.concatenate([rng.uniform(u_in.lo - 0.1 * span, u_in.hi + 0.1 * span, 4000),
+                            starts, starts + 0.5 * width, np.nextafter(starts, -np.inf), [u_in.hi, u_in.hi * 2]])
+    got = np.empty((probe.size, 1))
+    _piecewise_kernel(probe, table, got)
+    want = np.empty((probe.size, 1))
+    system.evaluate_into(probe, probe, want)
+    scale = 0.5 * (u_out.hi - u_out.lo)
+    if not np.all(np.abs(got - want) <= PIECEWISE_TOLERANCE * scale):
+        return None
+    table.setflags(write=False)
+    return table
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def eval_piecewise(x, table):
+    """A one-input system's output at ``x`` from its :func:`piecewise_table` (x clipped to the
+    universe; a NaN input gives 0, as the kernel does: no set fires)."""
+    lo = table[0, 0]
+    hi = table[0, 1]
+    n = table[0, 2]
+    if not (x == x):
+        return 0.0
+    if x < lo:
+        x = lo
+    elif x > hi:
+        x = hi
+    r = (x - lo) / (hi - lo) * n
+    k = int(np.floor(r))
+    if k > n - 1:
+        k = int(n) - 1
+    t = r - k
+    c = table[1 + k]
+    return (c[0] + t * (c[1] + t * (c[2] + t * c[3]))) / (c[4] + t * (c[5] + t * c[6]))
+
+
+@numba.njit(cache=True, nogil=True)
+def _piecewise_kernel(x, table, out):
+    for n in range(x.shape[0]):
+        out[n, 0] = eval_piecewise(x[n], table)
 
 
 # --- the thesis's two systems ------------------------------------------------------------------

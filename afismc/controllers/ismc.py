@@ -33,7 +33,7 @@ from afismc.jit import numba
 from afismc.signals import KI, KP, PHI, TAU_NOMINAL, TAU_SWITCHING, S
 
 #: switching functions of the compiled law
-SWITCH_SAT, SWITCH_SIGN, SWITCH_FUZZY = 0, 1, 2
+SWITCH_SAT, SWITCH_SIGN, SWITCH_FUZZY, SWITCH_FUZZY_PIECES = 0, 1, 2, 3
 
 
 @dataclass(frozen=True)
@@ -75,7 +75,8 @@ class ISMCParams(NamedTuple):
     f1_max: float                  # FIS-1's output at the universe edge (normalises it to 1)
     fuzzy_gains: bool              # schedule Kp, Ki by FIS-2
     fis2_swapped: bool             # Table 3.4 schedules Ki (the gain on e) and Table 3.5 Kp (eq. 3.51's names)
-    switch_mode: int               # SWITCH_SAT, SWITCH_SIGN or SWITCH_FUZZY
+    switch_mode: int               # SWITCH_SAT, SWITCH_SIGN, SWITCH_FUZZY (FIS-1's kernel) or SWITCH_FUZZY_PIECES
+    #                                (FIS-1's piecewise form, fuzzy.piecewise_table)
     fis2_sign: float               # FIS-2 reads (sign e, sign de): +1 e = q - q_d, -1 e = q_d - q (the thesis's)
     integrated: bool               # s from the integrated surface (eq. 3.52) rather than eq. 3.53
     phi_rule: int                  # phi_rule.RULE_OFF, RULE_UNIFORM or RULE_PER_JOINT
@@ -89,6 +90,7 @@ class ISMCParams(NamedTuple):
     fis2_ints: np.ndarray
     fis1_floats: np.ndarray        # FIS-1's tables
     fis1_ints: np.ndarray
+    fis1_pieces: np.ndarray        # FIS-1's piecewise form (fuzzy.piecewise_table; unused unless SWITCH_FUZZY_PIECES)
 
 
 class ISMCState(NamedTuple):
@@ -118,6 +120,7 @@ class ISMCState(NamedTuple):
 
 
 _UNUSED_FIS1 = fuzzy.fis1()
+_NO_PIECES = np.zeros((2, 7))
 
 
 def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = None,
@@ -134,10 +137,10 @@ def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = No
     phi = per_joint(config.phi_rad_s, n, "phi_rad_s")
     if fis1 is not None:
         edge = fis1.input_universes[0].hi
-        switch_mode, s_gain = SWITCH_FUZZY, edge / phi
+        switch_mode, s_gain = (SWITCH_FUZZY if fis1.pieces is None else SWITCH_FUZZY_PIECES), edge / phi
         f1_max = float(fis1(np.array(edge))[0])
-        h = 1e-6 * edge
-        slope = float((fis1(np.array(h))[0] - fis1(np.array(-h))[0]) / (2 * h)) * edge / f1_max
+        h = 1e-6 * edge            # (the slope by the kernel: a difference quotient magnifies any rounding)
+        slope = float((fis1.exact(np.array(h))[0] - fis1.exact(np.array(-h))[0]) / (2 * h)) * edge / f1_max
     else:
         switch_mode = SWITCH_SIGN if config.switching == "sign" else SWITCH_SAT
         s_gain, f1_max = 1.0 / phi, 1.0
@@ -152,6 +155,7 @@ def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = No
     else:
         e_gain, de_gain, lo, hi = ones, ones, -1.0, 1.0
     f2, f1 = (fis2 or UNUSED_FIS2).tables, (fis1 or _UNUSED_FIS1).tables
+    pieces = fis1.pieces if fis1 is not None else None
     filtered = gain_time_constant_s is not None
     gamma = per_joint(config.gamma_nm, n, "gamma_nm")
     loop_max = phi_rule.loop_product_max(config.loop_gain_max, config.believed_delay_s, context.dt_s)
@@ -167,7 +171,8 @@ def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = No
         loop_gain_max=loop_max, switch_slope=slope, phi0_rad_s=phi, phi_rule_bound=bound,
         gain_filtered=filtered,
         gain_alpha=context.dt_s / (gain_time_constant_s + context.dt_s) if filtered else ones,
-        fis2_floats=f2[0], fis2_ints=f2[1], fis1_floats=f1[0], fis1_ints=f1[1])
+        fis2_floats=f2[0], fis2_ints=f2[1], fis1_floats=f1[0], fis1_ints=f1[1],
+        fis1_pieces=pieces if pieces is not None else _NO_PIECES)
 
 
 #: FIS-2's input reading: the project's sign, the thesis's sign, or |e| with de signed by e
@@ -273,7 +278,9 @@ def ismc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
                 u = min(1.0, max(-1.0, x))
             elif p.switch_mode == SWITCH_SIGN:                   # sign(s)
                 u = 0.0 if s_out[r, i] == 0.0 else (1.0 if s_out[r, i] > 0.0 else -1.0)
-            else:                                                # FIS-1, Table 3.3
+            elif p.switch_mode == SWITCH_FUZZY_PIECES:           # FIS-1, Table 3.3 (its exact pieces)
+                u = fuzzy.eval_piecewise(x, p.fis1_pieces) / p.f1_max
+            else:                                                # FIS-1, Table 3.3 (the kernel)
                 fuzzy.eval_one(x, x, p.fis1_floats, p.fis1_ints, mu0, mu1, cut, pts, fout, 0)
                 u = fout[0, 0] / p.f1_max
             tau1_out[r, i] = -p.gamma_nm[i] * u                                          # (3.55)
