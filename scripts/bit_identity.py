@@ -24,6 +24,13 @@ other than three joints certified to 5e-9 relative instead of LAPACK's eigenvalu
 ``--expect ur5e:*:1e-9`` (measured against b0425fe: 68 values of the UR5e differ, the largest by
 1.5e-10 relative); three-joint arms are unchanged bit for bit (ramp, table4_1, puma560 checked).
 
+Stated tolerance of FIS-1's piecewise rational form (issue #28, item 3: within 1e-13 of the
+output's half-width of the kernel it replaced): ``--expect '*:*:1e-8' --expect
+step_compare:overshoot_pct:1`` (measured against 68f78c4 on ramp, step_compare, table4_1,
+puma560, ur5e, sine_uncertain: 26, 24, 100, 78, 64 and 25 values differ, the largest by 2.4e-9
+relative, in ramp; ramp's ISMC RMS is the same bit for bit; step_compare's AFISMC overshoot is
+2.2e-14 % against 0.0, relative 1 only because the old value is 0).
+
 Exit status 0 when everything is identical, 1 otherwise (each difference is printed with its
 size).  ``--cache DIR`` keeps the old side's outputs in DIR and reuses them on the next call.
 """

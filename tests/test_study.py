@@ -3,6 +3,7 @@
 import dataclasses
 import json
 import textwrap
+from pathlib import Path
 
 import duckdb
 import numpy as np
@@ -20,6 +21,8 @@ from afismc.sim.simulate import run_batch, run_case
 from afismc.sim.uncertainty import UncertaintyConfig
 from afismc.studies import study as mc
 from afismc.studies import table as tbl
+
+ROOT = Path(__file__).resolve().parent.parent
 
 STUDY = """
 description = "a small study"
@@ -741,3 +744,26 @@ def test_a_reader_during_a_growth_sees_the_old_study_or_the_grown_one(tmp_path, 
     assert not errors, errors[:3]
     assert seen <= {small.n_runs, grown_plan.n_runs} | set(range(small.n_runs, grown_plan.n_runs + 1))
     assert tbl.read(out).num_rows == grown_plan.n_runs
+
+
+def test_a_large_studys_summary_reads_its_numeric_columns_alone():
+    """Beyond SUMMARY_RUNS_MAX runs the summary reads ok, cell and the metrics only (no per-joint
+    lists): it is computed from a table holding nothing else, 20,000 runs drawn here, with the
+    percentiles numpy gives on the same columns; memory per run is then 8 bytes a metric (Arrow
+    columns into numpy, no Python objects; the whole table as Python lists was 2.4 KB a run)."""
+    exp = load_experiment(ROOT / "experiments" / "montecarlo.toml")
+    plan = dataclasses.replace(exp.study, runs=20_000)
+    cols = mc.summary_columns(plan)
+    assert cols == ["ok", "cell", *mc.RUN_METRICS]
+    rng = np.random.default_rng(5)
+    n = plan.runs
+    data = {"ok": rng.random(n) > 0.01, "cell": np.zeros(n, dtype=np.int64)}
+    data |= {k: rng.lognormal(-8, 1, n) for k in mc.RUN_METRICS}
+    data["rms_rad"][:7] = np.nan
+    table = pa.table({k: pa.array(v, mask=np.isnan(v) if v.dtype == float else None) for k, v in data.items()})
+    s = mc.summarize(plan, table, {"wall_seconds": 1.0, "chunks": 1, "chunks_run": 1})
+    good = data["ok"] & np.isfinite(data["rms_rad"])
+    assert s["percentiles"]["rms_rad"]["p50"] == float(np.percentile(data["rms_rad"][good], 50))
+    assert s["study"]["failed"] == int((~data["ok"]).sum()) and "runs" not in s
+    small = dataclasses.replace(exp.study, runs=mc.SUMMARY_RUNS_MAX)
+    assert mc.summary_columns(small)[-5:] == ["run", "seed", "failed_at_s", "link_scales", "rms_per_joint_rad"]

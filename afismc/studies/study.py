@@ -95,7 +95,7 @@ def run_study(plan: StudyPlan, out_root: Path = Path("runs"), *, fresh: bool = F
     with FolderLock(out):
         (out / "summary.json").unlink(missing_ok=True)      # written again when the table is whole
         timing = run_plan(plan, out, fresh=fresh, progress=progress, runner=runner)
-        summary = summarize(plan, tbl.read(out), timing, description)
+        summary = summarize(plan, tbl.read(out, summary_columns(plan)), timing, description)
         files = {"summary": str(out / "summary.json"), "table": str(out / "table"),
                  "manifest": str(out / "study.json")}
         files["histogram"] = str(_histogram(summary, tbl.read(out, ["cell", "rms_rad", "max_abs_error_rad", "ok"]),
@@ -117,13 +117,31 @@ def _percentiles(v: np.ndarray) -> dict | None:
             | {"mean": float(v.mean()), "min": float(v.min()), "max": float(v.max())})
 
 
+#: the columns of every run's row that the listed runs of a summary show (SUMMARY_RUNS_MAX)
+_RUN_LIST_COLUMNS = ("run", "seed", "failed_at_s", "link_scales", "rms_per_joint_rad")
+
+
+def summary_columns(plan: StudyPlan) -> list[str]:
+    """The table columns :func:`summarize` reads: ok, cell and the metrics, and those of the
+    listed runs only where the study has at most SUMMARY_RUNS_MAX runs (a Monte Carlo of 10^6
+    runs is summarised from 11 numeric columns, never from its per-joint lists)."""
+    small = len(plan.cells) * plan.runs <= SUMMARY_RUNS_MAX
+    return ["ok", "cell", *RUN_METRICS, *(_RUN_LIST_COLUMNS if small else ())]
+
+
+def _floats(column) -> np.ndarray:
+    """A table column as float64, nulls as NaN (Arrow's own conversion, no Python objects)."""
+    return np.asarray(column.to_numpy(zero_copy_only=False), dtype=float)
+
+
 def summarize(plan: StudyPlan, table, timing: dict, description: str = "") -> dict:
-    """summary.json of a study from its table: per cell (and, for a Monte Carlo, overall) the
-    percentiles of every metric, the runs (up to SUMMARY_RUNS_MAX), config and timing."""
-    cols = table.to_pydict()
-    ok = np.array(cols["ok"], dtype=bool)
-    cell = np.array(cols["cell"])
-    metric = {k: np.array([np.nan if x is None else x for x in cols[k]], dtype=float) for k in RUN_METRICS}
+    """summary.json of a study from its table (at least :func:`summary_columns`): per cell (and,
+    for a Monte Carlo, overall) the percentiles of every metric, the runs (up to
+    SUMMARY_RUNS_MAX), config and timing.  The metrics are read column by column into numpy
+    (memory: 8 bytes a run and metric), not row by row into Python."""
+    ok = np.asarray(table.column("ok").to_numpy(zero_copy_only=False), dtype=bool)
+    cell = np.asarray(table.column("cell").to_numpy(zero_copy_only=False))
+    metric = {k: _floats(table.column(k)) for k in RUN_METRICS}
     n = len(ok)
     saturated = np.nan_to_num(metric["saturation_fraction"]) > SATURATED_FRACTION
     cells = []
@@ -148,6 +166,7 @@ def summarize(plan: StudyPlan, table, timing: dict, description: str = "") -> di
                              "sim_seconds_each": plan.cells[0].n_steps * plan.cells[0].control_period_s}
         out["percentiles"] = {k: _percentiles(metric[k][ok]) for k in RUN_METRICS}
     if n <= SUMMARY_RUNS_MAX:
+        cols = table.select(list(_RUN_LIST_COLUMNS)).to_pydict()
         out["runs"] = [{"run": int(cols["run"][i]), "seed": int(cols["seed"][i]), "ok": bool(ok[i]),
                         "failed_at_s": _finite(cols["failed_at_s"][i]), "link_scales": cols["link_scales"][i],
                         "metrics": {k: _finite(metric[k][i]) for k in RUN_METRICS}

@@ -95,9 +95,10 @@ class TuningConfig:
                     "arm itself (afismc.studies.tuning.arm_start: half the believed torque along the tuning "
                     "reference, within 1-50 % of the joint's limit), for a law with gamma_nm")
     pruning: bool = param(False, doc="stop a trial at 1/4, 1/2 or 3/4 of its run when worse than the median")
-    search_also: tuple[str, ...] = param((), doc="parameters searched besides the law's TUNABLE, from its "
-                                         "TUNABLE_ON_REQUEST (ISMC and AFISMC: phi_rad_s, searched like a gain, and "
-                                         "loop_gain_max, uniform in 0.1 .. 1.9); empty: the TUNABLE alone")
+    search_also: tuple[str, ...] = param(
+        (), empty_ok=True, doc="parameters searched besides the law's TUNABLE, from its TUNABLE_ON_REQUEST (ISMC "
+                               "and AFISMC: phi_rad_s, searched like a gain, and loop_gain_max, uniform in "
+                               "0.1 .. 1.9); empty: the TUNABLE alone")
 
 
 def tuning_from_dict(data: dict, where: str) -> TuningConfig:
