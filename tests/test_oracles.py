@@ -278,6 +278,29 @@ def test_the_benchs_replay_is_the_tracked_runs_own_physics():
     assert r["replay_matches"] and r["ticks"] == 50 and r["ratio_to_mj_step"] > 1.0
 
 
+def test_the_monte_carlos_rollout_denominator_steps_with_mujocos_callbacks_off(monkeypatch):
+    """mujoco.rollout, the Monte Carlo's physics-only denominator, runs with MuJoCo's global
+    callbacks unset, as afismc's own stepping does (the bindings' profiling timer, mjcb_time,
+    halved the denominator's speed), and they are back afterwards."""
+    from mujoco import rollout
+
+    from afismc.apps import bench
+    from afismc.robots.mjc import callback_addresses
+
+    before = callback_addresses()
+    seen = []
+    real = rollout.rollout
+
+    def spy(*args, **kwargs):
+        seen.append(callback_addresses())
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(rollout, "rollout", spy)
+    r = bench.rollout_throughput(2, 1)
+    assert len(seen) == 2 and all(v is None for s in seen for v in s.values()) and r["steps_per_s"] > 0
+    assert callback_addresses() == before
+
+
 def test_the_phi_rules_cholesky_screen_never_skips_a_binding_norm():
     """``surely_below`` lets the law skip LAPACK only when ||M0^-1|| is at most the bound: checked
     against numpy's norm on the full PUMA's M0 and on random (also unsymmetric, ill-conditioned)

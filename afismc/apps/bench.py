@@ -545,8 +545,13 @@ def bench_startup(repeats: int = 3) -> dict:
 
 def rollout_throughput(runs: int = 16, threads: int | None = None) -> dict:
     """Physics-only throughput of the Monte Carlo's model on every core: ``mujoco.rollout`` of
-    ``runs`` copies of its first run's own torques (10 s at 1 kHz), steps per wall second."""
+    ``runs`` copies of its first run's own torques (10 s at 1 kHz), steps per wall second, with
+    MuJoCo's global callbacks off as afismc's own stepping has them (the Python bindings' profiling
+    timer ``mjcb_time`` made this denominator 2x slower: 8.7 against 4.3 us a step, measured, and
+    the Monte Carlo above 100 % of it)."""
     from mujoco import rollout
+
+    from afismc.robots.mjc import callbacks_off
 
     threads = threads or os.cpu_count() or 1
     exp = load_experiment(experiments_dir() / "montecarlo.toml")
@@ -561,10 +566,11 @@ def rollout_throughput(runs: int = 16, threads: int | None = None) -> dict:
     ctrl[:, plant.actuator_ids] = np.repeat(res.signals[TAU_APPLIED_NM], plant.n_substeps, axis=0)
     datas = [mujoco.MjData(m) for _ in range(threads)]
     init, control = np.repeat(state0[None], runs, axis=0), np.repeat(ctrl[None], runs, axis=0)
-    rollout.rollout(m, datas, init[:threads], control[:threads])         # warm
-    t0 = time.perf_counter()
-    rollout.rollout(m, datas, init, control)
-    wall_s = time.perf_counter() - t0
+    with callbacks_off():
+        rollout.rollout(m, datas, init[:threads], control[:threads])     # warm
+        t0 = time.perf_counter()
+        rollout.rollout(m, datas, init, control)
+        wall_s = time.perf_counter() - t0
     return {"steps_per_s": runs * ctrl.shape[0] / wall_s, "runs": runs, "threads": threads, "wall_seconds": wall_s}
 
 
@@ -588,7 +594,7 @@ def run_bench(out_dir: Path = Path("bench"), mc_runs: int = 1000, quick: bool = 
     log(f"montecarlo: {mc_runs if not quick else 8} runs ...")
     with tempfile.TemporaryDirectory() as tmp:
         mc = bench_montecarlo(8 if quick else mc_runs, Path(tmp))
-    mc["rollout"] = rollout_throughput(4 if quick else 16)
+    mc["rollout"] = rollout_throughput(4 if quick else 64)
     mc["rollout_fraction"] = mc["env_steps_per_s"] / mc["rollout"]["steps_per_s"]
     study, ray = bench_study((8, 16) if quick else study_sizes, 8 if quick else mc_runs, log)
     results = {"fis": fis, "step": step, "robots": robots, "peer": peer, "peers": peers, "startup": startup,
