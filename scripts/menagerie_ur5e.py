@@ -15,7 +15,9 @@ capsules and the integrator stay Menagerie's):
   dynamics come from the explicit ``<inertial>`` elements, not from geoms, so no mass moves;
 * the actuators, position servos in Menagerie (``biastype="affine"``, kp 2000 / 500), become
   torque motors with ``ctrlrange`` equal to Menagerie's ``forcerange`` (150 N m on the base,
-  shoulder and elbow, 28 N m on the wrist): the simulator's controllers command torques;
+  shoulder and elbow, 28 N m on the wrist), as ``plant.actuators = "torque"`` converts any servo
+  arm (the limits are that converter's, :func:`afismc.robots.robot.servos_to_motors`): the
+  simulator's controllers command torques;
 * the keyframe's ``ctrl`` (servo set points in rad) is dropped; its pose stays.
 
 The tool point is Menagerie's ``attachment_site`` (the flange): ``tool_site = "attachment_site"``.
@@ -47,7 +49,17 @@ def _source():
 
 
 def convert(text: str, commit: str) -> str:
-    """Menagerie's ur5e.xml text -> afismc's (torque motors, no meshes, no servo set points)."""
+    """Menagerie's ur5e.xml text -> afismc's (torque motors, no meshes, no servo set points).
+
+    The servos become motors through the package's own converter, ``plant.actuators = "torque"``
+    (:func:`afismc.robots.robot.servos_to_motors`): each motor's ``ctrlrange`` is the one it
+    computes (the servo's forcerange times its gear); this function only writes that result as
+    MJCF text and drops the meshes."""
+    import mujoco
+
+    sys.path.insert(0, str(ROOT))
+    from afismc.robots.robot import servos_to_motors
+
     root = ET.fromstring(text)
     root.find("compiler").attrib.pop("meshdir", None)
     asset = root.find("asset")
@@ -61,18 +73,17 @@ def convert(text: str, commit: str) -> str:
         for d in list(parent.findall("default")):
             if d.get("class") == "visual":
                 parent.remove(d)
+    spec = servos_to_motors(mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode")), "ur5e.xml")
+    limits = {a.name: float(a.ctrlrange[1]) for a in spec.actuators}
     for parent in root.iter():
         for general in list(parent.findall("general")):
-            if parent.tag == "default":          # a default class: servo -> motor at its forcerange
-                force = general.get("forcerange")
-                for key in ("gaintype", "biastype", "gainprm", "biasprm", "ctrlrange"):
-                    general.attrib.pop(key, None)
-                if force is not None:
-                    general.set("ctrlrange", force)
-                if not general.attrib:
-                    parent.remove(general)
-            else:                                # an actuator: a motor of the same class
+            if parent.tag == "default":          # a default class: the servo's settings go
+                parent.remove(general)
+                if not len(parent):
+                    parent.text = None
+            else:                                # an actuator: a motor at the converter's limit
                 general.tag = "motor"
+                general.set("ctrlrange", f"{-limits[general.get('name')]:g} {limits[general.get('name')]:g}")
     for key in root.iter("key"):                # its ctrl were servo set points (rad), not torques
         key.attrib.pop("ctrl", None)
     ET.indent(root, space="  ")

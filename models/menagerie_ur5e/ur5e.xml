@@ -14,15 +14,12 @@
     <default class="ur5e">
       <material specular="0.5" shininess="0.25" />
       <joint axis="0 1 0" range="-6.28319 6.28319" armature="0.1" />
-      <general forcerange="-150 150" ctrlrange="-150 150" />
       <default class="size3">
         <default class="size3_limited">
           <joint range="-3.1415 3.1415" />
         </default>
       </default>
-      <default class="size1">
-        <general forcerange="-28 28" ctrlrange="-28 28" />
-      </default>
+      <default class="size1" />
       <default class="collision">
         <geom type="capsule" group="3" />
         <default class="eef_collision">
@@ -79,12 +76,12 @@
     </body>
   </worldbody>
   <actuator>
-    <motor class="size3" name="shoulder_pan" joint="shoulder_pan_joint" />
-    <motor class="size3" name="shoulder_lift" joint="shoulder_lift_joint" />
-    <motor class="size3_limited" name="elbow" joint="elbow_joint" />
-    <motor class="size1" name="wrist_1" joint="wrist_1_joint" />
-    <motor class="size1" name="wrist_2" joint="wrist_2_joint" />
-    <motor class="size1" name="wrist_3" joint="wrist_3_joint" />
+    <motor class="size3" name="shoulder_pan" joint="shoulder_pan_joint" ctrlrange="-150 150" />
+    <motor class="size3" name="shoulder_lift" joint="shoulder_lift_joint" ctrlrange="-150 150" />
+    <motor class="size3_limited" name="elbow" joint="elbow_joint" ctrlrange="-150 150" />
+    <motor class="size1" name="wrist_1" joint="wrist_1_joint" ctrlrange="-28 28" />
+    <motor class="size1" name="wrist_2" joint="wrist_2_joint" ctrlrange="-28 28" />
+    <motor class="size1" name="wrist_3" joint="wrist_3_joint" ctrlrange="-28 28" />
   </actuator>
   <keyframe>
     <key name="home" qpos="-1.5708 -1.5708 1.5708 -1.5708 -1.5708 0" />
