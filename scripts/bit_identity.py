@@ -131,7 +131,7 @@ def compare(name: str, old: Path, new: Path) -> list[str]:
         keep = ("run", "seed", "ok", "failed_at_s", "link_scales", "metrics")
         _diff(f"{name}.runs", [{k: r.get(k) for k in keep} for r in so["runs"]],
               [{k: r.get(k) for k in keep} for r in sn["runs"]], diffs)
-        _diff(f"{name}.percentiles", so["percentiles"], sn["percentiles"], diffs)
+        _diff(f"{name}.percentiles", so.get("percentiles"), sn.get("percentiles"), diffs)   # (a sweep has none)
         return diffs
     co = {c["name"]: c for c in so["cases"]}
     cn = {c["name"]: c for c in sn["cases"]}
