@@ -38,7 +38,7 @@ a cubic over a quadratic, fitted once per piece from the exact area and moment (
 reference`'s), then checked against the compiled kernel, which stays the oracle
 (:meth:`FuzzySystem.exact`): a system whose pieces do not reproduce it within
 :data:`PIECEWISE_TOLERANCE` keeps the kernel.  One evaluation is a clip, a floor and two Horner
-polynomials (measured: about 20x cheaper than the kernel).
+polynomials (measured through the vectorised call: 9.4 against 154 ns an input, 16x).
 """
 
 from __future__ import annotations
@@ -186,6 +186,8 @@ class FuzzySystem:
         index = np.zeros((n0 * n1 + 1, rules.shape[1]), dtype=np.int64)
         index[:, 0] = np.searchsorted(pair, np.arange(n0 * n1 + 1))
         self._k_i = np.ascontiguousarray(np.concatenate([rules, index]), dtype=np.int64)
+        self._pieces: np.ndarray | None = None
+        self._pieces_built = False
 
     @property
     def n_inputs(self) -> int:
@@ -241,8 +243,11 @@ class FuzzySystem:
         or None where it does not hold (then the kernel is used)."""
         if self.n_inputs != 1 or len(self.output_sets) != 1:
             return None
-        return _pieces_of(self.input_universes[0], self.input_sets[0], self.output_universes[0],
-                          self.output_sets[0], self.rules)
+        if not self._pieces_built:              # (built once per system: the build runs the kernel)
+            self._pieces_built = True
+            self._pieces = _pieces_of(self.input_universes[0], self.input_sets[0], self.output_universes[0],
+                                      self.output_sets[0], self.rules)
+        return self._pieces
 
     @property
     def tables(self) -> tuple[np.ndarray, np.ndarray]:
