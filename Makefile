@@ -21,11 +21,15 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m uv pip install --quiet --python $(BIN)/python --compile-bytecode -e '.[test]'
 	touch $(STAMP)
 
-# ruff, mypy, then the suite on both cores (pytest-xdist); the slow oracles are behind markers (test-long)
+# ruff, then mypy beside the suite on both cores (pytest-xdist; mypy's ~12 s of one core overlaps the
+# workers' start-up and collection); either failing fails the target; the slow oracles are behind
+# markers (test-long)
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/mypy
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
+	log=$$(mktemp); $(BIN)/mypy > $$log 2>&1 & mypy=$$!; \
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup; rc=$$?; \
+	wait $$mypy; mrc=$$?; cat $$log; rm -f $$log; \
+	test $$mrc -eq 0 && exit $$rc || exit $$mrc
 
 # the fast, wide part: configs, the controllers' oracles, one run per robot, the CLI's refusals (< 1 min)
 test-quick: $(STAMP)

@@ -370,7 +370,7 @@ study.run_study(exp.study, Path({out!r}))
 """
 
 
-@pytest.mark.parametrize("kill", [0, 2], ids=["first-chunk", "third-chunk"])
+@pytest.mark.parametrize("kill", [0, pytest.param(2, marks=pytest.mark.slow)], ids=["first-chunk", "third-chunk"])
 def test_a_killed_study_resumes_to_the_same_table(tmp_path, kill):
     import subprocess
     import sys
