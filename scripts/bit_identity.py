@@ -40,6 +40,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import tarfile
@@ -113,13 +114,19 @@ def _diff(path: str, a, b, out: list[str]) -> None:
 
 
 def _expected(name: str, diff: str, expect: list[tuple[str, str, float]]) -> bool:
+    """Whether any of the stated expectations covers ``diff`` within its tolerance (a difference
+    one statement names but exceeds may still be within another's, e.g. a named metric's wider
+    one beside ``*:*``)."""
+    path = diff.split(": ", 1)[0]              # e.g. montecarlo.runs[3].metrics.cartesian_rms_m
+    bare = re.sub(r"\[\d+\]$", "", path)       # a per-joint metric's element: step.metrics.overshoot_pct[2]
+    if "relative" not in diff:
+        return False
+    rel = float(diff.rsplit("relative ", 1)[1].rstrip(")"))
     for exp_name, metric, tol in expect:
-        path = diff.split(": ", 1)[0]          # e.g. montecarlo.runs[3].metrics.cartesian_rms_m
-        on_metric = (metric == "*" or path.endswith(f".{metric}") or f".{metric}." in path
+        on_metric = (metric == "*" or bare.endswith(f".{metric}") or f".{metric}." in path
                      or path.endswith(f"[{metric}]"))
-        if exp_name in ("*", name) and on_metric and "relative" in diff:
-            rel = float(diff.rsplit("relative ", 1)[1].rstrip(")"))
-            return rel <= tol
+        if exp_name in ("*", name) and on_metric and rel <= tol:
+            return True
     return False
 
 
@@ -184,7 +191,7 @@ def main() -> int:
         walls_old = run_side(tmp / "old", todo, cache)
         print("new (working tree): running", len(names), "experiments", flush=True)
         walls_new = run_side(ROOT, names, tmp / "new-runs")
-        failed = 0
+        failed = within = 0
         for name in names:
             diffs = compare(name, cache, tmp / "new-runs")
             known = [d for d in diffs if _expected(name, d, expect)]
@@ -201,9 +208,11 @@ def main() -> int:
                 worst = max(float(d.rsplit("relative ", 1)[1].rstrip(")")) for d in known)
                 print(f"    {len(known)} expected differences (--expect), the largest {worst:.1e} relative")
             failed += bool(diffs)
+            within += bool(known) and not diffs
     if ADDED:
         print("keys the new side adds (not compared): " + ", ".join(sorted(ADDED)))
-    print(f"{len(names) - failed} of {len(names)} experiments identical to {sha[:10]}")
+    print(f"{len(names) - failed - within} of {len(names)} experiments identical to {sha[:10]} bit for bit, "
+          f"{within} within the stated tolerances (--expect), {failed} different")
     return 1 if failed else 0
 
 
