@@ -30,13 +30,11 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from afismc import interrupts
 from afismc import plots as plotting
 from afismc.config import build, checked, table_of, to_dict
 from afismc.errors import ConfigError
-from afismc.files import FolderLock, atomic, check_names, safe_name, strict_json
+from afismc.files import FolderLock, check_names, safe_name, strict_json
 from afismc.logs.mcap_log import McapSink
 from afismc.logs.rerun_log import RerunSink
 from afismc.shipped import experiment_path
@@ -173,14 +171,6 @@ def case_summary(result: RunResult, status: str | None = None) -> dict:
     }
 
 
-def write_case_data(result: RunResult, path: Path) -> Path:
-    """All recorded arrays of a case as a compressed .npz (t_s plus every signal), whole or absent."""
-    with atomic(path) as tmp:
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, t_s=result.t_s, **result.signals)  # type: ignore[arg-type]  # (names -> arrays)
-    return path
-
-
 def default_sinks(exp: Experiment, case: CaseConfig, out_dir: Path) -> list:
     """The logs of a case: ``<case>.mcap`` (the record) and ``<case>.rrd`` (the look)."""
     stem = safe_name(case.name)
@@ -190,12 +180,14 @@ def default_sinks(exp: Experiment, case: CaseConfig, out_dir: Path) -> list:
 
 def run_experiment(exp: Experiment, out_root: Path = Path("runs"), *, sinks_for=None,
                    on_case_start=None, progress=None, plots: bool = True,
-                   logs: bool = True) -> tuple[list[RunResult], dict]:
+                   logs: bool = True, drawer: plotting.Drawer | None = None) -> tuple[list[RunResult], dict]:
     """Run every case of ``exp``; write ``<out_root>/<name>/summary.json``, data, plots and logs.
 
     ``sinks_for(case, out_dir)`` returns the sinks (log writers) of a case (default: an MCAP and a
     Rerun recording per case, see :func:`default_sinks`; none with ``logs=False``);
-    ``on_case_start(i, case)`` and ``progress(k, n)`` report progress.  Returns (results, summary).
+    ``on_case_start(i, case)`` and ``progress(k, n)`` report progress; ``drawer`` draws the figures
+    (:class:`afismc.plots.Drawer`; default: in this process, each as its case ends).  Returns
+    (results, summary).
 
     One run at a time writes into a folder (a lock file; a second refuses).  The folder's old
     summary.json is removed first, and the new one is written when every case has run, so no
@@ -204,6 +196,8 @@ def run_experiment(exp: Experiment, out_root: Path = Path("runs"), *, sinks_for=
     """
     out = Path(out_root) / exp.name
     results: list[RunResult] = []
+    drawer = plotting.Drawer() if drawer is None else drawer
+    figures: list[plotting.CaseFigureSink] = []
     with FolderLock(out):
         (out / "summary.json").unlink(missing_ok=True)
         statuses: list[str] = []
@@ -214,35 +208,42 @@ def run_experiment(exp: Experiment, out_root: Path = Path("runs"), *, sinks_for=
                     on_case_start(i, case)
                 sinks = tuple(sinks_for(case, out)) if sinks_for is not None else (
                     tuple(default_sinks(exp, case, out)) if logs else ())
+                stem = safe_name(case.name)
+                figure = plotting.CaseFigureSink(drawer, out / f"{stem}.png")
                 try:
-                    res = run_case(case, sinks=sinks, progress=progress)
+                    res = run_case(case, sinks=((figure,) if plots else ()) + sinks, progress=progress)
                 except interrupts.Interrupted as exc:
                     if exc.partial is not None:
                         results.append(exc.partial)
                         statuses.append("interrupted")
                     raise
-                stem = safe_name(case.name)
-                res.files["data"] = str(write_case_data(res, out / f"{stem}.npz"))
-                if plots:
-                    res.files["plots"] = [str(plotting.case_figure(res, out / f"{stem}.png"))]
+                res.files["data"] = str(res.write_npz(out / f"{stem}.npz"))
+                figures.append(figure)
                 results.append(res)
                 statuses.append(run_status(res.ok, res.metrics.get("saturation_fraction") if res.metrics else None))
         except interrupts.Interrupted as exc:
+            for f in figures:                 # the figures written so far, in their files
+                f.drawn(wait=False)
             _write_summary(exp, out, results, statuses, plots=False, interrupted=str(exc))
             raise
-        summary = _write_summary(exp, out, results, statuses, plots)
+        compare = drawer.submit(plotting.compare_figure, [plotting.plot_run(r) for r in results], out / "compare.png",
+                                f"{exp.name}: tracking error") if plots and results else None
+        for f in figures:
+            f.drawn(wait=True)
+        summary = _write_summary(exp, out, results, statuses, plots,
+                                 None if compare is None else compare.result())
     return results, summary
 
 
-def _write_summary(exp: Experiment, out: Path, results, statuses, plots: bool, interrupted: str | None = None) -> dict:
+def _write_summary(exp: Experiment, out: Path, results, statuses, plots: bool, compare: Path | None = None,
+                   interrupted: str | None = None) -> dict:
     summary: dict = {"experiment": exp.name, "description": exp.description,
                "status": "interrupted" if interrupted else "complete",
                "cases": [case_summary(r, s) for r, s in zip(results, statuses)]}
     if interrupted:
         summary["interrupted"] = {"reason": interrupted, "cases_not_run": [c.name for c in exp.cases[len(results):]]}
-    if plots and results:
-        cmp = plotting.compare_figure(results, out / "compare.png", f"{exp.name}: tracking error")
-        summary["files"] = {"compare_plot": str(cmp)}
+    if plots and compare is not None:
+        summary["files"] = {"compare_plot": str(compare)}
     strict_json(out / "summary.json", summary)
     return summary
 

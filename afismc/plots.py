@@ -2,15 +2,16 @@
 
 Figures are :class:`matplotlib.figure.Figure` objects drawn by their own Agg canvas, not through
 ``pyplot``: importing or calling afismc never chooses or changes the caller's matplotlib backend,
-and no figure stays registered with ``pyplot`` after it is saved.
+and no figure stays registered with ``pyplot`` after it is saved.  Importing this module does not
+import matplotlib (:func:`subplots` does, at the first figure).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from afismc.files import atomic
 from afismc.signals import (
@@ -79,10 +80,45 @@ def _margins(fig, left_in: float = 0.85, right_in: float = 0.75, top_in: float =
                         hspace=hspace, wspace=wspace)
 
 
+@dataclass(frozen=True)
+class PlotRun:
+    """What the figures draw of one run, and all a drawing process is sent: the case's name, its
+    figure's title, the tick times ``t_s`` (s) and the drawn signals (:mod:`afismc.signals` names)."""
+    name: str
+    title: str
+    t_s: np.ndarray
+    signals: dict
+
+    def e_rad(self) -> np.ndarray:
+        """Tracking error e = q - q_d, rad, (n_ticks, n)."""
+        return self.signals[Q_RAD] - self.signals[Q_DES_RAD]
+
+
+#: the signals a figure may draw besides the controller's own (``ctrl_<name>``)
+_DRAWN = (Q_RAD, Q_DES_RAD, TAU_CMD_NM, TIP_M, TIP_DES_M)
+
+
+def plot_run(result) -> PlotRun:
+    """The :class:`PlotRun` of a :class:`afismc.sim.results.RunResult` (itself if it is one)."""
+    if isinstance(result, PlotRun):
+        return result
+    from afismc.config import law_label
+
+    c = result.case
+    title = f"{c.name}: {law_label(c.controller)}, belief {c.belief}, uncertainty {c.uncertainty.label()}"
+    if result.metrics:
+        title += f"  -  RMS {result.metrics['rms_rad']:.3g} rad"
+    if result.error:
+        title += f"  -  FAILED: {result.error}"
+    return PlotRun(c.name, title, result.t_s,
+                   {k: v for k, v in result.signals.items() if k in _DRAWN or is_ctrl(k)})
+
+
 def case_figure(result, path: Path) -> Path:
     """theta_d and theta per joint, e, tau (with nominal and switching parts), s, scheduled gains,
-    and a row for each other signal the law records."""
-    sig, t = result.signals, result.t_s
+    and a row for each other signal the law records (``result``: a RunResult or its :class:`PlotRun`)."""
+    run = plot_run(result)
+    sig, t = run.signals, run.t_s
     n = sig[Q_RAD].shape[1]
     rows = [("q", "angle (rad)"), ("e", "error e = q - q_d (rad)"), ("tau", "torque (N m)")]
     if ctrl(S) in sig:
@@ -123,15 +159,7 @@ def case_figure(result, path: Path) -> Path:
             ax.grid(alpha=0.3)
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
-    c = result.case
-    from afismc.config import law_label
-
-    title = f"{c.name}: {law_label(c.controller)}, belief {c.belief}, uncertainty {c.uncertainty.label()}"
-    if result.metrics:
-        title += f"  -  RMS {result.metrics['rms_rad']:.3g} rad"
-    if result.error:
-        title += f"  -  FAILED: {result.error}"
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(run.title, fontsize=10)
     _margins(fig)
     save_png(fig, path, 90)
     return path
@@ -155,14 +183,14 @@ def compare_figure(results, path: Path, title: str) -> Path:
     for res in results:
         e = res.e_rad()
         for j in range(n):
-            _line(flat[j], res.t_s, e[:, j], lw=1, label=res.case.name)
+            _line(flat[j], res.t_s, e[:, j], lw=1, label=_name(res))
     for j in range(n):
         flat[j].set_title(f"joint {j + 1}: e = q - q_d (rad)", fontsize=9)
     if tool:
         ax = flat[n]
         for res in tool:
             d_mm = 1e3 * np.linalg.norm(res.signals[TIP_M] - res.signals[TIP_DES_M], axis=1)
-            _line(ax, res.t_s, d_mm, lw=1, label=res.case.name)
+            _line(ax, res.t_s, d_mm, lw=1, label=_name(res))
         ax.set_title("tool point: |p - p_d| (mm)", fontsize=9)
     for ax in flat[panels:]:
         ax.set_visible(False)
@@ -178,6 +206,10 @@ def compare_figure(results, path: Path, title: str) -> Path:
     _margins(fig, right_in=0.3, top_in=0.55, bottom_in=0.55, wspace=0.3, hspace=0.45)
     save_png(fig, path, 90)
     return path
+
+
+def _name(run) -> str:
+    return run.name if isinstance(run, PlotRun) else run.case.name
 
 
 def step_figure(results, path: Path, joint: int, title: str) -> Path:
@@ -228,7 +260,10 @@ def montecarlo_figure(values: dict, path, title: str):
 def subplots(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float], sharex: bool = False,
              sharey: bool = False, squeeze: bool = True, gridspec_kw: dict | None = None):
     """``(figure, axes)`` as ``pyplot.subplots`` gives them (``figsize`` in inches), on a figure of
-    its own that no backend or ``pyplot`` state knows of (saved by :func:`save_png`)."""
+    its own that no backend or ``pyplot`` state knows of (saved by :func:`save_png`).  Matplotlib is
+    imported here, at the first figure: a command that draws nothing never loads it (0.45 s)."""
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=figsize)
     return fig, fig.subplots(nrows, ncols, sharex=sharex, sharey=sharey, squeeze=squeeze, gridspec_kw=gridspec_kw)
 
@@ -239,3 +274,107 @@ def save_png(fig, path: Path, dpi: int) -> Path:
         fig.savefig(tmp, dpi=dpi, format="png")
     return Path(path)
 
+
+
+class CaseFigureSink:
+    """A case's figure (:func:`case_figure`) as a log sink: handed to a :class:`Drawer` when the run
+    ends, closed before the logs' sinks so that a drawing process draws it while this one writes
+    the Rerun recording and the data; not drawn for a run a signal cut (the command ends at once)."""
+
+    def __init__(self, drawer: Drawer, path: Path):
+        self.drawer, self.path, self.job, self.files = drawer, Path(path), None, None
+
+    def open(self, case, plant, signal_names, context) -> None:
+        pass
+
+    def write(self, k0, k1, t_s, signals) -> None:
+        pass
+
+    def close(self, result) -> None:
+        from afismc import interrupts
+
+        if interrupts.received() is None:
+            self.job = self.drawer.submit(case_figure, plot_run(result), self.path)
+            self.files = result.files
+
+    def drawn(self, wait: bool) -> None:
+        """The figure in its result's ``files["plots"]`` once written (``wait``: waiting for it, a
+        failure raised; else only if it is already written)."""
+        job = self.job
+        if job is not None and self.files is not None and (
+                wait or (job.done() and not job.cancelled() and job.exception() is None)):
+            self.files["plots"] = [str(job.result())]
+
+
+class Drawer:
+    """Runs figure functions (``submit(fn, *args)`` gives a :class:`concurrent.futures.Future`):
+    in this process (``processes=0``) or in worker processes forked when it is made, so that a
+    command's figures are drawn on another core while it simulates the next case and writes its logs.
+
+    A worker is sent only what a figure needs (a :class:`PlotRun`, a path) and is forked before
+    the command starts any thread (where ``fork`` exists; elsewhere the figures are drawn here).
+    It ignores Ctrl-C, which the command handles.  As a context manager it waits for every figure
+    on a normal exit; on an exception (an interrupt) it stops its workers at once, so no figure is
+    written after the command has said it stopped.
+    """
+
+    def __init__(self, processes: int = 0):
+        import multiprocessing
+
+        self._pool = None
+        if processes > 0 and "fork" in multiprocessing.get_all_start_methods():
+            from concurrent.futures import ProcessPoolExecutor
+
+            self._pool = ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("fork"),
+                                             initializer=_drawing_worker)
+            self._pool.submit(int)            # forked now (ProcessPoolExecutor forks at the first submit), before
+            #                                 any thread of this process; not waited for
+
+    def submit(self, fn, *args):
+        from concurrent.futures import Future
+
+        if self._pool is not None:
+            return self._pool.submit(fn, *args)
+        done: Future = Future()
+        try:
+            done.set_result(fn(*args))
+        except Exception as exc:                   # raised where the caller asks for the result
+            done.set_exception(exc)
+        return done
+
+    def stop(self) -> None:
+        """Stop the workers now: figures not finished are not written (each is written whole or
+        not at all, :func:`save_png`)."""
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        if hasattr(pool, "terminate_workers"):                 # Python 3.14
+            pool.terminate_workers()
+            return
+        workers = list((getattr(pool, "_processes", None) or {}).values())    # (no public way before 3.14)
+        pool.shutdown(wait=False, cancel_futures=True)
+        for w in workers:
+            w.terminate()
+        for w in workers:
+            w.join()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb) -> None:
+        if kind is not None:
+            self.stop()
+        elif self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+
+def _drawing_worker() -> None:
+    """A drawing process's start: Ctrl-C is the command's to handle, SIGTERM ends it; matplotlib
+    is imported now, while the command's first case simulates."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    from matplotlib.backends import backend_agg  # noqa: F401
+    from matplotlib.figure import Figure  # noqa: F401

@@ -12,6 +12,7 @@ SIGTERM (what finished stays valid, the run cut off is marked so).
 from __future__ import annotations
 
 import functools
+import os
 import sys
 import time
 from pathlib import Path
@@ -108,36 +109,44 @@ def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool, fr
         address: str | None):
     """Run every case of EXPERIMENT_FILE (a path, or a shipped name: ramp) and print the results table
     (a study: run it)."""
-    from afismc.experiment import load_experiment, run_experiment
+    from afismc.plots import Drawer
 
-    exp = load_experiment(experiment_file)
-    if exp.study is not None:             # a Monte Carlo or a sweep: the file's cases are its templates
-        _study(exp, exp.study, out_root, fresh, _runner(engine, address))
-        if exp.claims is not None:
-            from afismc.studies.claims import analyse
+    # the figures are drawn by a process of their own while this one simulates (given a spare core),
+    # forked first: before this process starts any thread, and so that it imports matplotlib while
+    # this one imports the simulator and loads the file
+    spare = len(os.sched_getaffinity(0)) > 1 if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1) > 1
+    with Drawer(1 if spare and not no_plots else 0) as drawer:
+        from afismc.experiment import load_experiment, run_experiment
 
-            res = analyse(exp.study, exp.claims, Path(out_root) / exp.name)
-            claims_result(exp.claims, res, Path(out_root) / exp.name)
-        if exp.readings is not None:
-            from afismc.studies.readings import analyse as analyse_readings
+        exp = load_experiment(experiment_file)
+        if exp.study is not None:             # a Monte Carlo or a sweep: the file's cases are its templates
+            drawer.stop()
+            _study(exp, exp.study, out_root, fresh, _runner(engine, address))
+            if exp.claims is not None:
+                from afismc.studies.claims import analyse
 
-            res = analyse_readings(exp.study, exp.readings, Path(out_root) / exp.name)
-            readings_result(res, Path(out_root) / exp.name)
-        return
-    with progress_bar("ticks") as update:
-        def start(i, case):
-            update(0, case.n_steps, f"[{i + 1}/{len(exp.cases)}] {case.name}")
+                res = analyse(exp.study, exp.claims, Path(out_root) / exp.name)
+                claims_result(exp.claims, res, Path(out_root) / exp.name)
+            if exp.readings is not None:
+                from afismc.studies.readings import analyse as analyse_readings
 
-        def progress(k, n):
-            update(k, n)
+                res = analyse_readings(exp.study, exp.readings, Path(out_root) / exp.name)
+                readings_result(res, Path(out_root) / exp.name)
+            return
+        with progress_bar("ticks") as update:
+            def start(i, case):
+                update(0, case.n_steps, f"[{i + 1}/{len(exp.cases)}] {case.name}")
 
-        try:
-            results, summary = run_experiment(exp, out_root, on_case_start=start, progress=progress,
-                                              plots=not no_plots, logs=not no_logs)
-        except interrupts.Interrupted as exc:
-            exc.what = (f"the case in progress is marked interrupted (its MCAP failed, with the steps it completed); "
-                        f"{Path(out_root) / exp.name / 'summary.json'} lists what ran")
-            raise
+            def progress(k, n):
+                update(k, n)
+
+            try:
+                results, summary = run_experiment(exp, out_root, on_case_start=start, progress=progress,
+                                                  plots=not no_plots, logs=not no_logs, drawer=drawer)
+            except interrupts.Interrupted as exc:
+                exc.what = (f"the case in progress is marked interrupted (its MCAP failed, with the steps it "
+                            f"completed); {Path(out_root) / exp.name / 'summary.json'} lists what ran")
+                raise
     console.print(results_table(f"{exp.name}: {exp.description}", summary))
     out = Path(out_root) / exp.name
     what = "data/plots" + ("" if no_logs else "/.mcap/.rrd")

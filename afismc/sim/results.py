@@ -7,11 +7,14 @@ number (or a per-joint list), a batch's an array with the runs along the first a
 
 from __future__ import annotations
 
+import zipfile
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from afismc.files import atomic
 from afismc.signals import Q_DES_RAD, Q_RAD, TAU_CMD_NM, TIP_DES_M, TIP_M
 
 if TYPE_CHECKING:                        # a type only: afismc.sim.case builds results, not the reverse
@@ -41,6 +44,18 @@ class RunResult:
     def e_rad(self) -> np.ndarray:
         """Tracking error e = q - q_d, rad, (n_ticks, n)."""
         return self.signals[Q_RAD] - self.signals[Q_DES_RAD]
+
+    def write_npz(self, path: Path) -> Path:
+        """Every recorded array (``t_s`` and each signal) as a compressed .npz, whole or absent:
+        ``numpy.savez_compressed``'s format (``numpy.load`` reads it) at zlib level 1, written
+        here because numpy has no level and its level 6 took 0.17 s against 0.08 s for a 10 s
+        ramp case, to save 0.7 % of its 2.8 MB."""
+        with atomic(path) as tmp:
+            with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1, allowZip64=True) as z:
+                for name, array in {"t_s": self.t_s, **self.signals}.items():
+                    with z.open(f"{name}.npy", "w", force_zip64=True) as member:
+                        np.lib.format.write_array(member, np.asanyarray(array), allow_pickle=False)
+        return path
 
 
 @dataclass
