@@ -25,6 +25,7 @@ import ast
 import functools
 import hashlib
 import os
+import re
 import threading
 from pathlib import Path
 
@@ -88,14 +89,35 @@ def parse(source: bytes | str):
         return ast.parse(source)
 
 
+#: an import statement's start at a line's beginning (any indentation), through its parenthesised
+#: names or the end of its line; backslash continuations are joined first (:func:`import_statements`)
+_IMPORT = re.compile(rb"^[ \t]*(?:from[ \t]+[\w.]+[ \t]+import[ \t]*(?:\([^)]*\)|[^\n]*)|import[ \t]+[^\n]*)",
+                     re.MULTILINE)
+
+
+def import_statements(source: bytes) -> str:
+    """The import statements of ``source`` (at any depth, each dedented), as one module's text:
+    what :func:`_imports` parses instead of the whole file (a tenth of the time: parsing every
+    kernel module's imports whole was 0.2 s of each process's start).  A statement-looking line
+    inside a string is kept too, which can only add a dependency, never lose one; a line that
+    does not parse alone is left to the whole file's parse."""
+    joined = source.replace(b"\\\r\n", b" ").replace(b"\\\n", b" ")
+    return "\n".join(m.group(0).decode("utf-8", "replace").strip() for m in _IMPORT.finditer(joined))
+
+
 @functools.lru_cache(maxsize=None)
 def _imports(path: Path) -> tuple[Path, ...]:
     """The afismc source files whose code ``path`` can call: ``import afismc.x.y`` names
     ``afismc/x/y.py``; ``from afismc.x import y`` names ``afismc/x/y.py`` when ``y`` is a module,
     else ``afismc/x/__init__.py`` (a package's ``__init__`` is not counted for the modules
     imported through it: their kernels do not call its code)."""
+    source = path.read_bytes()
+    try:
+        tree = parse(import_statements(source))
+    except SyntaxError:                       # (a statement split in a way the extraction misses)
+        tree = parse(source)
     found: set[Path] = set()
-    for node in ast.walk(parse(path.read_bytes())):
+    for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             files = [_module_file(a.name) for a in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:

@@ -2,8 +2,8 @@
 
 Figures are :class:`matplotlib.figure.Figure` objects drawn by their own Agg canvas, not through
 ``pyplot``: importing or calling afismc never chooses or changes the caller's matplotlib backend,
-and no figure stays registered with ``pyplot`` after it is saved.  Importing this module does not
-import matplotlib (:func:`subplots` does, at the first figure).
+and no figure stays registered with ``pyplot`` after it is saved.  Matplotlib is not loaded by
+importing this module (:func:`subplots` loads it, at the first figure).
 """
 
 from __future__ import annotations

@@ -426,3 +426,37 @@ def test_no_test_module_imports_conftest_or_another_test_module():
                 if leaf == "conftest" or leaf.startswith("test_"):
                     offenders.append(f"{path.name}:{node.lineno}: {name}")
     assert offenders == []
+
+
+def test_the_kernel_cache_keys_read_the_same_imports_as_a_whole_parse():
+    """:func:`afismc.jit._imports` parses only the import statements (:func:`import_statements`);
+    for every afismc module and generated tick it finds what parsing the whole file finds, and
+    no module needs the whole file's parse."""
+    import ast
+
+    from afismc import jit
+
+    def whole(path):
+        found = set()
+        for node in ast.walk(ast.parse(path.read_bytes())):
+            if isinstance(node, ast.Import):
+                files = [jit._module_file(a.name) for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                files = [jit._module_file(f"{node.module}.{a.name}") or jit._module_file(node.module)
+                         for a in node.names]
+            else:
+                continue
+            found.update(f for f in files if f is not None)
+        return tuple(sorted(found))
+
+    files = sorted(p.resolve() for p in PACKAGE.rglob("*.py"))
+    assert len(files) > 60
+    jit._imports.cache_clear()
+    assert [jit._imports(p) for p in files] == [whole(p) for p in files]
+    for p in files:
+        ast.parse(jit.import_statements(p.read_bytes()))          # no fallback to the whole file
+    tricky = (b"import os\nif x:\n    from afismc.sim import \\\n        kernel\n"
+              b"from afismc.controllers import (\n    fuzzy,  # the sets\n    ismc,\n)\n")
+    tree = ast.parse(jit.import_statements(tricky))
+    names = sorted(a.name for n in ast.walk(tree) if isinstance(n, (ast.Import, ast.ImportFrom)) for a in n.names)
+    assert names == ["fuzzy", "ismc", "kernel", "os"]

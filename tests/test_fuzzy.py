@@ -183,3 +183,28 @@ def test_batch_shape():
 def test_universe_sampling_must_hit_vertices():
     with pytest.raises(ValueError, match="n_points = 100"):
         fuzzy.fis1(fuzzy.Universe(n_points=100))
+
+
+def test_fis1_pieces_are_kept_in_the_cache_folder_and_a_bad_file_there_is_fitted_again(monkeypatch, tmp_path):
+    """The fit is read back from the kernels' cache folder, bit for bit; a file there that
+    misses the kernel (edited coefficients) or is no table is fitted again and replaced."""
+    monkeypatch.setattr(fuzzy, "cache_root", lambda: tmp_path)
+    system = fuzzy.fis1(fuzzy.Universe(-0.7, 0.7, 121))
+    fitted = fuzzy.piecewise_table(system)
+    files = list(tmp_path.glob("fis-pieces-*.npy"))
+    assert fitted is not None and len(files) == 1
+    assert np.array_equal(np.load(files[0]), fitted)
+    calls = []
+    real_fit = fuzzy._fit
+    monkeypatch.setattr(fuzzy, "_fit", lambda s: calls.append(1) or real_fit(s))
+    assert np.array_equal(fuzzy.piecewise_table(system), fitted) and calls == []      # read, not fitted
+    bad = fitted.copy()
+    bad[5, 0] += 1e-3
+    np.save(files[0], bad)
+    assert np.array_equal(fuzzy.piecewise_table(system), fitted) and calls == [1]
+    assert np.array_equal(np.load(files[0]), fitted)
+    files[0].write_bytes(b"not a table")
+    assert np.array_equal(fuzzy.piecewise_table(system), fitted) and calls == [1, 1]
+    other = fuzzy.fis1(fuzzy.Universe(-0.7, 0.7, 241))
+    fuzzy.piecewise_table(other)
+    assert len(list(tmp_path.glob("fis-pieces-*.npy"))) == 2                # another system, another file

@@ -44,13 +44,16 @@ polynomials (measured through the vectorised call: 9.4 against 154 ns an input, 
 from __future__ import annotations
 
 import functools
+import hashlib
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from afismc.config import param
-from afismc.errors import ConfigError
-from afismc.jit import numba
+from afismc.errors import ConfigError, OutputError
+from afismc.files import atomic
+from afismc.jit import cache_root, module_digest, numba
 
 FIS1_INPUT_SETS = ("NB", "NM", "NS", "Z", "PS", "PM", "PB")
 FIS1_OUTPUT_SETS = ("LL", "LM", "LS", "Z", "SR", "MR", "LR")
@@ -491,7 +494,29 @@ def piecewise_table(system: FuzzySystem) -> np.ndarray | None:
 
     Returns a (1 + P, 7) table: row 0 (lo, hi, P, 0, 0, 0, 0); row 1 + k the moment's and the
     area's coefficients (m0, m1, m2, m3, a0, a1, a2) in t = the input's position within piece k
-    (0 at its lower end, 1 at its upper one); the output is m(t) / a(t)."""
+    (0 at its lower end, 1 at its upper one); the output is m(t) / a(t).
+
+    The fit (0.24 s) is kept in the kernels' cache folder (:func:`afismc.jit.cache_root`), named by
+    the system and this module's source; a table read from there is checked like a new one, and
+    fitted again if it misses."""
+    cached = _cache_file(system)
+    table = _read_table(cached)
+    if table is not None and _reproduces(system, table):
+        table.setflags(write=False)
+        return table
+    table = _fit(system)
+    if not _reproduces(system, table):
+        return None
+    try:
+        with atomic(cached) as tmp, open(tmp, "wb") as f:
+            np.save(f, table, allow_pickle=False)
+    except OutputError:                      # a cache that cannot be written: fitted each time
+        pass
+    table.setflags(write=False)
+    return table
+
+
+def _fit(system: FuzzySystem) -> np.ndarray:
     u_in, u_out = system.input_universes[0], system.output_universes[0]
     n_in, n_out = len(system.input_sets[0]), len(system.output_sets[0])
     per_interval = (u_out.n_points - 1) // (n_out - 1)      # the output's samples between two peaks
@@ -505,6 +530,18 @@ def piecewise_table(system: FuzzySystem) -> np.ndarray | None:
     table[0, :3] = u_in.lo, u_in.hi, n_pieces
     table[1:, :4] = np.linalg.lstsq(vm, moment.T, rcond=None)[0].T
     table[1:, 4:] = np.linalg.lstsq(vm[:, :3], area.T, rcond=None)[0].T
+    return table
+
+
+def _reproduces(system: FuzzySystem, table: np.ndarray) -> bool:
+    """Whether ``table`` gives the compiled kernel's output within :data:`PIECEWISE_TOLERANCE` at
+    random inputs, each piece's ends and middle, the universe's edges and beyond them."""
+    u_in, u_out = system.input_universes[0], system.output_universes[0]
+    n_pieces = int(table[0, 2])
+    if table.shape[0] != 1 + n_pieces or table[0, 0] != u_in.lo or table[0, 1] != u_in.hi:
+        return False
+    width = (u_in.hi - u_in.lo) / n_pieces
+    starts = u_in.lo + width * np.arange(n_pieces)
     span = u_in.hi - u_in.lo
     rng = np.random.default_rng(0)
     probe = np.concatenate([rng.uniform(u_in.lo - 0.1 * span, u_in.hi + 0.1 * span, 4000),
@@ -513,11 +550,22 @@ def piecewise_table(system: FuzzySystem) -> np.ndarray | None:
     _piecewise_kernel(probe, table, got)
     want = np.empty((probe.size, 1))
     system.evaluate_into(probe, probe, want)
-    scale = 0.5 * (u_out.hi - u_out.lo)
-    if not np.all(np.abs(got - want) <= PIECEWISE_TOLERANCE * scale):
+    return bool(np.all(np.abs(got - want) <= PIECEWISE_TOLERANCE * 0.5 * (u_out.hi - u_out.lo)))
+
+
+def _cache_file(system: FuzzySystem) -> Path:
+    what = repr((system.input_universes, system.input_sets, system.output_universes, system.output_sets,
+                 system.rules, _NODES.tolist(), module_digest(Path(__file__))))
+    return cache_root() / f"fis-pieces-{hashlib.sha256(what.encode()).hexdigest()[:24]}.npy"
+
+
+def _read_table(path: Path) -> np.ndarray | None:
+    try:
+        table = np.load(path, allow_pickle=False)
+    except (OSError, ValueError):
         return None
-    table.setflags(write=False)
-    return table
+    ok = isinstance(table, np.ndarray) and table.dtype == np.float64 and table.ndim == 2 and table.shape[1] == 7
+    return table if ok and table.shape[0] > 1 else None
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
