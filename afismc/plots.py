@@ -126,43 +126,74 @@ def case_figure(result, path: Path) -> Path:
     if ctrl(KP) in sig:
         rows.append(("gains", "scheduled gains"))
     rows += [(k, law_name(k)) for k in other_signals(sig)]
-    fig, axes = subplots(len(rows), n, figsize=(4.2 * n, 2.3 * len(rows)), sharex=True, squeeze=False)
+    key = (tuple(k for k, _ in rows), n)
+    fig, axes, twins = _FIGURES.pop(key, None) or _case_axes(rows, n)
     for j in range(n):
-        for r, (key, label) in enumerate(rows):
+        for r, (key_r, _) in enumerate(rows):
             ax = axes[r, j]
-            if key == "q":
+            if key_r == "q":
                 _line(ax, t, sig[Q_DES_RAD][:, j], "k--", lw=1, label="q_d")
                 _line(ax, t, sig[Q_RAD][:, j], lw=1.2, label="q")
-            elif key == "e":
+            elif key_r == "e":
                 _line(ax, t, sig[Q_RAD][:, j] - sig[Q_DES_RAD][:, j], lw=1)
-            elif key == "tau":
+            elif key_r == "tau":
                 _line(ax, t, sig[TAU_CMD_NM][:, j], lw=1.2, label="tau")
                 if ctrl(TAU_NOMINAL) in sig:
                     _line(ax, t, sig[ctrl(TAU_NOMINAL)][:, j], lw=0.8, label="tau_0 (nominal)")
                 if ctrl(TAU_SWITCHING) in sig:
                     _line(ax, t, sig[ctrl(TAU_SWITCHING)][:, j], lw=0.8, label="tau_1 (switching)")
-            elif key == "s":
+            elif key_r == "s":
                 _line(ax, t, sig[ctrl(S)][:, j], lw=1)
-            elif key == "gains":
+            elif key_r == "gains":
                 _line(ax, t, sig[ctrl(KP)][:, j], lw=1, label="Kp (1/s)")
-                ax2 = ax.twinx()
-                _line(ax2, t, sig[ctrl(KI)][:, j], "C1", lw=1, label="Ki (1/s^2)")
-                ax2.set_ylabel("Ki (1/s^2)", color="C1")
-            elif is_ctrl(key):
-                _line(ax, t, sig[key][:, j], lw=1)
+                _line(twins[j], t, sig[ctrl(KI)][:, j], "C1", lw=1, label="Ki (1/s^2)")
+            elif is_ctrl(key_r):
+                _line(ax, t, sig[key_r][:, j], lw=1)
+            if j == n - 1 and key_r in ("q", "tau", "gains"):
+                ax.legend(fontsize=7, loc="best")
+    for ax in fig.axes:
+        ax.relim()
+        ax.autoscale_view()
+    fig.suptitle(run.title, fontsize=10)
+    try:
+        save_png(fig, path, 90)
+    finally:
+        for ax in fig.axes:                   # emptied for the next case of this layout
+            for line in list(ax.lines):
+                line.remove()
+            if ax.get_legend() is not None:
+                ax.get_legend().remove()
+            ax.set_prop_cycle(None)
+        _FIGURES[key] = (fig, axes, twins)
+    return path
+
+
+#: an emptied case figure of each layout (its rows' signals, the joints), drawn again by the next
+#: case of that layout: its axes and ticks are made once (measured on the ramp's cases: 0.57 of a
+#: new figure's CPU time, AFISMC's 0.98 s against 0.57 s; the same PNG to the byte); taken out
+#: while a figure is drawn, so two threads never share one
+_FIGURES: dict = {}
+
+
+def _case_axes(rows: list, n: int):
+    """A new, empty case figure: its axes (rows x joints), the gains row's twin axes, the labels."""
+    fig, axes = subplots(len(rows), n, figsize=(4.2 * n, 2.3 * len(rows)), sharex=True, squeeze=False)
+    twins = {}
+    for j in range(n):
+        for r, (key, label) in enumerate(rows):
+            ax = axes[r, j]
+            if key == "gains":
+                twins[j] = ax.twinx()
+                twins[j].set_ylabel("Ki (1/s^2)", color="C1")
             if j == 0:
                 ax.set_ylabel(label)
             if r == 0:
                 ax.set_title(f"joint {j + 1}")
-            if j == n - 1 and key in ("q", "tau", "gains"):
-                ax.legend(fontsize=7, loc="best")
             ax.grid(alpha=0.3)
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
-    fig.suptitle(run.title, fontsize=10)
     _margins(fig)
-    save_png(fig, path, 90)
-    return path
+    return fig, axes, twins
 
 
 #: panels per row of the comparison figure (a 7-joint arm gets 3 rows, not one strip 31 in wide)

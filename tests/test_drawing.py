@@ -75,3 +75,26 @@ def test_a_case_npz_is_what_numpy_reads_back(tmp_path):
         assert np.array_equal(back["t_s"], res.t_s)
         for k, v in res.signals.items():
             assert np.array_equal(back[k], v, equal_nan=True) and back[k].dtype == v.dtype
+
+
+def test_a_reused_case_figure_is_the_new_figure_to_the_byte(tmp_path):
+    """A case figure drawn on the emptied figure of an earlier case of its layout is the PNG a new
+    figure gives, byte for byte, whatever was drawn before (other data, other layouts between)."""
+    rng = np.random.default_rng(5)
+
+    def run(scale, with_gains):
+        r = _run()
+        sig = {k: v * scale + rng.normal(0, 1e-3, v.shape) for k, v in r.signals.items()}
+        if with_gains:
+            sig[ctrl("kp")], sig[ctrl("ki")] = 40 + sig[Q_RAD], 400 - sig[Q_RAD]
+        return plots.PlotRun("r", f"scale {scale}", r.t_s, sig)
+
+    runs = [run(1.0, True), run(30.0, False), run(0.01, True), run(-5.0, False), run(2.0, True)]
+    fresh = []
+    for i, r in enumerate(runs):
+        plots._FIGURES.clear()
+        fresh.append(plots.case_figure(r, tmp_path / f"new{i}.png").read_bytes())
+    plots._FIGURES.clear()
+    for i, r in enumerate(runs):
+        assert plots.case_figure(r, tmp_path / f"again{i}.png").read_bytes() == fresh[i], i
+    assert len(plots._FIGURES) == 2 and fresh[0] != fresh[2]

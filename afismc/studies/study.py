@@ -180,14 +180,14 @@ def _histogram(summary: dict, table, path: Path) -> Path:
     cell (a sweep of 2 to 12 cells), on log bins when the values span more than a decade."""
     from afismc.plots import subplots
 
-    ok = np.array(table.column("ok").to_pylist(), dtype=bool)
-    cell = np.array(table.column("cell").to_pylist())
+    ok = np.asarray(table.column("ok").to_numpy(zero_copy_only=False), dtype=bool)
+    cell = np.asarray(table.column("cell").to_numpy(zero_copy_only=False))
     cells = summary["cells"]
     per_cell = 1 < len(cells) <= 12
     fig, axes = subplots(1, 2, figsize=(11, 4.2))
     for ax, key, label in ((axes[0], "rms_rad", "joint RMS error (rad)"),
                            (axes[1], "max_abs_error_rad", "max |e| (rad)")):
-        v = np.array([np.nan if x is None else x for x in table.column(key).to_pylist()], dtype=float)
+        v = _floats(table.column(key))         # (columns to numpy, not to Python lists: 10^6 runs)
         good = ok & np.isfinite(v)
         lo, hi = (v[good].min(), v[good].max()) if good.any() else (0.0, 0.0)
         log = lo > 0 and hi > 10 * lo
