@@ -189,8 +189,6 @@ class FuzzySystem:
         index = np.zeros((n0 * n1 + 1, rules.shape[1]), dtype=np.int64)
         index[:, 0] = np.searchsorted(pair, np.arange(n0 * n1 + 1))
         self._k_i = np.ascontiguousarray(np.concatenate([rules, index]), dtype=np.int64)
-        self._pieces: np.ndarray | None = None
-        self._pieces_built = False
 
     @property
     def n_inputs(self) -> int:
@@ -240,17 +238,14 @@ class FuzzySystem:
             self.evaluate_into(x0, x1, out)
         return tuple(out[:, o].reshape(shape) for o in range(out.shape[1]))
 
-    @property
+    @functools.cached_property
     def pieces(self) -> np.ndarray | None:
         """The piecewise rational form of a one-input, one-output system (:func:`piecewise_table`),
-        or None where it does not hold (then the kernel is used)."""
+        or None where it does not hold (then the kernel is used); built once per system."""
         if self.n_inputs != 1 or len(self.output_sets) != 1:
             return None
-        if not self._pieces_built:              # (built once per system: the build runs the kernel)
-            self._pieces_built = True
-            self._pieces = _pieces_of(self.input_universes[0], self.input_sets[0], self.output_universes[0],
-                                      self.output_sets[0], self.rules)
-        return self._pieces
+        return _pieces_of(self.input_universes[0], self.input_sets[0], self.output_universes[0],
+                          self.output_sets[0], self.rules)
 
     @property
     def tables(self) -> tuple[np.ndarray, np.ndarray]:

@@ -135,9 +135,10 @@ def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = No
     """
     n = context.n_joints
     phi = per_joint(config.phi_rad_s, n, "phi_rad_s")
+    pieces = fis1.pieces if fis1 is not None else None
     if fis1 is not None:
         edge = fis1.input_universes[0].hi
-        switch_mode, s_gain = (SWITCH_FUZZY if fis1.pieces is None else SWITCH_FUZZY_PIECES), edge / phi
+        switch_mode, s_gain = (SWITCH_FUZZY if pieces is None else SWITCH_FUZZY_PIECES), edge / phi
         f1_max = float(fis1(np.array(edge))[0])
         h = 1e-6 * edge            # (the slope by the kernel: a difference quotient magnifies any rounding)
         slope = float((fis1.exact(np.array(h))[0] - fis1.exact(np.array(-h))[0]) / (2 * h)) * edge / f1_max
@@ -155,7 +156,6 @@ def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = No
     else:
         e_gain, de_gain, lo, hi = ones, ones, -1.0, 1.0
     f2, f1 = (fis2 or UNUSED_FIS2).tables, (fis1 or _UNUSED_FIS1).tables
-    pieces = fis1.pieces if fis1 is not None else None
     filtered = gain_time_constant_s is not None
     gamma = per_joint(config.gamma_nm, n, "gamma_nm")
     loop_max = phi_rule.loop_product_max(config.loop_gain_max, config.believed_delay_s, context.dt_s)

@@ -125,8 +125,13 @@ def summary_columns(plan: StudyPlan) -> list[str]:
     """The table columns :func:`summarize` reads: ok, cell and the metrics, and those of the
     listed runs only where the study has at most SUMMARY_RUNS_MAX runs (a Monte Carlo of 10^6
     runs is summarised from 11 numeric columns, never from its per-joint lists)."""
-    small = len(plan.cells) * plan.runs <= SUMMARY_RUNS_MAX
-    return ["ok", "cell", *RUN_METRICS, *(_RUN_LIST_COLUMNS if small else ())]
+    return ["ok", "cell", *RUN_METRICS, *(_RUN_LIST_COLUMNS if _lists_runs(plan) else ())]
+
+
+def _lists_runs(plan: StudyPlan) -> bool:
+    """Whether a study's summary lists its runs: at most SUMMARY_RUNS_MAX of them planned (one
+    rule for what is read and what is written, whatever part of the table has run)."""
+    return len(plan.cells) * plan.runs <= SUMMARY_RUNS_MAX
 
 
 def _floats(column) -> np.ndarray:
@@ -165,7 +170,7 @@ def summarize(plan: StudyPlan, table, timing: dict, description: str = "") -> di
         out["montecarlo"] = {"threads": plan.threads,
                              "sim_seconds_each": plan.cells[0].n_steps * plan.cells[0].control_period_s}
         out["percentiles"] = {k: _percentiles(metric[k][ok]) for k in RUN_METRICS}
-    if n <= SUMMARY_RUNS_MAX:
+    if _lists_runs(plan):
         cols = table.select(list(_RUN_LIST_COLUMNS)).to_pydict()
         out["runs"] = [{"run": int(cols["run"][i]), "seed": int(cols["seed"][i]), "ok": bool(ok[i]),
                         "failed_at_s": _finite(cols["failed_at_s"][i]), "link_scales": cols["link_scales"][i],
