@@ -8,8 +8,11 @@ importing this module (:func:`subplots` loads it, at the first figure).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from concurrent.futures import Future
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -313,7 +316,9 @@ class CaseFigureSink:
     the Rerun recording and the data; not drawn for a run a signal cut (the command ends at once)."""
 
     def __init__(self, drawer: Drawer, path: Path):
-        self.drawer, self.path, self.job, self.files = drawer, Path(path), None, None
+        self.drawer, self.path = drawer, Path(path)
+        self.job: Future | None = None             # the drawing, once the run has ended
+        self.files: dict | None = None             # the run's result.files, where the figure is listed
 
     def open(self, case, plant, signal_names, context) -> None:
         pass
@@ -361,9 +366,7 @@ class Drawer:
             self._pool.submit(int)            # forked now (ProcessPoolExecutor forks at the first submit), before
             #                                 any thread of this process; not waited for
 
-    def submit(self, fn, *args):
-        from concurrent.futures import Future
-
+    def submit(self, fn: Callable[..., Any], *args: Any) -> Future:
         if self._pool is not None:
             return self._pool.submit(fn, *args)
         done: Future = Future()
