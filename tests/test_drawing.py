@@ -10,7 +10,6 @@ import pytest
 from afismc import plots
 from afismc.signals import Q_DES_RAD, Q_RAD, TAU_CMD_NM, ctrl
 
-pytestmark = pytest.mark.quick
 
 
 def _run(name="a"):
@@ -30,6 +29,7 @@ def _slow_file(path):
     return path
 
 
+@pytest.mark.quick
 def test_a_worker_draws_the_same_figure_as_this_process_in_another_process(tmp_path):
     here = plots.Drawer(0)
     assert here.submit(_pid, 0).result() == os.getpid()
@@ -42,6 +42,7 @@ def test_a_worker_draws_the_same_figure_as_this_process_in_another_process(tmp_p
     assert (tmp_path / "here.png").read_bytes() == (tmp_path / "there.png").read_bytes()
 
 
+@pytest.mark.quick
 def test_a_failing_figure_raises_where_its_result_is_asked_for(tmp_path):
     bad = plots.PlotRun("x", "x", np.arange(3.0), {})          # no q: the figure cannot be drawn
     for n in (0, 1):
@@ -63,6 +64,7 @@ def test_stopped_by_an_exception_the_workers_write_nothing_more(tmp_path):
     assert not target.exists()
 
 
+@pytest.mark.quick
 def test_a_case_npz_is_what_numpy_reads_back(tmp_path):
     from afismc.experiment import load_experiment
     from afismc.sim.simulate import run_case
