@@ -11,7 +11,6 @@ from afismc import plots
 from afismc.signals import Q_DES_RAD, Q_RAD, TAU_CMD_NM, ctrl
 
 
-
 def _run(name="a"):
     t = np.arange(2000) * 1e-3
     q = np.sin(np.outer(t, [1.0, 2.0, 3.0]))

@@ -177,6 +177,27 @@ def test_the_ray_engine_without_ray_names_the_extra(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
+def test_bench_against_a_commit_measures_both_trees_alike(tmp_path):
+    """make bench AGAINST=...'s plumbing at toy sizes: the commit exported and run beside this
+    tree (the step, a warm afismc run ramp, the Monte Carlo), each figure for both sides, and the
+    table lines; an unknown commit is refused naming it.  (About 2 min: the export compiles its
+    kernels cold.)"""
+    from afismc.apps.bench import _against_lines, bench_against, ramp_run_in
+    from afismc.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="not-a-commit"):
+        bench_against("not-a-commit", 8, quick=True, log=lambda *a: None)
+    with pytest.raises(RuntimeError, match="ramp"):
+        ramp_run_in(tmp_path, 1, warm_up=False)             # a tree without experiments/ramp.toml
+    a = bench_against("HEAD", 8, quick=True, log=lambda *a: None)
+    for key in ("step", "montecarlo", "ramp_run_s"):
+        assert len(a[key]["old"]) == len(a[key]["new"]) >= 1, key
+    assert a["ramp_run_s_old"] > 0 and a["ramp_run_s_new"] > 0
+    lines = "\n".join(_against_lines(a))
+    assert "warm `afismc run experiments/ramp.toml`" in lines and "Monte Carlo wall time" in lines
+
+
+@pytest.mark.slow
 def test_bench_quick_writes_the_contract(tmp_path):
     """The benchmark's own plumbing (sizes too small to measure anything); 45 s, so in the long
     suite that .ci/run runs after make test."""

@@ -367,6 +367,21 @@ def bench_step_in(tree: Path, duration_s: float, repeats: int) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def ramp_run_in(tree: Path, repeats: int, warm_up: bool = True) -> float:
+    """Wall seconds of ``afismc run experiments/ramp.toml`` (every output) from source tree
+    ``tree``, median of ``repeats`` fresh processes, after one that warms its kernel cache."""
+    cmd = [sys.executable, "-m", _module(tree, "cli"), "run", str(tree / "experiments" / "ramp.toml"), "--out"]
+    walls = []
+    for k in range(repeats + (1 if warm_up else 0)):
+        with tempfile.TemporaryDirectory(prefix="afismc-ramp-") as out:
+            t0 = time.perf_counter()
+            proc = subprocess.run(cmd + [out], cwd=tree, env=_env(tree), capture_output=True, text=True)
+            walls.append(time.perf_counter() - t0)
+        if proc.returncode != 0:
+            raise RuntimeError(f"afismc run ramp in {tree} failed:\n{proc.stderr[-3000:]}")
+    return float(np.median(walls[1:] if warm_up else walls))
+
+
 def bench_against(commit: str, mc_runs: int, quick: bool, log=print) -> dict:
     """The step and Monte Carlo figures of an older commit beside this tree's, alternately in fresh
     processes on this machine in this run (old, new, old, new), so that drift hits both alike."""
@@ -380,7 +395,8 @@ def bench_against(commit: str, mc_runs: int, quick: bool, log=print) -> dict:
                           "(git log --oneline)")
     sha = found.stdout.strip()
     duration, repeats, runs = (0.5, 1, 8) if quick else (10.0, 5, mc_runs)
-    out: dict = {"commit": sha, "step": {"old": [], "new": []}, "montecarlo": {"old": [], "new": []}}
+    out: dict = {"commit": sha, "step": {"old": [], "new": []}, "montecarlo": {"old": [], "new": []},
+                 "ramp_run_s": {"old": [], "new": []}}
     with tempfile.TemporaryDirectory(prefix="afismc-bench-") as tmp:
         old = Path(tmp) / "old"
         old.mkdir()
@@ -391,6 +407,10 @@ def bench_against(commit: str, mc_runs: int, quick: bool, log=print) -> dict:
             for side, tree in (("old", old), ("new", ROOT)):
                 log(f"against {sha[:10]}: step, {side} ({rnd + 1}/2) ...")
                 out["step"][side].append(bench_step_in(tree, duration, repeats))
+        for rnd in range(2):                  # (the step's run warmed each tree's kernel cache)
+            for side, tree in (("old", old), ("new", ROOT)):
+                log(f"against {sha[:10]}: a warm afismc run ramp, {side} ({rnd + 1}/2) ...")
+                out["ramp_run_s"][side].append(ramp_run_in(tree, 1 if quick else 3, warm_up=not quick))
         for rnd in range(2):
             for side, tree in (("old", old), ("new", ROOT)):
                 log(f"against {sha[:10]}: montecarlo {runs} runs, {side} ({rnd + 1}/2) ...")
@@ -410,6 +430,8 @@ def bench_against(commit: str, mc_runs: int, quick: bool, log=print) -> dict:
     out["step_us_new"] = med(out["step"]["new"], "closed_loop_us")
     out["step_us_new_over_old"] = out["step_us_new"] / out["step_us_old"]
     out["montecarlo_new_over_old"] = out["montecarlo_wall_s_new"] / out["montecarlo_wall_s_old"]
+    out["ramp_run_s_old"] = float(np.median(out["ramp_run_s"]["old"]))
+    out["ramp_run_s_new"] = float(np.median(out["ramp_run_s"]["new"]))
     return out
 
 
@@ -718,6 +740,9 @@ def _against_lines(a: dict | None) -> list[str]:
                f"{a['step_us_new_over_old']:.3f} |"] if "step_us_old" in a else []),
             f"| Monte Carlo wall time (s) | {a['montecarlo_wall_s_old']:.1f} | {a['montecarlo_wall_s_new']:.1f} | "
             f"{a['montecarlo_new_over_old']:.3f} |",
+            *([f"| warm `afismc run experiments/ramp.toml` (s, wall) | {a['ramp_run_s_old']:.2f} | "
+               f"{a['ramp_run_s_new']:.2f} | {a['ramp_run_s_new'] / a['ramp_run_s_old']:.3f} |"]
+              if "ramp_run_s_old" in a else []),
             f"| Monte Carlo peak memory (MB) | {a['montecarlo_peak_mb_old']:.0f} | {a['montecarlo_peak_mb_new']:.0f} | "
             f"{a['montecarlo_peak_mb_new'] / a['montecarlo_peak_mb_old']:.3f} |"]
 
