@@ -309,7 +309,6 @@ def save_png(fig, path: Path, dpi: int) -> Path:
     return Path(path)
 
 
-
 class CaseFigureSink:
     """A case's figure (:func:`case_figure`) as a log sink: handed to a :class:`Drawer` when the run
     ends, closed before the logs' sinks so that a drawing process draws it while this one writes

@@ -372,7 +372,7 @@ def ramp_run_in(tree: Path, repeats: int, warm_up: bool = True) -> float:
     ``tree``, median of ``repeats`` fresh processes, after one that warms its kernel cache."""
     cmd = [sys.executable, "-m", _module(tree, "cli"), "run", str(tree / "experiments" / "ramp.toml"), "--out"]
     walls = []
-    for k in range(repeats + (1 if warm_up else 0)):
+    for _ in range(repeats + (1 if warm_up else 0)):
         with tempfile.TemporaryDirectory(prefix="afismc-ramp-") as out:
             t0 = time.perf_counter()
             proc = subprocess.run(cmd + [out], cwd=tree, env=_env(tree), capture_output=True, text=True)

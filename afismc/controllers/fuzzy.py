@@ -516,8 +516,7 @@ def _fit(system: FuzzySystem) -> np.ndarray:
     n_in, n_out = len(system.input_sets[0]), len(system.output_sets[0])
     per_interval = (u_out.n_points - 1) // (n_out - 1)      # the output's samples between two peaks
     n_pieces = (n_in - 1) * per_interval
-    width = (u_in.hi - u_in.lo) / n_pieces
-    starts = u_in.lo + width * np.arange(n_pieces)
+    width, starts = _piece_starts(u_in, n_pieces)
     x = starts[:, None] + width * _NODES[None, :]            # (P, nodes)
     area, moment = _area_moment(system._out_x[0], system._out_abc[0], system.cuts(x)[0])
     vm = np.vander(_NODES, 4, increasing=True)
@@ -528,6 +527,12 @@ def _fit(system: FuzzySystem) -> np.ndarray:
     return table
 
 
+def _piece_starts(u_in: Universe, n_pieces: int) -> tuple[float, np.ndarray]:
+    """The pieces' common width and their lower ends on the input universe (a uniform grid)."""
+    width = (u_in.hi - u_in.lo) / n_pieces
+    return width, u_in.lo + width * np.arange(n_pieces)
+
+
 def _reproduces(system: FuzzySystem, table: np.ndarray) -> bool:
     """Whether ``table`` gives the compiled kernel's output within :data:`PIECEWISE_TOLERANCE` at
     random inputs, each piece's ends and middle, the universe's edges and beyond them."""
@@ -535,8 +540,7 @@ def _reproduces(system: FuzzySystem, table: np.ndarray) -> bool:
     n_pieces = int(table[0, 2])
     if table.shape[0] != 1 + n_pieces or table[0, 0] != u_in.lo or table[0, 1] != u_in.hi:
         return False
-    width = (u_in.hi - u_in.lo) / n_pieces
-    starts = u_in.lo + width * np.arange(n_pieces)
+    width, starts = _piece_starts(u_in, n_pieces)
     span = u_in.hi - u_in.lo
     rng = np.random.default_rng(0)
     probe = np.concatenate([rng.uniform(u_in.lo - 0.1 * span, u_in.hi + 0.1 * span, 4000),

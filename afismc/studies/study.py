@@ -139,13 +139,18 @@ def _floats(column) -> np.ndarray:
     return np.asarray(column.to_numpy(zero_copy_only=False), dtype=float)
 
 
+def _ok_and_cell(table) -> tuple[np.ndarray, np.ndarray]:
+    """Each run's ok flag and cell index, as numpy arrays (Arrow's own conversion)."""
+    return (np.asarray(table.column("ok").to_numpy(zero_copy_only=False), dtype=bool),
+            np.asarray(table.column("cell").to_numpy(zero_copy_only=False)))
+
+
 def summarize(plan: StudyPlan, table, timing: dict, description: str = "") -> dict:
     """summary.json of a study from its table (at least :func:`summary_columns`): per cell (and,
     for a Monte Carlo, overall) the percentiles of every metric, the runs (up to
     SUMMARY_RUNS_MAX), config and timing.  The metrics are read column by column into numpy
     (memory: 8 bytes a run and metric), not row by row into Python."""
-    ok = np.asarray(table.column("ok").to_numpy(zero_copy_only=False), dtype=bool)
-    cell = np.asarray(table.column("cell").to_numpy(zero_copy_only=False))
+    ok, cell = _ok_and_cell(table)
     metric = {k: _floats(table.column(k)) for k in RUN_METRICS}
     n = len(ok)
     saturated = np.nan_to_num(metric["saturation_fraction"]) > SATURATED_FRACTION
@@ -185,8 +190,7 @@ def _histogram(summary: dict, table, path: Path) -> Path:
     cell (a sweep of 2 to 12 cells), on log bins when the values span more than a decade."""
     from afismc.plots import subplots
 
-    ok = np.asarray(table.column("ok").to_numpy(zero_copy_only=False), dtype=bool)
-    cell = np.asarray(table.column("cell").to_numpy(zero_copy_only=False))
+    ok, cell = _ok_and_cell(table)
     cells = summary["cells"]
     per_cell = 1 < len(cells) <= 12
     fig, axes = subplots(1, 2, figsize=(11, 4.2))
