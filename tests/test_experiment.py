@@ -185,3 +185,23 @@ def test_the_plain_progress_rate_is_the_current_cases_recent_one(monkeypatch, ca
     assert "[1/2] slow: 10000/10000 ticks (100 %), 100 ticks/s" in lines[9]
     assert "[2/2] fast: 5000/10000 ticks (50 %), 1e+03 ticks/s, 5 s left" in lines[15], lines[15]
     assert ", 500 ticks/s" in lines[-1], lines[-1]
+
+
+@pytest.mark.quick
+def test_the_closing_line_names_only_the_files_written(tmp_path):
+    """``afismc run`` says which per-case files it wrote: no plots with --no-plots, no logs with
+    --no-logs (it said "data/plots" whatever the flags)."""
+    from click.testing import CliRunner
+
+    from afismc.apps.cli import main
+
+    exp = tmp_path / "short.toml"
+    exp.write_text('description = "d"\n[defaults]\nduration_s = 0.05\n[[cases]]\nname = "a"\ncontroller = "ismc"\n')
+    said = {}
+    for flags in (("--no-plots", "--no-logs"), ("--no-plots",)):
+        r = CliRunner().invoke(main, ["run", str(exp), "--out", str(tmp_path / "runs"), *flags])
+        assert r.exit_code == 0, r.output
+        said[flags] = " ".join(r.output.split())
+    assert "per-case data in" in said[("--no-plots", "--no-logs")]
+    assert "per-case data/.mcap/.rrd in" in said[("--no-plots",)]
+    assert not list((tmp_path / "runs" / "short").glob("*.png"))

@@ -149,7 +149,7 @@ def run(experiment_file: Path, out_root: Path, no_plots: bool, no_logs: bool, fr
                 raise
     console.print(results_table(f"{exp.name}: {exp.description}", summary))
     out = Path(out_root) / exp.name
-    what = "data/plots" + ("" if no_logs else "/.mcap/.rrd")
+    what = "data" + ("" if no_plots else "/plots") + ("" if no_logs else "/.mcap/.rrd")
     console.print(escape(f"wrote {out / 'summary.json'} and per-case {what} in {out}/"))
     if not no_logs:
         console.print(escape(f"look at it: afismc view {out}"))
