@@ -208,3 +208,104 @@ def test_fis1_pieces_are_kept_in_the_cache_folder_and_a_bad_file_there_is_fitted
     other = fuzzy.fis1(fuzzy.Universe(-0.7, 0.7, 241))
     fuzzy.piecewise_table(other)
     assert len(list(tmp_path.glob("fis-pieces-*.npy"))) == 2                # another system, another file
+
+
+def _diagonals(u0: fuzzy.Universe, u1: fuzzy.Universe, n0: int, n1: int, g: int) -> tuple[np.ndarray, np.ndarray]:
+    """Points on both diagonals of every input cell (n0 x n1 cells, their memberships a = b and
+    a = 1 - b, where FIS-2's pieces are halved), at every piece boundary along them from both sides
+    and between them."""
+    t = np.arange(g + 1) / g
+    t = np.concatenate([t, np.nextafter(t, -np.inf), np.nextafter(t, np.inf), t[:-1] + 0.5 / g])
+    c0, c1, tt = np.meshgrid(np.arange(n0), np.arange(n1), t, indexing="ij")
+    w0, w1 = (u0.hi - u0.lo) / n0, (u1.hi - u1.lo) / n1
+    x0 = np.concatenate([u0.lo + (c0 + tt) * w0] * 2).ravel()
+    x1 = np.concatenate([u1.lo + (c1 + tt) * w1, u1.lo + (c1 + 1.0 - tt) * w1]).ravel()
+    return x0, x1
+
+
+@pytest.mark.parametrize("universes", [
+    (fuzzy.Universe(),) * 4,                                                   # Tables 3.4/3.5 as AFISMC runs them
+    (fuzzy.Universe(-2.0, 3.0, 61), fuzzy.Universe(-1.0, 0.5, 81), fuzzy.Universe(0.0, 1.0, 41),
+     fuzzy.Universe(-1.0, 1.0, 81)),                                           # lopsided; outputs on two grids
+    (fuzzy.Universe(-1.0, 1.0, 21), fuzzy.Universe(-0.5, 0.5, 41), fuzzy.Universe(-1.0, 1.0, 13),
+     fuzzy.Universe(-1.0, 1.0, 13))])                                          # an odd grid (3), made even
+def test_fis2_pieces_are_the_kernel_at_random_and_adversarial_inputs(universes):
+    """FIS-2's piecewise rational form (what AFISMC and the fuzzy PIDs evaluate) against the
+    compiled kernel (FuzzySystem.exact) within 1e-13 of each output's half-width: random pairs of
+    inputs (a tenth beyond the edges), the lattice of every piece's corners, points on both
+    diagonals of every input cell (the lines a = b and a + b = 1 that halve the pieces), every
+    boundary from both sides, the edges and far beyond; NaN inputs give the kernel's output."""
+    u0, u1, uk, ui = universes
+    system = fuzzy.fis2(*universes)
+    pieces = system.pieces
+    assert pieces is not None and not pieces.flags.writeable
+    g = int(pieces[0, 6])
+    steps = [(u.n_points - 1) // 4 for u in (uk, ui)]
+    assert g % 2 == 0 and all(g % s == 0 for s in steps) and g <= 2 * int(np.lcm.reduce(steps))
+    p0, p1 = 4 * g, 4 * g
+    rng = np.random.default_rng(13)
+    a0, a1 = _adversarial(u0, p0, rng), _adversarial(u1, p1, rng)
+    x0 = [a0, rng.permutation(a0)]
+    x1 = [rng.choice(a1, a0.size), rng.choice(a1, a0.size)]
+    l0, l1 = np.meshgrid(u0.lo + (u0.hi - u0.lo) * np.arange(p0 + 1) / p0,
+                         u1.lo + (u1.hi - u1.lo) * np.arange(p1 + 1) / p1, indexing="ij")
+    d0, d1 = _diagonals(u0, u1, 4, 4, g)
+    x0 = np.concatenate(x0 + [l0.ravel(), d0])
+    x1 = np.concatenate(x1 + [l1.ravel(), d1])
+    got, want = np.stack(system(x0, x1), -1), np.stack(system.exact(x0, x1), -1)
+    half = np.array([0.5 * (uk.hi - uk.lo), 0.5 * (ui.hi - ui.lo)])
+    assert np.all(np.abs(got - want) <= fuzzy.PIECEWISE_TOLERANCE * half)
+    assert np.mean((x0 < u0.lo) | (x0 > u0.hi)) > 0.05 and np.mean((x1 < u1.lo) | (x1 > u1.hi)) > 0.05
+    nan = np.array([np.nan, 0.0, np.nan]), np.array([0.0, np.nan, np.nan])
+    assert np.array_equal(np.stack(system(*nan)), np.stack(system.exact(*nan)))
+
+
+def test_fis2_pieces_are_refused_where_they_miss_the_kernel_and_the_laws_keep_the_kernel(monkeypatch):
+    """A table that misses the kernel by more than the tolerance is not used: the system, AFISMC's
+    parameters and a fuzzy PID's schedule carry no pieces (the kernel runs); else they carry them."""
+    from types import SimpleNamespace
+
+    from afismc.controllers import ismc, schedule
+
+    u = fuzzy.Universe(-0.3, 0.3, 121)
+    ctx = SimpleNamespace(n_joints=2, dt_s=1e-3)
+    monkeypatch.setattr(fuzzy, "PIECEWISE_TOLERANCE", -1.0)
+    system = fuzzy.fis2(u, u, u, u)
+    assert system.pieces is None and fuzzy.piecewise_table2(system) is None
+    x = np.linspace(-0.4, 0.4, 101)
+    assert np.array_equal(np.stack(system(x, x[::-1])), np.stack(system.exact(x, x[::-1])))
+    p = ismc.ismc_params(ismc.ISMCConfig(), ctx, fis2=system, e_scale_rad=(0.1,), de_scale_rad_s=(1.0,))
+    assert p.fis2_pieces is fuzzy.NO_PIECES2
+    assert schedule.fis2_schedule(schedule.ScheduleConfig(universe=u), ctx).fis2_pieces is fuzzy.NO_PIECES2
+    monkeypatch.undo()
+    fuzzy._pieces2_of.cache_clear()
+    system = fuzzy.fis2(u, u, u, u)
+    p = ismc.ismc_params(ismc.ISMCConfig(), ctx, fis2=system, e_scale_rad=(0.1,), de_scale_rad_s=(1.0,))
+    assert p.fis2_pieces is system.pieces and p.fis2_pieces.shape[0] > 1
+    assert schedule.fis2_schedule(schedule.ScheduleConfig(universe=u), ctx).fis2_pieces.shape[0] > 1
+
+
+def test_fis2_pieces_are_kept_in_the_cache_folder_and_a_bad_file_there_is_fitted_again(monkeypatch, tmp_path):
+    """FIS-2's table is read back from the cache folder bit for bit (checked at a point of every
+    piece, cheaper than a new fit's check); a file whose coefficients were edited (in a square's
+    row or in a diagonal's second half) or that is no table is fitted again and replaced."""
+    monkeypatch.setattr(fuzzy, "cache_root", lambda: tmp_path)
+    u = fuzzy.Universe(-0.7, 0.7, 41)
+    system = fuzzy.fis2(u, u, u, u)
+    fitted = fuzzy.piecewise_table2(system)
+    files = list(tmp_path.glob("fis-pieces-*.npy"))
+    assert fitted is not None and len(files) == 1 and np.array_equal(np.load(files[0]), fitted)
+    calls = []
+    real_fit = fuzzy._fit2
+    monkeypatch.setattr(fuzzy, "_fit2", lambda s, g: calls.append(1) or real_fit(s, g))
+    assert np.array_equal(fuzzy.piecewise_table2(system), fitted) and calls == []
+    scale = np.abs(fitted[1:]).max(axis=0)
+    for row, column in ((7, 0), (fitted.shape[0] - 1, 10), (fitted.shape[0] - 3, 16 + 3)):
+        bad = fitted.copy()
+        bad[row, column] += 1e-6 * scale[column]
+        np.save(files[0], bad)
+        n = len(calls)
+        assert np.array_equal(fuzzy.piecewise_table2(system), fitted) and len(calls) == n + 1, (row, column)
+        assert np.array_equal(np.load(files[0]), fitted)
+    files[0].write_bytes(b"not a table")
+    assert np.array_equal(fuzzy.piecewise_table2(system), fitted) and len(calls) == 4

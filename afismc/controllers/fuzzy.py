@@ -39,6 +39,15 @@ reference`'s), then checked against the compiled kernel, which stays the oracle
 (:meth:`FuzzySystem.exact`): a system whose pieces do not reproduce it within
 :data:`PIECEWISE_TOLERANCE` keeps the kernel.  One evaluation is a clip, a floor and two Horner
 polynomials (measured through the vectorised call: 9.4 against 154 ns an input, 16x).
+
+FIS-2 (two inputs) is piecewise rational the same way on a finer partition
+(:func:`piecewise_table2`): within an input cell the four rules' activations switch on the cell's
+diagonals and middle lines, and the aggregate's kinks cross the outputs' samples on a grid, so the
+cell is cut into squares (60 x 60 for Tables 3.4/3.5), those on its diagonals halved, and on each
+piece the area is a quadratic and the moment a cubic in the square's coordinates.  The table
+(59,520 pieces, 15 MB) is fitted from the kernel's exact areas and moments (0.5 s) and cached like
+FIS-1's; AFISMC and the fuzzy PIDs evaluate it (:func:`eval_fis`): 37 against 192 ns an input along
+a trajectory (5x), 1.1e-14 of the half-width from the kernel at most.
 """
 
 from __future__ import annotations
@@ -232,20 +241,26 @@ class FuzzySystem:
         x0 = np.ascontiguousarray(arrays[0]).reshape(-1)
         x1 = np.ascontiguousarray(arrays[-1]).reshape(-1)
         out = np.empty((x0.size, len(self.output_sets)))
-        if piecewise:
+        if piecewise and self.n_inputs == 1:
             _piecewise_kernel(x0, self.pieces, out)
+        elif piecewise:
+            _fis_pieces_kernel(x0, x1, self._k_f, self._k_i, self.pieces, out)
         else:
             self.evaluate_into(x0, x1, out)
         return tuple(out[:, o].reshape(shape) for o in range(out.shape[1]))
 
     @functools.cached_property
     def pieces(self) -> np.ndarray | None:
-        """The piecewise rational form of a one-input, one-output system (:func:`piecewise_table`),
-        or None where it does not hold (then the kernel is used); built once per system."""
-        if self.n_inputs != 1 or len(self.output_sets) != 1:
-            return None
-        return _pieces_of(self.input_universes[0], self.input_sets[0], self.output_universes[0],
-                          self.output_sets[0], self.rules)
+        """The piecewise rational form of a one-input, one-output system (:func:`piecewise_table`)
+        or of a two-input one (:func:`piecewise_table2`), or None where it does not hold (then
+        the kernel is used); built once per system."""
+        if self.n_inputs == 1 and len(self.output_sets) == 1:
+            return _pieces_of(self.input_universes[0], self.input_sets[0], self.output_universes[0],
+                              self.output_sets[0], self.rules)
+        if self.n_inputs == 2:
+            return _pieces2_of(self.input_universes, self.input_sets, self.output_universes, self.output_sets,
+                               self.rules)
+        return None
 
     @property
     def tables(self) -> tuple[np.ndarray, np.ndarray]:
@@ -327,6 +342,15 @@ def _f(u, ci, cj):
 @numba.njit(cache=True, nogil=True)
 def _centroid_fast(cut, n_sets, lo, hi, step, q):
     """Centroid of the clipped, max-aggregated triangles (cut (n_sets,)), as scikit-fuzzy has it."""
+    area, moment = _area_moment_fast(cut, n_sets, lo, hi, step, q)
+    if area < 2.220446049250313e-16:
+        area = 2.220446049250313e-16
+    return moment / area
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _area_moment_fast(cut, n_sets, lo, hi, step, q):
+    """Area and first moment of the interpolant :func:`_centroid_fast` divides (no floor on the area)."""
     w = (hi - lo) / (n_sets - 1)                     # distance between neighbouring peaks
     area = 0.0
     moment = 0.0
@@ -414,9 +438,7 @@ def _centroid_fast(cut, n_sets, lo, hi, step, q):
         p_i = lo + i * w
         area += w * a_u
         moment += w * (p_i * a_u + w * m_u)
-    if area < 2.220446049250313e-16:
-        area = 2.220446049250313e-16
-    return moment / area
+    return area, moment
 
 
 _MAX_SETS = 16
@@ -424,7 +446,16 @@ _MAX_SETS = 16
 
 @numba.njit(cache=True, nogil=True)
 def eval_one(x0, x1, kf, ki, mu0, mu1, cut, q, out, row):
-    """One evaluation (inputs x0, x1; x1 = x0 for one input) into out[row, :n_outputs].
+    """One evaluation (inputs x0, x1; x1 = x0 for one input) into out[row, :n_outputs]."""
+    _cuts(x0, x1, kf, ki, mu0, mu1, cut)
+    for o in range(kf.shape[0] - 2):
+        out[row, o] = _centroid_fast(cut[o], int(kf[2 + o, 2]), kf[2 + o, 0], kf[2 + o, 1],
+                                     kf[2 + o, 3], q)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _cuts(x0, x1, kf, ki, mu0, mu1, cut):
+    """Every output set's cut (activation) at inputs (x0, x1), into cut (n_outputs, sets).
 
     Only the rules of the (at most four) antecedent pairs the inputs fire are visited, through the
     index of the integer table; every other rule's activation is 0 and changes no cut."""
@@ -446,9 +477,6 @@ def eval_one(x0, x1, kf, ki, mu0, mu1, cut, q, out, row):
                         c = ki[r, 2 + o]
                         if act > cut[o, c]:
                             cut[o, c] = act
-    for o in range(n_out):
-        out[row, o] = _centroid_fast(cut[o], int(kf[2 + o, 2]), kf[2 + o, 0], kf[2 + o, 1],
-                                     kf[2 + o, 3], q)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -495,7 +523,7 @@ def piecewise_table(system: FuzzySystem) -> np.ndarray | None:
     the system and this module's source; a table read from there is checked like a new one, and
     fitted again if it misses."""
     cached = _cache_file(system)
-    table = _read_table(cached)
+    table = _read_table(cached, 7)
     if table is not None and _reproduces(system, table):
         table.setflags(write=False)
         return table
@@ -558,12 +586,12 @@ def _cache_file(system: FuzzySystem) -> Path:
     return cache_root() / f"fis-pieces-{hashlib.sha256(what.encode()).hexdigest()[:24]}.npy"
 
 
-def _read_table(path: Path) -> np.ndarray | None:
+def _read_table(path: Path, columns: int) -> np.ndarray | None:
     try:
         table = np.load(path, allow_pickle=False)
     except (OSError, ValueError):
         return None
-    ok = isinstance(table, np.ndarray) and table.dtype == np.float64 and table.ndim == 2 and table.shape[1] == 7
+    ok = isinstance(table, np.ndarray) and table.dtype == np.float64 and table.ndim == 2 and table.shape[1] == columns
     return table if ok and table.shape[0] > 1 else None
 
 
@@ -593,6 +621,256 @@ def eval_piecewise(x, table):
 def _piecewise_kernel(x, table, out):
     for n in range(x.shape[0]):
         out[n, 0] = eval_piecewise(x[n], table)
+
+
+# --- the piecewise rational form of a two-input system -------------------------------------------
+
+#: coefficients per output and piece of a two-input system's table: the moment's cubic in (s, t)
+#: (1, s, s^2, s^3, t, st, s^2 t, t^2, s t^2, t^3), then the area's quadratic (1, s, s^2, t, st, t^2)
+_COEFFS2 = 16
+
+
+def _monomials(s: np.ndarray, t: np.ndarray, degree: int) -> np.ndarray:
+    """(..., k) the monomials s^i t^j, i + j <= degree, in :data:`_COEFFS2`'s order (by t's power)."""
+    return np.stack([s ** i * t ** j for j in range(degree + 1) for i in range(degree + 1 - j)], axis=-1)
+
+
+def _triangle_nodes(vertices) -> np.ndarray:
+    """(15, 2) the interior points of the degree-7 barycentric lattice of a triangle in (s, t)."""
+    v = np.asarray(vertices, dtype=float)
+    lam = np.array([(i, j, 7 - i - j) for i in range(1, 7) for j in range(1, 7 - i)], dtype=float) / 7.0
+    return lam @ v
+
+
+#: fitting nodes in (s, t) of the five kinds of piece: the whole square, the two halves of a square
+#: the main diagonal cuts (s <= t, s > t) and the two its anti-diagonal cuts (s + t <= 1, s + t > 1)
+_NODES2 = (np.stack(np.meshgrid(_NODES[::2], _NODES[::2], indexing="ij"), axis=-1).reshape(-1, 2),
+           _triangle_nodes([(0, 0), (0, 1), (1, 1)]), _triangle_nodes([(0, 0), (1, 0), (1, 1)]),
+           _triangle_nodes([(0, 0), (1, 0), (0, 1)]), _triangle_nodes([(1, 0), (0, 1), (1, 1)]))
+
+
+def _grid_per_cell(system: FuzzySystem) -> int | None:
+    """Pieces per input interval and axis of a two-input system: where the aggregate's kinks cross
+    the outputs' samples (the common multiple of their samples between peaks), made even so that the
+    interval's middle is a piece boundary; None above 240 (the table would outgrow its use)."""
+    steps = [(u.n_points - 1) // (len(sets) - 1) for u, sets in zip(system.output_universes, system.output_sets)]
+    g = int(np.lcm.reduce(steps))
+    g *= 1 + g % 2
+    return g if g <= 240 else None
+
+
+@functools.lru_cache(maxsize=16)
+def _pieces2_of(u_in: tuple, sets_in: tuple, u_out: tuple, sets_out: tuple, rules: tuple) -> np.ndarray | None:
+    return piecewise_table2(FuzzySystem(u_in, sets_in, u_out, sets_out, rules))
+
+
+def piecewise_table2(system: FuzzySystem) -> np.ndarray | None:
+    """A two-input ``system``'s outputs as a cubic over a quadratic in the input's position on each
+    piece (see the module docstring), or None if that form does not reproduce the compiled kernel
+    within :data:`PIECEWISE_TOLERANCE` (or its grid would be too fine).
+
+    Between neighbouring peaks of the two inputs (an input cell, with memberships 1 - a, a and
+    1 - b, b) every rule's activation is one of a, 1 - a, b, 1 - b, and which one changes only on
+    the lines a = b, a + b = 1, a = 1/2 and b = 1/2; the aggregate's kinks cross the outputs'
+    samples on the lines a, b = k / G.  So the cell is cut into G x G squares, those on the two
+    diagonals halved, and on each piece every output's area is a quadratic and its first moment a
+    cubic in the square's own coordinates (s, t) in [0, 1]^2, fitted from the compiled kernel's
+    exact area and moment at the piece's nodes (:data:`_NODES2`).
+
+    Returns a table (1 + P0 P1 + C 2G, n_outputs 16): row 0 (lo0, hi0, P0, lo1, hi1, P1, G, C),
+    P the pieces along an input, C the input cells; row 1 + k0 P1 + k1 square (k0, k1)'s
+    coefficients (:data:`_COEFFS2` per output), its part s <= t or s + t <= 1 where a diagonal
+    halves it; the other halves after them, 2G a cell (the main diagonal's, then the other's).
+    Kept in the cache folder like :func:`piecewise_table`'s."""
+    cached = _cache_file(system)
+    table = _read_table(cached, _COEFFS2 * len(system.output_sets))
+    if table is not None and _reproduces2(system, table, thorough=False):
+        table.setflags(write=False)
+        return table
+    g = _grid_per_cell(system)
+    if g is None:
+        return None
+    table = _fit2(system, g)
+    if not _reproduces2(system, table):
+        return None
+    try:
+        with atomic(cached) as tmp, open(tmp, "wb") as f:
+            np.save(f, table, allow_pickle=False)
+    except OutputError:
+        pass
+    table.setflags(write=False)
+    return table
+
+
+def _fit2(system: FuzzySystem, g: int) -> np.ndarray:
+    (u0, u1), n_out = system.input_universes, len(system.output_sets)
+    c0, c1 = len(system.input_sets[0]) - 1, len(system.input_sets[1]) - 1
+    p0, p1 = c0 * g, c1 * g
+    k0, k1 = (k.reshape(-1) for k in np.meshgrid(np.arange(p0), np.arange(p1), indexing="ij"))
+    kx, ky = k0 % g, k1 % g
+    kind = np.where(kx == ky, 1, np.where(kx + ky == g - 1, 3, 0))             # the first part's kind
+    table = np.zeros((1 + p0 * p1 + c0 * c1 * 2 * g, n_out * _COEFFS2))
+    table[0, :8] = u0.lo, u0.hi, p0, u1.lo, u1.hi, p1, g, c0 * c1
+    split = np.flatnonzero(kind > 0)
+    cell = (k0[split] // g) * c1 + k1[split] // g
+    second = 1 + p0 * p1 + cell * 2 * g + np.where(kind[split] == 1, kx[split], g + kx[split])
+    jobs = [(kind, np.arange(k0.size), 1 + np.arange(k0.size)),           # (node kinds, squares, rows)
+            (kind[split] + 1, split, second)]
+    kf, ki = system.tables
+    for kinds, squares, rows in jobs:
+        for kd in np.unique(kinds):
+            sel = kinds == kd
+            sq, rw, nodes = squares[sel], rows[sel], _NODES2[kd]
+            x0 = u0.lo + (k0[sq, None] + nodes[None, :, 0]) * ((u0.hi - u0.lo) / p0)
+            x1 = u1.lo + (k1[sq, None] + nodes[None, :, 1]) * ((u1.hi - u1.lo) / p1)
+            am = np.empty((x0.size, n_out, 2))
+            _area_moment_kernel(x0.reshape(-1), x1.reshape(-1), kf, ki, am)
+            am = am.reshape(sq.size, nodes.shape[0], n_out, 2)
+            pm = np.linalg.pinv(_monomials(nodes[:, 0] - 0.5, nodes[:, 1] - 0.5, 3))  # (10, nodes)
+            pa = np.linalg.pinv(_monomials(nodes[:, 0] - 0.5, nodes[:, 1] - 0.5, 2))  # (6, nodes)
+            for o in range(n_out):
+                table[rw, o * _COEFFS2:o * _COEFFS2 + 10] = am[:, :, o, 1] @ pm.T
+                table[rw, o * _COEFFS2 + 10:(o + 1) * _COEFFS2] = am[:, :, o, 0] @ pa.T
+    return table
+
+
+def _reproduces2(system: FuzzySystem, table: np.ndarray, thorough: bool = True) -> bool:
+    """Whether a two-input ``table`` gives the compiled kernel's outputs within
+    :data:`PIECEWISE_TOLERANCE` at a random point of every piece, random inputs and the universe's
+    edges and beyond them; ``thorough`` (a new fit) also at every piece's corners, the middles of
+    its edges and points on both sides of its boundaries (0.19 s against 0.02 s)."""
+    (u0, u1), n_out = system.input_universes, len(system.output_sets)
+    c0, c1 = len(system.input_sets[0]) - 1, len(system.input_sets[1]) - 1
+    g = int(table[0, 6])
+    p0, p1 = c0 * g, c1 * g
+    if (g < 2 or table.shape != (1 + p0 * p1 + c0 * c1 * 2 * g, n_out * _COEFFS2)
+            or tuple(table[0, :8]) != (u0.lo, u0.hi, p0, u1.lo, u1.hi, p1, g, c0 * c1)):
+        return False
+    rng = np.random.default_rng(0)
+    k0, k1 = (k.reshape(-1) for k in np.meshgrid(np.arange(p0), np.arange(p1), indexing="ij"))
+    st = rng.uniform(0.0, 1.0, (k0.size, 2))
+    lo_, hi_ = st.min(axis=1), st.max(axis=1)
+    on_main = k0 % g == k1 % g
+    on_anti = (k0 % g + k1 % g == g - 1) & ~on_main
+    flip = st.sum(axis=1) > 1.0
+    # a point in each square's first part (s <= t on the main diagonal, s + t <= 1 on the other) ...
+    first = np.where(on_main[:, None], np.stack([lo_, hi_], axis=1),
+                     np.where((on_anti & flip)[:, None], 1.0 - st, st))
+    # ... and in the second part of each square a diagonal halves
+    second = np.where(on_main[:, None], np.stack([hi_, lo_], axis=1), np.where(flip[:, None], st, 1.0 - st))
+    split = on_main | on_anti
+    a0 = np.concatenate([(k0 + first[:, 0]) / p0, (k0[split] + second[split, 0]) / p0])
+    a1 = np.concatenate([(k1 + first[:, 1]) / p1, (k1[split] + second[split, 1]) / p1])
+    edges = np.array([-0.5, -1e-9, 0.0, 1.0, 1.0 + 1e-9, 2.0])
+    e0, e1 = np.meshgrid(np.concatenate([edges, rng.uniform(-0.1, 1.1, 10)]),
+                         np.concatenate([edges, rng.uniform(-0.1, 1.1, 10)]), indexing="ij")
+    rand = rng.uniform(-0.1, 1.1, (2, 4000))
+    xs0, xs1 = [a0, e0.reshape(-1), rand[0]], [a1, e1.reshape(-1), rand[1]]
+    if thorough:
+        r0, r1 = np.arange(p0 + 1) / p0, np.arange(p1 + 1) / p1
+        g0, g1 = np.meshgrid(np.concatenate([r0, r0[:-1] + 0.5 / p0, np.nextafter(r0, -np.inf)]),
+                             np.concatenate([r1, r1[:-1] + 0.5 / p1, np.nextafter(r1, np.inf)]), indexing="ij")
+        rand = rng.uniform(-0.1, 1.1, (2, 20000))
+        xs0 += [g0.reshape(-1), rand[0]]
+        xs1 += [g1.reshape(-1), rand[1]]
+    x0 = u0.lo + np.concatenate(xs0) * (u0.hi - u0.lo)
+    x1 = u1.lo + np.concatenate(xs1) * (u1.hi - u1.lo)
+    got, want = np.empty((x0.size, n_out)), np.empty((x0.size, n_out))
+    _piecewise2_kernel(x0, x1, table, got)
+    system.evaluate_into(x0, x1, want)
+    half = np.array([0.5 * (u.hi - u.lo) for u in system.output_universes])
+    return bool(np.all(np.abs(got - want) <= PIECEWISE_TOLERANCE * half))
+
+
+@numba.njit(cache=True, nogil=True)
+def _area_moment_kernel(x0, x1, kf, ki, out):
+    """Every output's area and first moment (out (N, n_outputs, 2)) at inputs (x0, x1) (N,)."""
+    mu0, mu1, cut, q, _ = scratch_arrays()
+    for n in range(x0.shape[0]):
+        _cuts(x0[n], x1[n], kf, ki, mu0, mu1, cut)
+        for o in range(kf.shape[0] - 2):
+            a, m = _area_moment_fast(cut[o], int(kf[2 + o, 2]), kf[2 + o, 0], kf[2 + o, 1], kf[2 + o, 3], q)
+            out[n, o, 0] = a
+            out[n, o, 1] = m
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _piece_coordinate(x, lo, hi, n):
+    """(k, s): x's piece along an input of n pieces on [lo, hi] (x clipped) and its place in it."""
+    if x < lo:
+        x = lo
+    elif x > hi:
+        x = hi
+    r = (x - lo) / (hi - lo) * n
+    k = int(np.floor(r))
+    if k > n - 1:
+        k = int(n) - 1
+    return k, r - k
+
+
+@numba.njit(cache=True, nogil=True)
+def eval_piecewise2(x0, x1, table, out, row):
+    """A two-input system's outputs at (x0, x1) from its :func:`piecewise_table2`, into
+    out[row, :n_outputs] (inputs clipped to the universes; not for NaN inputs)."""
+    h = table[0]
+    p1 = int(h[5])
+    g = int(h[6])
+    k0, s = _piece_coordinate(x0, h[0], h[1], h[2])
+    k1, t = _piece_coordinate(x1, h[3], h[4], h[5])
+    kx = k0 % g
+    ky = k1 % g
+    k = 1 + k0 * p1 + k1
+    if kx == ky:
+        if s > t:
+            k = 1 + int(h[2]) * p1 + ((k0 // g) * (p1 // g) + k1 // g) * 2 * g + kx
+    elif kx + ky == g - 1:
+        if s + t > 1.0:
+            k = 1 + int(h[2]) * p1 + ((k0 // g) * (p1 // g) + k1 // g) * 2 * g + g + kx
+    c = table[k]
+    s -= 0.5
+    t -= 0.5
+    for o in range(out.shape[1]):
+        b = o * 16
+        m = (c[b] + s * (c[b + 1] + s * (c[b + 2] + s * c[b + 3]))
+             + t * (c[b + 4] + s * (c[b + 5] + s * c[b + 6]) + t * (c[b + 7] + s * c[b + 8] + t * c[b + 9])))
+        a = c[b + 10] + s * (c[b + 11] + s * c[b + 12]) + t * (c[b + 13] + s * c[b + 14] + t * c[b + 15])
+        out[row, o] = m / a
+
+
+@numba.njit(cache=True, nogil=True)
+def _piecewise2_kernel(x0, x1, table, out):
+    for n in range(x0.shape[0]):
+        eval_piecewise2(x0[n], x1[n], table, out, n)
+
+
+#: the pieces of a two-input system that has none (:func:`eval_fis` then calls the kernel)
+NO_PIECES2 = np.zeros((1, 2 * _COEFFS2))
+NO_PIECES2.setflags(write=False)
+
+
+def pieces_for_law(system: FuzzySystem | None) -> np.ndarray:
+    """What a compiled law passes :func:`eval_fis` as a two-input system's pieces: its table, or
+    :data:`NO_PIECES2` where it has none or there is no system (then the kernel runs)."""
+    pieces = system.pieces if system is not None else None
+    return pieces if pieces is not None else NO_PIECES2
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def eval_fis(x0, x1, kf, ki, pieces, mu0, mu1, cut, q, out, row):
+    """A two-input system's outputs at (x0, x1) into out[row, :n_outputs]: through its
+    :func:`piecewise_table2` (``pieces``), or the kernel (:func:`eval_one`, with its work arrays)
+    where it has none (:data:`NO_PIECES2`) or an input is not a number (as the kernel has it)."""
+    if pieces.shape[0] > 1 and x0 == x0 and x1 == x1:
+        eval_piecewise2(x0, x1, pieces, out, row)
+    else:
+        eval_one(x0, x1, kf, ki, mu0, mu1, cut, q, out, row)
+
+
+@numba.njit(cache=True, nogil=True)
+def _fis_pieces_kernel(x0, x1, kf, ki, pieces, out):
+    mu0, mu1, cut, q, _ = scratch_arrays()
+    for n in range(x0.shape[0]):
+        eval_fis(x0[n], x1[n], kf, ki, pieces, mu0, mu1, cut, q, out, n)
 
 
 # --- the thesis's two systems ------------------------------------------------------------------

@@ -88,6 +88,7 @@ class ISMCParams(NamedTuple):
     gain_alpha: np.ndarray         # its discrete factor dt / (tau + dt) per joint
     fis2_floats: np.ndarray        # FIS-2's tables (FuzzySystem.tables)
     fis2_ints: np.ndarray
+    fis2_pieces: np.ndarray        # FIS-2's piecewise form (fuzzy.piecewise_table2, or fuzzy.NO_PIECES2)
     fis1_floats: np.ndarray        # FIS-1's tables
     fis1_ints: np.ndarray
     fis1_pieces: np.ndarray        # FIS-1's piecewise form (fuzzy.piecewise_table; unused unless SWITCH_FUZZY_PIECES)
@@ -171,7 +172,8 @@ def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = No
         loop_gain_max=loop_max, switch_slope=slope, phi0_rad_s=phi, phi_rule_bound=bound,
         gain_filtered=filtered,
         gain_alpha=context.dt_s / (gain_time_constant_s + context.dt_s) if filtered else ones,
-        fis2_floats=f2[0], fis2_ints=f2[1], fis1_floats=f1[0], fis1_ints=f1[1],
+        fis2_floats=f2[0], fis2_ints=f2[1], fis2_pieces=fuzzy.pieces_for_law(fis2),
+        fis1_floats=f1[0], fis1_ints=f1[1],
         fis1_pieces=pieces if pieces is not None else _NO_PIECES)
 
 
@@ -216,7 +218,7 @@ def ismc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
             kp, ki = p.kp0_per_s[i], p.ki0_per_s2[i]
             if p.fuzzy_gains:                                    # FIS-2, Tables 3.4 / 3.5
                 fe, fde = fis2_inputs(e, de, p.fis2_sign)
-                fuzzy.eval_one(fe * p.e_gain[i], fde * p.de_gain[i], p.fis2_floats, p.fis2_ints,
+                fuzzy.eval_fis(fe * p.e_gain[i], fde * p.de_gain[i], p.fis2_floats, p.fis2_ints, p.fis2_pieces,
                                mu0, mu1, cut, pts, fout, 0)
                 y_kp, y_ki = (fout[0, 1], fout[0, 0]) if p.fis2_swapped else (fout[0, 0], fout[0, 1])
                 kp_raw = scheduled_gain(kp, p.spread_kp, y_kp, lo, hi)

@@ -48,6 +48,7 @@ class GainSchedule(NamedTuple):
     universe_hi: float
     fis2_floats: np.ndarray
     fis2_ints: np.ndarray
+    fis2_pieces: np.ndarray        # fuzzy.piecewise_table2, or fuzzy.NO_PIECES2 (the kernel)
 
 
 #: FIS-2's tables, of the types a law that schedules nothing still passes
@@ -58,18 +59,20 @@ def no_schedule(n: int) -> GainSchedule:
     """The schedule of constant gains."""
     f, i = UNUSED_FIS2.tables
     return GainSchedule(active=False, e_gain=np.ones(n), de_gain=np.ones(n), spread_kp=0.0, spread_ki=0.0,
-                        universe_lo=-1.0, universe_hi=1.0, fis2_floats=f, fis2_ints=i)
+                        universe_lo=-1.0, universe_hi=1.0, fis2_floats=f, fis2_ints=i, fis2_pieces=fuzzy.NO_PIECES2)
 
 
 def fis2_schedule(config: ScheduleConfig, context) -> GainSchedule:
     """FIS-2 on the config's universe and scales, as a law's :class:`GainSchedule`."""
     u = config.universe
     n = context.n_joints
-    f, i = fuzzy.fis2(u, u, u, u).tables
+    system = fuzzy.fis2(u, u, u, u)
+    f, i = system.tables
     return GainSchedule(active=True, e_gain=u.hi / per_joint(config.e_scale_rad, n, "e_scale_rad"),
                         de_gain=u.hi / per_joint(config.de_scale_rad_s, n, "de_scale_rad_s"),
                         spread_kp=float(config.spread_kp), spread_ki=float(config.spread_ki), universe_lo=float(u.lo),
-                        universe_hi=float(u.hi), fis2_floats=f, fis2_ints=i)
+                        universe_hi=float(u.hi), fis2_floats=f, fis2_ints=i,
+                        fis2_pieces=fuzzy.pieces_for_law(system))
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -78,7 +81,7 @@ def scheduled_gains(sch, i, e, de, kp, ki, scratch):
     if not sch.active:
         return kp, ki
     mu0, mu1, cut, pts, fout = scratch
-    fuzzy.eval_one(e * sch.e_gain[i], de * sch.de_gain[i], sch.fis2_floats, sch.fis2_ints,
+    fuzzy.eval_fis(e * sch.e_gain[i], de * sch.de_gain[i], sch.fis2_floats, sch.fis2_ints, sch.fis2_pieces,
                    mu0, mu1, cut, pts, fout, 0)
     return (scheduled_gain(kp, sch.spread_kp, fout[0, 0], sch.universe_lo, sch.universe_hi),
             scheduled_gain(ki, sch.spread_ki, fout[0, 1], sch.universe_lo, sch.universe_hi))
