@@ -185,7 +185,7 @@ def test_inverse_mass_norm_equals_numpys_norm_of_the_inverse():
         return np.zeros((n + 2, n))
 
     def worst(mats):
-        z = np.zeros((len(mats[0]),) * 2)
+        z = np.zeros((2, len(mats[0]), len(mats[0])))
         rel = [abs(inverse_mass_norm(M[None], 0, len(M), 0.0, work(len(M)), z.copy())
                    / np.linalg.norm(np.linalg.inv(M), 2)
                    - 1) for M in mats]
@@ -212,7 +212,8 @@ def test_the_certified_inverse_iteration_is_within_its_tolerance_or_says_it_is_n
 
     def check(G, v):
         n = len(G)
-        lam = smallest_eigenvalue_certified(G, n, np.zeros((n, n)), v[None], 0, np.zeros(n), EIG_REL_TOL)
+        lam = smallest_eigenvalue_certified(G, n, np.zeros((n, n)), np.zeros((n, n)), v[None], 0, np.zeros(n),
+                                            EIG_REL_TOL)
         true = np.linalg.eigvalsh(G)[0]
         assert lam == -1.0 or abs(lam / true - 1) <= EIG_REL_TOL * (1 + 1e-6), (lam, true)
         return lam != -1.0
@@ -231,6 +232,24 @@ def test_the_certified_inverse_iteration_is_within_its_tolerance_or_says_it_is_n
     v, ok = np.zeros(6), 0
     for M in mats:
         ok += check(M.T @ M, v)
+    assert ok >= 0.99 * len(mats)
+    # the UR5e's M0 (its two smallest eigenvalues 3 % apart), on M0 itself as the law has it for a
+    # symmetric M0: warm-started from the last tick, shifted, certified nearly every tick
+    from afismc.robots import make_belief as belief_of
+    from afismc.sim.plant import PlantOptions
+    ur5e = belief_of(PlantOptions(mjcf=str(Path(__file__).resolve().parent.parent / "models" / "menagerie_ur5e"
+                                            / "ur5e.xml")), "mujoco")
+    q = np.array([0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]) + 0.2 * np.sin(np.linspace(0, 6, 2000))[:, None]
+    mats = ur5e.mass_matrix(q)
+    gaps = np.diff(np.linalg.eigvalsh(mats)[:, :2], axis=1)[:, 0] / np.linalg.eigvalsh(mats)[:, 0]
+    assert gaps.max() < 0.05
+    v, ok = np.zeros(6), 0
+    for M in mats:
+        if check(M, v):
+            ok += 1
+        else:                                               # as the law does: LAPACK's, and a new start
+            vals, vecs = np.linalg.eigh(M)
+            v[:] = vals[0] * vecs[:, 0]
     assert ok >= 0.99 * len(mats)
 
 
@@ -329,7 +348,7 @@ def test_the_phi_rules_cholesky_screen_never_skips_a_binding_norm():
                 if factor >= 1.001 and batch is mats[0]:
                     assert ok, (n, factor, true)          # the PUMA's M0, a clear margin: proved
     assert screen(mats[0][0], np.inf) and not screen(mats[0][0], 0.0)
-    M, z = mats[0][0], np.zeros((6, 6))
+    M, z = mats[0][0], np.zeros((2, 6, 6))
     true = np.linalg.norm(np.linalg.inv(M), 2)
     assert inverse_mass_norm(M[None], 0, 6, 2 * true, np.zeros((8, 6)), z.copy()) == 0.0
     assert inverse_mass_norm(M[None], 0, 6, 0.5 * true, np.zeros((8, 6)), z.copy()) == pytest.approx(

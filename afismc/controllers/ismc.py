@@ -113,7 +113,7 @@ class ISMCState(NamedTuple):
     #: and a work vector (the last row); one array, not three: each field more of this state costs
     #: the compiled tick about 1 us on the UR5e (measured)
     phi_work: np.ndarray
-    #: (n, n) the Cholesky factor's work matrix (carries nothing)
+    #: (2, n, n) the Cholesky factors' work matrices: the factor and its certificate's (carry nothing)
     chol: np.ndarray
     #: (2, n) the two rules' phi this tick and (n, 2n) the inverse's work matrix (the per-joint rule)
     need: np.ndarray
@@ -305,7 +305,7 @@ class ISMC(Controller):
     @staticmethod
     def initial_state(params, batch, n):
         return ISMCState(*np.zeros((7, batch, n)), fuzzy.scratch_arrays(), np.zeros((n + batch + 1, n)),
-                         np.zeros((n, n)), np.zeros((2, n)), np.zeros((n, 2 * n)))
+                         np.zeros((2, n, n)), np.zeros((2, n)), np.zeros((n, 2 * n)))
 
     # hooks of the numpy oracle (AFISMC replaces them) ---------------------------------------
     def gains(self, e: np.ndarray, de: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

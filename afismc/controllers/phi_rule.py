@@ -96,9 +96,9 @@ def inverse_mass_norm(M0, r, n, bound, W, L):
     other counts: of G = M0^T M0 (built in ``W[:n]``), 0.0 when :func:`surely_below` proves the
     norm at most ``bound`` (the phi rule's: then no phi rises; ``bound`` 0 always computes), else by
     inverse iteration warm-started from row r's last eigenvector ``W[n + r]``
-    (:func:`smallest_eigenvalue_certified`, to :data:`EIG_REL_TOL`), LAPACK's eigh where that is not
-    certified.  ``W`` is (n + B + 1, n): G, the B rows' eigenvectors, a work vector; ``L`` (n, n) a
-    work matrix.  Tested against numpy's norm of the inverse."""
+    (:func:`smallest_eigenvalue_certified`, the norm to :data:`EIG_REL_TOL` / 2), LAPACK's eigh where
+    that is not certified.  ``W`` is (n + B + 1, n): G, the B rows' eigenvectors, a work vector; ``L``
+    (2, n, n) two work matrices.  Tested against numpy's norm of the inverse."""
     if n == 3:
         return 1.0 / np.sqrt(smallest_eigenvalue_3x3(_col_dot(M0, r, 0, 0), _col_dot(M0, r, 0, 1),
                                                      _col_dot(M0, r, 0, 2), _col_dot(M0, r, 1, 1),
@@ -108,25 +108,40 @@ def inverse_mass_norm(M0, r, n, bound, W, L):
 
 @numba.njit(cache=True, nogil=True)
 def _inverse_mass_norm_n(M0, r, n, bound, W, L):
-    """:func:`inverse_mass_norm` of other than three joints (not inlined: the law's loop stays small)."""
+    """:func:`inverse_mass_norm` of other than three joints (not inlined: the law's loop stays small).
+
+    A symmetric M0 (every belief's but the as-printed one) is symmetric positive definite, so its
+    norm is 1 / its own smallest eigenvalue: that eigenvalue is found, to half the tolerance, on M0
+    itself rather than on M0^T M0 (no product to build, and its eigenvalues are half as clustered
+    in the ratio that sets inverse iteration's rate)."""
     G, V, w = W[:n], W[n:-1], W[-1]
+    sym = True
     for i in range(n):
-        for j in range(n):
-            G[i, j] = _col_dot(M0, r, i, j)
-    if surely_below(G, n, bound, L):
+        for j in range(i):
+            if M0[r, i, j] != M0[r, j, i]:
+                sym = False
+    power = 1 if sym else 2                                  # G = M0 or M0^T M0 (its lower triangle)
+    for i in range(n):
+        for j in range(i + 1):
+            G[i, j] = M0[r, i, j] if sym else _col_dot(M0, r, i, j)
+    if surely_below(G, n, bound, L[0], power):
         return 0.0
-    lam = smallest_eigenvalue_certified(G, n, L, V, r, w, EIG_REL_TOL)
+    lam = smallest_eigenvalue_certified(G, n, L[0], L[1], V, r, w, EIG_REL_TOL * power / 2.0)
     if lam < 0.0:                                            # not certified: LAPACK, and a new start
         lam = _smallest_eigh(G, n, V, r)
-    return 1.0 / np.sqrt(lam)
+    return 1.0 / lam if sym else 1.0 / np.sqrt(lam)
 
 
 @numba.njit(cache=True, nogil=True)
 def _smallest_eigh(G, n, V, r):
-    """LAPACK's smallest eigenvalue of ``G``; its eigenvector becomes row r's start ``V[r]``."""
+    """LAPACK's smallest eigenvalue of ``G`` (its lower triangle, mirrored first); its eigenvector,
+    scaled by it, becomes row r's start ``V[r]`` (:func:`smallest_eigenvalue_certified`)."""
+    for i in range(n):
+        for j in range(i):
+            G[j, i] = G[i, j]
     vals, vecs = np.linalg.eigh(G)
     for i in range(n):
-        V[r, i] = vecs[i, 0]
+        V[r, i] = vals[0] * vecs[i, 0]
     return vals[0]
 
 
@@ -159,28 +174,62 @@ def _rounding_margin(G, n):
     return 64.0 * n * 2.220446049250313e-16 * trace
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _rayleigh(G, n, V, r):
+    """v^T G v for v = V[r] (G symmetric, its lower triangle read)."""
+    lam = 0.0
+    for i in range(n):
+        acc = G[i, i] * V[r, i]
+        for j in range(n):
+            if j != i:
+                acc += (G[i, j] if i > j else G[j, i]) * V[r, j]
+        lam += V[r, i] * acc
+    return lam
+
+
+#: how far below the last tick's smallest eigenvalue inverse iteration shifts G (relative): close
+#: enough that one step gains three digits where the two smallest are 3 % apart, far enough that the
+#: eigenvalue rarely falls below the shift between ticks (then the shift is 0)
+SHIFT_BELOW = 1e-3
+
+
 @numba.njit(cache=True, nogil=True)
-def smallest_eigenvalue_certified(G, n, L, V, r, w, rel_tol):
+def smallest_eigenvalue_certified(G, n, L, C, V, r, w, rel_tol):
     """The smallest eigenvalue of the symmetric positive definite ``G`` (lower triangle read),
     certified to ``rel_tol``, or -1.0 when not certified (the caller then computes it exactly).
+    ``L`` and ``C`` are (n, n) work matrices (the shifted G's factor, the certificate's).
 
-    Steps of inverse iteration (``G x = v`` through G's Cholesky factor, normalised; until the
-    Rayleigh quotient moves by less than 1 % of the tolerance, at most :data:`MAX_STEPS`) from the
-    start ``V[r]`` (row r's last eigenvector, updated in place; zeros: a flat start) give the
-    Rayleigh quotient lam = v^T G v >= lambda_min.  A second Cholesky factorisation, of G - t I with
-    t = lam (1 - rel_tol) plus :func:`_rounding_margin`, succeeds only if lambda_min > lam (1 -
-    rel_tol): lam is returned only then.  Warm-started from a vector that moved little since the
-    last tick one step converges far below the tolerance; where it does not (clustered eigenvalues
-    need no eigenvector: the Rayleigh quotient is then close anyway) the certificate says so."""
-    if not _cholesky_shifted(G, n, 0.0, L):
-        return -1.0
+    ``V[r]`` carries row r's last eigenvector scaled by its eigenvalue (zeros: none yet).  That
+    vector's own Rayleigh quotient is tried first (the certificate below; most ticks it holds:
+    the eigenvector moves little in a tick, and the quotient's error is its squared move).  Else steps of
+    inverse iteration on G - sigma I, sigma that eigenvalue less :data:`SHIFT_BELOW` of it (0 where
+    G - sigma I is not positive definite, or on a first call: then from a flat start), at most
+    :data:`MAX_STEPS`, give the Rayleigh quotient lam = v^T G v >= lambda_min.  After each step a
+    Cholesky factorisation of G - t I with t = lam (1 - rel_tol) plus :func:`_rounding_margin`
+    succeeds only if lambda_min > lam (1 - rel_tol): lam is returned (and lam v kept in ``V[r]``)
+    as soon as it does.  The shift is what makes one or two steps enough where the two smallest
+    eigenvalues are close (the UR5e's are 3 % apart: unshifted, each step gained 3 %, and eight
+    steps were not enough)."""
     norm = 0.0
     for i in range(n):
         norm += V[r, i] * V[r, i]
+    norm = np.sqrt(norm)
+    margin = _rounding_margin(G, n)
+    if norm > 0.0:                      # the last eigenvector's quotient, certified as it is
+        lam = _rayleigh(G, n, V, r) / (norm * norm)
+        shift = lam * (1.0 - rel_tol) + margin
+        if lam > 0.0 and shift < lam and _cholesky_shifted(G, n, shift, C):
+            for i in range(n):
+                V[r, i] *= lam / norm
+            return lam
+    sigma = norm * (1.0 - SHIFT_BELOW)
+    if not (norm > 0.0 and _cholesky_shifted(G, n, sigma, L)):
+        sigma = 0.0
+        if not _cholesky_shifted(G, n, 0.0, L):
+            return -1.0
     if not norm > 0.0:
         for i in range(n):
             V[r, i] = 1.0
-    lam = -1.0
     for _ in range(MAX_STEPS):
         for i in range(n):                                   # L y = v
             x = V[r, i]
@@ -198,34 +247,29 @@ def smallest_eigenvalue_certified(G, n, L, V, r, w, rel_tol):
         norm = np.sqrt(norm)
         for i in range(n):
             V[r, i] = w[i] / norm
-        last, lam = lam, 0.0                                 # v^T G v, G symmetric (lower triangle)
-        for i in range(n):
-            acc = G[i, i] * V[r, i]
-            for j in range(n):
-                if j != i:
-                    acc += (G[i, j] if i > j else G[j, i]) * V[r, j]
-            lam += V[r, i] * acc
-        if abs(lam - last) <= 0.01 * rel_tol * lam:          # the quotient has settled
-            break
-    shift = lam * (1.0 - rel_tol) + _rounding_margin(G, n)
-    if not (lam > 0.0 and shift < lam and _cholesky_shifted(G, n, shift, L)):
-        return -1.0
-    return lam
+        lam = _rayleigh(G, n, V, r)
+        shift = lam * (1.0 - rel_tol) + margin
+        if lam > 0.0 and shift < lam and _cholesky_shifted(G, n, shift, C):
+            for i in range(n):
+                V[r, i] *= lam
+            return lam
+    return -1.0
 
 
 @numba.njit(cache=True, nogil=True)
-def surely_below(G, n, bound, L):
-    """True when the smallest eigenvalue of the symmetric positive semi-definite ``G`` (here
-    M0^T M0; its lower triangle is read) certainly exceeds 1 / bound^2, i.e. ||M0^-1||_2 is at most
-    ``bound`` (kg^-1 m^-2), proved without an eigenvalue: the Cholesky factorisation (into ``L``)
-    of G - t I with t = (1 + 1e-6) / bound^2 plus 64 n eps trace(G) (more than its rounding
-    errors) succeeds only then.  False means "compute it".  Six joints: about 0.2 us against
-    LAPACK's 2 us."""
+def surely_below(G, n, bound, L, power=2):
+    """True when the smallest eigenvalue of the symmetric positive semi-definite ``G`` (M0^T M0,
+    ``power`` 2, or a symmetric M0 itself, ``power`` 1; its lower triangle is read) certainly
+    exceeds 1 / bound^power, i.e. ||M0^-1||_2 is at most ``bound`` (kg^-1 m^-2), proved without an
+    eigenvalue: the Cholesky factorisation (into ``L``) of G - t I with t = (1 + 1e-6) /
+    bound^power plus 64 n eps trace(G) (more than its rounding errors) succeeds only then.  False
+    means "compute it".  Six joints: about 0.2 us against LAPACK's 2 us."""
     if bound == np.inf:                                      # no joint's phi can be raised
         return True
     if not bound > 0.0:
         return False
-    return _cholesky_shifted(G, n, (1.0 + 1e-6) / (bound * bound) + _rounding_margin(G, n), L)
+    return _cholesky_shifted(G, n, (1.0 + 1e-6) / (bound * bound if power == 2 else bound)
+                             + _rounding_margin(G, n), L)
 
 
 #: the rule's modes in the compiled laws' parameters
