@@ -467,3 +467,59 @@ def test_a_planar_paths_normal_is_refused_not_ignored():
     with pytest.raises(ConfigError, match=r"normal = \[1.0, 0.0, 0.0\] tilts a 3D path's plane"):
         case_from_dict({}, {"name": "c", "controller": "ctc", "duration_s": 0.1,
                             "reference": {"kind": "circle", "center_m": [0.3, 0.1], "normal": [1.0, 0.0, 0.0]}})
+
+
+def _ur5e_case(controller: str, **extra):
+    table = {"name": "fused", "controller": controller, "belief": "mujoco", "duration_s": 0.2,
+             "plant": {"mjcf": str(MENAGERIE_UR5E), "tool_site": "attachment_site", "timestep_s": 0.001},
+             "reference": {"kind": "sine", "q0_rad": [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0],
+                           "amplitude_rad": [0.2], "frequency_hz": [0.25]}}
+    for key, value in extra.items():
+        table[key] = value if not isinstance(value, dict) else {**table.get(key, {}), **value}
+    return case_from_dict({}, table, "fused")
+
+
+def test_the_plants_own_terms_replace_a_belief_of_its_own_model_bit_for_bit(monkeypatch, arm3):
+    """Where the belief is "mujoco" of the plant's own file (no variant), the plant's integrator is
+    not RK4 and the controller sees the true state, the compiled tick reads M0 and N0 from the
+    plant's own mj_step1 (MODEL_PLANT_STEP1, its first physics step then mj_step2): the run is the
+    same to the bit as with the belief's second model and as the Python tick, for AFISMC, ISMC and
+    CTC.  An encoder, an estimated speed, noise, a mass scale on the plant or on the belief, the
+    file's armature left out of the belief, an RK4 plant, an arm with a slide joint and no variant
+    but RK4, or a law that reads g alone keep the belief's own model; a variant that changes no
+    number (the file's friction left out where it has none) is fused: the check is of the numbers."""
+    from afismc.robots.mujoco_belief import MujocoBelief
+    from afismc.sim.case import assemble
+    from afismc.sim.kernel import MODEL_FLAGS, MODEL_PLANT_STEP1
+    from afismc.sim.simulate import Run
+
+    def flag(case):
+        return Run(assemble(case), record=False)._model_flag
+
+    for controller in ("afismc", "ismc", "ctc"):
+        case = _ur5e_case(controller)
+        assert flag(case) == MODEL_PLANT_STEP1, controller
+        fused, python = run_case(case), run_case(case, engine="python")
+        with monkeypatch.context() as m:
+            m.setattr(MujocoBelief, "fused_kernels", lambda self, plant: None)
+            assert flag(case) == MODEL_FLAGS["full"]
+            separate = run_case(case)
+        assert fused.ok and fused.error is None
+        for name, value in fused.signals.items():
+            np.testing.assert_array_equal(value, separate.signals[name], err_msg=f"{controller} {name}")
+            np.testing.assert_array_equal(value, python.signals[name], err_msg=f"{controller} {name}")
+        assert fused.metrics == separate.metrics
+    kept = [_ur5e_case("afismc", sensor={"counts_per_rev": 2 ** 20}),
+            _ur5e_case("afismc", sensor={"velocity": "difference"}),
+            _ur5e_case("afismc", plant={"mass_scale": [1.1]}),
+            _ur5e_case("afismc", belief_model={"mass_scale": [1.1]}),
+            _ur5e_case("afismc", belief_model={"armature": False}),
+            _ur5e_case("afismc", plant={"integrator": "RK4"}),
+            case_from_dict({}, {"name": "arm3", "controller": "afismc", "belief": "mujoco", "duration_s": 0.05,
+                                "plant": {"mjcf": str(arm3)}}, "arm3")]
+    for k, case in enumerate(kept):
+        assert flag(case) == MODEL_FLAGS["full"], k
+    noisy = _ur5e_case("afismc", uncertainty={"noise_q_rad": 1e-5})
+    assert flag(noisy) == MODEL_FLAGS["full"]
+    assert flag(_ur5e_case("afismc", belief_model={"friction": False})) == MODEL_PLANT_STEP1
+    assert flag(_ur5e_case("pid")) == MODEL_FLAGS["gravity"]

@@ -45,6 +45,10 @@ _llvm.load_library_permanently(_PATH)
 _MD = _t.void(_t.intp, _t.intp)                               # f(const mjModel*, mjData*)
 
 mj_step = _t.ExternalFunction("mj_step", _MD)
+#: mj_step in two halves (not for RK4): mj_step1 up to the forces of the state (M in qM, qfrc_bias,
+#: qfrc_passive, the poses), mj_step2 the actuation, constraints and integration
+mj_step1 = _t.ExternalFunction("mj_step1", _MD)
+mj_step2 = _t.ExternalFunction("mj_step2", _MD)
 mj_kinematics = _t.ExternalFunction("mj_kinematics", _MD)
 mj_comPos = _t.ExternalFunction("mj_comPos", _MD)
 mj_makeM = _t.ExternalFunction("mj_makeM", _MD)

@@ -30,7 +30,17 @@ from afismc.config import param
 from afismc.errors import ConfigError
 from afismc.jit import numba
 from afismc.robots.beliefs import BeliefKernels
-from afismc.robots.mjc import callbacks_off, mj_comPos, mj_comVel, mj_fullM, mj_kinematics, mj_makeM, mj_passive, mj_rne
+from afismc.robots.mjc import (
+    callbacks_off,
+    mj_comPos,
+    mj_comVel,
+    mj_fullM,
+    mj_kinematics,
+    mj_makeM,
+    mj_passive,
+    mj_rne,
+    mj_step1,
+)
 from afismc.robots.robot import Robot, build_spec, robot_from_mjcf
 
 
@@ -118,6 +128,37 @@ def _gravity(v, unused, q, g):
             g[r, i] = v.bias[v.dq_address[i]]
 
 
+class PlantTermsView(NamedTuple):
+    """The plant's own arrays :func:`_plant_terms` reads (resolved once): its addresses, live
+    ``qfrc_bias`` and ``qfrc_passive``, a scratch dense M and where its joints sit in qvel."""
+    model_address: int
+    data_address: int
+    qfrc_bias: np.ndarray
+    qfrc_passive: np.ndarray
+    dense: np.ndarray             # (nv, nv) M, kg m^2
+    dq_address: np.ndarray        # (n,)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _plant_terms(v, unused, q, dq, M, N):
+    """M(q) (1, n, n) and N(q, dq) (1, n) of the plant at its own state, by its ``mj_step1``
+    (``q``, ``dq`` are that state, unread): the tick then ends the step with ``mj_step2``."""
+    m, d = v.model_address, v.data_address
+    mj_step1(m, d)
+    mj_fullM(m, d, v.dense.ctypes.data)
+    for i in range(M.shape[1]):
+        a = v.dq_address[i]
+        N[0, i] = v.qfrc_bias[a] - v.qfrc_passive[a]
+        for j in range(M.shape[1]):
+            M[0, i, j] = v.dense[a, v.dq_address[j]]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _no_gravity(v, unused, q, g):
+    """(never called: a law that reads g(q) alone is not given the plant's terms)"""
+    g[:] = np.nan
+
+
 class MujocoBelief:
     """The belief ``"mujoco"`` about ``robot`` welded at ``weld``/``weld_rad`` (see the module docstring).
 
@@ -159,6 +200,40 @@ class MujocoBelief:
     # -- the Belief interface ---------------------------------------------------------------
     def kernels(self) -> BeliefKernels:
         return BeliefKernels(_terms, _gravity, self._view, self._ints)
+
+    @callbacks_off()
+    def fused_kernels(self, plant) -> BeliefKernels | None:
+        """Kernels that read M and N of the plant's own model at its own state (its ``mj_step1``,
+        :data:`afismc.sim.kernel.MODEL_PLANT_STEP1`) instead of this belief's model, where that gives
+        the same numbers: the plant's integrator splits into ``mj_step1``/``mj_step2`` (not RK4), its
+        only degrees of freedom are this belief's joints, and at four states (q0 and three draws
+        around it) its M and N equal this belief's to the bit; else None.  The caller gives them only
+        to a run whose controller sees the plant's true state (no noise, counts or estimated speed)
+        and reads M0 and N0.  Saves the second model's kinematics, M and RNE, and the tick's own
+        kinematics (measured on the UR5e: about a third of its overhead over ``mj_step``)."""
+        m = plant.model
+        n = self.n_joints
+        if m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4 or m.nq != n or m.nv != n or plant.n_joints != n:
+            return None
+        data = mujoco.MjData(m)
+        q0 = plant.joint_angles()
+        rng = np.random.default_rng(0)
+        states = [(q0, np.zeros(n))] + [(q0 + rng.normal(0.0, 0.3, n), rng.normal(0.0, 1.0, n)) for _ in range(3)]
+        pv = plant.kernel_view()
+        dq_address = pv.dq_address
+        view = PlantTermsView(m._address, data._address, data.qfrc_bias, data.qfrc_passive, np.zeros((m.nv, m.nv)),
+                              dq_address)
+        for q, dq in states:
+            data.qpos[pv.q_address] = q
+            data.qvel[dq_address] = dq
+            M, N = np.empty((1, n, n)), np.empty((1, n))
+            _plant_terms(view, self._ints, q[None], dq[None], M, N)
+            M_own, N_own = self._both(q, dq)
+            if not (np.array_equal(M[0], M_own) and np.array_equal(N[0], N_own)):
+                return None
+        d = plant.data
+        live = PlantTermsView(m._address, d._address, d.qfrc_bias, d.qfrc_passive, np.zeros((m.nv, m.nv)), dq_address)
+        return BeliefKernels(_plant_terms, _no_gravity, live, self._ints)
 
     def _rows(self, x) -> np.ndarray:
         x = np.asarray(x, dtype=float)

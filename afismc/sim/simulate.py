@@ -39,7 +39,7 @@ from afismc.signals import (
 from afismc.signals import units as signals_units
 from afismc.sim import metrics, realism, references
 from afismc.sim.case import Assembled, CaseConfig, assemble, check_record_size
-from afismc.sim.kernel import MODEL_FLAGS, CaseInputs, Recording, no_recording, tick_for
+from afismc.sim.kernel import MODEL_FLAGS, MODEL_PLANT_STEP1, CaseInputs, Recording, no_recording, tick_for
 from afismc.sim.plant import DivergenceError
 from afismc.sim.results import BatchResult, RunResult, compute_metrics
 from afismc.sim.sinks import Sink, SinkWriter
@@ -88,6 +88,16 @@ class Run:
         self.loop = realism.loop_params(c.actuator, c.sensor, plant.timestep_s, plant.control_period_s,
                                         f"case {c.name!r}")
         self.loop_state = realism.loop_state(self.loop, n, plant.n_substeps)
+        #: the tick's belief flag (:data:`afismc.sim.kernel.MODEL_FLAGS`, or MODEL_PLANT_STEP1 where the
+        #: belief is the plant's own model and the controller sees the true state)
+        self._model_flag = MODEL_FLAGS[self._law.model] if self._law is not None else 0
+        fused = getattr(ctrl.ctx.belief, "fused_kernels", None)
+        true_state = (d.noise_q_rad is None and d.noise_dq_rad_s is None and self.loop.q_resolution_rad == 0.0
+                      and self.loop.velocity_mode == 0)
+        if self._model_flag == MODEL_FLAGS["full"] and true_state and fused is not None:
+            kernels = fused(plant)
+            if kernels is not None:
+                self._kernels, self._model_flag = kernels, MODEL_PLANT_STEP1
 
     @property
     def n_steps(self) -> int:
@@ -116,7 +126,7 @@ class Run:
                 tick = tick_for(law.law, b.terms, b.gravity)
                 try:
                     done, check = tick(self.k, k_end, self._view, plant.warning_count, self.inputs, self.rec,
-                                       self.sums, law.params, law.state, law.out, MODEL_FLAGS[law.model],
+                                       self.sums, law.params, law.state, law.out, self._model_flag,
                                        b.floats, b.ints, self.loop, self.loop_state)
                 except Exception as exc:            # a user's compiled law: its error, exit 2
                     spec = getattr(type(self.a.controller), "USER_SPEC", None)
