@@ -190,7 +190,7 @@ def fis2_inputs(e, de, mode):
     return mode * e, mode * de
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def ismc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
     """Eqs. 3.51-3.60 for rows r0..r1 of a batch (B, n), with AFISMC's FIS-2 gains and FIS-1 switching.
 

@@ -92,7 +92,7 @@ def _set_state(v, q, dq):
         v.qvel[v.dq_address[i]] = dq[i]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _terms(v, unused, q, dq, M, N):
     """M(q) (B, n, n) and N(q, dq) (B, n), row by row, by MuJoCo's C functions."""
     m, d = v.model_address, v.data_address
@@ -114,7 +114,7 @@ def _terms(v, unused, q, dq, M, N):
                 M[r, i, j] = v.dense[a, v.dq_address[j]]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _gravity(v, unused, q, g):
     """g(q) (B, n): N at dq = 0 without passive forces."""
     m, d = v.model_address, v.data_address

@@ -173,7 +173,7 @@ def _corrected_parts(k, q, dq, M, C, G):
         _corrected_row(k, q[r], dq[r], M[r], C[r], G[r])
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _corrected_terms(k, unused, q, dq, M, N):
     """M(q) and N = c + g for each row (the controllers' call)."""
     c = np.empty(3)
@@ -184,7 +184,7 @@ def _corrected_terms(k, unused, q, dq, M, N):
             N[r, i] = c[i] + g[i]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _corrected_gravity(k, unused, q, g):
     """g(q) for each row (g does not depend on dq; the row function is evaluated at dq = 0)."""
     M = np.empty((3, 3))
@@ -287,7 +287,7 @@ def _as_printed_parts(unused, q, dq, M, C, G):
         _as_printed_row(q[r], dq[r], M[r], C[r], G[r])
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _as_printed_terms(unused_f, unused_i, q, dq, M, N):
     """The printed M(q) and N = b + g for each row (the controllers' call)."""
     bv = np.empty(3)
@@ -298,7 +298,7 @@ def _as_printed_terms(unused_f, unused_i, q, dq, M, N):
             N[r, i] = bv[i] + g[i]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _as_printed_gravity(unused_f, unused_i, q, g):
     """The printed g(q) for each row (evaluated at dq = 0; g does not depend on it)."""
     M = np.empty((3, 3))

@@ -59,7 +59,10 @@ class Puma560Params:
 
 
 class Puma560Belief:
-    """The RNEA model of :class:`Puma560Params`, welded like the plant (see the module docstring)."""
+    """The RNEA model of :class:`Puma560Params`, welded like the plant (see the module docstring).
+
+    Not thread-safe: its compiled terms write their work space into the belief's own array (one
+    instance per thread, as a study builds them)."""
 
     def __init__(self, name: str = "nominal", weld: tuple[str, ...] = (), weld_rad: tuple[float, ...] = (),
                  params: Puma560Params = Puma560Params()):
@@ -83,8 +86,10 @@ class Puma560Belief:
         self._arm = p.armature_kg_m2()[self.active] if name != "rigid" else np.zeros(self.n_joints)
         self._damp = p.damping_nm_s_per_rad()[self.active] if name == "nominal" else np.zeros(self.n_joints)
         self._grav = float(p.gravity_m_s2)
-        # packed for the compiled kernel: links (6 x 10), fixed angles (6), armature (n), damping (n), g
-        self._packed = np.concatenate([self._links.ravel(), self.q_fixed, self._arm, self._damp, [self._grav]])
+        # packed for the compiled kernel: links (6 x 10), fixed angles (6), armature (n), damping (n), g,
+        # then the work space of _terms (_WORK floats: written by every call, carrying nothing)
+        self._packed = np.concatenate([self._links.ravel(), self.q_fixed, self._arm, self._damp, [self._grav],
+                                       np.zeros(_WORK)])
 
     # -- the Belief interface ---------------------------------------------------------------
     def _full(self, x: np.ndarray, fixed: np.ndarray) -> np.ndarray:
@@ -315,17 +320,80 @@ def _rne_batch(links, active, q_fixed, q, dq, ddq, grav, out):
 
 
 @numba.njit(cache=True, nogil=True)
-def _terms(links, active, q_fixed, arm, damp, grav, q, dq, M, N):
+def _pass_acceleration(links, Rs, pstar, ddq, tau, F, Nm, v):
+    """:func:`_pass` at zero velocity and no gravity (a column of M): every term it drops is zero
+    there (the angular velocity stays 0), so the torques are :func:`_pass`'s to the bit."""
+    n = links.shape[0]
+    wd, vd, tmp, vprev = v[1], v[2], v[3], v[7]
+    f, nn, Rf, Rn, pr, tmp2 = v[11], v[12], v[13], v[14], v[15], v[4]
+    for i in range(3):
+        wd[i] = 0.0
+        vd[i] = 0.0
+    for j in range(n):
+        m = links[j, 3]
+        R = Rs[j]
+        ps = pstar[j]
+        for i in range(3):                                   # wd_j = R^T (wd + z0 ddq)
+            tmp[i] = wd[i]
+        tmp[2] += ddq[j]
+        for i in range(3):
+            wd[i] = R[0, i] * tmp[0] + R[1, i] * tmp[1] + R[2, i] * tmp[2]
+        for i in range(3):                                   # vd_j = wd x p* + R^T vd
+            vprev[i] = R[0, i] * vd[0] + R[1, i] * vd[1] + R[2, i] * vd[2]
+        _cross(wd, ps, tmp)
+        for i in range(3):
+            vd[i] = tmp[i] + vprev[i]
+        r = links[j, 4:7]
+        _cross(wd, r, tmp)
+        for i in range(3):
+            F[j, i] = m * (tmp[i] + vd[i])
+            Nm[j, i] = links[j, 7 + i] * wd[i]
+    for i in range(3):
+        f[i] = 0.0
+        nn[i] = 0.0
+    for j in range(n - 1, -1, -1):
+        ps = pstar[j]
+        r = links[j, 4:7]
+        if j < n - 1:
+            R = Rs[j + 1]
+            for i in range(3):
+                Rf[i] = R[i, 0] * f[0] + R[i, 1] * f[1] + R[i, 2] * f[2]
+            for i in range(3):
+                Rn[i] = R[i, 0] * nn[0] + R[i, 1] * nn[1] + R[i, 2] * nn[2]
+        else:
+            for i in range(3):
+                Rf[i] = f[i]
+                Rn[i] = nn[i]
+        _cross(ps, Rf, tmp)
+        pr[0], pr[1], pr[2] = ps[0] + r[0], ps[1] + r[1], ps[2] + r[2]
+        _cross(pr, F[j], tmp2)
+        for i in range(3):
+            nn[i] = Rn[i] + tmp[i] + tmp2[i] + Nm[j, i]
+            f[i] = Rf[i] + F[j, i]
+        R = Rs[j]
+        tau[j] = nn[0] * R[2, 0] + nn[1] * R[2, 1] + nn[2] * R[2, 2]
+
+
+#: floats of :func:`_terms`'s work space: frames (6 x 3 x 3), p*, forces, moments (6 x 3 each), 16
+#: three-vectors, and five 6-vectors
+_WORK = 54 + 3 * 18 + 48 + 5 * 6
+
+
+@numba.njit(cache=True, nogil=True)
+def _terms(links, active, q_fixed, arm, damp, grav, q, dq, M, N, work):
     """M (with motor inertia) and N = C dq + g (+ friction) of the active joints, row by row: one
-    RNEA pass for N and one per column of M (unit acceleration, no velocity, no gravity), all in
-    the frames of the row's q, computed once."""
+    RNEA pass for N and one per column of M (unit acceleration, no velocity, no gravity:
+    :func:`_pass_acceleration`), all in the frames of the row's q, computed once.  ``work``
+    (:data:`_WORK` floats) holds every intermediate: nothing is allocated."""
     n = active.shape[0]
-    q6 = np.empty(6)
-    dq6 = np.zeros(6)
-    ddq6 = np.zeros(6)
-    zero6 = np.zeros(6)
-    tau = np.empty(6)
-    Rs, pstar, F, Nm, v = _workspace(links.shape[0])
+    Rs = work[:54].reshape((6, 3, 3))
+    pstar = work[54:72].reshape((6, 3))
+    F = work[72:90].reshape((6, 3))
+    Nm = work[90:108].reshape((6, 3))
+    v = work[108:156].reshape((16, 3))
+    q6, dq6, ddq6, zero6, tau = work[156:162], work[162:168], work[168:174], work[174:180], work[180:186]
+    for i in range(6):
+        zero6[i] = 0.0
     for r in range(q.shape[0]):
         _expand(active, q_fixed, q[r], q6)
         _expand(active, zero6, dq[r], dq6)
@@ -337,21 +405,23 @@ def _terms(links, active, q_fixed, arm, damp, grav, q, dq, M, N):
             for i in range(6):
                 ddq6[i] = 0.0
             ddq6[active[c]] = 1.0
-            _pass(links, Rs, pstar, zero6, ddq6, 0.0, tau, F, Nm, v)
+            _pass_acceleration(links, Rs, pstar, ddq6, tau, F, Nm, v)
             for k in range(n):
                 M[r, k, c] = tau[active[k]]
             M[r, c, c] += arm[c]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _terms_packed(pf, active, q, dq, M, N):
-    """:func:`_terms` with its parameters packed as ``Puma560Belief._packed`` is."""
+    """:func:`_terms` with its parameters (and work space) packed as ``Puma560Belief._packed`` is."""
     n = active.shape[0]
     links = pf[:60].reshape((6, 10))
-    _terms(links, active, pf[60:66], pf[66:66 + n], pf[66 + n:66 + 2 * n], pf[66 + 2 * n], q, dq, M, N)
+    end = 67 + 2 * n
+    _terms(links, active, pf[60:66], pf[66:66 + n], pf[66 + n:66 + 2 * n], pf[66 + 2 * n], q, dq, M, N,
+           pf[end:end + _WORK])
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _gravity_packed(pf, active, q, g):
     """g(q) of the active joints, row by row (RNEA at zero velocity and acceleration)."""
     n = active.shape[0]
