@@ -269,3 +269,31 @@ def test_tune_cli(tmp_path):
     bad.write_text(src.replace('"PID", "FOPID"', '"PDI", "FOPID"'))
     r = CliRunner().invoke(main, ["tune", str(bad)])
     assert r.exit_code == 2 and "tuning.cases' names 'PDI', not a case" in r.output
+
+
+def test_the_mass_matrix_pass_is_the_full_pass_at_rest_without_gravity_to_the_bit():
+    """M's columns go through puma560._pass_acceleration, which drops what is zero at zero velocity
+    and gravity: its torques are _pass's there to the bit (random angles and unit accelerations),
+    and the belief's work space, kept between calls, changes no later result."""
+    from afismc.robots import puma560 as pm
+
+    b = pm.Puma560Belief("nominal")
+    links = b._links
+    rng = np.random.default_rng(21)
+    Rs, pstar, F, Nm, v = pm._workspace(6)
+    zero = np.zeros(6)
+    for _ in range(200):
+        q, ddq = rng.uniform(-np.pi, np.pi, 6), np.zeros(6)
+        ddq[rng.integers(0, 6)] = rng.choice([1.0, -2.5])
+        pm._frames(links, q, Rs, pstar)
+        full, fast = np.empty(6), np.empty(6)
+        pm._pass(links, Rs, pstar, zero, ddq, 0.0, full, F, Nm, v)
+        pm._pass_acceleration(links, Rs, pstar, ddq, fast, F, Nm, v)
+        assert np.array_equal(full, fast)
+    q, dq = rng.uniform(-3, 3, (50, 6)), rng.normal(0, 2, (50, 6))
+    M1, N1 = np.empty((50, 6, 6)), np.empty((50, 6))
+    b.terms_into(q, dq, M1, N1)
+    M2, N2 = np.empty((50, 6, 6)), np.empty((50, 6))
+    for r in range(50):
+        b.terms_into(q[r:r + 1], dq[r:r + 1], M2[r:r + 1], N2[r:r + 1])
+    assert np.array_equal(M1, M2) and np.array_equal(N1, N2)
