@@ -31,6 +31,12 @@ puma560, ur5e, sine_uncertain: 26, 24, 100, 78, 64 and 25 values differ, the lar
 relative, in ramp; ramp's ISMC RMS is the same bit for bit; step_compare's AFISMC overshoot is
 2.2e-14 % against 0.0, relative 1 only because the old value is 0).
 
+Stated tolerance of FIS-2's piecewise form and the shifted, certified phi rule (issue #28, items 3
+and 4: FIS-2 within 1e-13 of its outputs' half-width of the kernel; ||M0^-1|| certified to 5e-9 on
+a symmetric M0 itself): the same ``--expect '*:*:1e-8' --expect step_compare:overshoot_pct:1``
+(measured against 270231e on all eleven shipped experiments: 0 identical, 11 within, 0 different;
+the largest difference 6.5e-9 relative in ur5e, from the phi rule, 8.5e-12 in the others).
+
 Exit status 0 when everything is identical, 1 otherwise (each difference is printed with its
 size).  ``--cache DIR`` keeps the old side's outputs in DIR and reuses them on the next call.
 """
