@@ -273,7 +273,8 @@ def test_tune_cli(tmp_path):
 
 def test_the_mass_matrix_pass_is_the_full_pass_at_rest_without_gravity_to_the_bit():
     """M's columns go through puma560._pass_acceleration, which drops what is zero at zero velocity
-    and gravity: its torques are _pass's there to the bit (random angles and unit accelerations),
+    and gravity and before the accelerated joint: its torques are _pass's there to the bit
+    (random angles and accelerations of one joint),
     and the belief's work space, kept between calls, changes no later result."""
     from afismc.robots import puma560 as pm
 
@@ -283,12 +284,12 @@ def test_the_mass_matrix_pass_is_the_full_pass_at_rest_without_gravity_to_the_bi
     Rs, pstar, F, Nm, v = pm._workspace(6)
     zero = np.zeros(6)
     for _ in range(200):
-        q, ddq = rng.uniform(-np.pi, np.pi, 6), np.zeros(6)
-        ddq[rng.integers(0, 6)] = rng.choice([1.0, -2.5])
+        q, ddq, first = rng.uniform(-np.pi, np.pi, 6), np.zeros(6), rng.integers(0, 6)
+        ddq[first] = rng.choice([1.0, -2.5])
         pm._frames(links, q, Rs, pstar)
         full, fast = np.empty(6), np.empty(6)
         pm._pass(links, Rs, pstar, zero, ddq, 0.0, full, F, Nm, v)
-        pm._pass_acceleration(links, Rs, pstar, ddq, fast, F, Nm, v)
+        pm._pass_acceleration(links, Rs, pstar, ddq, fast, F, Nm, v, first)
         assert np.array_equal(full, fast)
     q, dq = rng.uniform(-3, 3, (50, 6)), rng.normal(0, 2, (50, 6))
     M1, N1 = np.empty((50, 6, 6)), np.empty((50, 6))

@@ -808,7 +808,7 @@ def _piece_coordinate(x, lo, hi, n):
     return k, r - k
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def eval_piecewise2(x0, x1, table, out, row):
     """A two-input system's outputs at (x0, x1) from its :func:`piecewise_table2`, into
     out[row, :n_outputs] (inputs clipped to the universes; not for NaN inputs)."""

@@ -320,16 +320,22 @@ def _rne_batch(links, active, q_fixed, q, dq, ddq, grav, out):
 
 
 @numba.njit(cache=True, nogil=True)
-def _pass_acceleration(links, Rs, pstar, ddq, tau, F, Nm, v):
-    """:func:`_pass` at zero velocity and no gravity (a column of M): every term it drops is zero
-    there (the angular velocity stays 0), so the torques are :func:`_pass`'s to the bit."""
+def _pass_acceleration(links, Rs, pstar, ddq, tau, F, Nm, v, first):
+    """:func:`_pass` at zero velocity and no gravity (a column of M), ``ddq`` zero before link
+    ``first``: every term it drops is zero there (the angular velocity stays 0; the links before
+    ``first`` neither move nor load the chain), so the torques are :func:`_pass`'s (to the sign
+    of a zero)."""
     n = links.shape[0]
     wd, vd, tmp, vprev = v[1], v[2], v[3], v[7]
     f, nn, Rf, Rn, pr, tmp2 = v[11], v[12], v[13], v[14], v[15], v[4]
     for i in range(3):
         wd[i] = 0.0
         vd[i] = 0.0
-    for j in range(n):
+    for j in range(first):
+        for i in range(3):
+            F[j, i] = 0.0
+            Nm[j, i] = 0.0
+    for j in range(first, n):
         m = links[j, 3]
         R = Rs[j]
         ps = pstar[j]
@@ -365,11 +371,16 @@ def _pass_acceleration(links, Rs, pstar, ddq, tau, F, Nm, v):
                 Rf[i] = f[i]
                 Rn[i] = nn[i]
         _cross(ps, Rf, tmp)
-        pr[0], pr[1], pr[2] = ps[0] + r[0], ps[1] + r[1], ps[2] + r[2]
-        _cross(pr, F[j], tmp2)
-        for i in range(3):
-            nn[i] = Rn[i] + tmp[i] + tmp2[i] + Nm[j, i]
-            f[i] = Rf[i] + F[j, i]
+        if j >= first:
+            pr[0], pr[1], pr[2] = ps[0] + r[0], ps[1] + r[1], ps[2] + r[2]
+            _cross(pr, F[j], tmp2)
+            for i in range(3):
+                nn[i] = Rn[i] + tmp[i] + tmp2[i] + Nm[j, i]
+                f[i] = Rf[i] + F[j, i]
+        else:                                                # no load of its own
+            for i in range(3):
+                nn[i] = Rn[i] + tmp[i]
+                f[i] = Rf[i]
         R = Rs[j]
         tau[j] = nn[0] * R[2, 0] + nn[1] * R[2, 1] + nn[2] * R[2, 2]
 
@@ -405,7 +416,7 @@ def _terms(links, active, q_fixed, arm, damp, grav, q, dq, M, N, work):
             for i in range(6):
                 ddq6[i] = 0.0
             ddq6[active[c]] = 1.0
-            _pass_acceleration(links, Rs, pstar, ddq6, tau, F, Nm, v)
+            _pass_acceleration(links, Rs, pstar, ddq6, tau, F, Nm, v, active[c])
             for k in range(n):
                 M[r, k, c] = tau[active[k]]
             M[r, c, c] += arm[c]
