@@ -30,7 +30,7 @@ class CTCParams(NamedTuple):
     kd_per_s: np.ndarray
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def ctc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
     """tau = M0 (ddq_d - Kd de - Kp e) + N0 for rows r0..r1; out: tau, tau_nominal."""
     n = q.shape[1]

@@ -90,7 +90,7 @@ def fopid_params(config: FOPIDConfig, context, schedule: GainSchedule | None = N
                        weights_oldest_first=np.ascontiguousarray(weights[:, ::-1]), memory=memory)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def fopid_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
     """The PI^lambda D^mu law for rows r0..r1; out: tau, tau_nominal, kp, ki.
 

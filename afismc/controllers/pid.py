@@ -53,7 +53,7 @@ def pid_params(config: PIDConfig, context, schedule: GainSchedule | None = None,
                      n_signals=n_signals)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def pid_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
     """tau = -Kp e - Ki int e dt - Kd de (+ g0) for rows r0..r1; out: tau, tau_nominal (, kp, ki)."""
     n = q.shape[1]

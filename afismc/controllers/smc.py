@@ -33,7 +33,7 @@ class SMCParams(NamedTuple):
     sign: bool
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def smc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
     """The SMC law for rows r0..r1; out: tau, s, tau_nominal, tau_switching."""
     n = q.shape[1]
