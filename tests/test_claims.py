@@ -1,6 +1,8 @@
 """AFISMC's claim on work nobody tuned on: the claims matrix (experiments/claims.toml), run whole.
 
-The matrix takes about 15 s on 2 cores, so `make test` runs all of it.  Its goal (AFISMC's RMS at
+The matrix takes 15 s on 2 cores warm but 80 s with every kernel compiled cold (a fresh clone), so
+its tests are marked slow: `make test-long` (which CI runs after `make test`) runs them; the tests
+that need no matrix stay in `make test`.  Its goal (AFISMC's RMS at
 or below ISMC's in 90 % of the fair cells) is not met: that test is a strict expected failure with
 the numbers; the chattering goal and what the ablation found are asserted.  Each fair cell's
 verdict is checked against the committed report (reports/claims.json): a cell the report says
@@ -42,6 +44,7 @@ def _fair(result):
     return [c for c in result["cells"] if c.get("fair")]
 
 
+@pytest.mark.slow
 def test_the_matrix_is_the_documented_one(matrix):
     axes = matrix["axes"]
     assert len(axes["reference"]) == 12 and len(axes["start"]) == 2 and len(axes["uncertainty"]) == 6
@@ -53,6 +56,7 @@ def test_the_matrix_is_the_documented_one(matrix):
     assert c["fair"] >= 90
 
 
+@pytest.mark.slow
 def test_afismc_chattering_within_1_5x_ismc_in_every_fair_cell(matrix):
     worst = max(_fair(matrix), key=lambda c: c["chattering_ratio"])
     assert worst["chattering_ratio"] <= 1.5, worst["levels"]
@@ -63,11 +67,13 @@ def test_afismc_chattering_within_1_5x_ismc_in_every_fair_cell(matrix):
     "set, experiments/readings.toml) AFISMC's RMS is at or below ISMC's in 91 of 107 fair cells (85 %), "
     "not 90 %; the baseline reading won 65 of 108, the 2019-literal 81 of 108. FIS-1 alone wins 88; "
     "FIS-2 alone 69. Numbers and cells: reports/thesis.md, reports/claims.md."))
+@pytest.mark.slow
 def test_afismc_rms_at_or_below_ismc_in_90_percent_of_fair_cells(matrix):
     c = matrix["counts"]
     assert c["at_or_below"] >= 0.9 * c["fair"]
 
 
+@pytest.mark.slow
 def test_fis1_alone_is_never_worse_than_ismc_by_more_than_one_percent(matrix):
     """The ablation: FIS-1 (the steeper switching function) is what AFISMC's wins come from."""
     worst = max(c["by_controller"]["AFISMC FIS-1 only"]["rms_rad"] / c["by_controller"]["ISMC"]["rms_rad"]
@@ -96,6 +102,7 @@ def test_the_slope_matched_ismc_is_as_steep_as_fis1_at_zero():
     assert dataclasses.replace(matched.controller_params, phi_rad_s=(0.25,)) == ismc.controller_params
 
 
+@pytest.mark.slow
 def test_every_baseline_gets_a_verdict_with_its_statistics(matrix):
     """Against ISMC and the slope-matched ISMC, and each ablation against ISMC: W / T / L summing to
     the pair's fair cells, a sign test and an interval that holds the geometric mean."""
@@ -114,6 +121,7 @@ def test_every_baseline_gets_a_verdict_with_its_statistics(matrix):
     assert w["wins"] <= matrix["counts"]["at_or_below"] <= w["wins"] + w["ties"]
 
 
+@pytest.mark.slow
 def test_the_2019_literal_reading_chatters_and_the_default_does_not(matrix):
     """The fix: one transient cell (circle fast, at rest, +20 %) under both readings."""
     exp = load_experiment(ROOT / "experiments" / "claims.toml")
@@ -148,6 +156,7 @@ def test_the_documented_default_reading_is_the_one_the_matrix_ran():
         k: list(v) if isinstance(v, tuple) else v for k, v in reading.items()}
 
 
+@pytest.mark.slow
 def test_the_matrix_gives_what_the_report_says(matrix):
     """The committed report's counts are this code's counts (make report regenerates both)."""
     assert matrix["counts"] == REPORTED["counts"]
@@ -167,6 +176,7 @@ def _reported_cells():
     return params
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("reported", _reported_cells())
 def test_afismc_rms_at_or_below_ismc_in_the_cell(matrix, reported):
     cell = next(c for c in matrix["cells"] if c["levels"] == reported["levels"])
