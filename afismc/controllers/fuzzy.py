@@ -599,20 +599,9 @@ def _read_table(path: Path, columns: int) -> np.ndarray | None:
 def eval_piecewise(x, table):
     """A one-input system's output at ``x`` from its :func:`piecewise_table` (x clipped to the
     universe; a NaN input gives 0, as the kernel does: no set fires)."""
-    lo = table[0, 0]
-    hi = table[0, 1]
-    n = table[0, 2]
     if not (x == x):
         return 0.0
-    if x < lo:
-        x = lo
-    elif x > hi:
-        x = hi
-    r = (x - lo) / (hi - lo) * n
-    k = int(np.floor(r))
-    if k > n - 1:
-        k = int(n) - 1
-    t = r - k
+    k, t = _piece_coordinate(x, table[0, 0], table[0, 1], table[0, 2])
     c = table[1 + k]
     return (c[0] + t * (c[1] + t * (c[2] + t * c[3]))) / (c[4] + t * (c[5] + t * c[6]))
 

@@ -218,7 +218,7 @@ def _pass(links, Rs, pstar, dq, ddq, grav, tau, F, Nm, v):
     coordinates); no allocation: the three-vectors are rows of ``v``."""
     n = links.shape[0]
     w, wd, vd, tmp, tmp2, z0w, w2, vprev = v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7]
-    wxwxp, Iw, wxIw, f, nn, Rf, Rn, pr = v[8], v[9], v[10], v[11], v[12], v[13], v[14], v[15]
+    wxwxp, Iw, wxIw = v[8], v[9], v[10]
     for i in range(3):
         w[i] = 0.0
         wd[i] = 0.0
@@ -256,31 +256,7 @@ def _pass(links, Rs, pstar, dq, ddq, grav, tau, F, Nm, v):
         for i in range(3):
             F[j, i] = m * (tmp[i] + wxwxp[i] + vd[i])
             Nm[j, i] = links[j, 7 + i] * wd[i] + wxIw[i]
-    for i in range(3):
-        f[i] = 0.0
-        nn[i] = 0.0
-    for j in range(n - 1, -1, -1):
-        ps = pstar[j]
-        r = links[j, 4:7]
-        if j < n - 1:
-            R = Rs[j + 1]
-            for i in range(3):
-                Rf[i] = R[i, 0] * f[0] + R[i, 1] * f[1] + R[i, 2] * f[2]
-            for i in range(3):
-                Rn[i] = R[i, 0] * nn[0] + R[i, 1] * nn[1] + R[i, 2] * nn[2]
-        else:
-            for i in range(3):
-                Rf[i] = f[i]
-                Rn[i] = nn[i]
-        _cross(ps, Rf, tmp)
-        pr[0], pr[1], pr[2] = ps[0] + r[0], ps[1] + r[1], ps[2] + r[2]
-        _cross(pr, F[j], tmp2)
-        for i in range(3):
-            nn[i] = Rn[i] + tmp[i] + tmp2[i] + Nm[j, i]
-            f[i] = Rf[i] + F[j, i]
-        # tau_j = n_j . (R_j^T z0): z_{j-1} in frame j is the third row of R_j
-        R = Rs[j]
-        tau[j] = nn[0] * R[2, 0] + nn[1] * R[2, 1] + nn[2] * R[2, 2]
+    _backward(links, Rs, pstar, tau, F, Nm, v, 0)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -327,7 +303,6 @@ def _pass_acceleration(links, Rs, pstar, ddq, tau, F, Nm, v, first):
     of a zero)."""
     n = links.shape[0]
     wd, vd, tmp, vprev = v[1], v[2], v[3], v[7]
-    f, nn, Rf, Rn, pr, tmp2 = v[11], v[12], v[13], v[14], v[15], v[4]
     for i in range(3):
         wd[i] = 0.0
         vd[i] = 0.0
@@ -354,6 +329,16 @@ def _pass_acceleration(links, Rs, pstar, ddq, tau, F, Nm, v, first):
         for i in range(3):
             F[j, i] = m * (tmp[i] + vd[i])
             Nm[j, i] = links[j, 7 + i] * wd[i]
+    _backward(links, Rs, pstar, tau, F, Nm, v, first)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _backward(links, Rs, pstar, tau, F, Nm, v, first):
+    """The RNEA's backward recursion from the links' forces F and moments Nm: the joint torques
+    ``tau``; the links before ``first`` carry no load of their own (0: every link's is added)."""
+    n = links.shape[0]
+    tmp, tmp2 = v[3], v[4]
+    f, nn, Rf, Rn, pr = v[11], v[12], v[13], v[14], v[15]
     for i in range(3):
         f[i] = 0.0
         nn[i] = 0.0
@@ -381,6 +366,7 @@ def _pass_acceleration(links, Rs, pstar, ddq, tau, F, Nm, v, first):
             for i in range(3):
                 nn[i] = Rn[i] + tmp[i]
                 f[i] = Rf[i]
+        # tau_j = n_j . (R_j^T z0): z_{j-1} in frame j is the third row of R_j
         R = Rs[j]
         tau[j] = nn[0] * R[2, 0] + nn[1] * R[2, 1] + nn[2] * R[2, 2]
 
