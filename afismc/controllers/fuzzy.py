@@ -522,13 +522,20 @@ def piecewise_table(system: FuzzySystem) -> np.ndarray | None:
     The fit (0.24 s) is kept in the kernels' cache folder (:func:`afismc.jit.cache_root`), named by
     the system and this module's source; a table read from there is checked like a new one, and
     fitted again if it misses."""
+    return _cached_fit(system, 7, lambda t: _reproduces(system, t), lambda: _fit(system),
+                       lambda t: _reproduces(system, t))
+
+
+def _cached_fit(system: FuzzySystem, columns: int, check_read, fit, check_new) -> np.ndarray | None:
+    """A system's piecewise table: read from the cache folder if ``check_read`` accepts it, else
+    ``fit()`` (None: no table) kept there if ``check_new`` accepts it (else None); read-only."""
     cached = _cache_file(system)
-    table = _read_table(cached, 7)
-    if table is not None and _reproduces(system, table):
+    table = _read_table(cached, columns)
+    if table is not None and check_read(table):
         table.setflags(write=False)
         return table
-    table = _fit(system)
-    if not _reproduces(system, table):
+    table = fit()
+    if table is None or not check_new(table):
         return None
     try:
         with atomic(cached) as tmp, open(tmp, "wb") as f:
@@ -671,24 +678,9 @@ def piecewise_table2(system: FuzzySystem) -> np.ndarray | None:
     coefficients (:data:`_COEFFS2` per output), its part s <= t or s + t <= 1 where a diagonal
     halves it; the other halves after them, 2G a cell (the main diagonal's, then the other's).
     Kept in the cache folder like :func:`piecewise_table`'s."""
-    cached = _cache_file(system)
-    table = _read_table(cached, _COEFFS2 * len(system.output_sets))
-    if table is not None and _reproduces2(system, table, thorough=False):
-        table.setflags(write=False)
-        return table
     g = _grid_per_cell(system)
-    if g is None:
-        return None
-    table = _fit2(system, g)
-    if not _reproduces2(system, table):
-        return None
-    try:
-        with atomic(cached) as tmp, open(tmp, "wb") as f:
-            np.save(f, table, allow_pickle=False)
-    except OutputError:
-        pass
-    table.setflags(write=False)
-    return table
+    return _cached_fit(system, _COEFFS2 * len(system.output_sets), lambda t: _reproduces2(system, t, thorough=False),
+                       lambda: None if g is None else _fit2(system, g), lambda t: _reproduces2(system, t))
 
 
 def _fit2(system: FuzzySystem, g: int) -> np.ndarray:
@@ -819,7 +811,7 @@ def eval_piecewise2(x0, x1, table, out, row):
     s -= 0.5
     t -= 0.5
     for o in range(out.shape[1]):
-        b = o * 16
+        b = o * _COEFFS2
         m = (c[b] + s * (c[b + 1] + s * (c[b + 2] + s * c[b + 3]))
              + t * (c[b + 4] + s * (c[b + 5] + s * c[b + 6]) + t * (c[b + 7] + s * c[b + 8] + t * c[b + 9])))
         a = c[b + 10] + s * (c[b + 11] + s * c[b + 12]) + t * (c[b + 13] + s * c[b + 14] + t * c[b + 15])

@@ -217,8 +217,7 @@ def smallest_eigenvalue_certified(G, n, L, C, V, r, w, rel_tol):
     margin = _rounding_margin(G, n)
     if norm > 0.0:                      # the last eigenvector's quotient, certified as it is
         lam = _rayleigh(G, n, V, r) / (norm * norm)
-        shift = lam * (1.0 - rel_tol) + margin
-        if lam > 0.0 and shift < lam and _cholesky_shifted(G, n, shift, C):
+        if _certified(G, n, lam, rel_tol, margin, C):
             for i in range(n):
                 V[r, i] *= lam / norm
             return lam
@@ -248,12 +247,19 @@ def smallest_eigenvalue_certified(G, n, L, C, V, r, w, rel_tol):
         for i in range(n):
             V[r, i] = w[i] / norm
         lam = _rayleigh(G, n, V, r)
-        shift = lam * (1.0 - rel_tol) + margin
-        if lam > 0.0 and shift < lam and _cholesky_shifted(G, n, shift, C):
+        if _certified(G, n, lam, rel_tol, margin, C):
             for i in range(n):
                 V[r, i] *= lam
             return lam
     return -1.0
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _certified(G, n, lam, rel_tol, margin, C):
+    """Whether lambda_min(G) > lam (1 - rel_tol) is proved: the Cholesky factorisation (into ``C``)
+    of G - t I, t = lam (1 - rel_tol) plus the rounding ``margin``, succeeds."""
+    shift = lam * (1.0 - rel_tol) + margin
+    return lam > 0.0 and shift < lam and _cholesky_shifted(G, n, shift, C)
 
 
 @numba.njit(cache=True, nogil=True)

@@ -22,10 +22,12 @@ calling MuJoCo's C ``mj_kinematics`` and ``mj_step`` on the plant's own ``MjMode
 Every run (a single case, each run of a study) goes through this function; the Python loop in
 :mod:`afismc.sim.simulate` is the oracle the tests hold it to, bit for bit.
 
-The built-in laws and beliefs' kernels are declared ``inline="always"``, so numba compiles them into
-the tick: a call passes its parameter tuples field by field, and that cost grew with every field
-(measured on the planar arm: one more 2-D array in ISMC's parameters made its tick 0.6 us slower;
-inlining the law made AFISMC's 0.4 us faster).
+ISMC/AFISMC's law and the beliefs' kernels are declared ``inline="always"``, so numba compiles them
+into the tick: a call passes its parameter tuples field by field, and that cost grew with every
+field (measured on the planar arm: one more 2-D array in ISMC's parameters made its tick 0.6 us
+slower; inlining the law made AFISMC's 0.4 us faster, the UR5e's about 1 us).  The other built-in
+laws stay calls: inlining makes every tick that uses a law compile it again, and no bench figure
+rests on them.
 """
 
 from __future__ import annotations
