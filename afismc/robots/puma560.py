@@ -299,8 +299,8 @@ def _rne_batch(links, active, q_fixed, q, dq, ddq, grav, out):
 def _pass_acceleration(links, Rs, pstar, ddq, tau, F, Nm, v, first):
     """:func:`_pass` at zero velocity and no gravity (a column of M), ``ddq`` zero before link
     ``first``: every term it drops is zero there (the angular velocity stays 0; the links before
-    ``first`` neither move nor load the chain), so the torques are :func:`_pass`'s (to the sign
-    of a zero)."""
+    ``first`` neither move nor load the chain), so the torques of the joints from ``first`` on are
+    :func:`_pass`'s (to the sign of a zero); the others are not computed (:func:`_backward`)."""
     n = links.shape[0]
     wd, vd, tmp, vprev = v[1], v[2], v[3], v[7]
     for i in range(3):
@@ -335,14 +335,17 @@ def _pass_acceleration(links, Rs, pstar, ddq, tau, F, Nm, v, first):
 @numba.njit(cache=True, nogil=True, inline="always")
 def _backward(links, Rs, pstar, tau, F, Nm, v, first):
     """The RNEA's backward recursion from the links' forces F and moments Nm: the joint torques
-    ``tau``; the links before ``first`` carry no load of their own (0: every link's is added)."""
+    ``tau`` of the joints from ``first`` on (0: every joint).  A column of M needs no more: the
+    links before its accelerated joint carry no load of their own, and the torques there are the
+    column's entries above the diagonal, which :func:`_terms` takes from the rows below it
+    (M is symmetric)."""
     n = links.shape[0]
     tmp, tmp2 = v[3], v[4]
     f, nn, Rf, Rn, pr = v[11], v[12], v[13], v[14], v[15]
     for i in range(3):
         f[i] = 0.0
         nn[i] = 0.0
-    for j in range(n - 1, -1, -1):
+    for j in range(n - 1, first - 1, -1):
         ps = pstar[j]
         r = links[j, 4:7]
         if j < n - 1:
@@ -356,16 +359,11 @@ def _backward(links, Rs, pstar, tau, F, Nm, v, first):
                 Rf[i] = f[i]
                 Rn[i] = nn[i]
         _cross(ps, Rf, tmp)
-        if j >= first:
-            pr[0], pr[1], pr[2] = ps[0] + r[0], ps[1] + r[1], ps[2] + r[2]
-            _cross(pr, F[j], tmp2)
-            for i in range(3):
-                nn[i] = Rn[i] + tmp[i] + tmp2[i] + Nm[j, i]
-                f[i] = Rf[i] + F[j, i]
-        else:                                                # no load of its own
-            for i in range(3):
-                nn[i] = Rn[i] + tmp[i]
-                f[i] = Rf[i]
+        pr[0], pr[1], pr[2] = ps[0] + r[0], ps[1] + r[1], ps[2] + r[2]
+        _cross(pr, F[j], tmp2)
+        for i in range(3):
+            nn[i] = Rn[i] + tmp[i] + tmp2[i] + Nm[j, i]
+            f[i] = Rf[i] + F[j, i]
         # tau_j = n_j . (R_j^T z0): z_{j-1} in frame j is the third row of R_j
         R = Rs[j]
         tau[j] = nn[0] * R[2, 0] + nn[1] * R[2, 1] + nn[2] * R[2, 2]
@@ -380,7 +378,8 @@ _WORK = 54 + 3 * 18 + 48 + 5 * 6
 def _terms(links, active, q_fixed, arm, damp, grav, q, dq, M, N, work):
     """M (with motor inertia) and N = C dq + g (+ friction) of the active joints, row by row: one
     RNEA pass for N and one per column of M (unit acceleration, no velocity, no gravity:
-    :func:`_pass_acceleration`), all in the frames of the row's q, computed once.  ``work``
+    :func:`_pass_acceleration`; its entries on and below the diagonal, the rest mirrored, so M is
+    symmetric to the bit), all in the frames of the row's q, computed once.  ``work``
     (:data:`_WORK` floats) holds every intermediate: nothing is allocated."""
     n = active.shape[0]
     Rs = work[:54].reshape((6, 3, 3))
@@ -403,7 +402,9 @@ def _terms(links, active, q_fixed, arm, damp, grav, q, dq, M, N, work):
                 ddq6[i] = 0.0
             ddq6[active[c]] = 1.0
             _pass_acceleration(links, Rs, pstar, ddq6, tau, F, Nm, v, active[c])
-            for k in range(n):
+            for k in range(c):                               # above the diagonal: M is symmetric
+                M[r, k, c] = M[r, c, k]
+            for k in range(c, n):
                 M[r, k, c] = tau[active[k]]
             M[r, c, c] += arm[c]
 
