@@ -113,6 +113,12 @@ def _cases():
         {"name": "fopid-puma", "controller": "fopid", "belief": "no_friction", "plant": wrist, "reference": quintic},
         {"name": "fo-fuzzy-pid", "controller": "fo_fuzzy_pid", "controller_params": {"memory_s": 0.05}},
         {"name": "fuzzy-pid", "controller": "fuzzy_pid"},
+        # the first physics step made in mj_step's own calls, for each integrator (afismc.sim.plant.step_mode):
+        # two substeps a tick, a delayed and lagged motor, the poses read after its mj_forward
+        *({"name": f"afismc-{integ}", "controller": "afismc", "control_period_s": 0.002,
+           "plant": {"integrator": integ, "timestep_s": 0.001},
+           "actuator": {"delay_s": 0.001, "time_constant_s": 0.002}}
+          for integ in ("Euler", "implicit", "implicitfast")),
     ]
     return [case_from_dict({}, dict(r, duration_s=0.7)) for r in raw]
 

@@ -15,7 +15,10 @@ calling MuJoCo's C ``mj_kinematics`` and ``mj_step`` on the plant's own ``MjMode
    external disturbance d(t_k) acts at the joints;
 5. record (when recording): the state, torques, tool point, body poses and the controller's
    signals; accumulate the online metrics (:func:`afismc.sim.metrics.accumulate`) unless the
-   run computes them from its record;
+   run computes them from its record.  The poses are those the first physics step computes at
+   this state: the tick makes that step in ``mj_step``'s own calls and reads them after its
+   ``mj_forward`` (:func:`afismc.sim.plant.step_mode`; else after an ``mj_kinematics`` of their
+   own, which cost the planar arm 0.2 us a tick);
 6. step: ``n_substeps`` physics steps; a MuJoCo warning or a joint faster than the plant's bound
    ends the call early so that :meth:`afismc.sim.plant.Plant.check` can diagnose it.
 
@@ -44,7 +47,14 @@ import numpy as np
 
 from afismc import jit
 from afismc.jit import cache_root, compiled_source, numba
+from afismc.robots.mjc import mj_checkAcc as _mj_checkAcc
+from afismc.robots.mjc import mj_checkPos as _mj_checkPos
+from afismc.robots.mjc import mj_checkVel as _mj_checkVel
+from afismc.robots.mjc import mj_Euler as _mj_Euler
+from afismc.robots.mjc import mj_forward as _mj_forward
+from afismc.robots.mjc import mj_implicit as _mj_implicit
 from afismc.robots.mjc import mj_kinematics as _mj_kinematics
+from afismc.robots.mjc import mj_RungeKutta as _mj_RungeKutta
 from afismc.robots.mjc import mj_step as _mj_step
 from afismc.robots.mjc import mj_step2 as _mj_step2
 from afismc.sim.metrics import accumulate
@@ -175,9 +185,21 @@ def _ticks(k0, k1, pv, warning_count, inp, rec, sums, law, params, state, out, m
                 rec.tau_cmd_nm[k, i] = tau
                 if lp.plain:
                     rec.tau_applied_nm[k, i] = applied
-        if model != 3:                                       # 5. record the poses of this state
+        if not lp.plain:                                     # the motors' output over the first step
+            actuate_step(lp, ls, k * pv.n_substeps, pv.n_substeps)
+            for i in range(n):
+                pv.ctrl[pv.actuator[i]] = ls.motor[i]
+                if record:
+                    rec.tau_applied_nm[k, i] = ls.motor[i]
+        if model == 3:                                       # the poses of this state: mj_step1's
+            pass
+        elif pv.step_mode < 0:
             _mj_kinematics(pv.model_address, pv.data_address)
-        for j in range(3):
+        else:                                                # the first step's own, as mj_step makes them
+            _mj_checkPos(pv.model_address, pv.data_address)
+            _mj_checkVel(pv.model_address, pv.data_address)
+            _mj_forward(pv.model_address, pv.data_address)
+        for j in range(3):                                   # 5. record the poses of this state
             tip[j] = pv.site_xpos[pv.site, j] if pv.site >= 0 else np.nan   # no tool site: no tool point
         if record:
             for j in range(3):
@@ -194,16 +216,22 @@ def _ticks(k0, k1, pv, warning_count, inp, rec, sums, law, params, state, out, m
             accumulate(sums, k * inp.dt_s, q_true, inp.q_des_rad[k], tau_cmd, tip, inp.tip_des_m[k],
                        inp.torque_limit_nm)
         for j in range(pv.n_substeps):                       # 6. step
-            if not lp.plain:
+            if j > 0 and not lp.plain:
                 actuate_step(lp, ls, k * pv.n_substeps + j, pv.n_substeps)
                 for i in range(n):
                     pv.ctrl[pv.actuator[i]] = ls.motor[i]
-                    if record and j == 0:
-                        rec.tau_applied_nm[k, i] = ls.motor[i]
-            if model == 3 and j == 0:
-                _mj_step2(pv.model_address, pv.data_address)     # the rest of the step mj_step1 began
-            else:
+            if j > 0 or (model != 3 and pv.step_mode < 0):
                 _mj_step(pv.model_address, pv.data_address)
+            elif model == 3:
+                _mj_step2(pv.model_address, pv.data_address)     # the rest of the step mj_step1 began
+            else:                                            # the rest of mj_step after its mj_forward
+                _mj_checkAcc(pv.model_address, pv.data_address)
+                if pv.step_mode == 0:
+                    _mj_Euler(pv.model_address, pv.data_address)
+                elif pv.step_mode == 1:
+                    _mj_RungeKutta(pv.model_address, pv.data_address, 4)
+                else:
+                    _mj_implicit(pv.model_address, pv.data_address)
         total = 0
         for w in range(pv.warning_numbers.shape[0]):
             total += pv.warning_numbers[w]
@@ -223,6 +251,9 @@ run_ticks = numba.njit(nogil=True)(_ticks)
 #: the tick's source, read once at import (the file on disk may change while a process runs)
 _TICK_SOURCE = inspect.getsource(_ticks)
 
+#: MuJoCo's C functions the tick calls (each imported as ``_<name>``, here and in a generated tick)
+_MJ_CALLS = ("mj_checkAcc", "mj_checkPos", "mj_checkVel", "mj_Euler", "mj_forward", "mj_implicit", "mj_kinematics",
+             "mj_RungeKutta", "mj_step", "mj_step2")
 _GENERATED = "afismc_tick_"
 _ticks_made: dict[tuple, object] = {}
 _TICK_ARGS = ("k0, k1, pv, warning_count, inp, rec, sums, params, state, out, model, belief_floats, "
@@ -276,9 +307,8 @@ def tick_for(law, terms, gravity):
     body_start = jit.parse(source).body[0].body[0].end_lineno       # the statements after the docstring
     header = ["# generated by afismc.sim.kernel.tick_for: the tick with its law and belief compiled in",
               "import numpy as np", "", "from afismc.jit import numba",
-              "from afismc.robots.mjc import mj_kinematics as _mj_kinematics",
-              "from afismc.robots.mjc import mj_step as _mj_step",
-              "from afismc.robots.mjc import mj_step2 as _mj_step2", "from afismc.sim.metrics import accumulate",
+              *(f"from afismc.robots.mjc import {name} as _{name}" for name in _MJ_CALLS),
+              "from afismc.sim.metrics import accumulate",
               "from afismc.sim.kernel import actuate_step"]
     for (module, name), alias in zip(names, ("law", "terms", "gravity")):
         header.append(f"from {module} import {name} as {alias}")

@@ -131,6 +131,7 @@ class PlantView(NamedTuple):
     ``model_address``/``data_address`` are the ``mjModel*``/``mjData*`` for MuJoCo's C functions;
     ``q_address``, ``dq_address`` and ``actuator`` index the plant's joints (in
     :attr:`Plant.joint_names` order) in qpos, qvel/qfrc_applied and ctrl; ``site`` is the tool site.
+    ``step_mode`` says how the tick makes a tick's first physics step (:func:`step_mode`).
     """
     model_address: int
     data_address: int
@@ -148,6 +149,27 @@ class PlantView(NamedTuple):
     actuator: np.ndarray
     site: int
     max_joint_speed_rad_s: float
+    step_mode: int
+
+
+#: :attr:`PlantView.step_mode`: the first physics step of a tick is ``mj_step`` itself (after an
+#: ``mj_kinematics`` for the tick's poses), or ``mj_step``'s own calls made one by one (mj_checkPos,
+#: mj_checkVel, mj_forward, mj_checkAcc, then the integrator: mj_Euler, mj_RungeKutta, mj_implicit),
+#: the poses read after its mj_forward
+STEP_WHOLE, STEP_EULER, STEP_RK4, STEP_IMPLICIT = -1, 0, 1, 2
+_STEP_MODES = {mujoco.mjtIntegrator.mjINT_EULER: STEP_EULER, mujoco.mjtIntegrator.mjINT_RK4: STEP_RK4,
+               mujoco.mjtIntegrator.mjINT_IMPLICIT: STEP_IMPLICIT,
+               mujoco.mjtIntegrator.mjINT_IMPLICITFAST: STEP_IMPLICIT}
+
+
+def step_mode(model: mujoco.MjModel) -> int:
+    """How the compiled tick steps ``model`` (:data:`STEP_WHOLE` ...): in ``mj_step``'s own calls
+    where its integrator is one of MuJoCo's four and the forward/inverse comparison is off (then
+    ``mj_step`` makes no other call: the same numbers, and the poses of the tick's state come free
+    with its ``mj_forward``), else ``mj_step`` whole."""
+    if model.opt.enableflags & mujoco.mjtEnableBit.mjENBL_FWDINV:
+        return STEP_WHOLE
+    return _STEP_MODES.get(mujoco.mjtIntegrator(model.opt.integrator), STEP_WHOLE)
 
 
 def active_joints(options: PlantOptions) -> tuple[str, ...]:
@@ -243,7 +265,7 @@ class Plant:
         return PlantView(self.model._address, d._address, self.n_substeps, d.qpos, d.qvel, d.ctrl,
                          d.qfrc_applied, d.site_xpos, d.xpos, d.xquat, self._warn_numbers,
                          self._qadr.astype(np.int64), self._dadr.astype(np.int64), self._aid.astype(np.int64),
-                         int(self.site_id), float(self.options.max_joint_speed_rad_s))
+                         int(self.site_id), float(self.options.max_joint_speed_rad_s), step_mode(self.model))
 
     @property
     def warning_count(self) -> int:
