@@ -273,9 +273,10 @@ def test_tune_cli(tmp_path):
 
 def test_the_mass_matrix_pass_is_the_full_pass_at_rest_without_gravity_to_the_bit():
     """M's columns go through puma560._pass_acceleration, which drops what is zero at zero velocity
-    and gravity and before the accelerated joint: its torques are _pass's there to the bit
-    (random angles and accelerations of one joint),
-    and the belief's work space, kept between calls, changes no later result."""
+    and gravity and before the accelerated joint: its torques from that joint on are _pass's there
+    to the bit (random angles and accelerations of one joint; the ones before it are M's entries
+    above the diagonal, mirrored from below: M is symmetric to the bit), and the belief's work
+    space, kept between calls, changes no later result."""
     from afismc.robots import puma560 as pm
 
     b = pm.Puma560Belief("nominal")
@@ -290,10 +291,19 @@ def test_the_mass_matrix_pass_is_the_full_pass_at_rest_without_gravity_to_the_bi
         full, fast = np.empty(6), np.empty(6)
         pm._pass(links, Rs, pstar, zero, ddq, 0.0, full, F, Nm, v)
         pm._pass_acceleration(links, Rs, pstar, ddq, fast, F, Nm, v, first)
-        assert np.array_equal(full, fast)
+        assert np.array_equal(full[first:], fast[first:])
     q, dq = rng.uniform(-3, 3, (50, 6)), rng.normal(0, 2, (50, 6))
     M1, N1 = np.empty((50, 6, 6)), np.empty((50, 6))
     b.terms_into(q, dq, M1, N1)
+    assert np.array_equal(M1, M1.transpose(0, 2, 1))
+    for r in range(3):                              # a column's entries from the diagonal down: the full pass's
+        pm._frames(links, q[r], Rs, pstar)
+        for c in range(6):
+            ddq, col = np.zeros(6), np.empty(6)
+            ddq[c] = 1.0
+            pm._pass(links, Rs, pstar, zero, ddq, 0.0, col, F, Nm, v)
+            col[c] += b._arm[c]
+            assert np.array_equal(M1[r, c:, c], col[c:])
     M2, N2 = np.empty((50, 6, 6)), np.empty((50, 6))
     for r in range(50):
         b.terms_into(q[r:r + 1], dq[r:r + 1], M2[r:r + 1], N2[r:r + 1])
