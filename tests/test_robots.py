@@ -485,9 +485,10 @@ def test_the_plants_own_terms_replace_a_belief_of_its_own_model_bit_for_bit(monk
     plant's own mj_step1 (MODEL_PLANT_STEP1, its first physics step then mj_step2): the run is the
     same to the bit as with the belief's second model and as the Python tick, for AFISMC, ISMC and
     CTC.  An encoder, an estimated speed, noise, a mass scale on the plant or on the belief, the
-    file's armature left out of the belief, an RK4 plant, an arm with a slide joint and no variant
-    but RK4, or a law that reads g alone keep the belief's own model; a variant that changes no
-    number (the file's friction left out where it has none) is fused: the check is of the numbers."""
+    RK4 plant, an arm with a slide joint and no variant but RK4, or a law that reads g alone keep
+    the belief's own model; a variant that changes no number (the file's friction left out where it
+    has none) is fused: the check is of the numbers.  (Masses or armature that differ share the
+    plant's poses instead: the next test.)"""
     from afismc.robots.mujoco_belief import MujocoBelief
     from afismc.sim.case import assemble
     from afismc.sim.kernel import MODEL_FLAGS, MODEL_PLANT_STEP1
@@ -511,9 +512,6 @@ def test_the_plants_own_terms_replace_a_belief_of_its_own_model_bit_for_bit(monk
         assert fused.metrics == separate.metrics
     kept = [_ur5e_case("afismc", sensor={"counts_per_rev": 2 ** 20}),
             _ur5e_case("afismc", sensor={"velocity": "difference"}),
-            _ur5e_case("afismc", plant={"mass_scale": [1.1]}),
-            _ur5e_case("afismc", belief_model={"mass_scale": [1.1]}),
-            _ur5e_case("afismc", belief_model={"armature": False}),
             _ur5e_case("afismc", plant={"integrator": "RK4"}),
             case_from_dict({}, {"name": "arm3", "controller": "afismc", "belief": "mujoco", "duration_s": 0.05,
                                 "plant": {"mjcf": str(arm3)}}, "arm3")]
@@ -523,3 +521,37 @@ def test_the_plants_own_terms_replace_a_belief_of_its_own_model_bit_for_bit(monk
     assert flag(noisy) == MODEL_FLAGS["full"]
     assert flag(_ur5e_case("afismc", belief_model={"friction": False})) == MODEL_PLANT_STEP1
     assert flag(_ur5e_case("pid")) == MODEL_FLAGS["gravity"]
+
+
+def test_a_belief_whose_masses_differ_takes_the_plants_poses_bit_for_bit(monkeypatch):
+    """Where the belief is "mujoco" of the plant's file but its masses or armature differ (the plant
+    under +20 %, a mass scale on the belief, the armature left out), the tick takes the poses of the
+    plant's own mj_step1 into the belief's model and computes only M and N there (_shared_terms):
+    the run is the same to the bit as with the belief computing its own poses, and as the Python
+    tick.  Noise keeps the belief's own poses (it sees another state than the plant's)."""
+    from afismc.robots import mujoco_belief
+    from afismc.robots.mujoco_belief import MujocoBelief
+    from afismc.sim.case import assemble
+    from afismc.sim.kernel import MODEL_FLAGS, MODEL_PLANT_STEP1
+    from afismc.sim.simulate import Run
+
+    def chosen(case):
+        run = Run(assemble(case), record=False)
+        return run._model_flag, run._kernels.terms
+
+    cases = [_ur5e_case("afismc", uncertainty={"param_delta": 0.2, "input_gain_error": -0.2}),   # one law: one
+             _ur5e_case("afismc", belief_model={"mass_scale": [0.8], "armature": False})]           # tick to compile
+    for case in cases:
+        assert chosen(case) == (MODEL_PLANT_STEP1, mujoco_belief._shared_terms), case.controller
+        shared, python = run_case(case), run_case(case, engine="python")
+        with monkeypatch.context() as m:
+            m.setattr(MujocoBelief, "fused_kernels", lambda self, plant: None)
+            assert chosen(case)[0] == MODEL_FLAGS["full"]
+            separate = run_case(case)
+        assert shared.ok and shared.error is None
+        for name, value in shared.signals.items():
+            np.testing.assert_array_equal(value, separate.signals[name], err_msg=f"{case.controller} {name}")
+            np.testing.assert_array_equal(value, python.signals[name], err_msg=f"{case.controller} {name}")
+        assert shared.metrics == separate.metrics
+    noisy = _ur5e_case("afismc", uncertainty={"param_delta": 0.2, "noise_q_rad": 1e-5})
+    assert chosen(noisy)[0] == MODEL_FLAGS["full"]

@@ -66,6 +66,9 @@ mj_comVel = _t.ExternalFunction("mj_comVel", _MD)
 mj_passive = _t.ExternalFunction("mj_passive", _MD)
 #: mj_fullM(const mjModel* m, const mjData* d, mjtNum* dst): the dense mass matrix (MuJoCo >= 3.3)
 mj_fullM = _t.ExternalFunction("mj_fullM", _t.void(_t.intp, _t.intp, _t.intp))
+#: the C library's memcpy(void* dst, const void* src, size_t bytes) (in every process: MuJoCo links it),
+#: for copying MjData arrays one model computed into another's (afismc.robots.mujoco_belief)
+memcpy = _t.ExternalFunction("memcpy", _t.voidptr(_t.intp, _t.intp, _t.intp))
 #: mj_rne(const mjModel* m, mjData* d, int flg_acc, mjtNum* result): C(q, dq) dq + g(q) with flg_acc = 0
 mj_rne = _t.ExternalFunction("mj_rne", _t.void(_t.intp, _t.intp, _t.int32, _t.intp))
 

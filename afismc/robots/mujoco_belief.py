@@ -32,6 +32,7 @@ from afismc.jit import numba
 from afismc.robots.beliefs import BeliefKernels
 from afismc.robots.mjc import (
     callbacks_off,
+    memcpy,
     mj_comPos,
     mj_comVel,
     mj_fullM,
@@ -96,22 +97,56 @@ def _set_state(v, q, dq):
 def _terms(v, unused, q, dq, M, N):
     """M(q) (B, n, n) and N(q, dq) (B, n), row by row, by MuJoCo's C functions."""
     m, d = v.model_address, v.data_address
-    n = q.shape[1]
     for r in range(q.shape[0]):
         _set_state(v, q[r], dq[r])
         mj_kinematics(m, d)
-        mj_comPos(m, d)
-        mj_makeM(m, d)
-        mj_fullM(m, d, v.dense.ctypes.data)
-        mj_comVel(m, d)
-        mj_rne(m, d, 0, v.bias.ctypes.data)
-        if v.friction:
-            mj_passive(m, d)
-        for i in range(n):
-            a = v.dq_address[i]
-            N[r, i] = v.bias[a] - v.qfrc_passive[a] if v.friction else v.bias[a]
-            for j in range(n):
-                M[r, i, j] = v.dense[a, v.dq_address[j]]
+        _terms_of_poses(v, r, M, N)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _terms_of_poses(v, r, M, N):
+    """Row r of M and N from the belief's state and poses (set and computed before)."""
+    m, d = v.model_address, v.data_address
+    n = M.shape[1]
+    mj_comPos(m, d)
+    mj_makeM(m, d)
+    mj_fullM(m, d, v.dense.ctypes.data)
+    mj_comVel(m, d)
+    mj_rne(m, d, 0, v.bias.ctypes.data)
+    if v.friction:
+        mj_passive(m, d)
+    for i in range(n):
+        a = v.dq_address[i]
+        N[r, i] = v.bias[a] - v.qfrc_passive[a] if v.friction else v.bias[a]
+        for j in range(n):
+            M[r, i, j] = v.dense[a, v.dq_address[j]]
+
+
+class SharedPosesView(NamedTuple):
+    """What :func:`_shared_terms` reads and writes: the plant's addresses, the belief's view, and
+    what to copy from the plant's ``MjData`` to the belief's: rows (destination address, source
+    address, bytes) of qpos, qvel and the poses ``mj_kinematics`` computes (:data:`POSE_ARRAYS`)."""
+    model_address: int
+    data_address: int
+    belief: MjBeliefView
+    copies: np.ndarray
+
+
+#: what ``mj_kinematics`` writes: the poses :func:`_shared_terms` copies from the plant to the belief
+POSE_ARRAYS = ("xpos", "xquat", "xmat", "xipos", "ximat", "xanchor", "xaxis", "geom_xpos", "geom_xmat",
+               "site_xpos", "site_xmat")
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _shared_terms(v, unused, q, dq, M, N):
+    """M(q) (1, n, n) and N(q, dq) (1, n) of the belief at the plant's own state, the poses taken
+    from the plant's ``mj_step1`` (``q``, ``dq`` are that state, unread; the tick then ends the
+    step with ``mj_step2``): the belief computes only what its masses change."""
+    mj_step1(v.model_address, v.data_address)
+    c = v.copies
+    for k in range(c.shape[0]):              # memcpy: 0.1 us for the UR5e's; a loop over a tuple of arrays, 1.2
+        memcpy(c[k, 0], c[k, 1], c[k, 2])
+    _terms_of_poses(v.belief, 0, M, N)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -210,7 +245,12 @@ class MujocoBelief:
         around it) its M and N equal this belief's to the bit; else None.  The caller gives them only
         to a run whose controller sees the plant's true state (no noise, counts or estimated speed)
         and reads M0 and N0.  Saves the second model's kinematics, M and RNE, and the tick's own
-        kinematics (measured on the UR5e: about a third of its overhead over ``mj_step``)."""
+        kinematics (measured on the UR5e: about a third of its overhead over ``mj_step``).
+
+        Where the numbers differ but only because this belief's masses do (the plant's own file
+        under +20 %, say), the kernels take the poses of the plant's ``mj_step1`` into this belief's
+        model and compute only what its masses change (:func:`_shared_terms`): the same check, at
+        the same four states, against this belief's own kernels, decides."""
         m = plant.model
         n = self.n_joints
         if m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4 or m.nq != n or m.nv != n or plant.n_joints != n:
@@ -223,17 +263,37 @@ class MujocoBelief:
         dq_address = pv.dq_address
         view = PlantTermsView(m._address, data._address, data.qfrc_bias, data.qfrc_passive, np.zeros((m.nv, m.nv)),
                               dq_address)
+        if self._same_at(data, pv, states, _plant_terms, view):
+            d = plant.data
+            live = PlantTermsView(m._address, d._address, d.qfrc_bias, d.qfrc_passive, np.zeros((m.nv, m.nv)),
+                                  dq_address)
+            return BeliefKernels(_plant_terms, _no_gravity, live, self._ints)
+        b = self.model                                # the plant's poses, this belief's masses
+        if (b.nq, b.nv, b.nbody, b.ngeom, b.nsite) != (m.nq, m.nv, m.nbody, m.ngeom, m.nsite):
+            return None
+        if self._same_at(data, pv, states, _shared_terms, self._shared_view(m, data)):
+            return BeliefKernels(_shared_terms, _no_gravity, self._shared_view(m, plant.data), self._ints)
+        return None
+
+    def _shared_view(self, model, data) -> SharedPosesView:
+        """The :func:`_shared_terms` view of the plant's ``model``/``data`` and this belief."""
+        copies = np.array([(getattr(self.data, a).ctypes.data, getattr(data, a).ctypes.data, getattr(data, a).nbytes)
+                           for a in ("qpos", "qvel") + POSE_ARRAYS if getattr(data, a).nbytes > 0], dtype=np.int64)
+        return SharedPosesView(model._address, data._address, self._view, copies)
+
+    def _same_at(self, data, pv, states, kernel, view) -> bool:
+        """Whether ``kernel`` on the plant's ``data`` gives this belief's own M and N, to the bit, at
+        every one of ``states`` ((q, dq) pairs)."""
+        n = self.n_joints
         for q, dq in states:
             data.qpos[pv.q_address] = q
-            data.qvel[dq_address] = dq
+            data.qvel[pv.dq_address] = dq
             M, N = np.empty((1, n, n)), np.empty((1, n))
-            _plant_terms(view, self._ints, q[None], dq[None], M, N)
+            kernel(view, self._ints, q[None], dq[None], M, N)
             M_own, N_own = self._both(q, dq)
             if not (np.array_equal(M[0], M_own) and np.array_equal(N[0], N_own)):
-                return None
-        d = plant.data
-        live = PlantTermsView(m._address, d._address, d.qfrc_bias, d.qfrc_passive, np.zeros((m.nv, m.nv)), dq_address)
-        return BeliefKernels(_plant_terms, _no_gravity, live, self._ints)
+                return False
+        return True
 
     def _rows(self, x) -> np.ndarray:
         x = np.asarray(x, dtype=float)
