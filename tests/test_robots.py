@@ -539,8 +539,9 @@ def test_a_belief_whose_masses_differ_takes_the_plants_poses_bit_for_bit(monkeyp
         run = Run(assemble(case), record=False)
         return run._model_flag, run._kernels.terms
 
-    cases = [_ur5e_case("afismc", uncertainty={"param_delta": 0.2, "input_gain_error": -0.2}),   # one law: one
-             _ur5e_case("afismc", belief_model={"mass_scale": [0.8], "armature": False})]           # tick to compile
+    # one law, CTC (a call in the tick, not inlined): one tick to compile, the cheapest (make test's time)
+    cases = [_ur5e_case("ctc", uncertainty={"param_delta": 0.2, "input_gain_error": -0.2}),
+             _ur5e_case("ctc", belief_model={"mass_scale": [0.8], "armature": False})]
     for case in cases:
         assert chosen(case) == (MODEL_PLANT_STEP1, mujoco_belief._shared_terms), case.controller
         shared, python = run_case(case), run_case(case, engine="python")
@@ -553,5 +554,5 @@ def test_a_belief_whose_masses_differ_takes_the_plants_poses_bit_for_bit(monkeyp
             np.testing.assert_array_equal(value, separate.signals[name], err_msg=f"{case.controller} {name}")
             np.testing.assert_array_equal(value, python.signals[name], err_msg=f"{case.controller} {name}")
         assert shared.metrics == separate.metrics
-    noisy = _ur5e_case("afismc", uncertainty={"param_delta": 0.2, "noise_q_rad": 1e-5})
+    noisy = _ur5e_case("ctc", uncertainty={"param_delta": 0.2, "noise_q_rad": 1e-5})
     assert chosen(noisy)[0] == MODEL_FLAGS["full"]
