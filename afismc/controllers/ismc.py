@@ -121,7 +121,11 @@ class ISMCState(NamedTuple):
 
 
 _UNUSED_FIS1 = fuzzy.fis1()
+#: FIS-1's pieces where the law has none: read-only, as a table's are (fuzzy.piecewise_table), so that
+#: ISMC's parameters have AFISMC's numba types and the two laws share one compiled tick per belief
+#: (a writable placeholder made ISMC compile the tick a second time: 15 s a belief, cold)
 _NO_PIECES = np.zeros((2, 7))
+_NO_PIECES.setflags(write=False)
 
 
 def ismc_params(config: ISMCConfig, context, fis1: fuzzy.FuzzySystem | None = None,
