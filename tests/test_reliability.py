@@ -543,11 +543,32 @@ def test_a_fresh_process_loads_the_tick_from_the_cache(tmp_path):
     probe = ("from afismc.sim.case import case_from_dict; from afismc.sim.simulate import run_case; "
              "from afismc.sim import kernel; "
              "r = run_case(case_from_dict({}, {'name': 'x', 'controller': 'ismc', 'duration_s': 0.01})); "
-             "(tick,) = kernel._ticks_made.values(); s = tick.stats; "
+             "(tick,) = kernel._ticks_made.values(); s = tick.tick.stats; "
              "print(len(s.cache_hits), len(s.cache_misses))")
     runs = [subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, capture_output=True, text=True,
                            check=True).stdout.split() for _ in range(2)]
     assert runs[1] == ["1", "0"], runs
+
+
+@pytest.mark.slow
+def test_processes_starting_together_on_a_cold_cache_compile_the_tick_once(tmp_path):
+    """Two processes that need the same tick at once, with an empty cache: the one that takes the
+    tick's lock first compiles it, the other waits and loads it from the cache (numba's own
+    statistics: one miss, one hit), rather than both compiling it."""
+    import subprocess
+    import sys
+
+    probe = ("from afismc.sim.case import case_from_dict; from afismc.sim.simulate import run_case; "
+             "from afismc.sim import kernel; "
+             "r = run_case(case_from_dict({}, {'name': 'x', 'controller': 'ctc', 'duration_s': 0.01})); "
+             "(tick,) = kernel._ticks_made.values(); s = tick.tick.stats; "
+             "print(len(s.cache_hits), len(s.cache_misses))")
+    env = dict(os.environ, AFISMC_CACHE_DIR=str(tmp_path / "cache"))
+    procs = [subprocess.Popen([sys.executable, "-c", probe], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                              text=True) for _ in range(2)]
+    outs = sorted(p.communicate(timeout=600)[0].split() for p in procs)
+    assert all(p.returncode == 0 for p in procs)
+    assert outs == [["0", "1"], ["1", "0"]], outs
 
 
 def test_a_law_loaded_from_a_file_runs_the_uncached_tick():

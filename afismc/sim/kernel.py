@@ -329,5 +329,37 @@ def tick_for(law, terms, gravity):
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module               # numba's cache finds the module of a cached function by name
     spec.loader.exec_module(module)
-    _ticks_made[key] = module.run_ticks
-    return module.run_ticks
+    made = _CompiledOnce(module.run_ticks, folder / f"tick_{digest}.lock")
+    _ticks_made[key] = made
+    return made
+
+
+class _CompiledOnce:
+    """A generated tick whose first call in a process (where numba compiles it, or loads it from
+    its cache) holds ``<cache>/ticks/tick_<hash>.lock`` exclusively (``fcntl.flock``, released
+    with the process if it dies): processes that start together on a cold cache (pytest-xdist's
+    workers, a study's or Ray's workers) then compile each tick once, the others loading it from
+    the cache the first has written, instead of each compiling it (12-25 CPU-s a tick).  Later
+    calls go straight to the compiled tick."""
+
+    def __init__(self, tick, lock_path):
+        self.tick, self.lock_path, self.ready = tick, lock_path, False
+
+    def __call__(self, *args):
+        if self.ready:
+            return self.tick(*args)
+        import fcntl
+
+        try:
+            fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError:                               # no lock to take (a read-only cache): compile alone
+            fd = None
+        try:
+            if fd is not None:
+                fcntl.flock(fd, fcntl.LOCK_EX)
+            result = self.tick(*args)
+        finally:
+            if fd is not None:
+                os.close(fd)                          # closing the file releases the lock
+        self.ready = True
+        return result
