@@ -14,8 +14,8 @@ EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
 
 
 def _rms(tmp_path_factory, name):
-    results, _ = run_experiment(load_experiment(EXPERIMENTS / f"{name}.toml"),
-                                tmp_path_factory.mktemp(name), plots=False)
+    results, _ = run_experiment(load_experiment(EXPERIMENTS / f"{name}.toml"),     # metrics only: no logs
+                                tmp_path_factory.mktemp(name), plots=False, logs=False)
     assert all(r.ok for r in results), [r.error for r in results]
     return {r.case.name: r for r in results}
 
