@@ -479,6 +479,24 @@ def _ur5e_case(controller: str, **extra):
     return case_from_dict({}, table, "fused")
 
 
+def _same_as_the_belief_alone_and_the_python_tick(monkeypatch, case, flag):
+    """``case``'s run equals, to the bit, the run with the belief computing everything on its own
+    model (fused_kernels off: flag "full") and the Python tick's."""
+    from afismc.robots.mujoco_belief import MujocoBelief
+    from afismc.sim.kernel import MODEL_FLAGS
+
+    run, python = run_case(case), run_case(case, engine="python")
+    with monkeypatch.context() as m:
+        m.setattr(MujocoBelief, "fused_kernels", lambda self, plant: None)
+        assert flag(case) == MODEL_FLAGS["full"]
+        separate = run_case(case)
+    assert run.ok and run.error is None
+    for name, value in run.signals.items():
+        np.testing.assert_array_equal(value, separate.signals[name], err_msg=f"{case.controller} {name}")
+        np.testing.assert_array_equal(value, python.signals[name], err_msg=f"{case.controller} {name}")
+    assert run.metrics == separate.metrics
+
+
 def test_the_plants_own_terms_replace_a_belief_of_its_own_model_bit_for_bit(monkeypatch, arm3):
     """Where the belief is "mujoco" of the plant's own file (no variant), the plant's integrator is
     not RK4 and the controller sees the true state, the compiled tick reads M0 and N0 from the
@@ -489,7 +507,6 @@ def test_the_plants_own_terms_replace_a_belief_of_its_own_model_bit_for_bit(monk
     the belief's own model; a variant that changes no number (the file's friction left out where it
     has none) is fused: the check is of the numbers.  (Masses or armature that differ share the
     plant's poses instead: the next test.)"""
-    from afismc.robots.mujoco_belief import MujocoBelief
     from afismc.sim.case import assemble
     from afismc.sim.kernel import MODEL_FLAGS, MODEL_PLANT_STEP1
     from afismc.sim.simulate import Run
@@ -500,16 +517,7 @@ def test_the_plants_own_terms_replace_a_belief_of_its_own_model_bit_for_bit(monk
     for controller in ("afismc", "ismc", "ctc"):
         case = _ur5e_case(controller)
         assert flag(case) == MODEL_PLANT_STEP1, controller
-        fused, python = run_case(case), run_case(case, engine="python")
-        with monkeypatch.context() as m:
-            m.setattr(MujocoBelief, "fused_kernels", lambda self, plant: None)
-            assert flag(case) == MODEL_FLAGS["full"]
-            separate = run_case(case)
-        assert fused.ok and fused.error is None
-        for name, value in fused.signals.items():
-            np.testing.assert_array_equal(value, separate.signals[name], err_msg=f"{controller} {name}")
-            np.testing.assert_array_equal(value, python.signals[name], err_msg=f"{controller} {name}")
-        assert fused.metrics == separate.metrics
+        _same_as_the_belief_alone_and_the_python_tick(monkeypatch, case, lambda c: flag(c))
     kept = [_ur5e_case("afismc", sensor={"counts_per_rev": 2 ** 20}),
             _ur5e_case("afismc", sensor={"velocity": "difference"}),
             _ur5e_case("afismc", plant={"integrator": "RK4"}),
@@ -530,7 +538,6 @@ def test_a_belief_whose_masses_differ_takes_the_plants_poses_bit_for_bit(monkeyp
     the run is the same to the bit as with the belief computing its own poses, and as the Python
     tick.  Noise keeps the belief's own poses (it sees another state than the plant's)."""
     from afismc.robots import mujoco_belief
-    from afismc.robots.mujoco_belief import MujocoBelief
     from afismc.sim.case import assemble
     from afismc.sim.kernel import MODEL_FLAGS, MODEL_PLANT_STEP1
     from afismc.sim.simulate import Run
@@ -544,15 +551,6 @@ def test_a_belief_whose_masses_differ_takes_the_plants_poses_bit_for_bit(monkeyp
              _ur5e_case("ctc", belief_model={"mass_scale": [0.8], "armature": False})]
     for case in cases:
         assert chosen(case) == (MODEL_PLANT_STEP1, mujoco_belief._shared_terms), case.controller
-        shared, python = run_case(case), run_case(case, engine="python")
-        with monkeypatch.context() as m:
-            m.setattr(MujocoBelief, "fused_kernels", lambda self, plant: None)
-            assert chosen(case)[0] == MODEL_FLAGS["full"]
-            separate = run_case(case)
-        assert shared.ok and shared.error is None
-        for name, value in shared.signals.items():
-            np.testing.assert_array_equal(value, separate.signals[name], err_msg=f"{case.controller} {name}")
-            np.testing.assert_array_equal(value, python.signals[name], err_msg=f"{case.controller} {name}")
-        assert shared.metrics == separate.metrics
+        _same_as_the_belief_alone_and_the_python_tick(monkeypatch, case, lambda c: chosen(c)[0])
     noisy = _ur5e_case("ctc", uncertainty={"param_delta": 0.2, "noise_q_rad": 1e-5})
     assert chosen(noisy)[0] == MODEL_FLAGS["full"]
