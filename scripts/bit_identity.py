@@ -39,7 +39,7 @@ the largest difference 6.5e-9 relative in ur5e, from the phi rule, 8.5e-12 in th
 
 The tick's first physics step in mj_step's own calls, the PUMA's M mirrored above its diagonal
 and the MuJoCo belief sharing the plant's poses (issue #28, item 4): the same ``--expect
-'*:*:1e-8' --expect step_compare:overshoot_pct:1`` (measured against ed66841 on the fifteen
+'*:*:1e-8' --expect step_compare:overshoot_pct:1`` (measured against ed66841 on the fourteen
 experiments that are not studies, and montecarlo: 14 identical bit for bit, 1 within, 0 different;
 puma560 differs in 3 values by at most 6.7e-20 relative, from M's upper triangle, which now equals
 its lower one to the bit instead of to an ulp).
