@@ -135,6 +135,8 @@ class SharedPosesView(NamedTuple):
 #: what ``mj_kinematics`` writes: the poses :func:`_shared_terms` copies from the plant to the belief
 POSE_ARRAYS = ("xpos", "xquat", "xmat", "xipos", "ximat", "xanchor", "xaxis", "geom_xpos", "geom_xmat",
                "site_xpos", "site_xmat")
+#: every array :func:`_shared_terms` copies: the state, then the poses
+SHARED_ARRAYS = ("qpos", "qvel") + POSE_ARRAYS
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -268,8 +270,9 @@ class MujocoBelief:
             live = PlantTermsView(m._address, d._address, d.qfrc_bias, d.qfrc_passive, np.zeros((m.nv, m.nv)),
                                   dq_address)
             return BeliefKernels(_plant_terms, _no_gravity, live, self._ints)
-        b = self.model                                # the plant's poses, this belief's masses
-        if (b.nq, b.nv, b.nbody, b.ngeom, b.nsite) != (m.nq, m.nv, m.nbody, m.ngeom, m.nsite):
+        # the plant's poses, this belief's masses: every copied array of the same size in both (the
+        # copy is a memcpy of the plant's bytes)
+        if any(getattr(self.data, a).nbytes != getattr(data, a).nbytes for a in SHARED_ARRAYS):
             return None
         if self._same_at(data, pv, states, _shared_terms, self._shared_view(m, data)):
             return BeliefKernels(_shared_terms, _no_gravity, self._shared_view(m, plant.data), self._ints)
@@ -278,7 +281,7 @@ class MujocoBelief:
     def _shared_view(self, model, data) -> SharedPosesView:
         """The :func:`_shared_terms` view of the plant's ``model``/``data`` and this belief."""
         copies = np.array([(getattr(self.data, a).ctypes.data, getattr(data, a).ctypes.data, getattr(data, a).nbytes)
-                           for a in ("qpos", "qvel") + POSE_ARRAYS if getattr(data, a).nbytes > 0], dtype=np.int64)
+                           for a in SHARED_ARRAYS if getattr(data, a).nbytes > 0], dtype=np.int64)
         return SharedPosesView(model._address, data._address, self._view, copies)
 
     def _same_at(self, data, pv, states, kernel, view) -> bool:

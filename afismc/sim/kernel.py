@@ -58,6 +58,7 @@ from afismc.robots.mjc import mj_RungeKutta as _mj_RungeKutta
 from afismc.robots.mjc import mj_step as _mj_step
 from afismc.robots.mjc import mj_step2 as _mj_step2
 from afismc.sim.metrics import accumulate
+from afismc.sim.plant import STEP_EULER, STEP_RK4, STEP_WHOLE
 
 #: which belief terms a law reads (Controller.MODEL) as the tick's flag
 MODEL_FLAGS = {"none": 0, "gravity": 1, "full": 2}
@@ -161,7 +162,7 @@ def _ticks(k0, k1, pv, warning_count, inp, rec, sums, law, params, state, out, m
                     ls.v_filt[i] = ls.v_filt[i] + lp.velocity_alpha * (v - ls.v_filt[i])
                     v = ls.v_filt[i]
                 dqm[0, i] = v
-        if model == 2 or model == 3:                         # 2. belief (3: the plant's mj_step1)
+        if model == 2 or model == MODEL_PLANT_STEP1:         # 2. belief (or the plant's mj_step1)
             terms(belief_floats, belief_ints, qm, dqm, M0, N0)
         elif model == 1:
             gravity(belief_floats, belief_ints, qm, g0)
@@ -191,9 +192,9 @@ def _ticks(k0, k1, pv, warning_count, inp, rec, sums, law, params, state, out, m
                 pv.ctrl[pv.actuator[i]] = ls.motor[i]
                 if record:
                     rec.tau_applied_nm[k, i] = ls.motor[i]
-        if model == 3:                                       # the poses of this state: mj_step1's
+        if model == MODEL_PLANT_STEP1:                       # the poses of this state: mj_step1's
             pass
-        elif pv.step_mode < 0:
+        elif pv.step_mode == STEP_WHOLE:
             _mj_kinematics(pv.model_address, pv.data_address)
         else:                                                # the first step's own, as mj_step makes them
             _mj_checkPos(pv.model_address, pv.data_address)
@@ -220,15 +221,15 @@ def _ticks(k0, k1, pv, warning_count, inp, rec, sums, law, params, state, out, m
                 actuate_step(lp, ls, k * pv.n_substeps + j, pv.n_substeps)
                 for i in range(n):
                     pv.ctrl[pv.actuator[i]] = ls.motor[i]
-            if j > 0 or (model != 3 and pv.step_mode < 0):
+            if j > 0 or (model != MODEL_PLANT_STEP1 and pv.step_mode == STEP_WHOLE):
                 _mj_step(pv.model_address, pv.data_address)
-            elif model == 3:
+            elif model == MODEL_PLANT_STEP1:
                 _mj_step2(pv.model_address, pv.data_address)     # the rest of the step mj_step1 began
             else:                                            # the rest of mj_step after its mj_forward
                 _mj_checkAcc(pv.model_address, pv.data_address)
-                if pv.step_mode == 0:
+                if pv.step_mode == STEP_EULER:
                     _mj_Euler(pv.model_address, pv.data_address)
-                elif pv.step_mode == 1:
+                elif pv.step_mode == STEP_RK4:
                     _mj_RungeKutta(pv.model_address, pv.data_address, 4)
                 else:
                     _mj_implicit(pv.model_address, pv.data_address)
@@ -309,7 +310,8 @@ def tick_for(law, terms, gravity):
               "import numpy as np", "", "from afismc.jit import numba",
               *(f"from afismc.robots.mjc import {name} as _{name}" for name in _MJ_CALLS),
               "from afismc.sim.metrics import accumulate",
-              "from afismc.sim.kernel import actuate_step"]
+              "from afismc.sim.kernel import MODEL_PLANT_STEP1, actuate_step",
+              "from afismc.sim.plant import STEP_EULER, STEP_RK4, STEP_WHOLE"]
     for (module, name), alias in zip(names, ("law", "terms", "gravity")):
         header.append(f"from {module} import {name} as {alias}")
         origin = sys.modules[module].__spec__.origin
