@@ -11,6 +11,7 @@ finished chunk with nothing lost (the same command again; ``--fresh`` starts ove
 from __future__ import annotations
 
 import resource
+import sys
 import time
 from pathlib import Path
 
@@ -38,8 +39,20 @@ __all__ = ["MonteCarloConfig", "SweepConfig", "StudyPlan", "run_seed", "montecar
 
 
 def peak_rss_mb() -> float:
-    """Peak resident memory of this process so far, MB (Linux reports KiB)."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    """Peak resident memory of this process so far, MB: Linux's VmHWM (``/proc/self/status``, kB),
+    the high-water mark of this program's own memory since it started.  Not ``getrusage``'s
+    ``ru_maxrss``, which Linux carries across ``exec`` from the process that forked it: a study
+    started by a 1.6 GB Python process reported 1.6 GB (measured; the bench's studies read the
+    bench's own peak so).  Elsewhere: ``ru_maxrss`` (KiB on Linux, bytes on macOS)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 2.0 ** 20 if sys.platform == "darwin" else peak / 1024.0
 
 
 def run_plan(plan: StudyPlan, out: Path, *, fresh: bool = False, progress=None, runner=None) -> dict:
@@ -148,18 +161,26 @@ def _ok_and_cell(table) -> tuple[np.ndarray, np.ndarray]:
 def summarize(plan: StudyPlan, table, timing: dict, description: str = "") -> dict:
     """summary.json of a study from its table (at least :func:`summary_columns`): per cell (and,
     for a Monte Carlo, overall) the percentiles of every metric, the runs (up to
-    SUMMARY_RUNS_MAX), config and timing.  The metrics are read column by column into numpy
-    (memory: 8 bytes a run and metric), not row by row into Python."""
+    SUMMARY_RUNS_MAX), config and timing.  The metrics are read one column at a time into numpy
+    (8 bytes a run), not row by row into Python.  ``make bench`` measures it alone on tables of
+    2 x 10^4 to 10^6 runs: at 10^6 it added 18 MB to the process's peak (19 bytes a run) beyond the
+    table read (74 MB of columns)."""
     ok, cell = _ok_and_cell(table)
-    metric = {k: _floats(table.column(k)) for k in RUN_METRICS}
     n = len(ok)
-    saturated = np.nan_to_num(metric["saturation_fraction"]) > SATURATED_FRACTION
-    cells = []
-    for c, case in enumerate(plan.cells):
-        sel = cell == c
-        cells.append({"cell": c, "name": case.name, "levels": plan.labels(c * plan.runs), "runs": int(sel.sum()),
-                      "failed": int((~ok & sel).sum()), "saturated": int((ok & sel & saturated).sum()),
-                      "percentiles": {k: _percentiles(metric[k][sel & ok]) for k in RUN_METRICS}})
+    saturated = np.nan_to_num(_floats(table.column("saturation_fraction"))) > SATURATED_FRACTION
+    sels = [cell == c for c in range(len(plan.cells))]
+    per_cell: list[dict] = [{} for _ in plan.cells]
+    overall: dict = {}
+    for k in RUN_METRICS:                       # one metric column in memory at a time
+        v = _floats(table.column(k))
+        for c, sel in enumerate(sels):
+            per_cell[c][k] = _percentiles(v[sel & ok])
+        if plan.kind == "montecarlo":
+            overall[k] = _percentiles(v[ok])
+        del v
+    cells = [{"cell": c, "name": case.name, "levels": plan.labels(c * plan.runs), "runs": int(sel.sum()),
+              "failed": int((~ok & sel).sum()), "saturated": int((ok & sel & saturated).sum()),
+              "percentiles": per_cell[c]} for c, (case, sel) in enumerate(zip(plan.cells, sels))]
     steps_total = sum(c.n_steps for c in plan.cells) * plan.runs
     out = {"experiment": plan.experiment, "description": description,
            "study": {"kind": plan.kind, "template_case": plan.template, "runs_per_cell": plan.runs, "seed": plan.seed,
@@ -174,8 +195,9 @@ def summarize(plan: StudyPlan, table, timing: dict, description: str = "") -> di
         # what only a Monte Carlo has (its runs, seed, case, timing and failures are "study"'s)
         out["montecarlo"] = {"threads": plan.threads,
                              "sim_seconds_each": plan.cells[0].n_steps * plan.cells[0].control_period_s}
-        out["percentiles"] = {k: _percentiles(metric[k][ok]) for k in RUN_METRICS}
-    if _lists_runs(plan):
+        out["percentiles"] = overall
+    if _lists_runs(plan):                       # at most SUMMARY_RUNS_MAX runs: every metric at once
+        metric = {k: _floats(table.column(k)) for k in RUN_METRICS}
         cols = table.select(list(_RUN_LIST_COLUMNS)).to_pydict()
         out["runs"] = [{"run": int(cols["run"][i]), "seed": int(cols["seed"][i]), "ok": bool(ok[i]),
                         "failed_at_s": _finite(cols["failed_at_s"][i]), "link_scales": cols["link_scales"][i],
