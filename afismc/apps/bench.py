@@ -339,6 +339,74 @@ def bench_study(sizes: tuple[int, ...], ray_runs: int, log=print) -> tuple[dict,
     return study, ray
 
 
+#: the study summary measured alone, in a fresh process: the Monte Carlo's plan at ``runs`` runs,
+#: its summary columns read from a Parquet table of as many rows (made by :func:`_summary_table`)
+_SUMMARY_SCRIPT = """
+import dataclasses, json, sys, time
+import pyarrow.parquet as pq
+from afismc.experiment import load_experiment
+from afismc.shipped import experiments_dir
+from afismc.studies.study import peak_rss_mb, summarize, summary_columns
+n, path = int(sys.argv[1]), sys.argv[2]
+plan = dataclasses.replace(load_experiment(experiments_dir() / "montecarlo.toml").study, runs=n)
+rss = peak_rss_mb
+before = rss()
+table = pq.read_table(path, columns=summary_columns(plan))
+read = rss()
+t0 = time.perf_counter()
+out = summarize(plan, table, {"wall_seconds": 1.0, "chunks": 1, "chunks_run": 1})
+wall = time.perf_counter() - t0
+print(json.dumps({"runs": out["study"]["runs"], "summary_seconds": wall, "peak_rss_mb": rss(),
+                  "peak_before_mb": before, "peak_after_read_mb": read, "table_mb": table.nbytes / 2 ** 20,
+                  "p50_rms_rad": out["percentiles"]["rms_rad"]["p50"]}))
+"""
+
+
+def _summary_table(n: int, path: Path) -> None:
+    """A study table of ``n`` runs of one cell for :func:`bench_summary` (the columns a summary
+    reads, random metrics; a run of 10^6 rows is about 100 MB of Parquet)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from afismc.studies.study import RUN_METRICS, SUMMARY_RUNS_MAX
+
+    rng = np.random.default_rng(0)
+    cols = {"run": pa.array(np.arange(n, dtype=np.int64)), "cell": pa.array(np.zeros(n, dtype=np.int32)),
+            "ok": pa.array(rng.random(n) > 1e-3)}
+    for k in RUN_METRICS:
+        cols[k] = pa.array(rng.lognormal(-10.0, 0.3, n))
+    if n <= SUMMARY_RUNS_MAX:                   # a summary that lists its runs reads their columns too
+        three = pa.list_(pa.float64())
+        cols |= {"seed": pa.array(np.arange(n, dtype=np.int64)), "failed_at_s": pa.array(np.full(n, np.nan)),
+                 "link_scales": pa.array([[1.0, 1.0, 1.0]] * n, type=three),
+                 "rms_per_joint_rad": pa.array(rng.lognormal(-10.0, 0.3, (n, 3)).tolist(), type=three)}
+    pq.write_table(pa.table(cols), path)
+
+
+def bench_summary(sizes: tuple[int, ...] = (20_000, 100_000, 1_000_000), log=print) -> dict:
+    """The study summary alone (``summarize`` over the columns it reads), at each size, in a fresh
+    process: its wall seconds and the process's peak memory (MB) before and after it, so that what
+    the summary adds per run is measured without simulating 10^6 runs (a 10^5-run Monte Carlo
+    takes an hour here)."""
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="afismc-summary-") as tmp:
+        for n in sizes:
+            log(f"summary: a study table of {n} runs ...")
+            path = Path(tmp) / f"t{n}.parquet"
+            _summary_table(n, path)
+            proc = subprocess.run([sys.executable, "-c", _SUMMARY_SCRIPT, str(n), str(path)], capture_output=True,
+                                  text=True, env=_env(ROOT))
+            if proc.returncode != 0:
+                raise RuntimeError(f"the summary of {n} runs failed:\n{proc.stderr[-2000:]}")
+            r = json.loads(proc.stdout.strip().splitlines()[-1])
+            r["read_added_mb"] = r["peak_after_read_mb"] - r["peak_before_mb"]
+            r["added_mb"] = r["peak_rss_mb"] - r["peak_after_read_mb"]          # by the summary itself
+            r["added_bytes_per_run"] = r["added_mb"] * 2 ** 20 / n
+            out[str(n)] = r
+            path.unlink()
+    return out
+
+
 def _env(tree: Path) -> dict:
     return dict(os.environ, PYTHONPATH=str(tree), MPLBACKEND="Agg")
 
@@ -619,8 +687,9 @@ def run_bench(out_dir: Path = Path("bench"), mc_runs: int = 1000, quick: bool = 
     mc["rollout"] = rollout_throughput(4 if quick else 64)
     mc["rollout_fraction"] = mc["env_steps_per_s"] / mc["rollout"]["steps_per_s"]
     study, ray = bench_study((8, 16) if quick else study_sizes, 8 if quick else mc_runs, log)
+    summary = bench_summary((100, 1000) if quick else (20_000, 100_000, 1_000_000), log)
     results = {"fis": fis, "step": step, "robots": robots, "peer": peer, "peers": peers, "startup": startup,
-               "montecarlo": mc, "study": study, "ray": ray,
+               "montecarlo": mc, "study": study, "summary": summary, "ray": ray,
                "machine": machine(),
                "quick": quick, "afismc": __version__}
     if against:
@@ -756,6 +825,15 @@ def _study_lines(r: dict) -> list[str]:
     for v in sizes:
         lines.append(f"| {v['runs']} | {v['wall_seconds']:.1f} | {v['runs_per_s']:.1f} | {v['peak_rss_mb']:.0f} | "
                      f"{v['chunk_runs']} | {v['cpu_seconds_per_run_second']:.4f} |")
+    summ = [v for k, v in r.get("summary", {}).items() if k.isdigit()]
+    if summ:
+        lines += ["", "The study summary alone (`summarize` over the columns it reads, from one Parquet file of that "
+                  "many runs, fresh processes; peak memory as Linux's VmHWM): what reading the columns and what the "
+                  "summary itself add to the process's peak:", "",
+                  "| runs | table (MB) | read adds (MB) | summary (s) | summary adds (MB) | summary bytes per run |",
+                  "|---|---|---|---|---|---|"]
+        lines += [f"| {v['runs']} | {v['table_mb']:.0f} | {v['read_added_mb']:.0f} | {v['summary_seconds']:.2f} | "
+                  f"{v['added_mb']:.0f} | {v['added_bytes_per_run']:.0f} |" for v in summ]
     lines += ["", f"Ray ({ray['runs']} runs, a local instance on every core): {ray['ray_wall_seconds']:.1f} s, "
               f"of which {ray['ray_startup_seconds']:.1f} s start-up; without it {ray['ray_over_local']:.2f} x the "
               "local engine's "
