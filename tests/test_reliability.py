@@ -516,7 +516,8 @@ def test_numba_caches_each_kernel_module_by_the_sources_it_calls(tmp_path):
              "print(cache_root()); [print(module_digest(Path(sys.argv[1]) / k)) for k in sys.argv[2:]]")
 
     def digests():
-        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"} | {"PYTHONPATH": str(pkg.parent)}
+        env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "AFISMC_CACHE_DIR")} \
+            | {"PYTHONPATH": str(pkg.parent)}                 # the package's own cache folder, whatever the caller set
         out = subprocess.run([sys.executable, "-c", probe, str(pkg), *kernels], env=env, cwd=tmp_path,
                              capture_output=True, text=True, check=True).stdout.split()
         assert out[0] == str(pkg / "__pycache__" / "numba")
