@@ -422,3 +422,33 @@ def test_on_a_light_wrist_arm_the_per_joint_rule_keeps_the_heavy_joints_layers(t
     assert (uniform > 2 * 0.25).all()                              # the wrist's inverse mass widens all
     assert np.allclose(rows[:2], 0.25) and rows[2] > 0.25          # only the wrist's own layer
     assert rms_r < rms_u
+
+
+def test_afismc_with_a_state_gone_nan_is_its_numpy_form():
+    """A NaN speed of one joint: the compiled AFISMC law and its numpy form give the same gains
+    (FIS-2's outputs 0 there, fuzzy.nan_outputs_zero, not the kernel's own value for a NaN second
+    input), torques and signals (to 1e-12, as the battery above), NaN where they are NaN."""
+    ctx = Context(make_belief("planar3", "corrected"), 3, 0.001, LIMIT)
+    fast, slow = make_controller("afismc", {}, ctx), make_controller("afismc", {}, ctx)
+    fast.reset(2)
+    slow.reset(2)
+    rng = np.random.default_rng(4)
+    for k in range(5):
+        q, dq = rng.normal(0, 1, (2, 2, 3))
+        if k >= 2:
+            dq[1, 1] = np.nan                      # de not a number: FIS-2's second input
+        qd, dqd, ddqd = q - 0.01, dq - 0.1, rng.normal(0, 1, (2, 3))
+        a, b = fast(q, dq, qd, dqd, ddqd), slow.law_numpy(q, dq, qd, dqd, ddqd)
+        for x, y, what in [(a, b, "tau")] + [(fast.signals[s], slow.signals[s], s) for s in fast.SIGNALS]:
+            assert np.array_equal(np.isnan(x), np.isnan(y)), (k, what)    # NaN in the same places
+            ok = ~np.isnan(x)
+            assert np.abs(x[ok] - y[ok]).max() <= 1e-12 * max(1.0, np.abs(y[ok]).max()), (k, what)
+    assert np.isfinite(fast.signals["kp"][1, 1]) and np.isnan(a[1]).any() and np.isfinite(a[0]).all()
+    from afismc.controllers.schedule import scheduled_gain
+
+    raw = make_controller("afismc", {"gain_filter": "none"}, ctx)         # the gains straight from FIS-2
+    raw.reset(1)
+    raw(q[1:], dq[1:], qd[1:], dqd[1:], ddqd[1:])
+    c, pt = raw.config, raw.params_tuple
+    zero = scheduled_gain(pt.kp0_per_s, c.spread_kp, np.zeros(3), c.universe.lo, c.universe.hi)
+    assert raw.signals["kp"][0, 1] == zero[1] and raw.signals["kp"][0, 0] != zero[0]

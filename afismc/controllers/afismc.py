@@ -116,7 +116,8 @@ class AFISMC(ISMC):
             fe, fde = sign * e, sign * de
         else:
             fe, fde = p.fis2_sign * e, p.fis2_sign * de
-        kp_out, ki_out = self.fis2(fe * p.e_gain, fde * p.de_gain)
+        x0, x1 = fe * p.e_gain, fde * p.de_gain
+        kp_out, ki_out = fuzzy.nan_outputs_zero(x0, x1, self.fis2(x0, x1))      # the compiled law's rule
         if p.fis2_swapped:
             kp_out, ki_out = ki_out, kp_out
         kp = scheduled_gain(p.kp0_per_s, c.spread_kp, kp_out, c.universe.lo, c.universe.hi)

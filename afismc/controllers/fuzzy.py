@@ -847,6 +847,16 @@ def eval_fis(x0, x1, kf, ki, pieces, mu0, mu1, cut, q, out, row):
         eval_one(x0, x1, kf, ki, mu0, mu1, cut, q, out, row)
 
 
+def nan_outputs_zero(x0: np.ndarray, x1: np.ndarray, outputs: tuple) -> tuple:
+    """The outputs of a two-input system (arrays, one per output) with 0 where an input is not a
+    number, as where no rule fires: the rule of the compiled ISMC law's FIS-2
+    (:func:`afismc.controllers.ismc.ismc_law`), for its numpy form."""
+    bad = ~((x0 == x0) & (x1 == x1))
+    if not np.any(bad):
+        return outputs
+    return tuple(np.where(bad, 0.0, y) for y in outputs)
+
+
 @numba.njit(cache=True, nogil=True)
 def _fis_pieces_kernel(x0, x1, kf, ki, pieces, out):
     mu0, mu1, cut, q, _ = scratch_arrays()

@@ -200,9 +200,10 @@ def ismc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
 
     ``p`` is :class:`ISMCParams`, ``st`` :class:`ISMCState`; ``out`` (7, B, n) receives tau, s,
     tau_nominal, tau_switching, Kp, Ki, phi.  With fuzzy gains, Kp and Ki follow
-    :func:`scheduled_gain` of FIS-2's outputs.  s is eq. 3.53, or the integrated surface of eq.
-    3.52 (z advances by Kp (e_k - e_k-1) + Ki e_k dt at each tick's gains).  The switching
-    function is sat(s/phi), sign(s) or FIS-1 / F1(U_hi); with the phi rule, phi is at least
+    :func:`scheduled_gain` of FIS-2's outputs (0 where an input is not a number).  s is eq.
+    3.53, or the integrated surface of eq. 3.52 (z advances by Kp (e_k - e_k-1) + Ki e_k dt at
+    each tick's gains).  The switching function is sat(s/phi), sign(s) or FIS-1 / F1(U_hi); with
+    the phi rule, phi is at least
     dt ||M0^-1|| Gamma u'(0) / loop_gain_max this tick.
     """
     n = q.shape[1]
@@ -222,8 +223,19 @@ def ismc_law(r0, r1, k, q, dq, q_d, dq_d, ddq_d, M0, N0, g0, p, st, out):
             kp, ki = p.kp0_per_s[i], p.ki0_per_s2[i]
             if p.fuzzy_gains:                                    # FIS-2, Tables 3.4 / 3.5
                 fe, fde = fis2_inputs(e, de, p.fis2_sign)
-                fuzzy.eval_fis(fe * p.e_gain[i], fde * p.de_gain[i], p.fis2_floats, p.fis2_ints, p.fis2_pieces,
-                               mu0, mu1, cut, pts, fout, 0)
+                x0, x1 = fe * p.e_gain[i], fde * p.de_gain[i]
+                # eval_fis, but where an input is not a number (a state gone NaN) both outputs are 0, as
+                # where no rule fires (fuzzy.nan_outputs_zero in numpy), not the kernel's: so the kernel
+                # is called only for a FIS-2 without pieces, the same choice every tick.  Chosen per
+                # input (eval_fis), the call made the UR5e's AFISMC tick 1.85 times its mj_step against
+                # 1.63 (measured), though it never ran; so did this written as a helper of fuzzy's.
+                if not (x0 == x0 and x1 == x1):
+                    fout[0, 0] = 0.0
+                    fout[0, 1] = 0.0
+                elif p.fis2_pieces.shape[0] > 1:
+                    fuzzy.eval_piecewise2(x0, x1, p.fis2_pieces, fout, 0)
+                else:
+                    fuzzy.eval_one(x0, x1, p.fis2_floats, p.fis2_ints, mu0, mu1, cut, pts, fout, 0)
                 y_kp, y_ki = (fout[0, 1], fout[0, 0]) if p.fis2_swapped else (fout[0, 0], fout[0, 1])
                 kp_raw = scheduled_gain(kp, p.spread_kp, y_kp, lo, hi)
                 ki_raw = scheduled_gain(ki, p.spread_ki, y_ki, lo, hi)
