@@ -226,6 +226,9 @@ def test_bench_quick_writes_the_contract(tmp_path):
         assert row.get("skipped") or row["ratio"] == pytest.approx(row["us_per_sim_ms"] / row["afismc_us_per_sim_ms"])
     assert 0 < saved["montecarlo"]["rollout_fraction"] < 1.5
     assert 0 < saved["startup"]["help_s"] < saved["startup"]["first_tick_cold_s"]
+    assert sorted(saved["summary"], key=int) == ["100", "1000"]
+    assert all(r["summary_seconds"] > 0 and r["added_mb"] >= 0 for r in saved["summary"].values())
+    assert "The study summary alone" in (tmp_path / "results.md").read_text()
 
 
 def test_report_section_pairs_the_draws(tmp_path):
