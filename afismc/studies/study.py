@@ -163,8 +163,8 @@ def summarize(plan: StudyPlan, table, timing: dict, description: str = "") -> di
     for a Monte Carlo, overall) the percentiles of every metric, the runs (up to
     SUMMARY_RUNS_MAX), config and timing.  The metrics are read one column at a time into numpy
     (8 bytes a run), not row by row into Python.  ``make bench`` measures it alone on tables of
-    2 x 10^4 to 10^6 runs: at 10^6 it added 18 MB to the process's peak (19 bytes a run) beyond the
-    table read (74 MB of columns)."""
+    2 x 10^4 to 10^6 runs (``bench/results.md``: what it adds to the process's peak beyond the
+    table read)."""
     ok, cell = _ok_and_cell(table)
     n = len(ok)
     saturated = np.nan_to_num(_floats(table.column("saturation_fraction"))) > SATURATED_FRACTION
