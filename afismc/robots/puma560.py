@@ -407,14 +407,15 @@ _WORK = 2 * 18 + 48 + 4 * 6
 
 
 @numba.njit(cache=True, nogil=True)
-def _terms(links, active, q_fixed, arm, damp, grav, q, dq, M, N, frames, work):
+def _terms(links, active, arm, damp, grav, q, dq, M, N, frames, work):
     """M (with motor inertia) and N = C dq + g (+ friction) of the active joints, row by row: one
     RNEA pass for N and one per column of M (unit acceleration, no velocity, no gravity:
     :func:`_pass_acceleration`; its entries on and below the diagonal, the rest mirrored, so M is
     symmetric to the bit), all in the frames of the row's q, computed once: ``frames``
     (:func:`_frames_once`) keeps what does not move, and only the active joints' rotations are
-    written (:func:`_active_frames`; the same bits as :func:`_frames` of the whole chain, 0.2 us a
-    call less on the full arm).  ``work`` (:data:`_WORK` floats) holds every other intermediate:
+    written (:func:`_active_frames`; the same bits as :func:`_frames` of the whole chain, 0.08 us a
+    row less on the full arm, 0.15 with the wrist welded, measured).  (The welded joints' angles are
+    in ``frames``: their rotations never change.)  ``work`` (:data:`_WORK` floats) holds every other intermediate:
     nothing is allocated."""
     n = active.shape[0]
     Rs = frames[:54].reshape((6, 3, 3))
@@ -450,7 +451,7 @@ def _terms_packed(pf, active, q, dq, M, N):
     n = active.shape[0]
     links = pf[:60].reshape((6, 10))
     end = 67 + 2 * n
-    _terms(links, active, pf[60:66], pf[66:66 + n], pf[66 + n:66 + 2 * n], pf[66 + 2 * n], q, dq, M, N,
+    _terms(links, active, pf[66:66 + n], pf[66 + n:66 + 2 * n], pf[66 + 2 * n], q, dq, M, N,
            pf[end:end + _FRAMES], pf[end + _FRAMES:end + _FRAMES + _WORK])
 
 

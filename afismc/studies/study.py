@@ -161,26 +161,20 @@ def _ok_and_cell(table) -> tuple[np.ndarray, np.ndarray]:
 def summarize(plan: StudyPlan, table, timing: dict, description: str = "") -> dict:
     """summary.json of a study from its table (at least :func:`summary_columns`): per cell (and,
     for a Monte Carlo, overall) the percentiles of every metric, the runs (up to
-    SUMMARY_RUNS_MAX), config and timing.  The metrics are read one column at a time into numpy
-    (8 bytes a run), not row by row into Python.  ``make bench`` measures it alone on tables of
-    2 x 10^4 to 10^6 runs (``bench/results.md``: what it adds to the process's peak beyond the
-    table read)."""
+    SUMMARY_RUNS_MAX), config and timing.  The metrics are read column by column into numpy
+    (memory: 8 bytes a run and metric), not row by row into Python.  ``make bench`` measures it
+    alone on tables of 2 x 10^4 to 10^6 runs (``bench/results.md``: what it adds to the process's
+    peak beyond the table read)."""
     ok, cell = _ok_and_cell(table)
+    metric = {k: _floats(table.column(k)) for k in RUN_METRICS}
     n = len(ok)
-    saturated = np.nan_to_num(_floats(table.column("saturation_fraction"))) > SATURATED_FRACTION
-    sels = [cell == c for c in range(len(plan.cells))]
-    per_cell: list[dict] = [{} for _ in plan.cells]
-    overall: dict = {}
-    for k in RUN_METRICS:                       # one metric column in memory at a time
-        v = _floats(table.column(k))
-        for c, sel in enumerate(sels):
-            per_cell[c][k] = _percentiles(v[sel & ok])
-        if plan.kind == "montecarlo":
-            overall[k] = _percentiles(v[ok])
-        del v
-    cells = [{"cell": c, "name": case.name, "levels": plan.labels(c * plan.runs), "runs": int(sel.sum()),
-              "failed": int((~ok & sel).sum()), "saturated": int((ok & sel & saturated).sum()),
-              "percentiles": per_cell[c]} for c, (case, sel) in enumerate(zip(plan.cells, sels))]
+    saturated = np.nan_to_num(metric["saturation_fraction"]) > SATURATED_FRACTION
+    cells = []
+    for c, case in enumerate(plan.cells):
+        sel = cell == c
+        cells.append({"cell": c, "name": case.name, "levels": plan.labels(c * plan.runs), "runs": int(sel.sum()),
+                      "failed": int((~ok & sel).sum()), "saturated": int((ok & sel & saturated).sum()),
+                      "percentiles": {k: _percentiles(metric[k][sel & ok]) for k in RUN_METRICS}})
     steps_total = sum(c.n_steps for c in plan.cells) * plan.runs
     out = {"experiment": plan.experiment, "description": description,
            "study": {"kind": plan.kind, "template_case": plan.template, "runs_per_cell": plan.runs, "seed": plan.seed,
@@ -195,9 +189,8 @@ def summarize(plan: StudyPlan, table, timing: dict, description: str = "") -> di
         # what only a Monte Carlo has (its runs, seed, case, timing and failures are "study"'s)
         out["montecarlo"] = {"threads": plan.threads,
                              "sim_seconds_each": plan.cells[0].n_steps * plan.cells[0].control_period_s}
-        out["percentiles"] = overall
-    if _lists_runs(plan):                       # at most SUMMARY_RUNS_MAX runs: every metric at once
-        metric = {k: _floats(table.column(k)) for k in RUN_METRICS}
+        out["percentiles"] = {k: _percentiles(metric[k][ok]) for k in RUN_METRICS}
+    if _lists_runs(plan):
         cols = table.select(list(_RUN_LIST_COLUMNS)).to_pydict()
         out["runs"] = [{"run": int(cols["run"][i]), "seed": int(cols["seed"][i]), "ok": bool(ok[i]),
                         "failed_at_s": _finite(cols["failed_at_s"][i]), "link_scales": cols["link_scales"][i],
